@@ -291,12 +291,15 @@ class TabularMDP:
     def step(self, s: int, a: int, rng: np.random.Generator) -> tuple[int, float, bool]:
         """Sample ``s' ~ P(. | s, a)``; return ``(s', reward, s' is terminal)``.
 
-        The draw is one ``rng.random()`` inverted through the cumulative row, the same
-        rule markovrl's environments use, so a model and its environment stay in step.
+        The draw is one ``rng.random()`` inverted through the cumulative row, taken only
+        when the row has more than one next state; markovrl's environments and compiled
+        learners use the same rule, so a model and its environment stay in step.
         """
         nxt, probs, rews = self.next_state_distribution(int(s), int(a))
-        k = int(np.searchsorted(np.cumsum(probs), rng.random() * probs.sum(), side="right"))
-        k = min(k, len(nxt) - 1)
+        k = 0
+        if len(nxt) > 1:
+            u = rng.random() * probs.sum()
+            k = min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(nxt) - 1)
         s2 = int(nxt[k])
         return s2, float(rews[k]), bool(self.terminal[s2])
 

@@ -1,0 +1,248 @@
+"""Configs: frozen dataclasses, loaded from TOML presets, files, ``--set`` and derived CLI flags.
+
+Every agent has one frozen config dataclass. Its fields (with a ``help`` string in the
+field metadata) are the single source of the agent's hyperparameters: the command line
+derives its flags from them (:func:`add_config_arguments`), TOML files and the presets
+shipped in ``markovrl/presets/`` fill them by name (:func:`config_from_mapping`), and
+``--set key=value`` overrides them (:func:`parse_set`). Unknown keys are refused with
+the closest known names; values are converted to the field's type or refused with the
+key named. Each dataclass validates its own ranges in ``__post_init__``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import difflib
+import json
+import tomllib
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any, TypeVar
+
+from markovrl.errors import ConfigError
+
+T = TypeVar("T")
+
+__all__ = [
+    "add_config_arguments",
+    "config_from_args",
+    "config_from_mapping",
+    "config_to_dict",
+    "known_presets",
+    "load_preset",
+    "load_toml",
+    "parse_set",
+]
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
+
+
+def _unknown_key(key: str, known: Iterable[str], where: str) -> ConfigError:
+    known = sorted(known)
+    close = difflib.get_close_matches(key, known, n=3, cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else f"; known keys: {', '.join(known)}"
+    return ConfigError(f"unknown config key {key!r} in {where}{hint}")
+
+
+def _convert(key: str, value: Any, tp: Any) -> Any:
+    """Convert ``value`` (from TOML, JSON or a command-line string) to the field type ``tp``."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
+            if type(None) in args:
+                return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(key, value, a)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{key}: cannot take {value!r}")
+    if origin is typing.Literal:
+        allowed = list(args)
+        if value in allowed:
+            return value
+        raise ConfigError(f"{key} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+    if origin in (tuple, list):
+        seq = value
+        if isinstance(value, str):
+            text = value.strip()
+            try:
+                seq = json.loads(text if text.startswith("[") else f"[{text}]")
+            except json.JSONDecodeError:
+                raise ConfigError(f"{key} must be a list such as [256, 256]; got {value!r}") from None
+        if not isinstance(seq, list | tuple):
+            raise ConfigError(f"{key} must be a list; got {type(value).__name__} {value!r}")
+        inner = args[0] if args else Any
+        items = [_convert(key, v, inner) for v in seq]
+        return tuple(items) if origin is tuple else items
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "1", "yes", "on"):
+            return True
+        if isinstance(value, str) and value.lower() in ("false", "0", "no", "off"):
+            return False
+        raise ConfigError(f"{key} must be true or false; got {value!r}")
+    if tp is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"{key} must be an integer; got {value!r}")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, str):
+            try:
+                f = float(value.replace("_", ""))
+            except ValueError:
+                pass
+            else:
+                if f.is_integer():
+                    return int(f)
+        raise ConfigError(f"{key} must be an integer; got {value!r}")
+    if tp is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"{key} must be a number; got {value!r}")
+        if isinstance(value, int | float):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{key} must be a number; got {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{key} must be a string; got {value!r}")
+    return value
+
+
+def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T:
+    """Build ``cls`` from a mapping, refusing unknown keys and ill-typed values by name."""
+    types_ = _field_types(cls)
+    kwargs: dict[str, Any] = {}
+    for raw_key, value in data.items():
+        key = raw_key.replace("-", "_")
+        if key not in types_:
+            raise _unknown_key(raw_key, types_, where)
+        kwargs[key] = _convert(key, value, types_[key])
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """The config's fields as plain data (tuples become lists), for TOML and JSON."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+
+
+def known_presets() -> list[str]:
+    """Names of the presets shipped in ``markovrl/presets/`` (file stems)."""
+    root = resources.files("markovrl") / "presets"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_preset(algo: str, name: str) -> dict[str, Any]:
+    """The ``[agent]`` table of preset ``name`` for ``algo`` (and its ``[run]`` table, if any).
+
+    A preset file ``presets/<name>.toml`` holds one table per algorithm, e.g.
+    ``[dqn]`` and ``[ppo]``, plus an optional ``[env]`` table with ``id`` and ``kwargs``.
+    """
+    names = known_presets()
+    if name not in names:
+        close = difflib.get_close_matches(name, names, n=3, cutoff=0.4)
+        hint = f"did you mean {', '.join(close)}? " if close else ""
+        raise ConfigError(f"unknown preset {name!r}; {hint}known presets: {', '.join(names)}")
+    text = (resources.files("markovrl") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    data = tomllib.loads(text)
+    if algo not in data:
+        have = [k for k in data if k not in ("env", "run")]
+        raise ConfigError(f"preset {name!r} has no settings for {algo}; it has: {', '.join(have)}")
+    out = dict(data[algo])
+    if "env" in data:
+        out["__env__"] = dict(data["env"])
+    if "run" in data:
+        out["__run__"] = dict(data["run"])
+    return out
+
+
+def parse_set(items: Iterable[str]) -> dict[str, str]:
+    """Parse ``--set key=value`` items; a malformed one is refused with the item shown."""
+    out: dict[str, str] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects key=value; got {item!r}")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ConfigError(f"--set expects key=value; got {item!r}")
+        out[key] = value.strip()
+    return out
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_config_arguments(
+    parser: argparse.ArgumentParser, cls: type, skip: Iterable[str] = ()
+) -> None:
+    """Add one ``--field-name`` flag per config field (default: unset, so files and presets win)."""
+    skip = set(skip)
+    group = parser.add_argument_group(f"{cls.__name__} fields")
+    for f in dataclasses.fields(cls):
+        if not f.init or f.name in skip:
+            continue
+        help_text = f.metadata.get("help", "")
+        default = f.default if f.default is not dataclasses.MISSING else None
+        if f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        group.add_argument(
+            _flag(f.name),
+            dest=f"cfg__{f.name}",
+            default=None,
+            metavar="V",
+            help=f"{help_text} (default: {default})",
+        )
+
+
+def config_from_args(
+    cls: type[T],
+    args: argparse.Namespace,
+    base: Mapping[str, Any] | None = None,
+    where: str = "command line",
+) -> T:
+    """Merge, in rising priority: ``base`` (preset and config file), ``--set``, then flags."""
+    merged: dict[str, Any] = dict(base or {})
+    for k, v in parse_set(getattr(args, "set", None) or []).items():
+        merged[k.replace("-", "_")] = v
+    for k, v in vars(args).items():
+        if k.startswith("cfg__") and v is not None:
+            merged[k[5:]] = v
+    return config_from_mapping(cls, merged, where=where)

@@ -1,0 +1,333 @@
+"""Run directories, metrics, atomic files and progress bars: where every experiment lands.
+
+One directory per run, ``runs/<algo>-<env>-<YYYYmmdd-HHMMSS>/`` unless ``out`` names
+another, holding the resolved ``config.toml``, ``metrics.csv`` (and TensorBoard event
+files when tensorboardX is installed), checkpoints and a ``summary.json``. Nothing
+outside it is written. Every file is written atomically (a temporary file in the same
+folder, fsync, rename), so a killed run never leaves a half-written config or summary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import datetime as _dt
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from markovrl.errors import CheckpointError
+
+__all__ = [
+    "MetricsLogger",
+    "Progress",
+    "Run",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "progress",
+    "read_metrics",
+]
+
+
+# --------------------------------------------------------------------------- atomic files
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return target
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _jsonable(obj: Any) -> Any:
+    try:
+        import numpy as np
+    except ImportError:  # pragma: no cover
+        np = None  # type: ignore[assignment]
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if np is not None:
+        if isinstance(obj, np.ndarray):
+            return _jsonable(obj.tolist())
+        if isinstance(obj, np.generic):
+            return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
+    """Write ``obj`` as JSON (numpy values converted, NaN/inf as null), atomically."""
+    return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n")
+
+
+def to_toml(obj: Mapping[str, Any]) -> str:
+    """TOML text for a config mapping (None values are dropped: TOML has no null)."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, Mapping):
+            return {str(k): clean(v) for k, v in x.items() if v is not None}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        return _jsonable(x)
+
+    return tomli_w.dumps(clean(obj))
+
+
+# --------------------------------------------------------------------------- metrics
+class MetricsLogger:
+    """Append rows of scalars to ``metrics.csv``, and to TensorBoard when available.
+
+    The CSV header is the union of the keys seen in the first row; a later row with a
+    new key rewrites the file with the widened header (rare: loggers settle quickly).
+    Every row is flushed, so a killed run keeps what it logged.
+    """
+
+    def __init__(self, directory: Path, tensorboard: bool = True) -> None:
+        self.path = directory / "metrics.csv"
+        self._fields: list[str] = []
+        self._rows: list[dict[str, Any]] = []
+        self._fh: Any = None
+        self._writer: Any = None
+        self._tb: Any = None
+        if tensorboard:
+            try:
+                from tensorboardX import SummaryWriter
+
+                self._tb = SummaryWriter(logdir=str(directory / "tensorboard"))
+            except ImportError:
+                self._tb = None
+
+    def log(self, step: int, **values: Any) -> None:
+        row: dict[str, Any] = {"step": int(step)}
+        for k, v in values.items():
+            row[k] = _jsonable(v)
+        self._rows.append(row)
+        new = [k for k in row if k not in self._fields]
+        if new or self._fh is None:
+            self._fields.extend(new)
+            self._reopen()
+        else:
+            self._writer.writerow(row)
+        self._fh.flush()
+        if self._tb is not None:
+            for k, v in row.items():
+                if k != "step" and isinstance(v, int | float) and not isinstance(v, bool):
+                    self._tb.add_scalar(k, v, global_step=int(step))
+
+    def _reopen(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+        self._fh = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._writer = csv.DictWriter(self._fh, fieldnames=self._fields, restval="")
+        self._writer.writeheader()
+        for r in self._rows:
+            self._writer.writerow(r)
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
+
+
+def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, float | str]]:
+    """Read ``metrics.csv`` (or the run directory holding it); a half-written last line is dropped."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "metrics.csv"
+    if not p.exists():
+        raise CheckpointError(f"{p.parent} has no metrics.csv (is it a markovrl run directory?)")
+    rows: list[dict[str, float | str]] = []
+    with open(p, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        fields = reader.fieldnames or []
+        for raw in reader:
+            if None in raw or any(raw.get(f) is None for f in fields):
+                continue  # a row cut short by a killed writer
+            row: dict[str, float | str] = {}
+            for k, v in raw.items():
+                try:
+                    row[k] = float(v) if v not in ("", None) else math.nan
+                except ValueError:
+                    row[k] = v
+            rows.append(row)
+    return rows
+
+
+# --------------------------------------------------------------------------- run directory
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "run"
+
+
+class Run:
+    """A run directory: config, metrics, checkpoints, figures and summary in one place."""
+
+    def __init__(self, path: Path, tensorboard: bool = True) -> None:
+        self.path = path
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._tensorboard = tensorboard
+        self._metrics: MetricsLogger | None = None
+
+    @classmethod
+    def create(
+        cls,
+        algo: str,
+        env_id: str,
+        out: str | os.PathLike[str] | None = None,
+        base: str | os.PathLike[str] = "runs",
+        tensorboard: bool = True,
+    ) -> Run:
+        """Make ``out`` or a fresh ``<base>/<algo>-<env>-<YYYYmmdd-HHMMSS>`` directory."""
+        if out is not None:
+            return cls(Path(out), tensorboard=tensorboard)
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        root = Path(base) / f"{_slug(algo)}-{_slug(env_id)}-{stamp}"
+        path, k = root, 1
+        while path.exists():
+            k += 1
+            path = root.with_name(f"{root.name}-{k}")
+        return cls(path, tensorboard=tensorboard)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str]) -> Run:
+        """Open an existing run directory (it must hold a config.toml)."""
+        p = Path(path)
+        if not (p / "config.toml").exists():
+            raise CheckpointError(f"{p} is not a markovrl run directory (no config.toml)")
+        run = cls(p)
+        return run
+
+    @property
+    def metrics(self) -> MetricsLogger:
+        if self._metrics is None:
+            self._metrics = MetricsLogger(self.path, tensorboard=self._tensorboard)
+        return self._metrics
+
+    def log(self, step: int, **values: Any) -> None:
+        self.metrics.log(step, **values)
+
+    def write_config(self, config: Mapping[str, Any]) -> Path:
+        return atomic_write_text(self.path / "config.toml", to_toml(config))
+
+    def read_config(self) -> dict[str, Any]:
+        import tomllib
+
+        p = self.path / "config.toml"
+        try:
+            return tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise CheckpointError(f"{self.path} has no config.toml") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise CheckpointError(f"{p} is not valid TOML: {exc}") from None
+
+    def write_summary(self, summary: Mapping[str, Any]) -> Path:
+        return atomic_write_json(self.path / "summary.json", summary)
+
+    def read_summary(self) -> dict[str, Any]:
+        p = self.path / "summary.json"
+        if not p.exists():
+            return {}
+        return dict(json.loads(p.read_text(encoding="utf-8")))
+
+    def close(self) -> None:
+        if self._metrics is not None:
+            self._metrics.close()
+            self._metrics = None
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- progress
+class Progress:
+    """A rich progress bar that is silent when disabled or when stdout is not a terminal."""
+
+    def __init__(self, total: float | None, description: str, enabled: bool = True) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self._bar: Any = None
+        self._task: Any = None
+        self.total = total
+        self.description = description
+
+    def __enter__(self) -> Progress:
+        if self.enabled:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+            from rich.progress import Progress as RichProgress
+
+            self._bar = RichProgress(
+                TextColumn("[bold]{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                transient=False,
+            )
+            self._bar.__enter__()
+            self._task = self._bar.add_task(self.description, total=self.total, info="")
+        return self
+
+    def advance(self, n: float = 1, info: str | None = None) -> None:
+        if self._bar is not None:
+            if info is None:
+                self._bar.advance(self._task, n)
+            else:
+                self._bar.update(self._task, advance=n, info=info)
+
+    def update(self, completed: float, info: str | None = None) -> None:
+        if self._bar is not None:
+            kw: dict[str, Any] = {"completed": completed}
+            if info is not None:
+                kw["info"] = info
+            self._bar.update(self._task, **kw)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
+
+
+@contextlib.contextmanager
+def progress(total: float | None, description: str, enabled: bool = True) -> Iterator[Progress]:
+    """``with progress(n, "episodes", enabled=not quiet) as bar: bar.advance()``."""
+    bar = Progress(total, description, enabled)
+    with bar:
+        yield bar
