@@ -108,7 +108,9 @@ def save_checkpoint(
     return target
 
 
-def load_checkpoint(directory: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def load_checkpoint(
+    directory: str | os.PathLike[str],
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read ``(arrays, state)`` from a checkpoint directory, verifying its checksum."""
     from safetensors.numpy import load_file
 

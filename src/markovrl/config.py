@@ -80,7 +80,9 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
             try:
                 seq = json.loads(text if text.startswith("[") else f"[{text}]")
             except json.JSONDecodeError:
-                raise ConfigError(f"{key} must be a list such as [256, 256]; got {value!r}") from None
+                raise ConfigError(
+                    f"{key} must be a list such as [256, 256]; got {value!r}"
+                ) from None
         if not isinstance(seq, list | tuple):
             raise ConfigError(f"{key} must be a list; got {type(value).__name__} {value!r}")
         inner = args[0] if args else Any

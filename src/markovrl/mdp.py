@@ -171,7 +171,9 @@ class TabularMDP:
         if sp.issparse(R):
             Rm = sp.csr_matrix(R, dtype=np.float64)
             if Rm.shape != (S * A, S):
-                raise InvalidMDP(f"sparse R must have shape (S*A, S) = {(S * A, S)}; got {Rm.shape}")
+                raise InvalidMDP(
+                    f"sparse R must have shape (S*A, S) = {(S * A, S)}; got {Rm.shape}"
+                )
             Rm.sort_indices()
             same = np.array_equal(Rm.indptr, Pm.indptr) and np.array_equal(Rm.indices, Pm.indices)
             vals = Rm.data if same else np.asarray(Rm[rows, Pm.indices]).ravel()

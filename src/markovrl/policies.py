@@ -67,7 +67,9 @@ def greedy_actions(q: np.ndarray) -> np.ndarray:
     return np.asarray(np.argmax(_check_q(q), axis=1), dtype=np.int64)
 
 
-def greedy(q: np.ndarray, ties: Literal["first", "uniform"] = "first", atol: float = 0.0) -> np.ndarray:
+def greedy(
+    q: np.ndarray, ties: Literal["first", "uniform"] = "first", atol: float = 0.0
+) -> np.ndarray:
     """The greedy policy ``pi*(s) = argmax_a Q(s, a)`` as an ``(S, A)`` array.
 
     ``ties="first"`` puts all probability on the lowest maximising action;

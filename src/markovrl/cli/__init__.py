@@ -40,9 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         "programming, tabular RL, DQN, A2C and PPO.",
     )
     parser.add_argument("--version", action="version", version=f"markovrl {__version__}")
-    parser.add_argument(
-        "--debug", action="store_true", help="show the full traceback on errors"
-    )
+    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         try:

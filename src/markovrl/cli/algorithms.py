@@ -19,7 +19,9 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     algos = all_algorithms()
     if args.json:
-        print_json({"algorithms": [{k: v for k, v in asdict(a).items() if k != "entry"} for a in algos]})
+        print_json(
+            {"algorithms": [{k: v for k, v in asdict(a).items() if k != "entry"} for a in algos]}
+        )
         return 0
     from rich.console import Console
     from rich.table import Table

@@ -43,7 +43,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{info.name} agents cannot record episodes yet")
         record(args.record, seed=args.seed)
     if args.json:
-        print_json({"run_dir": str(run_dir.path), "algo": info.name, "env": r["env"], **result.as_dict()})
+        print_json(
+            {"run_dir": str(run_dir.path), "algo": info.name, "env": r["env"], **result.as_dict()}
+        )
     else:
         print(f"{info.name} on {r['env']}: " + format_eval(result))
     return 0

@@ -53,7 +53,9 @@ class NatureCNN(nn.Module):
         return nn.relu(nn.Dense(self.hidden, name="dense")(x))
 
 
-def make_torso(kind: str, features: Sequence[int] = (64, 64), activation: str = "relu") -> nn.Module:
+def make_torso(
+    kind: str, features: Sequence[int] = (64, 64), activation: str = "relu"
+) -> nn.Module:
     """``"mlp"`` or ``"nature_cnn"``."""
     if kind == "mlp":
         return MLP(tuple(features), activation)

@@ -39,7 +39,9 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     except json.JSONDecodeError as exc:
         raise ConfigError(f"--env-kwargs is not valid JSON ({exc.msg}): {text!r}") from None
     if not isinstance(value, dict):
-        raise ConfigError(f"--env-kwargs must be a JSON object such as '{{\"size\": 10}}'; got {text!r}")
+        raise ConfigError(
+            f"--env-kwargs must be a JSON object such as '{{\"size\": 10}}'; got {text!r}"
+        )
     return value
 
 
@@ -56,8 +58,14 @@ def make_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> Any:
         kwargs["render_mode"] = render_mode
     try:
         return gymnasium.make(env_id, **kwargs)
-    except (gym_error.NameNotFound, gym_error.NamespaceNotFound, gym_error.VersionNotFound,
-            gym_error.DeprecatedEnv, gym_error.UnregisteredEnv, gym_error.Error) as exc:
+    except (
+        gym_error.NameNotFound,
+        gym_error.NamespaceNotFound,
+        gym_error.VersionNotFound,
+        gym_error.DeprecatedEnv,
+        gym_error.UnregisteredEnv,
+        gym_error.Error,
+    ) as exc:
         known = list(gymnasium.registry.keys())
         close = difflib.get_close_matches(env_id, known, n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
