@@ -12,7 +12,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from markovrl import envs as _envs  # noqa: E402  (registers the Gymnasium environments)
+from markovrl import envs as _envs
 
 _envs.register_envs()
 
