@@ -167,7 +167,12 @@ def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, float | str]]:
     if not p.exists():
         raise CheckpointError(f"{p.parent} has no metrics.csv (is it a markovrl run directory?)")
     rows: list[dict[str, float | str]] = []
-    with open(p, newline="", encoding="utf-8") as fh:
+    text = p.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # a last line cut short by a killed writer
+    import io
+
+    with io.StringIO(text, newline="") as fh:
         reader = csv.DictReader(fh)
         fields = reader.fieldnames or []
         for raw in reader:
