@@ -36,7 +36,7 @@ type: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
-	@for b in benchmarks/[a-z]*.py; do \
+	@for b in $$(ls benchmarks/[a-z]*.py | grep -v report.py); do \
 	  echo "== $$b"; $(BIN)/python -m benchmarks.$$(basename $$b .py) || exit 1; done
 
 docs: $(STAMP)
