@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[bench]'
 	@for b in $$(ls benchmarks/[a-z]*.py | grep -v report.py); do \
 	  echo "== $$b"; $(BIN)/python -m benchmarks.$$(basename $$b .py) || exit 1; done
+	$(BIN)/python -m benchmarks.report
 
 docs: $(STAMP)
 	$(BIN)/python -m markovrl.docs_figures
