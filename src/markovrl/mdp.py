@@ -300,8 +300,9 @@ class TabularMDP:
         nxt, probs, rews = self.next_state_distribution(int(s), int(a))
         k = 0
         if len(nxt) > 1:
-            u = rng.random() * probs.sum()
-            k = min(int(np.searchsorted(np.cumsum(probs), u, side="right")), len(nxt) - 1)
+            cum = np.cumsum(probs)  # the row total is cum[-1], summed left to right
+            u = rng.random() * cum[-1]
+            k = min(int(np.searchsorted(cum, u, side="right")), len(nxt) - 1)
         s2 = int(nxt[k])
         return s2, float(rews[k]), bool(self.terminal[s2])
 
