@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import difflib
 import json
+import os
 import tomllib
 import types
 import typing
@@ -154,7 +155,7 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
+def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
     p = Path(path)
     try:
         return tomllib.loads(p.read_text(encoding="utf-8"))

@@ -1,0 +1,264 @@
+"""Figures a person would rather look at than read: learning curves, values, Q-tables, residuals.
+
+Each function draws one kind of figure with matplotlib (the non-interactive Agg backend,
+so it works on a machine with no display) and, given ``out``, writes it atomically as a
+PNG. Learning curves of several runs or seeds are drawn as their mean with a 95% band
+(a t-interval over runs at each step, after interpolating every run onto a common step
+grid). Grid values are drawn as a heat map with the greedy policy as arrows, and a
+Q-table as one small heat map per action, as the text's section 4.3 tables lay it out.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from markovrl.runs import atomic_write_bytes
+
+__all__ = [
+    "ARROWS_4",
+    "ARROWS_8",
+    "learning_curves",
+    "mean_and_band",
+    "q_table_heatmaps",
+    "residual_and_values",
+    "save_figure",
+    "value_heatmap",
+]
+
+ARROWS_4 = ("↑", "↓", "←", "→")
+ARROWS_8 = ("↑", "↓", "←", "→", "↗", "↘", "↙", "↖")
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "cairo"):
+        matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, out: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as a PNG atomically and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    _pyplot().close(fig)
+    return atomic_write_bytes(out, buf.getvalue())
+
+
+def _t_quantile_975(df: int) -> float:
+    try:
+        from scipy.stats import t
+
+        return float(t.ppf(0.975, df))
+    except ImportError:  # pragma: no cover
+        return 1.96
+
+
+def mean_and_band(
+    curves: Sequence[tuple[np.ndarray, np.ndarray]], points: int = 200
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and 95% t-interval of several ``(x, y)`` curves on their common x range.
+
+    Returns ``(x, mean, half_width)``; with one curve the half width is 0.
+    """
+    cleaned = []
+    for x, y in curves:
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() >= 1:
+            order = np.argsort(x[ok])
+            cleaned.append((x[ok][order], y[ok][order]))
+    if not cleaned:
+        return np.array([]), np.array([]), np.array([])
+    lo = max(c[0][0] for c in cleaned)
+    hi = min(c[0][-1] for c in cleaned)
+    if hi <= lo:
+        lo, hi = min(c[0][0] for c in cleaned), max(c[0][-1] for c in cleaned)
+    grid = np.linspace(lo, hi, points) if hi > lo else np.array([lo])
+    ys = np.stack([np.interp(grid, x, y) for x, y in cleaned])
+    mean = ys.mean(axis=0)
+    n = ys.shape[0]
+    if n < 2:
+        return grid, mean, np.zeros_like(mean)
+    half = _t_quantile_975(n - 1) * ys.std(axis=0, ddof=1) / math.sqrt(n)
+    return grid, mean, half
+
+
+def _smooth(y: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1 or y.size < window:
+        return y
+    kernel = np.ones(window) / window
+    padded = np.concatenate([np.full(window - 1, y[0]), y])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def learning_curves(
+    groups: Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]],
+    out: str | Path | None = None,
+    xlabel: str = "environment steps",
+    ylabel: str = "episode return",
+    title: str | None = None,
+    smooth: int = 1,
+    threshold: float | None = None,
+) -> Any:
+    """One line per group (label -> list of ``(x, y)`` runs): the mean with a 95% band."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, runs in groups.items():
+        runs = [(x, _smooth(np.asarray(y, dtype=float), smooth)) for x, y in runs]
+        x, mean, half = mean_and_band(runs)
+        if x.size == 0:
+            continue
+        n = len(runs)
+        (line,) = ax.plot(x, mean, label=f"{label} (n={n})" if n > 1 else label)
+        if n > 1:
+            ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    if threshold is not None:
+        ax.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"{threshold:g}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if groups:
+        ax.legend(loc="best", fontsize=8)
+    if out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def _grid_axes(ax: Any, rows: int, cols: int) -> None:
+    ax.set_xticks(range(cols))
+    ax.set_yticks(range(rows))
+    if rows > 20 or cols > 20:
+        ax.set_xticks([])
+        ax.set_yticks([])
+
+
+def value_heatmap(
+    values: np.ndarray,
+    shape: tuple[int, int],
+    actions: np.ndarray | None = None,
+    out: str | Path | None = None,
+    title: str = "V(s) and the greedy policy",
+    labels: Mapping[int, str] | None = None,
+    ax: Any = None,
+) -> Any:
+    """V as a heat map over a ``rows x cols`` grid, with greedy actions as arrows.
+
+    ``actions`` has one action per state (0 up, 1 down, 2 left, 3 right, then the
+    diagonals for 8 moves); ``labels`` marks special cells (``{6: "B", 24: "G"}``).
+    Arrows are drawn only on grids of at most 40 x 40 cells.
+    """
+    plt = _pyplot()
+    rows, cols = shape
+    v = np.asarray(values, dtype=float).reshape(rows, cols)
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(min(8, 1.0 + 0.9 * cols), min(8, 0.6 + 0.9 * rows)))
+    else:
+        fig = ax.figure
+    im = ax.imshow(v, cmap="viridis", origin="upper")
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    small = rows <= 40 and cols <= 40
+    if small and actions is not None:
+        arrows = ARROWS_8 if int(np.max(actions)) >= 4 else ARROWS_4
+        acts = np.asarray(actions).reshape(rows, cols)
+        for r in range(rows):
+            for c in range(cols):
+                s = r * cols + c
+                text = labels.get(s) if labels else None
+                ax.text(
+                    c,
+                    r,
+                    text if text else arrows[int(acts[r, c])],
+                    ha="center",
+                    va="center",
+                    color="white",
+                    fontsize=12 if rows <= 10 else 7,
+                    fontweight="bold",
+                )
+    _grid_axes(ax, rows, cols)
+    ax.set_title(title)
+    if own and out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def q_table_heatmaps(
+    q: np.ndarray,
+    shape: tuple[int, int],
+    action_names: Sequence[str] | None = None,
+    out: str | Path | None = None,
+    title: str = "Q(s, a), one panel per action",
+) -> Any:
+    """The Q-table as one small heat map per action, on a shared colour scale."""
+    plt = _pyplot()
+    q = np.asarray(q, dtype=float)
+    rows, cols = shape
+    A = q.shape[1]
+    names = list(action_names) if action_names else list((ARROWS_8 if A > 4 else ARROWS_4)[:A])
+    ncols = min(A, 4)
+    nrows = math.ceil(A / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 3.0 * nrows), squeeze=False)
+    vmin, vmax = float(np.min(q)), float(np.max(q))
+    im = None
+    for a in range(nrows * ncols):
+        ax = axes[a // ncols][a % ncols]
+        if a >= A:
+            ax.set_visible(False)
+            continue
+        im = ax.imshow(q[:, a].reshape(rows, cols), cmap="viridis", vmin=vmin, vmax=vmax)
+        ax.set_title(f"a = {a} ({names[a]})")
+        _grid_axes(ax, rows, cols)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.03, pad=0.02)
+    fig.suptitle(title)
+    if out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def residual_and_values(
+    residuals: Sequence[float],
+    values: np.ndarray,
+    shape: tuple[int, int] | None,
+    actions: np.ndarray | None = None,
+    out: str | Path | None = None,
+    threshold: float | None = None,
+    labels: Mapping[int, str] | None = None,
+) -> Any:
+    """Value iteration's sup-norm change per sweep (log scale) beside the final V."""
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    res = np.asarray(residuals, dtype=float)
+    ax1.semilogy(
+        np.arange(1, res.size + 1), np.maximum(res, 1e-300), marker="." if res.size < 60 else None
+    )
+    if threshold is not None:
+        ax1.axhline(threshold, color="grey", linestyle="--", label="stopping threshold")
+        ax1.legend()
+    ax1.set_xlabel("sweep")
+    ax1.set_ylabel("||V_k+1 - V_k||_inf")
+    ax1.set_title("Bellman residual per sweep")
+    ax1.grid(alpha=0.3, which="both")
+    v = np.asarray(values, dtype=float)
+    if shape is not None:
+        value_heatmap(v, shape, actions, ax=ax2, labels=labels, title="V*(s) and the greedy policy")
+    else:
+        ax2.bar(np.arange(v.size), v)
+        ax2.set_xlabel("state")
+        ax2.set_ylabel("V*(s)")
+        ax2.set_title("V*(s)")
+    if out is not None:
+        save_figure(fig, out)
+    return fig
