@@ -316,7 +316,9 @@ class TabularMDP:
         """Sample ``tau = (s0, a0, r1, s1, ...)`` under ``pi`` until a terminal state or ``max_steps``."""
         arr = self.check_policy(pi)
         s = int(rng.choice(self.n_states, p=self.initial)) if start is None else int(start)
-        states, actions, rewards = [s], [], []
+        states: list[int] = [s]
+        actions: list[int] = []
+        rewards: list[float] = []
         terminated = bool(self.terminal[s])
         while not terminated and len(actions) < max_steps:
             a = int(rng.choice(self.n_actions, p=arr[s]))
