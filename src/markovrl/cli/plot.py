@@ -134,6 +134,9 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> list[Path]:
 def grid_shape(env: Any) -> tuple[int, int] | None:
     """``(rows, cols)`` of a grid environment (markovrl's grids, FrozenLake, CliffWalking)."""
     u = getattr(env, "unwrapped", env)
+    layout = getattr(u, "layout", None)
+    if layout is not None and hasattr(layout, "rows") and hasattr(layout, "cols"):
+        return int(layout.rows), int(layout.cols)
     for rows_name, cols_name in (("n_rows", "n_cols"), ("nrow", "ncol"), ("rows", "cols")):
         rows, cols = getattr(u, rows_name, None), getattr(u, cols_name, None)
         if isinstance(rows, int | np.integer) and isinstance(cols, int | np.integer):
