@@ -7,16 +7,57 @@ errors that name each offending row and its sum, samples random walks, and analy
 chain (n-step matrices, stationary distributions, classes, absorption, hitting times).
 The row check here is shared with :mod:`markovrl.mdp`, whose ``P(s' | s, a)`` rows obey
 the same law.
+
+Two slips of the text's section 1.2 are caught or documented here. Its matrix
+``[[1/4, 1/2, 1/4], [1/3, 0, 2/3], [1/4, 0, 1/2]]`` is not a transition matrix: the third
+row sums to 3/4, and :class:`MarkovChain` refuses it naming that row. (The corrected
+chain shipped as ``examples/text_chain_corrected.csv`` makes the third row
+``(1/2, 0, 1/2)``: that is markovrl's choice, which keeps the printed 0 and the 1/2
+self-loop.) The text also reads ``P(S_1 = 2 | S_0 = 1)`` as 1/3, but its matrix gives
+1/2 there; 1/3 is ``P(S_1 = 1 | S_0 = 2)``, the (row 2, column 1) entry.
+
+Example (the corrected chain, states labelled as in the text):
+    >>> chain = MarkovChain([[1/4, 1/2, 1/4], [1/3, 0, 2/3], [1/2, 0, 1/2]], states=[1, 2, 3])
+    >>> chain.transition_probability(1, 2)  # P(S_1 = 2 | S_0 = 1): 1/2, not the text's 1/3
+    0.5
+    >>> round(chain.sequence_probability([1, 2, 3, 3, 1]), 6)  # 1/2 * 2/3 * 1/2 * 1/2
+    0.083333
+    >>> chain.stationary_distribution().round(12).tolist()  # (6/16, 3/16, 7/16)
+    [0.375, 0.1875, 0.4375]
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import itertools
+import json
 import math
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
 
-from markovrl.errors import InvalidTransitionMatrix
+from markovrl.errors import InvalidTransitionMatrix, ValidationError
+
+__all__ = [
+    "Absorption",
+    "CommunicatingClass",
+    "MarkovChain",
+    "check_row_stochastic",
+    "describe_bad_rows",
+    "row_sum_tolerance",
+]
+
+# Below this many states a class is analysed with dense linear algebra.
+_DENSE_LIMIT = 1500
 
 
 def row_sum_tolerance(dtype: np.dtype | type, n: int) -> float:
@@ -63,3 +104,741 @@ def check_row_stochastic(
     bad = np.flatnonzero(np.abs(np.asarray(sums, dtype=np.float64) - 1.0) > tol)
     if bad.size:
         raise error(describe_bad_rows(np.asarray(sums), bad, label, what))
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class CommunicatingClass:
+    """One communicating class of a chain: states that can each reach all the others.
+
+    Attributes:
+        states: the labels of its states, in index order.
+        indices: their 0-based indices into ``P``.
+        recurrent: True when the class is closed (no transition leaves it); a finite
+            chain's closed classes are exactly its recurrent ones, the rest are transient.
+        period: ``gcd`` of the lengths of the cycles through the class (1 = aperiodic);
+            0 for a single state that cannot return to itself.
+    """
+
+    states: tuple[Any, ...]
+    indices: tuple[int, ...]
+    recurrent: bool
+    period: int
+
+    @property
+    def absorbing(self) -> bool:
+        """A recurrent class of one state: once there, the chain stays."""
+        return self.recurrent and len(self.indices) == 1
+
+
+@dataclass(frozen=True)
+class Absorption:
+    """Where the chain ends up from each transient state.
+
+    ``probabilities[i, c]`` is the probability that the chain started in transient state
+    ``transient[i]`` is eventually caught in recurrent class ``classes[c]`` (for an
+    absorbing state, that it is absorbed there). Each row sums to 1.
+    """
+
+    transient: tuple[Any, ...]
+    classes: tuple[tuple[Any, ...], ...]
+    probabilities: np.ndarray
+
+    def probability(self, start: Any, recurrent_state: Any) -> float:
+        """The probability of ending in the recurrent class that holds ``recurrent_state``."""
+        i = self.transient.index(start)
+        for c, cls in enumerate(self.classes):
+            if recurrent_state in cls:
+                return float(self.probabilities[i, c])
+        raise ValidationError(f"{recurrent_state!r} is not a recurrent state")
+
+
+# --------------------------------------------------------------------------- helpers
+def _parse_number(cell: Any, where: str) -> float:
+    if isinstance(cell, bool):
+        raise InvalidTransitionMatrix(f"{where}: {cell!r} is not a number")
+    if isinstance(cell, int | float):
+        return float(cell)
+    text = str(cell).strip()
+    try:
+        return float(Fraction(text))
+    except (ValueError, ZeroDivisionError):
+        try:
+            return float(text)  # 'nan', 'inf', '1e-3'
+        except ValueError:
+            raise InvalidTransitionMatrix(f"{where}: {text!r} is not a number") from None
+
+
+def _is_number(text: str) -> bool:
+    try:
+        _parse_number(text, "")
+    except InvalidTransitionMatrix:
+        return False
+    return True
+
+
+def _label_from_text(text: str) -> Any:
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        return t
+
+
+def _solve(M: Any, b: np.ndarray) -> np.ndarray:
+    """Solve ``M x = b`` (``b`` 1-D or 2-D): dense when small, else Krylov then sparse LU.
+
+    Random sparse chains make a direct LU fill in catastrophically (seconds become
+    minutes at 10^4 states) while GMRES converges in a few dozen iterations; slowly mixing
+    chains (long paths, birth-death chains) are the other way round and banded, where LU is
+    cheap. So GMRES goes first and LU catches what it does not finish.
+    """
+    m = M.shape[0]
+    if m == 0:
+        return np.zeros_like(b, dtype=np.float64)
+    if m <= _DENSE_LIMIT:
+        dense = M.toarray() if sp.issparse(M) else np.asarray(M)
+        return np.asarray(np.linalg.solve(dense, b), dtype=np.float64)
+    Ms = sp.csr_matrix(M)
+    cols = b.reshape(m, -1)
+    out = np.empty(cols.shape, dtype=np.float64)
+    lu = None
+    for j in range(cols.shape[1]):
+        rhs = cols[:, j]
+        scale = max(1.0, float(np.abs(rhs).max()))
+        if lu is None:
+            x, _ = spla.gmres(Ms, rhs, rtol=1e-13, atol=0.0, restart=60, maxiter=40)
+            if np.all(np.isfinite(x)) and float(np.abs(Ms @ x - rhs).max()) <= 1e-9 * scale:
+                out[:, j] = x
+                continue
+            lu = spla.splu(sp.csc_matrix(Ms))
+        out[:, j] = lu.solve(rhs)
+    return out.reshape(b.shape)
+
+
+def _reachable(adj: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
+    """Boolean mask of the states reachable from any of ``sources`` along ``adj``'s edges."""
+    n = adj.shape[0]
+    src = np.asarray(sources, dtype=np.int64)
+    extra = sp.csr_matrix((np.ones(src.size), (np.full(src.size, n), src)), shape=(n + 1, n + 1))
+    g = sp.csr_matrix(sp.bmat([[adj, None], [None, sp.csr_matrix((1, 1))]])) + extra
+    order = csgraph.breadth_first_order(g, n, directed=True, return_predecessors=False)
+    mask = np.zeros(n + 1, dtype=bool)
+    mask[order] = True
+    return mask[:n]
+
+
+# --------------------------------------------------------------------------- the chain
+class MarkovChain:
+    """A finite, time-homogeneous Markov chain ``P[i, j] = P(S_{t+1} = j | S_t = i)``.
+
+    Args:
+        P: the transition matrix: a nested list, a numpy array or a scipy sparse matrix,
+            square, finite, non-negative, each row summing to 1 (within
+            :func:`row_sum_tolerance` of its dtype and size).
+        states: labels of the states, one per row (default ``0 .. n-1``). The text's
+            states are ``states=[1, 2, 3]``; methods take and return labels.
+        atol: override the row-sum tolerance.
+
+    Raises:
+        InvalidTransitionMatrix: naming every offending row by its 1-based position (and
+            its label where the two differ) and its sum.
+
+    ``P`` is kept as a float64 numpy array when given dense, as a CSR matrix when given
+    sparse; analysis is sparse throughout (graph algorithms from ``scipy.sparse.csgraph``,
+    sparse solves), so chains of 10^4-10^5 states take seconds.
+
+    >>> MarkovChain([[1/4, 1/2, 1/4], [1/3, 0, 2/3], [1/4, 0, 1/2]])
+    Traceback (most recent call last):
+    ...
+    markovrl.errors.InvalidTransitionMatrix: every row of P must sum to 1: row 3 (state 2) sums to 0.75, not 1
+    """
+
+    def __init__(self, P: Any, states: Sequence[Any] | None = None, atol: float | None = None):
+        if sp.issparse(P):
+            dtype: Any = P.dtype
+            Pm: Any = sp.csr_matrix(P, dtype=np.float64)
+            Pm.sum_duplicates()
+            Pm.eliminate_zeros()
+            Pm.sort_indices()
+            shape = Pm.shape
+            values = Pm.data
+        else:
+            try:
+                raw = np.asarray(P)
+            except ValueError as exc:
+                raise InvalidTransitionMatrix(f"P is not a rectangular matrix: {exc}") from None
+            if raw.dtype == object or not (
+                np.issubdtype(raw.dtype, np.number) or raw.dtype == bool
+            ):
+                raise InvalidTransitionMatrix(f"P must hold numbers; got dtype {raw.dtype}")
+            dtype = raw.dtype if np.issubdtype(raw.dtype, np.floating) else np.float64
+            Pm = np.array(raw, dtype=np.float64)
+            shape = Pm.shape
+            values = Pm
+        if len(shape) != 2 or shape[0] != shape[1]:
+            raise InvalidTransitionMatrix(f"P must be a square matrix; got shape {tuple(shape)}")
+        n = int(shape[0])
+        if n == 0:
+            raise InvalidTransitionMatrix("P must have at least one state")
+        if states is None:
+            labels: tuple[Any, ...] = tuple(range(n))
+        else:
+            labels = tuple(states)
+            if len(labels) != n:
+                raise InvalidTransitionMatrix(f"{len(labels)} state labels for a {n}x{n} matrix")
+            if len(set(labels)) != n:
+                raise InvalidTransitionMatrix(f"state labels must be distinct; got {list(labels)}")
+        self.states = labels
+        self._index = {s: i for i, s in enumerate(labels)}
+        if not np.all(np.isfinite(values)):
+            raise InvalidTransitionMatrix(
+                "P has NaN or infinite entries: " + self._cells(~np.isfinite(Pm), "non-finite")
+            )
+        if np.any(values < 0):
+            raise InvalidTransitionMatrix(
+                "P has negative probabilities: " + self._cells(Pm < 0, "negative")
+            )
+        sums = np.asarray(Pm.sum(axis=1), dtype=np.float64).ravel()
+        check_row_stochastic(
+            sums, self.row_name, "every row of P must sum to 1", dtype=dtype, n=n, atol=atol
+        )
+        self.P: Any = Pm
+        self.n_states = n
+
+    # ----------------------------------------------------------------- naming
+    def row_name(self, i: int) -> str:
+        """``row 3 (state 2)``: a row by its 1-based position, and its label when different."""
+        label = self.states[i]
+        same = isinstance(label, int | np.integer) and int(label) == i + 1
+        return f"row {i + 1}" if same else f"row {i + 1} (state {label})"
+
+    def _cells(self, mask: Any, what: str) -> str:
+        m = sp.coo_matrix(mask) if sp.issparse(mask) else None
+        if m is not None:
+            r, c = m.row[m.data.astype(bool)], m.col[m.data.astype(bool)]
+        else:
+            r, c = np.nonzero(np.asarray(mask))
+        cells = [
+            f"{self.row_name(int(i))}, column {int(j) + 1}"
+            for i, j in zip(r[:10], c[:10], strict=True)
+        ]
+        return "; ".join(cells) + (
+            f" (and {len(r) - 10} more {what} entries)" if len(r) > 10 else ""
+        )
+
+    def index(self, state: Any) -> int:
+        """The 0-based index of the state labelled ``state`` (a label, or its text)."""
+        if state in self._index:
+            return self._index[state]
+        text = str(state).strip()
+        for label, i in self._index.items():
+            if str(label) == text:
+                return i
+        shown = list(self.states[:10]) + (["..."] if self.n_states > 10 else [])
+        raise ValidationError(f"{state!r} is not a state of this chain (states: {shown})")
+
+    @property
+    def is_sparse(self) -> bool:
+        return sp.issparse(self.P)
+
+    def _csr(self) -> sp.csr_matrix:
+        return self.P if sp.issparse(self.P) else sp.csr_matrix(self.P)
+
+    def dense(self) -> np.ndarray:
+        """``P`` as a dense array."""
+        return np.asarray(self.P.toarray() if sp.issparse(self.P) else self.P)
+
+    def __repr__(self) -> str:
+        kind = f"sparse, nnz={self.P.nnz}" if self.is_sparse else "dense"
+        return f"MarkovChain(n_states={self.n_states}, {kind})"
+
+    # ----------------------------------------------------------------- files
+    @classmethod
+    def from_file(
+        cls, path: str | os.PathLike[str], states: Sequence[Any] | None = None
+    ) -> MarkovChain:
+        """Read a chain from CSV or JSON (chosen by the suffix; ``.json`` is JSON).
+
+        CSV: one row of ``P`` per line, numbers or fractions such as ``1/3``; lines
+        starting with ``#`` are comments; an optional first line of non-numeric cells
+        gives the state labels. JSON: ``{"P": [[...]], "states": [...]}`` or a bare list
+        of lists; entries may be numbers or fraction strings. ``states`` overrides the
+        file's labels.
+
+        >>> import tempfile, pathlib
+        >>> f = pathlib.Path(tempfile.mkdtemp()) / "c.csv"
+        >>> _ = f.write_text("1/2,1/2\\n0,1\\n")
+        >>> MarkovChain.from_file(f).P.tolist()
+        [[0.5, 0.5], [0.0, 1.0]]
+        """
+        p = Path(path)
+        text = p.read_text()
+        if p.suffix.lower() == ".json":
+            matrix, labels = cls._parse_json(text, p.name)
+        else:
+            matrix, labels = cls._parse_csv(text, p.name)
+        return cls(matrix, states=states if states is not None else labels)
+
+    @staticmethod
+    def _parse_json(text: str, name: str) -> tuple[list[list[float]], list[Any] | None]:
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InvalidTransitionMatrix(f"{name} is not valid JSON: {exc}") from None
+        labels = None
+        if isinstance(obj, dict):
+            if "P" not in obj:
+                raise InvalidTransitionMatrix(f"{name}: a JSON chain needs a key 'P'")
+            labels = obj.get("states")
+            obj = obj["P"]
+        if not isinstance(obj, list) or not all(isinstance(r, list) for r in obj):
+            raise InvalidTransitionMatrix(f"{name}: P must be a list of rows (lists)")
+        rows = [
+            [_parse_number(c, f"{name}: row {i + 1}, column {j + 1}") for j, c in enumerate(r)]
+            for i, r in enumerate(obj)
+        ]
+        MarkovChain._check_ragged(rows, name)
+        return rows, labels
+
+    @staticmethod
+    def _parse_csv(text: str, name: str) -> tuple[list[list[float]], list[Any] | None]:
+        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        cells = [[c.strip() for c in r] for r in csv.reader(lines)]
+        labels = None
+        if cells and not any(_is_number(c) for c in cells[0]):
+            labels = [_label_from_text(c) for c in cells[0]]
+            cells = cells[1:]
+        rows = [
+            [_parse_number(c, f"{name}: row {i + 1}, column {j + 1}") for j, c in enumerate(r)]
+            for i, r in enumerate(cells)
+        ]
+        MarkovChain._check_ragged(rows, name)
+        return rows, labels
+
+    @staticmethod
+    def _check_ragged(rows: list[list[float]], name: str) -> None:
+        if not rows:
+            raise InvalidTransitionMatrix(f"{name} holds no matrix rows")
+        n = len(rows[0])
+        for i, r in enumerate(rows):
+            if len(r) != n:
+                raise InvalidTransitionMatrix(
+                    f"{name}: row {i + 1} has {len(r)} entries, row 1 has {n}"
+                )
+
+    def _default_labels(self) -> bool:
+        return self.states == tuple(range(self.n_states))
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write ``P`` as CSV (with a label header unless the labels are ``0..n-1``)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        if not self._default_labels():
+            w.writerow([str(s) for s in self.states])
+        for row in self.dense():
+            w.writerow([repr(float(x)) for x in row])
+        out = Path(path)
+        out.write_text(buf.getvalue())
+        return out
+
+    def to_json(self, path: str | os.PathLike[str]) -> Path:
+        """Write ``{"P": [[...]], "states": [...]}``."""
+        out = Path(path)
+        out.write_text(json.dumps({"P": self.dense().tolist(), "states": list(self.states)}) + "\n")
+        return out
+
+    # ----------------------------------------------------------------- random walks
+    def _cumulative(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cached = getattr(self, "_cum_cache", None)
+        if cached is not None:
+            return cached  # type: ignore[no-any-return]
+        P = self._csr()
+        rows = np.repeat(np.arange(self.n_states), np.diff(P.indptr))
+        within = np.cumsum(P.data)
+        start = np.concatenate(([0.0], within))[P.indptr[:-1]]
+        within = within - np.repeat(start, np.diff(P.indptr))
+        totals = within[P.indptr[1:] - 1]
+        within = within / np.repeat(totals, np.diff(P.indptr))
+        keys = rows + within  # row r's cumulative distribution, shifted into [r, r + 1]
+        out = (keys, P.indices.astype(np.int64), P.indptr.astype(np.int64))
+        self._cum_cache = out
+        return out
+
+    def sample_indices(
+        self, start: int | np.ndarray, steps: int, n: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``n`` walks of ``steps`` steps from state index ``start``: an ``(n, steps + 1)`` int array.
+
+        Vectorised over the walks: step ``t`` draws ``n`` uniforms and inverts each walk's
+        cumulative row with one ``searchsorted``, so there is no Python loop per walk.
+        """
+        if steps < 0 or n < 0:
+            raise ValidationError(f"steps and n must be >= 0; got steps={steps}, n={n}")
+        keys, cols, indptr = self._cumulative()
+        out = np.empty((n, steps + 1), dtype=np.int64)
+        cur = np.broadcast_to(np.asarray(start, dtype=np.int64), (n,)).copy()
+        out[:, 0] = cur
+        for t in range(1, steps + 1):
+            u = rng.random(n)
+            pos = np.searchsorted(keys, cur + u, side="right")
+            pos = np.clip(pos, indptr[cur], indptr[cur + 1] - 1)
+            cur = cols[pos]
+            out[:, t] = cur
+        return out
+
+    def sample(self, start: Any, steps: int, rng: np.random.Generator) -> list[Any]:
+        """A random walk (text 1.2): ``steps`` transitions from the state labelled ``start``.
+
+        Returns the ``steps + 1`` visited labels. The same seed gives the same walk, and
+        the same walk as the first of :meth:`sample_many`.
+
+        >>> chain = MarkovChain([[0, 1], [1, 0]], states=["a", "b"])
+        >>> chain.sample("a", 3, np.random.default_rng(0))
+        ['a', 'b', 'a', 'b']
+        """
+        idx = self.sample_indices(self.index(start), steps, 1, rng)[0]
+        return [self.states[i] for i in idx]
+
+    def sample_many(self, start: Any, steps: int, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` independent walks from ``start``: an ``(n, steps + 1)`` array of labels."""
+        idx = self.sample_indices(self.index(start), steps, n, rng)
+        labels = np.asarray(self.states, dtype=object)
+        if all(isinstance(s, int | np.integer) for s in self.states):
+            labels = np.asarray(self.states, dtype=np.int64)
+        return labels[idx]
+
+    def transition_probability(self, i: Any, j: Any) -> float:
+        """``P(S_{t+1} = j | S_t = i)`` for labels ``i`` and ``j``."""
+        return float(self.P[self.index(i), self.index(j)])
+
+    def sequence_probability(self, path: Sequence[Any], initial: Any = None) -> float:
+        """The probability of the labelled path ``s0 -> s1 -> ... -> sT``.
+
+        By the Markov property it is ``prod_t P[s_t, s_{t+1}]``, given ``S_0 = s0``; with
+        ``initial`` (a distribution over the states) it is multiplied by ``initial[s0]``.
+
+        >>> chain = MarkovChain([[1/4, 1/2, 1/4], [1/3, 0, 2/3], [1/2, 0, 1/2]], states=[1, 2, 3])
+        >>> chain.sequence_probability([1, 1, 3, 1])  # 1/4 * 1/4 * 1/2
+        0.03125
+        """
+        idx = [self.index(s) for s in path]
+        if not idx:
+            raise ValidationError("a path needs at least one state")
+        P = self.P
+        prob = 1.0
+        for a, b in itertools.pairwise(idx):
+            prob *= float(P[a, b])
+        if initial is not None:
+            prob *= float(self._distribution(initial)[idx[0]])
+        return prob
+
+    # ----------------------------------------------------------------- n steps
+    def n_step(self, n: int) -> Any:
+        """``P^n``, whose ``[i, j]`` entry is ``P(S_{t+n} = j | S_t = i)`` (Chapman-Kolmogorov).
+
+        Dense for a dense chain, CSR for a sparse one (which may fill in).
+
+        >>> MarkovChain([[0, 1], [1, 0]]).n_step(3).tolist()
+        [[0.0, 1.0], [1.0, 0.0]]
+        """
+        if int(n) != n or n < 0:
+            raise ValidationError(f"n must be a non-negative integer; got {n}")
+        if self.is_sparse:
+            result = sp.identity(self.n_states, format="csr")
+            base = self._csr()
+            k = int(n)
+            while k:
+                if k & 1:
+                    result = result @ base
+                base = base @ base
+                k >>= 1
+            return sp.csr_matrix(result)
+        return np.linalg.matrix_power(self.P, int(n))
+
+    def _distribution(self, p0: Any) -> np.ndarray:
+        if np.ndim(p0) == 0 or (not isinstance(p0, list | tuple | np.ndarray)):
+            d = np.zeros(self.n_states)
+            d[self.index(p0)] = 1.0
+            return d
+        d = np.asarray(p0, dtype=np.float64)
+        if d.shape != (self.n_states,):
+            raise ValidationError(
+                f"a distribution over this chain needs {self.n_states} entries; got {d.shape}"
+            )
+        if not np.all(np.isfinite(d)) or np.any(d < 0) or abs(d.sum() - 1.0) > 1e-8:
+            raise ValidationError(f"p0 must be non-negative and sum to 1; it sums to {d.sum():.6g}")
+        return d
+
+    def distribution_after(self, p0: Any, n: int) -> np.ndarray:
+        """The distribution of ``S_n`` given that of ``S_0``: ``p0 P^n`` (a row vector).
+
+        ``p0`` is a distribution (length ``n_states``) or a state label (a point mass).
+
+        >>> MarkovChain([[0.5, 0.5], [0.0, 1.0]]).distribution_after(0, 2).tolist()
+        [0.25, 0.75]
+        """
+        d = self._distribution(p0)
+        if int(n) != n or n < 0:
+            raise ValidationError(f"n must be a non-negative integer; got {n}")
+        PT = self._csr().T.tocsr()
+        for _ in range(int(n)):
+            d = PT @ d
+        return np.asarray(d, dtype=np.float64)
+
+    # ----------------------------------------------------------------- structure
+    def communicating_classes(self) -> tuple[CommunicatingClass, ...]:
+        """The communicating classes (strongly connected components of the transition graph).
+
+        Sorted by their smallest state index. Each says whether it is recurrent (closed)
+        and gives its period.
+
+        >>> classes = MarkovChain([[0.5, 0.5, 0], [0, 0, 1], [0, 1, 0]]).communicating_classes()
+        >>> [(c.states, c.recurrent, c.period) for c in classes]
+        [((0,), False, 1), ((1, 2), True, 2)]
+        """
+        cached = getattr(self, "_classes_cache", None)
+        if cached is not None:
+            return cached  # type: ignore[no-any-return]
+        P = self._csr()
+        n = self.n_states
+        k, comp = csgraph.connected_components(P, directed=True, connection="strong")
+        # renumber components by their smallest member
+        first = np.full(k, n, dtype=np.int64)
+        np.minimum.at(first, comp, np.arange(n))
+        order = np.argsort(first)
+        rank = np.empty(k, dtype=np.int64)
+        rank[order] = np.arange(k)
+        comp = rank[comp]
+        self._component = comp
+        rows = np.repeat(np.arange(n), np.diff(P.indptr))
+        cols = P.indices
+        leaves = comp[rows] != comp[cols]
+        closed = np.ones(k, dtype=bool)
+        closed[comp[rows[leaves]]] = False
+        periods = self._periods(comp, k, rows[~leaves], cols[~leaves])
+        members = np.argsort(comp, kind="stable")
+        bounds = np.searchsorted(comp[members], np.arange(k + 1))
+        out = []
+        for c in range(k):
+            idx = members[bounds[c] : bounds[c + 1]]
+            out.append(
+                CommunicatingClass(
+                    states=tuple(self.states[i] for i in idx),
+                    indices=tuple(int(i) for i in idx),
+                    recurrent=bool(closed[c]),
+                    period=int(periods[c]),
+                )
+            )
+        result = tuple(out)
+        self._classes_cache = result
+        return result
+
+    def _periods(self, comp: np.ndarray, k: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Period of every class at once: BFS levels from one root per class, then gcd.
+
+        For a strongly connected graph with BFS levels ``l``, the period is the gcd of
+        ``l[u] + 1 - l[v]`` over its edges ``u -> v``. One BFS from a super-source joined to
+        every class's root covers all classes, since only intra-class edges are kept.
+        """
+        n = self.n_states
+        roots = np.full(k, n, dtype=np.int64)
+        np.minimum.at(roots, comp, np.arange(n))
+        g = sp.csr_matrix(
+            (
+                np.ones(rows.size + k),
+                (np.concatenate([rows, np.full(k, n)]), np.concatenate([cols, roots])),
+            ),
+            shape=(n + 1, n + 1),
+        )
+        level = csgraph.shortest_path(g, method="D", unweighted=True, indices=n)[:n]
+        periods = np.zeros(k, dtype=np.int64)
+        if rows.size:
+            diff = np.abs(level[rows] + 1 - level[cols]).astype(np.int64)
+            ec = comp[rows]
+            srt = np.argsort(ec, kind="stable")
+            ec, diff = ec[srt], diff[srt]
+            starts = np.flatnonzero(np.r_[True, ec[1:] != ec[:-1]])
+            periods[ec[starts]] = np.gcd.reduceat(diff, starts)
+        return periods
+
+    @property
+    def recurrent_states(self) -> tuple[Any, ...]:
+        """Labels of the recurrent states (members of closed classes), in index order."""
+        return tuple(self.states[i] for i in sorted(self._recurrent_indices()))
+
+    @property
+    def transient_states(self) -> tuple[Any, ...]:
+        """Labels of the transient states, in index order."""
+        rec = set(self._recurrent_indices())
+        return tuple(s for i, s in enumerate(self.states) if i not in rec)
+
+    @property
+    def absorbing_states(self) -> tuple[Any, ...]:
+        """Labels of the absorbing states (``P[i, i] = 1``).
+
+        >>> MarkovChain([[1, 0], [0.5, 0.5]], states=["home", "away"]).absorbing_states
+        ('home',)
+        """
+        return tuple(c.states[0] for c in self.communicating_classes() if c.absorbing)
+
+    def _recurrent_indices(self) -> list[int]:
+        return [i for c in self.communicating_classes() if c.recurrent for i in c.indices]
+
+    @property
+    def is_irreducible(self) -> bool:
+        """One communicating class: every state reaches every other."""
+        return len(self.communicating_classes()) == 1
+
+    @property
+    def period(self) -> int:
+        """The period of an irreducible chain (for others, see each class's ``period``)."""
+        classes = self.communicating_classes()
+        if len(classes) != 1:
+            raise ValidationError(
+                f"the chain has {len(classes)} communicating classes; each has its own period "
+                "(see communicating_classes())"
+            )
+        return classes[0].period
+
+    # ----------------------------------------------------------------- stationary
+    def stationary_distributions(self) -> list[np.ndarray]:
+        """One stationary distribution per recurrent class: ``pi P = pi``, ``sum pi = 1``.
+
+        Each ``pi`` has ``n_states`` entries and is zero outside its class; every
+        stationary distribution of the chain is a mixture of these. For an irreducible
+        class ``C`` it solves ``pi_C (I - P_CC) = 0`` with one entry fixed, a non-singular
+        system (dense when small, GMRES / sparse LU when large), then normalises.
+
+        >>> [p.tolist() for p in MarkovChain([[1, 0, 0], [0.5, 0, 0.5], [0, 0, 1]]).stationary_distributions()]
+        [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+        """
+        P = self._csr()
+        out = []
+        for c in self.communicating_classes():
+            if not c.recurrent:
+                continue
+            idx = np.asarray(c.indices)
+            pi = np.zeros(self.n_states)
+            if idx.size == 1:
+                pi[idx[0]] = 1.0
+                out.append(pi)
+                continue
+            Pc = P[idx][:, idx]
+            # (I - P_CC)^T pi^T = 0 with pi_0 = 1: (I - P)^T[1:, 1:] x = P^T[1:, 0]
+            A = (sp.identity(idx.size, format="csr") - Pc).T.tocsr()
+            b = np.asarray(Pc[0, 1:].toarray()).ravel()
+            x = _solve(A[1:, 1:], b)
+            sol = np.concatenate(([1.0], x))
+            sol = np.clip(sol, 0.0, None)
+            pi[idx] = sol / sol.sum()
+            out.append(pi)
+        return out
+
+    def stationary_distribution(self) -> np.ndarray:
+        """The unique stationary distribution (refused when there are several)."""
+        dists = self.stationary_distributions()
+        if len(dists) != 1:
+            raise ValidationError(
+                f"the chain has {len(dists)} recurrent classes, so {len(dists)} stationary "
+                "distributions (see stationary_distributions())"
+            )
+        return dists[0]
+
+    # ----------------------------------------------------------------- absorption
+    def absorption_probabilities(self) -> Absorption:
+        """From each transient state, the probability of ending in each recurrent class.
+
+        With ``Q`` the transient-to-transient block and ``R[t, c] = sum_{j in C_c} P[t, j]``,
+        the answer is ``B = (I - Q)^{-1} R`` (the fundamental matrix times ``R``).
+
+        Gambler's ruin with a fair coin: from 1 of 3, ruin has probability 2/3.
+
+        >>> P = [[1, 0, 0, 0], [0.5, 0, 0.5, 0], [0, 0.5, 0, 0.5], [0, 0, 0, 1]]
+        >>> a = MarkovChain(P).absorption_probabilities()
+        >>> a.transient, a.classes
+        ((1, 2), ((0,), (3,)))
+        >>> a.probabilities.round(4).tolist()
+        [[0.6667, 0.3333], [0.3333, 0.6667]]
+        """
+        classes = [c for c in self.communicating_classes() if c.recurrent]
+        rec = self._recurrent_indices()
+        trans = np.setdiff1d(np.arange(self.n_states), np.asarray(rec, dtype=np.int64))
+        P = self._csr()
+        cls_of = np.full(self.n_states, -1, dtype=np.int64)
+        for k, c in enumerate(classes):
+            cls_of[list(c.indices)] = k
+        if trans.size == 0:
+            probs = np.zeros((0, len(classes)))
+        else:
+            Pt = P[trans]
+            Q = Pt[:, trans]
+            # R aggregated by class: (|T|, n) @ (n, k) membership
+            member = sp.csr_matrix(
+                (np.ones(len(rec)), (np.asarray(rec), cls_of[rec])),
+                shape=(self.n_states, len(classes)),
+            )
+            R = np.asarray((Pt @ member).toarray())
+            M = sp.identity(trans.size, format="csr") - Q
+            probs = _solve(M, R)
+            probs = np.clip(probs, 0.0, 1.0)
+        return Absorption(
+            transient=tuple(self.states[i] for i in trans),
+            classes=tuple(c.states for c in classes),
+            probabilities=probs,
+        )
+
+    def expected_hitting_times(self, target: Any) -> np.ndarray:
+        """``h[i] = E[min{t >= 0 : S_t in target} | S_0 = i]`` for every state.
+
+        ``target`` is a label or a collection of labels; ``h`` is 0 on the target and
+        ``inf`` where the target is not reached with probability 1. Elsewhere it solves
+        ``h = 1 + P h`` off the target.
+
+        >>> MarkovChain([[0.5, 0.5], [0, 1]]).expected_hitting_times(1).tolist()
+        [2.0, 0.0]
+        """
+        if isinstance(target, list | tuple | set | frozenset | np.ndarray):
+            tgt = np.unique(np.asarray([self.index(t) for t in target], dtype=np.int64))
+        else:
+            tgt = np.asarray([self.index(target)], dtype=np.int64)
+        if tgt.size == 0:
+            raise ValidationError("target must name at least one state")
+        n = self.n_states
+        P = self._csr()
+        is_t = np.zeros(n, dtype=bool)
+        is_t[tgt] = True
+        # edges out of the target do not matter: the walk has stopped there
+        keep = ~is_t[np.repeat(np.arange(n), np.diff(P.indptr))]
+        G = sp.csr_matrix((P.data * keep, P.indices, P.indptr), shape=P.shape)
+        G.eliminate_zeros()
+        reaches = _reachable(G.T.tocsr(), tgt)  # can reach the target
+        stuck = np.flatnonzero(~reaches)
+        fails = _reachable(G.T.tocsr(), stuck) if stuck.size else np.zeros(n, dtype=bool)
+        finite = ~fails & ~is_t
+        h = np.full(n, np.inf)
+        h[is_t] = 0.0
+        idx = np.flatnonzero(finite)
+        if idx.size:
+            M = sp.identity(idx.size, format="csr") - G[idx][:, idx]
+            h[idx] = _solve(M, np.ones(idx.size))
+        return h
+
+    def classification(self) -> dict[str, Any]:
+        """A plain summary (JSON-ready) of classes, recurrence, absorption and periods."""
+        return {
+            "classes": [
+                {"states": list(c.states), "recurrent": c.recurrent, "period": c.period}
+                for c in self.communicating_classes()
+            ],
+            "recurrent_states": list(self.recurrent_states),
+            "transient_states": list(self.transient_states),
+            "absorbing_states": list(self.absorbing_states),
+            "irreducible": self.is_irreducible,
+        }
+
+
+def _labels_arg(values: Iterable[str]) -> list[Any]:
+    """Split ``["1,2", "3"]`` into labels ``[1, 2, 3]`` (ints where every one is an int)."""
+    parts = [p.strip() for v in values for p in str(v).split(",") if p.strip()]
+    return [_label_from_text(p) for p in parts]
