@@ -17,7 +17,7 @@ $(STAMP): $(BIN)/python pyproject.toml constraints.txt
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m markovrl.demo
+	$(BIN)/markovrl demo
 
 # The whole suite, slow learning checks included (they are kept short).
 test: $(STAMP)

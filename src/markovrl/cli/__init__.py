@@ -30,6 +30,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "algorithms",
     "plot",
     "sweep",
+    "demo",
 )
 
 
