@@ -1,0 +1,252 @@
+"""Where a sweep's trials run: a local process pool by default, or a Ray cluster.
+
+The reference text's algorithms (tabular Q-learning, DQN) are single learners; what scales
+first is running many of them, one per seed and setting. :class:`LocalBackend` is a
+``ProcessPoolExecutor`` over spawned processes (safe with JAX and numba, which must not be
+forked once started), sized to the machine. :class:`RayBackend` sends each trial to a Ray
+task: it joins an existing cluster (``address="auto"`` or ``"HOST:PORT"``) or starts a
+local Ray instance. Ray is the optional ``distributed`` extra. An address that does not
+answer is refused within seconds (a TCP check with a short timeout before ``ray.init``),
+never a hang. Both backends hand back :class:`concurrent.futures.Future` objects, so
+:func:`markovrl.sweep.execute` drives them alike. The next step, Ape-X style distributed
+DQN actors feeding one learner through a replay actor, is sketched in ``docs/scaling.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import socket
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from markovrl.errors import ConfigError
+from markovrl.sweep import guarded_call
+
+__all__ = [
+    "INSTALL_HINT",
+    "LocalBackend",
+    "RayBackend",
+    "check_address",
+    "import_ray",
+    "make_backend",
+]
+
+INSTALL_HINT = "pip install 'markovrl[distributed]'"
+CONNECT_TIMEOUT_S = 3.0  # TCP check of a Ray address
+
+
+def default_workers() -> int:
+    """One worker per CPU this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _worker_init() -> None:
+    # Ctrl-C goes to the whole process group; only the driver handles it (and saves state).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class LocalBackend:
+    """A pool of ``workers`` spawned processes on this machine."""
+
+    name = "local"
+    gather = False
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = int(workers or default_workers())
+        if self.workers < 1:
+            raise ConfigError(f"--workers must be >= 1; got {workers}")
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
+        )
+
+    def submit(
+        self, fn: Callable[[dict[str, Any]], dict[str, Any]], trial: dict[str, Any]
+    ) -> Future[Any]:
+        return self._pool.submit(guarded_call, fn, trial)
+
+    def restart(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
+
+    def close(self, cancel: bool = False) -> None:
+        if cancel:  # stop the running trials now, not after they finish
+            procs = getattr(self._pool, "_processes", None) or {}
+            for proc in list(procs.values()):
+                if proc.is_alive():
+                    proc.terminate()
+        self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+
+    def __enter__(self) -> LocalBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close(cancel=exc[0] is not None)
+
+
+def import_ray() -> Any:
+    """``import ray``, or a ConfigError saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            f"--backend ray needs Ray, the distributed extra: {INSTALL_HINT}"
+        ) from None
+    return ray
+
+
+def _split_address(address: str) -> tuple[str, int]:
+    text = address.removeprefix("ray://")
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(
+            f"Ray address must be auto or HOST:PORT (e.g. 10.0.0.5:6379); got {address!r}"
+        )
+    return host.strip("[]"), int(port)
+
+
+def _auto_address() -> str | None:
+    """The address ``ray start --head`` on this machine recorded, if any (what ``auto`` finds)."""
+    if os.environ.get("RAY_ADDRESS"):
+        return os.environ["RAY_ADDRESS"]
+    import tempfile
+
+    for root in (
+        Path(os.environ.get("RAY_TMPDIR", "")) if os.environ.get("RAY_TMPDIR") else None,
+        Path("/tmp/ray"),
+        Path(tempfile.gettempdir()) / "ray",
+    ):
+        if root is None:
+            continue
+        f = root / "ray_current_cluster"
+        try:
+            text = f.read_text().strip()
+        except OSError:
+            continue
+        if text:
+            return text
+    return None
+
+
+def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> str:
+    """Refuse a Ray address whose port does not answer within ``timeout`` seconds."""
+    if address == "auto":
+        found = _auto_address()
+        if found is None:
+            raise ConfigError(
+                "--address auto found no running Ray cluster on this machine; start one with "
+                "`ray start --head` or give --address HOST:PORT"
+            )
+        shown = f"auto ({found})"
+        address_to_check = found
+    else:
+        shown = address_to_check = address
+    host, port = _split_address(address_to_check)
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except OSError as exc:
+        reason = (
+            "timed out" if isinstance(exc, TimeoutError | socket.timeout) else exc.strerror or exc
+        )
+        raise ConfigError(
+            f"Ray address {shown} does not answer ({reason}); is `ray start --head` running there, "
+            "and is the port reachable?"
+        ) from None
+    return address
+
+
+class RayBackend:
+    """Trials as Ray tasks (one CPU each), on a cluster or a local Ray instance."""
+
+    name = "ray"
+
+    def __init__(
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        gather: bool | None = None,
+    ) -> None:
+        ray = import_ray()
+        self._ray = ray
+        self._owns = False
+        if workers is not None and workers < 1:
+            raise ConfigError(f"--workers must be >= 1; got {workers}")
+        if address is not None:
+            check_address(address)
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
+            if address is None:
+                kwargs.update(num_cpus=workers or default_workers(), include_dashboard=False)
+            else:
+                kwargs["address"] = address
+            _init(ray, kwargs, address)
+            self._owns = True
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.workers = int(workers or max(1, cpus))
+        # A cluster's workers may not share our disk: their run directories travel back.
+        self.gather = bool(address is not None) if gather is None else gather
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(guarded_call)
+        self._refs: dict[Future[Any], Any] = {}
+
+    def submit(
+        self, fn: Callable[[dict[str, Any]], dict[str, Any]], trial: dict[str, Any]
+    ) -> Future[Any]:
+        ref = self._remote.remote(fn, trial)
+        fut: Future[Any] = ref.future()
+        self._refs[fut] = ref
+        fut.add_done_callback(lambda f: self._refs.pop(f, None))
+        return fut
+
+    def restart(self) -> None:  # Ray replaces dead workers itself
+        pass
+
+    def close(self, cancel: bool = False) -> None:
+        if cancel:
+            for ref in list(self._refs.values()):
+                with contextlib.suppress(Exception):  # already finished
+                    self._ray.cancel(ref, force=True)
+        self._refs.clear()
+        if self._owns:
+            self._ray.shutdown()
+            self._owns = False
+
+    def __enter__(self) -> RayBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close(cancel=exc[0] is not None)
+
+
+def _init(ray: Any, kwargs: dict[str, Any], address: str | None) -> None:
+    """``ray.init(**kwargs)`` in this (main) thread, its failures as a ConfigError."""
+    where = f"Ray at {address}" if address else "a local Ray instance"
+    try:
+        ray.init(**kwargs)
+    except Exception as exc:
+        raise ConfigError(f"could not start or join {where}: {type(exc).__name__}: {exc}") from None
+
+
+def make_backend(
+    backend: str = "local", workers: int | None = None, address: str | None = None
+) -> LocalBackend | RayBackend:
+    """``local`` (a process pool) or ``ray``; ``address`` only makes sense with ``ray``."""
+    if backend == "local":
+        if address is not None:
+            raise ConfigError("--address is for --backend ray (the local backend needs no address)")
+        return LocalBackend(workers)
+    if backend == "ray":
+        return RayBackend(workers, address)
+    raise ConfigError(f"unknown backend {backend!r}; use local or ray")
