@@ -1,0 +1,98 @@
+"""The Nature preprocessing (Mnih et al. 2015) as markovrl builds it on ale-py's Breakout.
+
+Observations are 84x84x4 uint8 stacks (channels last, what NatureCNN reads); training
+clips rewards and ends episodes at a lost life without restarting the game; evaluation
+plays whole games with raw scores; resets use 1 to 30 no-op frames and press FIRE.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from markovrl.deep.atari import EVAL_EPSILON, is_atari, make_atari
+
+
+def random_steps(env, n, seed=0):
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    out = []
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(int(rng.integers(env.action_space.n)))
+        out.append((obs, float(r), term, trunc, info))
+        if term or trunc:
+            env.reset()
+    return out
+
+
+def test_observations_are_84x84x4_uint8_with_the_first_frame_repeated():
+    env = make_atari("ALE/Breakout-v5")
+    assert env.observation_space.shape == (84, 84, 4)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (84, 84, 4) and obs.dtype == np.uint8
+    for k in range(3):  # FrameStackObservation's "reset" padding
+        np.testing.assert_array_equal(obs[..., k], obs[..., 3])
+    nxt = env.step(0)[0]
+    np.testing.assert_array_equal(nxt[..., :3], obs[..., 1:])  # a rolling window
+    assert not np.array_equal(nxt[..., 3], obs[..., 3])
+
+
+def test_reset_uses_1_to_30_noop_frames_then_fire():
+    starts = set()
+    env = make_atari("ALE/Breakout-v5", training=False)
+    for seed in range(8):
+        _, info = env.reset(seed=seed)
+        # noops are single frames (the base env has frameskip=1); FIRE is one 4-frame step
+        noops = info["episode_frame_number"] - 4
+        assert 1 <= noops <= 30
+        starts.add(noops)
+    assert len(starts) > 2
+
+
+def test_training_rewards_are_clipped_evaluation_rewards_are_raw():
+    # Space Invaders pays 5 to 30 points an invader: clipping is visible at once
+    train = random_steps(make_atari("ALE/SpaceInvaders-v5", training=True), 300)
+    raw = random_steps(make_atari("ALE/SpaceInvaders-v5", training=False), 300)
+    assert {r for _, r, *_ in train} <= {0.0, 1.0} and max(r for _, r, *_ in train) == 1.0
+    assert max(r for _, r, *_ in raw) >= 5.0
+
+
+def test_a_lost_life_ends_a_training_episode_but_not_the_game():
+    env = make_atari("ALE/Breakout-v5", training=True)
+    steps = random_steps(env, 250)
+    ends = [info for _, _, term, trunc, info in steps if term or trunc]
+    assert len(ends) >= 4
+    first = ends[0]
+    assert first["lives"] == 4 and first["game_over"] is False
+    lives = [info["lives"] for info in ends[:5]]
+    assert lives == [4, 3, 2, 1, 0]  # one episode per life, the game runs on
+    assert ends[4]["game_over"] is True
+
+
+def test_evaluation_plays_the_whole_game():
+    env = make_atari("ALE/Breakout-v5", training=False)
+    steps = random_steps(env, 400)
+    ends = [i for i, (_, _, term, trunc, _) in enumerate(steps) if term or trunc]
+    assert ends, "a random Breakout game lasts well under 400 steps"
+    assert steps[ends[0]][4]["lives"] == 0
+    assert all(steps[i][4]["lives"] > 0 for i in range(ends[0]))
+
+
+def test_protocol_constants_and_detection():
+    assert EVAL_EPSILON == 0.05
+    assert is_atari("ALE/Breakout-v5") and not is_atari("CartPole-v1")
+    assert is_atari(make_atari("ALE/Pong-v5"))
+
+
+def test_sticky_actions_are_on_by_default_and_can_be_turned_off():
+    on = make_atari("ALE/Breakout-v5")
+    off = make_atari("ALE/Breakout-v5", repeat_action_probability=0.0)
+    assert on.unwrapped.spec.kwargs["repeat_action_probability"] == 0.25
+    assert off.unwrapped.spec.kwargs["repeat_action_probability"] == 0.0
+
+
+def test_bad_settings_are_refused():
+    from markovrl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="frame_skip"):
+        make_atari("ALE/Breakout-v5", frame_skip=0)
