@@ -152,6 +152,9 @@ def test_model_passes_validation_and_sums_to_one() -> None:
         assert np.allclose(np.asarray(mdp.P.sum(axis=1)).ravel(), 1.0)
         assert np.allclose(d.cumprobs[d.indptr[1:] - 1], 1.0)
         assert env.model(0.9).gamma == 0.9 and env.mdp.gamma == 0.99
+        # the model shares the arrays step reads: model == dynamics by construction
+        assert np.shares_memory(env.mdp.P.indices, d.indices)
+        assert np.shares_memory(env.mdp.transition_rewards, d.rewards)
 
 
 def test_slippery_row_probabilities() -> None:
@@ -298,3 +301,14 @@ def test_million_state_8_move_model_builds_quickly() -> None:
     nxt, _, _rew = mdp.next_state_distribution(s, 4)
     expected = s if lay.cells[r - 1, c + 1] == 2 else up_right
     assert nxt.tolist() == [expected]
+
+
+@pytest.mark.parametrize(("moves", "slippery"), [(4, 0.3), (8, 0.45), (8, 1.0), (4, 1.0)])
+def test_cumprobs_are_each_rows_running_sum_exactly(moves: int, slippery: float) -> None:
+    """A compiled learner inverts cumprobs; it must equal np.cumsum of the row bit for bit."""
+    d = GridEnv(size=6, moves=moves, slippery=slippery, wall_density=0.2).dynamics
+    assert np.all(d.probs > 0.0)
+    for row in range(d.n_states * d.n_actions):
+        lo, hi = d.indptr[row], d.indptr[row + 1]
+        assert np.array_equal(d.cumprobs[lo:hi], np.cumsum(d.probs[lo:hi]))
+        assert np.all(np.diff(d.indices[lo:hi]) > 0)  # sorted, no duplicates

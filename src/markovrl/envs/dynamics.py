@@ -76,7 +76,7 @@ class GridDynamics:
             shape=(self.n_states * self.n_actions, self.n_states),
         )
 
-    def to_mdp(self, gamma: float = 0.99, validate: bool = True) -> Any:
+    def to_mdp(self, gamma: float = 0.99) -> Any:
         """The :class:`~markovrl.mdp.TabularMDP` of these dynamics (arrays shared, not copied)."""
         from markovrl.mdp import TabularMDP
 
@@ -84,12 +84,7 @@ class GridDynamics:
             (self.rewards, self.indices, self.indptr),
             shape=(self.n_states * self.n_actions, self.n_states),
         )
-        kwargs: dict[str, Any] = {}
-        if not validate:
-            kwargs["validate"] = False
-        return TabularMDP(
-            self.P, R, gamma, terminal=self.terminal, initial=self.start_state, **kwargs
-        )
+        return TabularMDP(self.P, R, gamma, terminal=self.terminal, initial=self.start_state)
 
 
 def step_dynamics(
@@ -146,6 +141,15 @@ def move_targets(layout: GridLayout, moves: int) -> np.ndarray:
     return T
 
 
+def _cell_rewards(step_reward: float, bomb_reward: float, goal_reward: float) -> np.ndarray:
+    """The reward for stepping onto each cell code (walls are never entered)."""
+    cell_reward = np.zeros(5)
+    cell_reward[FREE] = cell_reward[START] = step_reward
+    cell_reward[BOMB] = bomb_reward
+    cell_reward[GOAL] = goal_reward
+    return cell_reward
+
+
 def _entry_rewards(
     layout: GridLayout,
     indices: np.ndarray,
@@ -156,10 +160,7 @@ def _entry_rewards(
     goal_reward: float,
     bump_reward: float,
 ) -> np.ndarray:
-    cell_reward = np.zeros(5)
-    cell_reward[FREE] = cell_reward[START] = step_reward
-    cell_reward[BOMB] = bomb_reward
-    cell_reward[GOAL] = goal_reward
+    cell_reward = _cell_rewards(step_reward, bomb_reward, goal_reward)
     rew: np.ndarray = cell_reward[layout.cells.ravel()[indices]]
     rew[indices == row_state] = bump_reward
     rew[absorbing[row_state]] = 0.0
@@ -209,56 +210,66 @@ def build_dynamics(
 
     # Slippery: the candidate next states of (s, a) are the same for every a (the cells
     # the A moves reach), only their probabilities differ. Sort each state's targets,
-    # merge equal ones, then fill the A rows of each state one action at a time.
-    order = np.argsort(T, axis=1, kind="stable")
-    Ts = np.take_along_axis(T, order, axis=1)
+    # merge equal ones, then fill the A rows of each state one action at a time. The
+    # reward of an entry depends only on (s, s'), so it is computed once per state.
+    Ts = np.sort(T, axis=1)
     first = np.ones(Ts.shape, dtype=bool)
     first[:, 1:] = Ts[:, 1:] != Ts[:, :-1]
     n_u = first.sum(axis=1)  # distinct next states of each state
-    uq = Ts[first]  # those states, state by state, ascending
-    starts = np.flatnonzero(first.ravel())
-    del Ts
-    n_u_total = int(uq.size)
-    nnz = A * n_u_total
+    nnz = A * int(n_u.sum())
     dt = _index_dtype(max(nnz, S) + 1)
     indptr = np.zeros(n_rows + 1, dtype=dt)
     np.cumsum(np.repeat(n_u, A), out=indptr[1:])
-    uoff = np.zeros(S, dtype=np.int64)
-    np.cumsum(n_u[:-1], out=uoff[1:])
-    ustate = np.repeat(np.arange(S), n_u)
-    base = A * uoff[ustate] + (np.arange(n_u_total) - uoff[ustate])  # position for a = 0
-    step_u = n_u[ustate]
-    del uoff
     indices = np.empty(nnz, dtype=T.dtype)
     probs = np.empty(nnz)
+    cumprobs = np.empty(nnz)
+    rewards = np.empty(nnz)
     other = p / (A - 1)
-    for a in range(A):
-        q = np.where(order == a, 1.0 - p, other).ravel()
-        pos = base + a * step_u
-        indices[pos] = uq
-        probs[pos] = np.add.reduceat(q, starts)
-    del order, base, step_u, ustate, uq, starts
-    row_len = np.diff(indptr)
+    cell_reward = _cell_rewards(step_reward, bomb_reward, goal_reward)
+    flat_cells = layout.cells.ravel()
+    slots = np.arange(A)
+    # Consecutive states fill a contiguous range of the arrays: build each chunk padded
+    # to A slots per row, (state, action, slot), then keep the slots that hold a target.
+    chunk = 1 << 15
+    for s0 in range(0, S, chunk):
+        s1 = min(S, s0 + chunk)
+        g = s1 - s0
+        f = first[s0:s1]
+        slot = np.cumsum(f, axis=1) - 1  # (g, A): slot of each sorted target
+        rows = np.arange(g)[:, None]
+        U = np.full((g, A), -1, dtype=np.int64)
+        U[rows, slot] = Ts[s0:s1]
+        # how many of the A moves land on each slot's target
+        count = (slot[:, :, None] == slots[None, None, :]).sum(axis=1)
+        base_q = count * other  # (g, slot)
+        Tc = T[s0:s1]  # (g, action)
+        # Q[k, state, action]: the intended move adds (1 - p) - other to its target
+        hit = U.T[:, :, None] == Tc[None, :, :]
+        Q = np.where(hit, (base_q + ((1.0 - p) - other)).T[:, :, None], base_q.T[:, :, None])
+        C = Q.copy()
+        for k in range(1, A):  # each row's running sum, left to right as np.cumsum does
+            C[k] += C[k - 1]
+        keep = np.broadcast_to((slots[None, :] < n_u[s0:s1, None])[:, None, :], (g, A, A))
+        rew = cell_reward[flat_cells[np.maximum(U, 0)]]
+        rew[U == np.arange(s0, s1)[:, None]] = bump_reward
+        rew[absorbing[s0:s1]] = 0.0
+        lo, hi = int(indptr[s0 * A]), int(indptr[s1 * A])
+        indices[lo:hi] = np.broadcast_to(U[:, None, :], (g, A, A))[keep]
+        rewards[lo:hi] = np.broadcast_to(rew[:, None, :], (g, A, A))[keep]
+        probs[lo:hi] = Q.transpose(1, 2, 0)[keep]
+        cumprobs[lo:hi] = C.transpose(1, 2, 0)[keep]
+    del Ts, first
     if p == 1.0:  # the intended move never happens: drop its zero-probability entries
         keep = probs > 0.0
         kept = np.add.reduceat(keep.astype(np.int64), indptr[:-1].astype(np.int64))
-        indices, probs = indices[keep], probs[keep]
+        indices, probs, cumprobs, rewards = (
+            indices[keep],
+            probs[keep],
+            cumprobs[keep],
+            rewards[keep],
+        )
         indptr = np.zeros(n_rows + 1, dtype=dt)
         np.cumsum(kept, out=indptr[1:])
-        row_len = np.diff(indptr)
-    row_state = np.repeat(np.arange(S, dtype=indices.dtype), A).repeat(row_len)
-    rewards = _entry_rewards(
-        layout, indices, row_state, absorbing, step_reward, bomb_reward, goal_reward, bump_reward
-    )
-    del row_state
-    # running sum within each row, accumulated left to right as np.cumsum does
-    cumprobs = probs.copy()
-    within = np.arange(probs.size) - np.repeat(indptr[:-1].astype(np.int64), row_len)
-    for k in range(1, A):
-        idx = np.flatnonzero(within == k)
-        if idx.size == 0:
-            break
-        cumprobs[idx] = cumprobs[idx - 1] + probs[idx]
     return GridDynamics(
         indptr, indices, probs, cumprobs, rewards, layout.terminal, layout.start, S, A, False
     )
