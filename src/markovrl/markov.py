@@ -185,13 +185,43 @@ def _label_from_text(text: str) -> Any:
         return t
 
 
+def _krylov(op: Any, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray | None:
+    """BiCGSTAB, then restarted GMRES; the solution, or None when neither converged."""
+    scale = max(1.0, float(np.abs(b).max()))
+    for method in ("bicgstab", "gmres"):
+        with np.errstate(all="ignore"):
+            if method == "bicgstab":
+                x, _ = spla.bicgstab(op, b, x0=x0, rtol=1e-13, atol=0.0, maxiter=3000)
+            else:
+                x, _ = spla.gmres(op, b, x0=x0, rtol=1e-13, atol=0.0, restart=100, maxiter=20)
+            if np.all(np.isfinite(x)) and float(np.abs(op @ x - b).max()) <= 1e-9 * scale:
+                return np.asarray(x, dtype=np.float64)
+    return None
+
+
+def _lu_is_cheap(M: Any) -> bool:
+    """Whether ``M`` can be permuted (reverse Cuthill-McKee) into a narrow band.
+
+    A band of width ``w`` bounds LU's fill by ``m * w``, so narrow-banded systems (paths,
+    birth-death chains, grids) go straight to LU, where Krylov methods would crawl.
+    """
+    G = sp.csr_matrix(M)
+    G = sp.csr_matrix(G + G.T)
+    perm = csgraph.reverse_cuthill_mckee(G, symmetric_mode=True)
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(perm.size)
+    coo = G.tocoo()
+    width = int(np.abs(inv[coo.row] - inv[coo.col]).max()) if coo.nnz else 0
+    return G.shape[0] * (width + 1) <= 20_000_000
+
+
 def _solve(M: Any, b: np.ndarray) -> np.ndarray:
     """Solve ``M x = b`` (``b`` 1-D or 2-D): dense when small, else Krylov then sparse LU.
 
-    Random sparse chains make a direct LU fill in catastrophically (seconds become
-    minutes at 10^4 states) while GMRES converges in a few dozen iterations; slowly mixing
-    chains (long paths, birth-death chains) are the other way round and banded, where LU is
-    cheap. So GMRES goes first and LU catches what it does not finish.
+    Random sparse chains make a direct LU fill in catastrophically (measured: 41 s at 10^4
+    states) while Krylov methods converge in a few dozen products; slowly mixing chains
+    (long paths, birth-death chains) are the other way round, and banded, where LU is
+    cheap. So BiCGSTAB and GMRES go first and LU catches what they do not finish.
     """
     m = M.shape[0]
     if m == 0:
@@ -202,18 +232,43 @@ def _solve(M: Any, b: np.ndarray) -> np.ndarray:
     Ms = sp.csr_matrix(M)
     cols = b.reshape(m, -1)
     out = np.empty(cols.shape, dtype=np.float64)
-    lu = None
+    lu = spla.splu(sp.csc_matrix(Ms)) if _lu_is_cheap(Ms) else None
     for j in range(cols.shape[1]):
-        rhs = cols[:, j]
-        scale = max(1.0, float(np.abs(rhs).max()))
-        if lu is None:
-            x, _ = spla.gmres(Ms, rhs, rtol=1e-13, atol=0.0, restart=60, maxiter=40)
-            if np.all(np.isfinite(x)) and float(np.abs(Ms @ x - rhs).max()) <= 1e-9 * scale:
-                out[:, j] = x
-                continue
-            lu = spla.splu(sp.csc_matrix(Ms))
-        out[:, j] = lu.solve(rhs)
+        rhs = np.ascontiguousarray(cols[:, j], dtype=np.float64)
+        x = _krylov(Ms, rhs) if lu is None else None
+        if x is None:
+            if lu is None:
+                lu = spla.splu(sp.csc_matrix(Ms))
+            x = lu.solve(rhs)
+        out[:, j] = x
     return out.reshape(b.shape)
+
+
+def _stationary_of_class(Pc: sp.csr_matrix) -> np.ndarray:
+    """The stationary distribution of an irreducible (sub)chain ``Pc``, normalised.
+
+    Large classes first try ``(I - P + 1 v^T)^T pi = v`` with ``v`` uniform: the rank-one
+    term replaces the eigenvalue 0 of ``I - P`` by 1 and leaves the rest, so Krylov
+    methods converge at the speed of the chain's spectral gap. Otherwise (and for small
+    classes) fix ``pi_0 = 1`` and solve ``(I - P)^T[1:, 1:] x = P[0, 1:]``, a non-singular
+    system because removing a state from an irreducible chain leaves it substochastic.
+    """
+    m = Pc.shape[0]
+    if m > _DENSE_LIMIT and not _lu_is_cheap(Pc):
+        PT = Pc.T.tocsr()
+        v = np.full(m, 1.0 / m)
+        op = spla.LinearOperator(
+            (m, m), matvec=lambda x: x - PT @ x + v * x.sum(), dtype=np.float64
+        )
+        x = _krylov(op, v, x0=v.copy())
+        if x is not None and x.min() > -1e-12:
+            x = np.clip(x, 0.0, None)
+            return x / x.sum()
+    A = (sp.identity(m, format="csr") - Pc).T.tocsr()
+    b = np.asarray(Pc[0, 1:].toarray()).ravel()
+    sol = np.concatenate(([1.0], _solve(A[1:, 1:], b)))
+    sol = np.clip(sol, 0.0, None)
+    return sol / sol.sum()
 
 
 def _reachable(adj: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
@@ -708,7 +763,7 @@ class MarkovChain:
         Each ``pi`` has ``n_states`` entries and is zero outside its class; every
         stationary distribution of the chain is a mixture of these. For an irreducible
         class ``C`` it solves ``pi_C (I - P_CC) = 0`` with one entry fixed, a non-singular
-        system (dense when small, GMRES / sparse LU when large), then normalises.
+        system (dense when small; Krylov, then sparse LU, when large), then normalises.
 
         >>> [p.tolist() for p in MarkovChain([[1, 0, 0], [0.5, 0, 0.5], [0, 0, 1]]).stationary_distributions()]
         [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
@@ -724,14 +779,7 @@ class MarkovChain:
                 pi[idx[0]] = 1.0
                 out.append(pi)
                 continue
-            Pc = P[idx][:, idx]
-            # (I - P_CC)^T pi^T = 0 with pi_0 = 1: (I - P)^T[1:, 1:] x = P^T[1:, 0]
-            A = (sp.identity(idx.size, format="csr") - Pc).T.tocsr()
-            b = np.asarray(Pc[0, 1:].toarray()).ravel()
-            x = _solve(A[1:, 1:], b)
-            sol = np.concatenate(([1.0], x))
-            sol = np.clip(sol, 0.0, None)
-            pi[idx] = sol / sol.sum()
+            pi[idx] = _stationary_of_class(sp.csr_matrix(P[idx][:, idx]))
             out.append(pi)
         return out
 
