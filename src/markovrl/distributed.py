@@ -155,17 +155,41 @@ def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> str:
         shown = address_to_check = address
     host, port = _split_address(address_to_check)
     try:
-        with socket.create_connection((host, port), timeout=timeout):
-            pass
+        _grpc_probe(host, port, timeout)
     except OSError as exc:
-        reason = (
-            "timed out" if isinstance(exc, TimeoutError | socket.timeout) else exc.strerror or exc
-        )
+        if isinstance(exc, TimeoutError | socket.timeout):
+            reason = f"no answer within {timeout:g} s"
+        else:
+            reason = exc.strerror or str(exc)
         raise ConfigError(
             f"Ray address {shown} does not answer ({reason}); is `ray start --head` running there, "
             "and is the port reachable?"
         ) from None
     return address
+
+
+# The HTTP/2 client preface and an empty SETTINGS frame: any gRPC server (Ray's GCS and
+# its client server are gRPC) answers with a SETTINGS frame of its own.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+
+
+def _grpc_probe(host: str, port: int, timeout: float) -> None:
+    """Connect and check that the far end speaks HTTP/2 (gRPC) within ``timeout`` seconds.
+
+    A TCP connect alone is not enough: a proxy or firewall may accept the connection and
+    then say nothing, and ``ray.init`` would wait a minute for it.
+    """
+    with socket.create_connection((host, port), timeout=timeout) as sock:
+        sock.settimeout(timeout)
+        sock.sendall(_H2_PREFACE)
+        head = b""
+        while len(head) < 9:
+            chunk = sock.recv(9 - len(head))
+            if not chunk:
+                raise ConnectionResetError(0, "connection closed without an HTTP/2 answer")
+            head += chunk
+        if head[3] != 4:  # frame type SETTINGS
+            raise ConnectionError(0, "the port answers, but not as a Ray (gRPC) server")
 
 
 class RayBackend:
