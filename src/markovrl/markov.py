@@ -416,8 +416,8 @@ class MarkovChain:
         """Read a chain from CSV or JSON (chosen by the suffix; ``.json`` is JSON).
 
         CSV: one row of ``P`` per line, numbers or fractions such as ``1/3``; lines
-        starting with ``#`` are comments; an optional first line of non-numeric cells
-        gives the state labels. JSON: ``{"P": [[...]], "states": [...]}`` or a bare list
+        starting with ``#`` are comments, except ``# states: 1, 2, 3``, which labels the
+        states (a first line of non-numeric cells, such as ``sun,rain``, does too). JSON: ``{"P": [[...]], "states": [...]}`` or a bare list
         of lists; entries may be numbers or fraction strings. ``states`` overrides the
         file's labels.
 
@@ -458,9 +458,18 @@ class MarkovChain:
 
     @staticmethod
     def _parse_csv(text: str, name: str) -> tuple[list[list[float]], list[Any] | None]:
-        lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-        cells = [[c.strip() for c in r] for r in csv.reader(lines)]
         labels = None
+        lines = []
+        for ln in text.splitlines():
+            stripped = ln.strip()
+            if stripped.startswith("#"):
+                body = stripped.lstrip("#").strip()
+                if body.lower().startswith("states:"):
+                    labels = _labels_arg([body.split(":", 1)[1]])
+                continue
+            if stripped:
+                lines.append(ln)
+        cells = [[c.strip() for c in r] for r in csv.reader(lines)]
         if cells and not any(_is_number(c) for c in cells[0]):
             labels = [_label_from_text(c) for c in cells[0]]
             cells = cells[1:]
@@ -486,11 +495,11 @@ class MarkovChain:
         return self.states == tuple(range(self.n_states))
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``P`` as CSV (with a label header unless the labels are ``0..n-1``)."""
+        """Write ``P`` as CSV (with a ``# states:`` line unless the labels are ``0..n-1``)."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         if not self._default_labels():
-            w.writerow([str(s) for s in self.states])
+            buf.write("# states: " + ",".join(str(s) for s in self.states) + "\n")
         for row in self.dense():
             w.writerow([repr(float(x)) for x in row])
         out = Path(path)
