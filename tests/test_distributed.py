@@ -55,6 +55,7 @@ def q_table(run_dir: Path) -> dict[str, np.ndarray]:
     return load_file(str(run_dir / "checkpoint" / "arrays.safetensors"))
 
 
+@pytest.mark.slow
 def test_ray_and_local_give_identical_trials(tmp_path: Path, ray_backend: RayBackend) -> None:
     s = tiny_spec()
     sw.validate(s)

@@ -1,0 +1,158 @@
+"""``markovrl sweep``: named errors before any trial, JSON output, resume after a kill."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from markovrl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "sweep_gridmaze.toml"
+
+TINY = """
+name = "tiny"
+algo = "q-learning"
+env = "markovrl/GridMaze-v0"
+episodes = 40
+eval_episodes = 2
+seeds = [0, 1]
+[config]
+epsilon = 0.3
+[grid]
+alpha = [0.1, 0.5]
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "sweep.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        (
+            TINY.replace("q-learning", "q-lerning"),
+            "unknown algorithm 'q-lerning'; did you mean q-learning",
+        ),
+        (TINY.replace("alpha = [", "alhpa = ["), "unknown config key 'alhpa'"),
+        (TINY.replace("alpha = [0.1, 0.5]", "alpha = []"), "grid.alpha is an empty list"),
+        (TINY.replace("episodes = 40", 'episodes = "forty"'), "episodes must be an integer"),
+        (TINY.replace("seeds", "sedes"), "did you mean seeds"),
+    ],
+)
+def test_bad_sweep_file_is_one_error_line_and_no_trial_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, needle: str
+) -> None:
+    out = tmp_path / "out"
+    assert main(["sweep", str(write(tmp_path, text)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and needle in err and "Traceback" not in err
+    assert not out.exists()  # refused before anything was written
+
+
+def test_ray_address_that_does_not_answer_fails_fast(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    code = main(
+        [
+            "sweep",
+            str(write(tmp_path, TINY)),
+            "--backend",
+            "ray",
+            "--address",
+            f"127.0.0.1:{port}",
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
+    assert code == 2 and time.perf_counter() - t0 < 10
+    assert f"Ray address 127.0.0.1:{port} does not answer" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_resume_of_a_directory_without_a_sweep_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["sweep", "--resume", str(tmp_path)]) == 2
+    assert "is not a sweep directory" in capsys.readouterr().err
+    assert main(["sweep", "--backend", "local", "--address", "auto", str(EXAMPLE)]) == 2
+    assert "--address is for --backend ray" in capsys.readouterr().err
+
+
+def test_example_sweep_file_is_two_by_two_by_three() -> None:
+    from markovrl import sweep as sw
+
+    spec = sw.load_sweep(EXAMPLE)
+    sw.validate(spec)
+    trials = sw.expand(spec)
+    assert spec.algo == "q-learning" and spec.env == "markovrl/GridMaze-v0"
+    assert len({t["config_id"] for t in trials}) == 4 and len(trials) == 12
+
+
+def _sweep_cmd(*args: str) -> list[str]:
+    code = "import sys; from markovrl.cli import main; sys.exit(main(sys.argv[1:]))"
+    return [sys.executable, "-c", code, "sweep", *args]
+
+
+@pytest.mark.slow
+def test_killed_sweep_resumes_without_rerunning_finished_trials(tmp_path: Path) -> None:
+    sweep_file = write(tmp_path, TINY.replace("seeds = [0, 1]", "seeds = [0, 1, 2]"))
+    d = tmp_path / "sw"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        _sweep_cmd(str(sweep_file), "--out", str(d), "--workers", "1", "--quiet"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
+    state_file = d / "sweep.json"
+    deadline = time.monotonic() + 120
+    done: list[str] = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        if state_file.exists():
+            try:
+                trials = json.loads(state_file.read_text())["trials"]
+            except (json.JSONDecodeError, KeyError):
+                trials = []
+            done = [t["id"] for t in trials if t["status"] == "done"]
+            if done:
+                break
+        time.sleep(0.2)
+    assert done, "no trial finished in time"
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, as a crash would
+    proc.wait()
+    stamps = {i: (d / "trials" / i / "summary.json").stat().st_mtime_ns for i in done}
+    res = subprocess.run(
+        _sweep_cmd("--resume", str(d), "--json", "--quiet"),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+    )
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["trials"] == {"total": 6, "done": 6, "failed": 0, "pending": 0}
+    assert {i: (d / "trials" / i / "summary.json").stat().st_mtime_ns for i in done} == stamps
+    state = json.loads(state_file.read_text())
+    assert len(state["history"]) == 2  # the killed session and the resumed one
+    assert all(t["attempts"] == 1 for t in state["trials"] if t["id"] in done)
+    assert (d / "sweep.png").stat().st_size > 0 and (d / "results.json").exists()
+    ranks = [c["rank"] for c in out["configs"]]
+    means = [c["mean"] for c in out["configs"]]
+    assert ranks == [1, 2] and means == sorted(means, reverse=True)
