@@ -23,6 +23,7 @@ from markovrl.runs import atomic_write_bytes
 __all__ = [
     "ARROWS_4",
     "ARROWS_8",
+    "chain_diagram",
     "learning_curves",
     "mean_and_band",
     "q_table_heatmaps",
@@ -261,4 +262,84 @@ def residual_and_values(
         ax2.set_title("V*(s)")
     if out is not None:
         save_figure(fig, out)
+    return fig
+
+
+def _prob_label(p: float) -> str:
+    from fractions import Fraction
+
+    f = Fraction(p).limit_denominator(12)
+    return (
+        f"{f.numerator}/{f.denominator}"
+        if abs(float(f) - p) < 1e-9 and f.denominator > 1
+        else f"{p:.3g}"
+    )
+
+
+def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 20) -> Any:
+    """The state transition diagram of a Markov chain, as the text's figure in section 1.2.
+
+    States sit on a circle; each transition ``i -> j`` with ``P[i, j] > 0`` is a curved
+    arrow labelled with its probability (as a fraction when it is one), and a self-loop
+    is drawn beside its state. Returns the figure, or writes it to ``out`` as a PNG.
+    """
+    n = int(chain.n_states)
+    if n > max_states:
+        from markovrl.errors import ValidationError
+
+        raise ValidationError(
+            f"a state diagram of {n} states would be unreadable (limit {max_states})"
+        )
+    plt = _pyplot()
+    from matplotlib.patches import Circle, FancyArrowPatch
+
+    P = chain.dense()
+    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * max(n, 3), 1.6 + 1.1 * max(n, 3)))
+    angle = np.pi / 2 - 2 * np.pi * np.arange(n) / n
+    xy = np.stack([np.cos(angle), np.sin(angle)], axis=1) * (1.0 if n > 1 else 0.0)
+    r = 0.16
+    for i in range(n):
+        ax.add_patch(Circle(tuple(xy[i]), r, fc="#dbe9f6", ec="#1f4e79", lw=1.5, zorder=3))
+        ax.text(*xy[i], str(chain.states[i]), ha="center", va="center", fontsize=12, zorder=4)
+    for i in range(n):
+        for j in range(n):
+            p = float(P[i, j])
+            if p <= 0:
+                continue
+            if i == j:
+                d = xy[i] / (np.linalg.norm(xy[i]) or 1.0) if n > 1 else np.array([0.0, 1.0])
+                c = xy[i] + d * (r + 0.12)
+                ax.add_patch(Circle(tuple(c), 0.12, fill=False, ec="#444", lw=1.0, zorder=2))
+                ax.text(*(c + d * 0.2), _prob_label(p), ha="center", va="center", fontsize=10)
+                continue
+            arrow = FancyArrowPatch(
+                tuple(xy[i]),
+                tuple(xy[j]),
+                connectionstyle="arc3,rad=0.2",
+                arrowstyle="-|>",
+                mutation_scale=14,
+                shrinkA=r * 110,
+                shrinkB=r * 110,
+                color="#444",
+                lw=1.0,
+                zorder=1,
+            )
+            ax.add_patch(arrow)
+            mid = (xy[i] + xy[j]) / 2
+            normal = np.array([xy[j][1] - xy[i][1], xy[i][0] - xy[j][0]]) * 0.15
+            ax.text(
+                *(mid + normal),
+                _prob_label(p),
+                ha="center",
+                va="center",
+                fontsize=10,
+                bbox={"fc": "white", "ec": "none", "pad": 0.5},
+            )
+    ax.set_xlim(-1.7, 1.7)
+    ax.set_ylim(-1.7, 1.7)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title("state transition diagram (rows 'from', columns 'to')", fontsize=10)
+    if out is not None:
+        return save_figure(fig, out)
     return fig
