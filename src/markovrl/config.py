@@ -176,6 +176,8 @@ def load_preset(algo: str, name: str) -> dict[str, Any]:
 
     A preset file ``presets/<name>.toml`` holds one table per algorithm, e.g.
     ``[dqn]`` and ``[ppo]``, plus an optional ``[env]`` table with ``id`` and ``kwargs``.
+    The budget comes from the ``[run]`` table, overridden key by key by the algorithm's
+    own ``[<algo>.run]`` table (e.g. ``[ppo.run] steps = 100_000``).
     """
     names = known_presets()
     if name not in names:
@@ -190,8 +192,11 @@ def load_preset(algo: str, name: str) -> dict[str, Any]:
     out = dict(data[algo])
     if "env" in data:
         out["__env__"] = dict(data["env"])
-    if "run" in data:
-        out["__run__"] = dict(data["run"])
+    run = dict(data.get("run", {}))
+    if isinstance(out.get("run"), dict):  # an algorithm's own budget, [<algo>.run]
+        run.update(out.pop("run"))
+    if run:
+        out["__run__"] = run
     return out
 
 

@@ -1,0 +1,92 @@
+"""A2C, advantage actor-critic: the fifth row of the text's section 3.4 table.
+
+Model-free, actor-critic, on-policy (text 3.1-3.3): the synchronous variant of Mnih et
+al.'s A3C (2016). ``n_envs`` environments step ``n_steps`` times; the advantages
+``A_t`` come from :func:`markovrl.deep.advantages.gae` (``gae_lambda = 1`` gives the
+n-step returns of the paper, bootstrapped from the critic at the rollout's end and at
+time-limit truncations); then one gradient step on
+
+    L = -mean(A_t log pi(a_t | s_t)) + vf_coef mean((G_t - V(s_t))^2) - ent_coef mean(H(pi(. | s_t)))
+
+with RMSprop (decay 0.99, epsilon outside the square root, as PyTorch and
+Stable-Baselines3 have it) or Adam, and gradients clipped to a global norm. The update
+is one jitted function. Defaults are Stable-Baselines3's A2C; the ``cartpole`` preset
+holds the RL Zoo settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
+from markovrl.errors import ConfigError
+
+__all__ = ["A2C", "A2CConfig"]
+
+
+@dataclass(frozen=True)
+class A2CConfig(OnPolicyConfig):
+    """A2C's settings (Stable-Baselines3's defaults)."""
+
+    optimizer: Literal["rmsprop", "adam"] = field(
+        default="rmsprop", metadata=_help("rmsprop (decay 0.99) or adam")
+    )
+    optimizer_eps: float = field(default=1e-5, metadata=_help("optimiser epsilon"))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.optimizer_eps > 0.0:
+            raise ConfigError(f"optimizer_eps must be positive; got {self.optimizer_eps}")
+
+
+class A2C(OnPolicyAgent):
+    """Synchronous advantage actor-critic, in JAX."""
+
+    Config: ClassVar[type] = A2CConfig
+    algo: ClassVar[str] = "a2c"
+    config: A2CConfig
+
+    def _make_optimizer(self, cfg: Any) -> optax.GradientTransformation:
+        if cfg.optimizer == "rmsprop":
+            inner = optax.scale_by_rms(decay=0.99, eps=cfg.optimizer_eps, eps_in_sqrt=False)
+        else:
+            inner = optax.scale_by_adam(eps=cfg.optimizer_eps)
+        if cfg.max_grad_norm > 0:
+            return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), inner)
+        return inner
+
+    def _make_update(self) -> Any:
+        cfg = self.config
+        tx = self.tx
+        net, discrete = self.net, self.discrete
+
+        def loss_fn(params: Any, batch: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+            logp, ent, v = dist_terms(net, discrete, params, batch["obs"], batch["actions"])
+            adv = batch["advantages"]
+            if cfg.normalize_advantage:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            pg = -(jax.lax.stop_gradient(adv) * logp).mean()
+            v_loss = ((batch["returns"] - v) ** 2).mean()
+            ent_loss = -ent.mean()
+            loss = pg + cfg.ent_coef * ent_loss + cfg.vf_coef * v_loss
+            return loss, {"policy_loss": pg, "value_loss": v_loss, "entropy": -ent_loss}
+
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+        @jax.jit
+        def update(
+            params: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
+        ) -> tuple[Any, Any, dict[str, Any]]:
+            (loss, aux), grads = grad_fn(params, batch)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
+            y, v = batch["returns"], batch["values"]
+            ev = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
+            return params, opt_state, {**aux, "loss": loss, "explained_variance": ev}
+
+        return update

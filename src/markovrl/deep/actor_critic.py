@@ -1,0 +1,728 @@
+"""The shared half of A2C and PPO: actor and critic networks, policies, rollouts (text 3.2, 3.3, 5).
+
+Text 3.2 names the third family "actor-critic": an *actor* ``pi(a | s; theta)`` chooses
+actions and a *critic* ``V(s; w)`` judges them; text 3.3 calls both A2C and PPO on-policy,
+since each update uses only experience the current policy just collected. This module
+holds what the two algorithms share:
+
+- :class:`ActorCritic`, a flax network with a policy head (logits of a categorical
+  distribution for a ``Discrete`` action space; the mean of a diagonal Gaussian with a
+  state-independent, learned log standard deviation for a ``Box``) and a value head, on
+  one shared torso or two separate ones (an MLP, or the Nature CNN of
+  :mod:`markovrl.deep.networks` for pixels);
+- the two distributions as pure functions (log-probability, entropy, sample, mode);
+- :class:`RolloutCollector`, which steps a Gymnasium vector environment (same-step
+  autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
+  observation each action actually led to, so truncated episodes bootstrap correctly in
+  :func:`markovrl.deep.advantages.gae`;
+- :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate,
+  checkpoints with RNG state and optional observation statistics) that
+  :class:`~markovrl.deep.a2c.A2C` and :class:`~markovrl.deep.ppo.PPO` fill in with their
+  own losses.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import flax.linen as nn
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from gymnasium import spaces
+
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep.advantages import gae
+from markovrl.deep.networks import NatureCNN
+from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
+
+__all__ = [
+    "ActorCritic",
+    "OnPolicyAgent",
+    "OnPolicyConfig",
+    "RolloutCollector",
+    "RunningMeanStd",
+    "categorical_entropy",
+    "categorical_log_prob",
+    "gaussian_entropy",
+    "gaussian_log_prob",
+    "make_vector_env",
+]
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+# --------------------------------------------------------------------------- distributions
+def categorical_log_prob(logits: Any, actions: Any) -> Any:
+    """``log pi(a | s)`` of a categorical policy given its logits (last axis)."""
+    logp = jax.nn.log_softmax(logits)
+    return jnp.take_along_axis(logp, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+
+def categorical_entropy(logits: Any) -> Any:
+    """``H(pi(. | s)) = -sum_a pi(a|s) log pi(a|s)``."""
+    logp = jax.nn.log_softmax(logits)
+    return -(jnp.exp(logp) * logp).sum(-1)
+
+
+def gaussian_log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
+    """``log N(a; mean, diag(exp(log_std))^2)`` summed over action dimensions."""
+    z = (actions - mean) * jnp.exp(-log_std)
+    return (-0.5 * z**2 - log_std - 0.5 * _LOG_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std: Any) -> Any:
+    """Entropy of the diagonal Gaussian, ``sum_i (log_std_i + (1 + log 2 pi) / 2)``."""
+    return (log_std + 0.5 * (1.0 + _LOG_2PI)).sum(-1)
+
+
+# --------------------------------------------------------------------------- networks
+class _Torso(nn.Module):
+    """An MLP with orthogonal initialisation (gain sqrt 2), or the Nature CNN."""
+
+    kind: str = "mlp"
+    features: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, x: Any) -> Any:
+        if self.kind == "nature_cnn":
+            return NatureCNN()(x)
+        act = nn.relu if self.activation == "relu" else nn.tanh
+        x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
+        for i, f in enumerate(self.features):
+            init = nn.initializers.orthogonal(math.sqrt(2.0))
+            x = act(nn.Dense(f, kernel_init=init, name=f"dense_{i}")(x))
+        return x
+
+
+class ActorCritic(nn.Module):
+    """``pi(. | s; theta)`` and ``V(s; w)``: returns ``(logits or mean, value)``.
+
+    ``shared=True`` puts both heads on one torso; otherwise the actor and the critic
+    have their own (the Stable-Baselines3 default for MLPs). A Gaussian policy's
+    ``log_std`` is a free parameter (state-independent), initialised to ``log_std_init``.
+    """
+
+    action_dim: int
+    discrete: bool
+    torso: str = "mlp"
+    features: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+    shared: bool = False
+    log_std_init: float = 0.0
+
+    def setup(self) -> None:
+        self.actor_torso = _Torso(self.torso, tuple(self.features), self.activation)
+        if not self.shared:
+            self.critic_torso = _Torso(self.torso, tuple(self.features), self.activation)
+        self.pi_head = nn.Dense(self.action_dim, kernel_init=nn.initializers.orthogonal(0.01))
+        self.v_head = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))
+        if not self.discrete:
+            self.log_std = self.param(
+                "log_std", nn.initializers.constant(self.log_std_init), (self.action_dim,)
+            )
+
+    def __call__(self, x: Any) -> tuple[Any, Any]:
+        h = self.actor_torso(x)
+        hv = h if self.shared else self.critic_torso(x)
+        return self.pi_head(h), self.v_head(hv)[..., 0]
+
+
+def dist_terms(
+    net: ActorCritic, discrete: bool, params: Any, obs: Any, actions: Any
+) -> tuple[Any, Any, Any]:
+    """``(log pi(a|s), entropy H(pi(.|s)), V(s))`` of a batch under ``net``'s policy."""
+    out, value = net.apply({"params": params}, obs)
+    if discrete:
+        return categorical_log_prob(out, actions), categorical_entropy(out), value
+    log_std = params["log_std"]
+    logp = gaussian_log_prob(out, log_std, actions)
+    ent = jnp.broadcast_to(gaussian_entropy(log_std), logp.shape)
+    return logp, ent, value
+
+
+# --------------------------------------------------------------------------- observations
+class RunningMeanStd:
+    """Running mean and variance of observations (parallel algorithm of Chan et al.)."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = 1e-4
+
+    def update(self, x: np.ndarray) -> None:
+        bm, bv, bc = x.mean(0), x.var(0), x.shape[0]
+        delta = bm - self.mean
+        tot = self.count + bc
+        self.mean = self.mean + delta * bc / tot
+        m2 = self.var * self.count + bv * bc + delta**2 * self.count * bc / tot
+        self.var = m2 / tot
+        self.count = tot
+
+    def normalize(self, x: np.ndarray, clip: float = 10.0) -> np.ndarray:
+        out = (x - self.mean) / np.sqrt(self.var + 1e-8)
+        return np.clip(out, -clip, clip).astype(np.float32)
+
+
+def _encoder(space: spaces.Space[Any]) -> tuple[Callable[[Any], np.ndarray], tuple[int, ...]]:
+    """How raw observations become network inputs: one-hot for Discrete, arrays for Box."""
+    if isinstance(space, spaces.Discrete):
+        n, start = int(space.n), int(space.start)
+        eye = np.eye(n, dtype=np.float32)
+        return (lambda o: eye[np.asarray(o, np.int64) - start]), (n,)
+    if isinstance(space, spaces.Box):
+        dtype = np.uint8 if space.dtype == np.uint8 else np.float32
+        return (lambda o: np.asarray(o, dtype)), tuple(space.shape)
+    raise EnvironmentMismatch(
+        f"actor-critic agents need a Box or Discrete observation space; got {space}"
+    )
+
+
+# --------------------------------------------------------------------------- vector envs
+def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
+    """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
+
+    Autoreset is same-step: when an episode ends, ``step`` returns the first observation
+    of the next one and puts the last one in ``info["final_obs"]``.
+    """
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from markovrl.envs.make import make_env
+
+    fns: list[Callable[[], Any]]
+    if isinstance(env, str):
+        fns = [lambda: make_env(env) for _ in range(n_envs)]
+    elif getattr(env, "spec", None) is not None:
+        spec = env.spec
+        fns = [lambda: gymnasium.make(spec) for _ in range(n_envs)]
+    else:
+        fns = [lambda: copy.deepcopy(env) for _ in range(n_envs)]
+    return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+@dataclass
+class Rollout:
+    """One rollout, arrays shaped ``(n_steps, n_envs, ...)`` (numpy)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    log_probs: np.ndarray
+    values: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    next_values: np.ndarray
+    episode_returns: list[float] = field(default_factory=list)
+    episode_lengths: list[int] = field(default_factory=list)
+
+
+class RolloutCollector:
+    """Steps a vector env with a policy and records what GAE needs, truncations included."""
+
+    def __init__(
+        self,
+        venv: Any,
+        encode: Callable[[Any], np.ndarray],
+        policy_step: Callable[[Any, Any], tuple[Any, Any]],
+        value_fn: Callable[[Any], Any],
+        to_env: Callable[[np.ndarray], np.ndarray] = lambda a: a,
+        obs_rms: RunningMeanStd | None = None,
+        continuous: bool = False,
+    ) -> None:
+        self.venv = venv
+        self.n_envs = int(venv.num_envs)
+        self.encode = encode
+        self.policy_step = policy_step  # (obs, key) -> ([action..., log_prob, value], key)
+        self.continuous = continuous
+        self.value_fn = value_fn  # obs -> value
+        self.to_env = to_env  # the policy's actions as the env takes them (offset, clipped)
+        self.obs_rms = obs_rms
+        self.obs: np.ndarray | None = None
+        self._ep_ret = np.zeros(self.n_envs)
+        self._ep_len = np.zeros(self.n_envs, np.int64)
+
+    def reset(self, seed: int) -> None:
+        obs, _ = self.venv.reset(seed=[seed + i for i in range(self.n_envs)])
+        self.obs = self.encode(obs)
+        self._ep_ret[:] = 0.0
+        self._ep_len[:] = 0
+
+    def _prep(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
+        if self.obs_rms is None:
+            return obs
+        if update:
+            self.obs_rms.update(obs)
+        return self.obs_rms.normalize(obs)
+
+    def collect(self, n_steps: int, key: Any) -> tuple[Rollout, Any]:
+        """``n_steps`` steps of every env; returns the rollout and the advanced key."""
+        assert self.obs is not None, "call reset(seed) first"
+        n = self.n_envs
+        obs_buf: list[np.ndarray] = []
+        act_buf, logp_buf, val_buf, rew_buf = [], [], [], []
+        term_buf = np.zeros((n_steps, n), bool)
+        trunc_buf = np.zeros((n_steps, n), bool)
+        next_vals = np.zeros((n_steps, n), np.float32)
+        final_fix: list[tuple[int, np.ndarray, np.ndarray]] = []
+        ep_returns: list[float] = []
+        ep_lengths: list[int] = []
+        for t in range(n_steps):
+            x = self._prep(self.obs, update=True)
+            packed, key = self.policy_step(x, key)
+            packed = np.asarray(packed)  # one transfer: [action..., log_prob, value]
+            action = packed[:, :-2] if self.continuous else packed[:, 0].astype(np.int64)
+            logp, value = packed[:, -2], packed[:, -1]
+            obs, r, term, trunc, info = self.venv.step(self.to_env(action))
+            obs_buf.append(x)
+            act_buf.append(action)
+            logp_buf.append(np.asarray(logp))
+            val_buf.append(np.asarray(value))
+            rew_buf.append(np.asarray(r, np.float32))
+            term = np.asarray(term, bool)
+            trunc = np.asarray(trunc, bool) & ~term
+            term_buf[t], trunc_buf[t] = term, trunc
+            self._ep_ret += r
+            self._ep_len += 1
+            done = term | np.asarray(trunc, bool)
+            if done.any():
+                if trunc.any():
+                    idx = np.flatnonzero(trunc)
+                    finals = np.stack([np.asarray(info["final_obs"][i]) for i in idx])
+                    final_fix.append((t, idx, self.encode(finals)))
+                for i in np.flatnonzero(done):
+                    ep_returns.append(float(self._ep_ret[i]))
+                    ep_lengths.append(int(self._ep_len[i]))
+                self._ep_ret[done] = 0.0
+                self._ep_len[done] = 0
+            self.obs = self.encode(obs)
+        values = np.stack(val_buf).astype(np.float32)
+        next_vals[:-1] = values[1:]
+        next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
+        for t, idx, finals in final_fix:
+            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(finals)))
+        rollout = Rollout(
+            obs=np.stack(obs_buf),
+            actions=np.stack(act_buf),
+            log_probs=np.stack(logp_buf).astype(np.float32),
+            values=values,
+            rewards=np.stack(rew_buf),
+            terminated=term_buf,
+            truncated=trunc_buf,
+            next_values=next_vals,
+            episode_returns=ep_returns,
+            episode_lengths=ep_lengths,
+        )
+        return rollout, key
+
+
+# --------------------------------------------------------------------------- config
+def _help(text: str) -> dict[str, str]:
+    return {"help": text}
+
+
+@dataclass(frozen=True)
+class OnPolicyConfig:
+    """Settings A2C and PPO share (defaults: Stable-Baselines3's A2C)."""
+
+    seed: int = field(default=0, metadata=_help("random seed (networks, sampling, env resets)"))
+    n_envs: int = field(default=8, metadata=_help("parallel environments"))
+    n_steps: int = field(default=5, metadata=_help("steps per environment per rollout"))
+    gamma: float = field(default=0.99, metadata=_help("discount factor, in [0, 1]"))
+    gae_lambda: float = field(default=1.0, metadata=_help("GAE trace parameter, in [0, 1]"))
+    learning_rate: float = field(default=7e-4, metadata=_help("optimiser step size"))
+    lr_schedule: Literal["constant", "linear"] = field(
+        default="constant", metadata=_help("constant, or linear decay to 0 over the budget")
+    )
+    ent_coef: float = field(default=0.0, metadata=_help("entropy bonus weight"))
+    vf_coef: float = field(default=0.5, metadata=_help("value loss weight"))
+    max_grad_norm: float = field(
+        default=0.5, metadata=_help("clip gradients to this global norm (0: no clipping)")
+    )
+    normalize_advantage: bool = field(
+        default=False, metadata=_help("standardise advantages (per minibatch)")
+    )
+    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=_help("hidden layer sizes"))
+    activation: Literal["tanh", "relu"] = field(default="tanh", metadata=_help("tanh or relu"))
+    torso: Literal["mlp", "nature_cnn"] = field(
+        default="mlp", metadata=_help("mlp, or nature_cnn for stacked frames")
+    )
+    shared: bool = field(default=False, metadata=_help("one torso for actor and critic"))
+    log_std_init: float = field(default=0.0, metadata=_help("initial log std (Box actions)"))
+    normalize_obs: bool = field(
+        default=False, metadata=_help("standardise observations with running statistics")
+    )
+    log_interval: int = field(default=2048, metadata=_help("log metrics every ~N env steps"))
+
+    def __post_init__(self) -> None:
+        for name in ("n_envs", "n_steps", "log_interval"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ConfigError(f"gamma must be in [0, 1]; got {self.gamma}")
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ConfigError(f"gae_lambda must be in [0, 1]; got {self.gae_lambda}")
+        if not (self.learning_rate > 0.0 and math.isfinite(self.learning_rate)):
+            raise ConfigError(f"learning_rate must be positive; got {self.learning_rate}")
+        for name in ("ent_coef", "vf_coef", "max_grad_norm"):
+            v = getattr(self, name)
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise ConfigError(f"{name} must be >= 0; got {v}")
+        if not self.net_arch or any(f < 1 for f in self.net_arch):
+            raise ConfigError(f"net_arch must be positive layer sizes; got {list(self.net_arch)}")
+
+
+# --------------------------------------------------------------------------- agent
+_COMPILED: dict[Any, tuple[Any, ...]] = {}
+
+
+class OnPolicyAgent:
+    """The agent contract for on-policy actor-critic learners; subclasses add the loss."""
+
+    Config: ClassVar[type] = OnPolicyConfig
+    algo: ClassVar[str] = "on-policy"
+
+    def __init__(self, env: Any, config: Any = None) -> None:
+        if isinstance(env, str):
+            from markovrl.envs.make import make_env
+
+            env = make_env(env)
+        self.config = config if config is not None else self.Config()
+        if not isinstance(self.config, self.Config):
+            raise ConfigError(f"{type(self).__name__} needs a {self.Config.__name__}")
+        self.env = env
+        cfg: Any = self.config
+        self._check_config(cfg)
+        space = env.action_space
+        if isinstance(space, spaces.Discrete):
+            self.discrete, self.action_dim = True, int(space.n)
+            self._action_start = int(space.start)
+            self._clip: tuple[np.ndarray, np.ndarray] | None = None
+        elif isinstance(space, spaces.Box) and len(space.shape) == 1:
+            self.discrete, self.action_dim = False, int(space.shape[0])
+            self._action_start = 0
+            self._clip = (space.low.astype(np.float32), space.high.astype(np.float32))
+        else:
+            raise EnvironmentMismatch(
+                f"{self.algo.upper()} needs a Discrete or 1-D Box action space; got {space}"
+            )
+        self._encode, obs_shape = _encoder(env.observation_space)
+        self._obs_shape = obs_shape
+        if cfg.torso == "nature_cnn" and len(obs_shape) != 3:
+            raise EnvironmentMismatch(
+                f"torso nature_cnn needs image observations (H, W, C); got shape {obs_shape}"
+            )
+        self.obs_rms = RunningMeanStd(obs_shape) if cfg.normalize_obs else None
+        self.net = ActorCritic(
+            self.action_dim,
+            self.discrete,
+            cfg.torso,
+            tuple(cfg.net_arch),
+            cfg.activation,
+            cfg.shared,
+            cfg.log_std_init,
+        )
+        key = jax.random.PRNGKey(cfg.seed)
+        self._key, init_key = jax.random.split(key)
+        dummy = jnp.zeros((1, *obs_shape), jnp.float32)
+        self.params: Any = self.net.init(init_key, dummy)["params"]
+        self.tx = self._make_optimizer(cfg)
+        self.opt_state: Any = self.tx.init(self.params)
+        self.steps = 0
+        self.updates = 0
+        self._episodes_done = 0
+        self._venv: Any = None
+        self._collector: RolloutCollector | None = None
+        self._build_functions()
+
+    # -- hooks for subclasses
+    def _check_config(self, cfg: Any) -> None:
+        """Refuse settings that do not fit together (before training starts)."""
+
+    def _make_optimizer(self, cfg: Any) -> optax.GradientTransformation:
+        raise NotImplementedError
+
+    def _make_update(self) -> Callable[..., Any]:
+        """A jitted ``(params, opt_state, batch, key, lr, extra) -> (params, opt_state, metrics)``."""
+        raise NotImplementedError
+
+    def _update_extras(self, progress_remaining: float) -> dict[str, float]:
+        return {}
+
+    # -- shared machinery
+    def _dist_terms(self, params: Any, obs: Any, actions: Any) -> tuple[Any, Any, Any]:
+        """``(log pi(a|s), entropy, V(s))`` for a batch (traced inside the losses)."""
+        return dist_terms(self.net, self.discrete, params, obs, actions)
+
+    def _build_functions(self) -> None:
+        # agents with the same settings (seed aside) and spaces share compiled functions
+        cache_key = (
+            type(self),
+            dataclasses.replace(self.config, seed=0, log_interval=1),
+            self.discrete,
+            self.action_dim,
+            self._obs_shape,
+        )
+        found = _COMPILED.get(cache_key)
+        if found is None:
+            found = self._compile()
+            _COMPILED[cache_key] = found
+        self._policy_step, self._packed_step, self._value_fn, self._mode_fn, self._update = found
+
+    def _compile(self) -> tuple[Any, ...]:
+        net, discrete = self.net, self.discrete
+
+        @jax.jit
+        def policy_step(params: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
+            out, value = net.apply({"params": params}, obs)
+            if discrete:
+                a = jax.random.categorical(key, out)
+                return a, categorical_log_prob(out, a), value
+            std = jnp.exp(params["log_std"])
+            a = out + std * jax.random.normal(key, out.shape)
+            return a, gaussian_log_prob(out, params["log_std"], a), value
+
+        @jax.jit
+        def value_fn(params: Any, obs: Any) -> Any:
+            return net.apply({"params": params}, obs)[1]
+
+        @jax.jit
+        def mode_fn(params: Any, obs: Any) -> Any:
+            out, _ = net.apply({"params": params}, obs)
+            return jnp.argmax(out, -1) if discrete else out
+
+        @jax.jit
+        def packed_step(params: Any, obs: Any, key: Any) -> tuple[Any, Any]:
+            key, sub = jax.random.split(key)
+            a, logp, v = policy_step(params, obs, sub)
+            a = a[:, None].astype(jnp.float32) if discrete else a
+            return jnp.concatenate([a, logp[:, None], v[:, None]], axis=1), key
+
+        return policy_step, packed_step, value_fn, mode_fn, self._make_update()
+
+    def _ensure_collector(self) -> RolloutCollector:
+        if self._collector is None:
+            self._venv = make_vector_env(self.env, self.config.n_envs)
+            self._collector = RolloutCollector(
+                self._venv,
+                self._encode,
+                lambda o, k: self._packed_step(self.params, o, k),
+                lambda o: self._value_fn(self.params, o),
+                self._to_env,
+                self.obs_rms,
+                continuous=not self.discrete,
+            )
+            # a fresh agent and a resumed one both start new episodes, seeded by the step count
+            self._collector.reset(self.config.seed * 1_000_003 + self.steps)
+        return self._collector
+
+    def _to_env(self, action: np.ndarray) -> np.ndarray:
+        if self.discrete:
+            return action + self._action_start if self._action_start else action
+        assert self._clip is not None
+        return np.clip(action, *self._clip)
+
+    def _progress_remaining(self, target: int) -> float:
+        return max(0.0, 1.0 - self.steps / target)
+
+    def _lr(self, progress_remaining: float) -> float:
+        lr = float(self.config.learning_rate)
+        return lr * progress_remaining if self.config.lr_schedule == "linear" else lr
+
+    def learn(
+        self,
+        total_steps: int | None = None,
+        *,
+        episodes: int | None = None,
+        run: Any = None,
+        callbacks: list[Callback] | None = None,
+        show_progress: bool = False,
+    ) -> dict[str, Any]:
+        """Train until the step counter reaches ``total_steps`` (an absolute target).
+
+        Each iteration collects ``n_envs * n_steps`` steps, computes GAE advantages and
+        updates; metrics go to ``run`` every ``log_interval`` steps and every callback is
+        called after each update with ``(step, metrics)`` (returning ``False`` stops).
+        """
+        if total_steps is None:
+            if episodes is not None:
+                raise ConfigError(
+                    f"{self.algo} trains for a number of steps: give --steps, not --episodes"
+                )
+            raise ConfigError("give a budget: total_steps")
+        if total_steps < 1:
+            raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
+        from markovrl.runs import progress
+
+        cfg = self.config
+        collector = self._ensure_collector()
+        per_rollout = cfg.n_envs * cfg.n_steps
+        log_every = max(1, cfg.log_interval // per_rollout)
+        recent: list[float] = []
+        metrics: dict[str, Any] = {}
+        stopped = False
+        start = self.steps
+        with progress(max(0, total_steps - start), f"{self.algo} steps", show_progress) as bar:
+            while self.steps < total_steps and not stopped:
+                rollout, self._key = collector.collect(cfg.n_steps, self._key)
+                self.steps += per_rollout
+                self._episodes_done += len(rollout.episode_returns)
+                recent = (recent + rollout.episode_returns)[-100:]
+                remaining = self._progress_remaining(total_steps)
+                adv, ret = gae(
+                    rollout.rewards,
+                    rollout.values,
+                    rollout.next_values,
+                    rollout.terminated,
+                    rollout.truncated,
+                    cfg.gamma,
+                    cfg.gae_lambda,
+                )
+                batch = {
+                    "obs": jnp.asarray(rollout.obs.reshape(-1, *rollout.obs.shape[2:])),
+                    "actions": jnp.asarray(rollout.actions.reshape(-1, *rollout.actions.shape[2:])),
+                    "log_probs": jnp.asarray(rollout.log_probs.reshape(-1)),
+                    "values": jnp.asarray(rollout.values.reshape(-1)),
+                    "advantages": adv.reshape(-1),
+                    "returns": ret.reshape(-1),
+                }
+                self._key, sub = jax.random.split(self._key)
+                lr = self._lr(remaining)
+                self.params, self.opt_state, m = self._update(
+                    self.params,
+                    self.opt_state,
+                    batch,
+                    sub,
+                    jnp.float32(lr),
+                    {k: jnp.float32(v) for k, v in self._update_extras(remaining).items()},
+                )
+                self.updates += 1
+                bar.advance(per_rollout)
+                if self.updates % log_every == 0 or self.steps >= total_steps:
+                    metrics = {k: float(v) for k, v in m.items()}
+                    if not all(math.isfinite(v) for v in metrics.values()):
+                        bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+                        raise TrainingDiverged(
+                            f"{self.algo} diverged at step {self.steps}: {', '.join(bad)} not finite"
+                        )
+                    metrics["learning_rate"] = lr
+                    metrics["episodes"] = self._episodes_done
+                    if recent:
+                        metrics["mean_return_100"] = float(np.mean(recent))
+                    if run is not None:
+                        run.log(self.steps, **metrics)
+                for cb in callbacks or []:
+                    info = {**metrics, "mean_return_100": np.mean(recent) if recent else None}
+                    if cb(self.steps, info) is False:
+                        stopped = True
+        return {
+            "steps": self.steps,
+            "updates": self.updates,
+            "episodes": self._episodes_done,
+            "mean_return_100": float(np.mean(recent)) if recent else None,
+            "stopped_early": stopped,
+        }
+
+    # -- acting
+    def _obs_batch(self, obs: Any) -> np.ndarray:
+        x = self._encode(np.asarray(obs)[None] if not np.isscalar(obs) else np.asarray([obs]))
+        if self.obs_rms is not None:
+            x = self.obs_rms.normalize(x)
+        return x
+
+    def act(self, obs: Any, explore: bool = False) -> Any:
+        """The policy's mode (``explore=False``) or a sample from it, for one observation."""
+        x = self._obs_batch(obs)
+        if explore:
+            self._key, sub = jax.random.split(self._key)
+            a = np.asarray(self._policy_step(self.params, x, sub)[0])[0]
+        else:
+            a = np.asarray(self._mode_fn(self.params, x))[0]
+        if self.discrete:
+            return int(a) + self._action_start
+        assert self._clip is not None
+        return np.clip(a, *self._clip)
+
+    def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
+        """Greedy (mode) evaluation in a copy of the environment."""
+        env = self.env
+        if getattr(env, "spec", None) is not None:
+            env = gymnasium.make(env.spec)
+        return evaluate_policy_in_env(env, lambda o: self.act(o), episodes=episodes, seed=seed)
+
+    # -- checkpoints
+    def save(self, directory: str | Path) -> Path:
+        """Parameters, optimiser state, RNG key and observation statistics; safetensors + JSON."""
+        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
+        leaves = jax.tree_util.tree_leaves(self.opt_state)
+        for i, leaf in enumerate(leaves):
+            arrays[f"opt/{i}"] = np.asarray(leaf)
+        arrays["rng/key"] = np.asarray(self._key)
+        if self.obs_rms is not None:
+            arrays["obs_rms/mean"] = self.obs_rms.mean
+            arrays["obs_rms/var"] = self.obs_rms.var
+        spec = getattr(self.env, "spec", None)
+        state = {
+            "algo": self.algo,
+            "config": config_to_dict(self.config),
+            "steps": self.steps,
+            "updates": self.updates,
+            "episodes": self._episodes_done,
+            "obs_rms_count": self.obs_rms.count if self.obs_rms is not None else None,
+            "env_id": spec.id if spec is not None else None,
+        }
+        return save_checkpoint(directory, arrays, state)
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any = None) -> Any:
+        """Rebuild an agent from :meth:`save`'s directory (``env`` defaults to the saved id)."""
+        arrays, state = load_checkpoint(directory)
+        if state.get("algo") != cls.algo:
+            raise CheckpointError(
+                f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
+            )
+        cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
+        if env is None:
+            if not state.get("env_id"):
+                raise CheckpointError(f"{directory} does not name its environment; pass env=")
+            env = state["env_id"]
+        agent = cls(env, cfg)
+        params = jax.tree_util.tree_map(jnp.asarray, unflatten_tree(arrays, "params"))
+        ref: Any = jax.tree_util.tree_structure(agent.params)
+        if jax.tree_util.tree_structure(params) != ref:
+            raise CheckpointError(f"{directory}: its parameters do not fit this environment")
+        agent.params = params
+        leaves, treedef = jax.tree_util.tree_flatten(agent.opt_state)
+        agent.opt_state = jax.tree_util.tree_unflatten(
+            treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(len(leaves))]
+        )
+        agent._key = jnp.asarray(arrays["rng/key"], jnp.uint32)
+        if agent.obs_rms is not None and "obs_rms/mean" in arrays:
+            agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
+            agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
+            agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)
+        agent.steps = int(state["steps"])
+        agent.updates = int(state["updates"])
+        agent._episodes_done = int(state.get("episodes", 0))
+        return agent
+
+    def close(self) -> None:
+        if self._venv is not None:
+            self._venv.close()
+            self._venv = None
+            self._collector = None
+
+
+def replace_config(cfg: Any, **changes: Any) -> Any:
+    """``dataclasses.replace`` for the frozen configs (validated again)."""
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,70 @@
+"""Advantages and returns for the actor-critic agents: GAE(lambda) over a rollout (text 3.2, 5).
+
+An actor-critic method (text 3.2) weighs each action by how much better it did than the
+critic expected. The one-step estimate is the Bellman (TD) error of text 2.1,
+``delta_t = r_{t+1} + gamma V(s_{t+1}) - V(s_t)``, built here from
+:func:`markovrl.bellman.bellman_target`; generalised advantage estimation (Schulman et
+al. 2016) sums them, ``A_t = sum_k (gamma lambda)^k delta_{t+k}``, up to the end of the
+episode, and the critic's regression target is ``A_t + V(s_t)``. The two ways an episode
+ends are told apart, as in rlax: at a *termination* the next state is absorbing and its
+value is 0 (``discount_t = gamma (1 - terminated_t)``); at a *time-limit truncation* the
+episode is cut short, so the value of the final observation is bootstrapped, and only
+the lambda-trace stops there. :func:`gae` is the single place this is computed; it is
+jitted and runs as a reverse :func:`jax.lax.scan` over time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from markovrl.bellman import bellman_error, bellman_target
+
+__all__ = ["gae"]
+
+
+@jax.jit
+def gae(
+    rewards: Any,
+    values: Any,
+    next_values: Any,
+    terminated: Any,
+    truncated: Any,
+    gamma: Any,
+    gae_lambda: Any,
+) -> tuple[Any, Any]:
+    """``(advantages, returns)`` of a rollout by GAE(lambda); arrays shaped ``(T, ...)``.
+
+    Args:
+        rewards: ``r_{t+1}``, the reward after the action at time ``t``.
+        values: ``V(s_t)``.
+        next_values: ``V(s_{t+1})`` of the observation the action led to: the final
+            observation of a truncated episode (not the reset one), ``V`` of the last
+            observation at the end of the rollout. Ignored where ``terminated``.
+        terminated: the episode ended in an absorbing state at ``t + 1``.
+        truncated: the episode was cut by a time limit at ``t + 1`` (not terminated).
+        gamma, gae_lambda: discount and trace parameter, in [0, 1].
+
+    Returns:
+        ``A_t`` and the critic's targets ``A_t + V(s_t)``. With ``gae_lambda = 1`` the
+        return is the discounted sum of rewards to the episode's end, plus the
+        bootstrapped value where it was truncated or the rollout ended.
+    """
+    rewards = jnp.asarray(rewards, jnp.float32)
+    values = jnp.asarray(values, jnp.float32)
+    next_values = jnp.asarray(next_values, jnp.float32)
+    term = jnp.asarray(terminated, jnp.float32)
+    done = jnp.maximum(term, jnp.asarray(truncated, jnp.float32))
+    discount = gamma * (1.0 - term)
+    deltas = bellman_error(bellman_target(rewards, discount, next_values), values)
+    carry_on = gamma * gae_lambda * (1.0 - done)
+
+    def step(a_next: Any, x: tuple[Any, Any]) -> tuple[Any, Any]:
+        delta_t, c_t = x
+        a_t = delta_t + c_t * a_next
+        return a_t, a_t
+
+    _, adv = jax.lax.scan(step, jnp.zeros_like(values[0]), (deltas, carry_on), reverse=True)
+    return adv, adv + values

@@ -1,0 +1,180 @@
+"""PPO, proximal policy optimisation: the last row of the text's section 3.4 table.
+
+Model-free, actor-critic, on-policy (text 3.1-3.3). After each rollout of
+``n_envs * n_steps`` steps, advantages ``A_t`` come from GAE(lambda)
+(:func:`markovrl.deep.advantages.gae`, bootstrapping truncated episodes) and the policy
+takes ``n_epochs`` passes of minibatch gradient steps on the clipped surrogate of
+Schulman et al. (2017),
+
+    L(theta) = -E[min(rho_t A_t, clip(rho_t, 1 - eps, 1 + eps) A_t)],
+    rho_t = pi(a_t | s_t; theta) / pi_old(a_t | s_t),
+
+plus ``vf_coef`` times the critic's squared error to the GAE returns (optionally clipped
+around the old values) minus ``ent_coef`` times the policy's entropy. Advantages are
+standardised per minibatch; the step size and clip range can decay linearly to 0 over
+the budget; gradients are clipped to a global norm; a target KL stops the epochs early
+(when the approximate KL of a minibatch exceeds 1.5 times it, as Stable-Baselines3
+does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``.
+Defaults are Stable-Baselines3's; the ``cartpole`` and ``pendulum`` presets hold the
+RL Zoo settings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
+from markovrl.errors import ConfigError
+
+__all__ = ["PPO", "PPOConfig"]
+
+
+@dataclass(frozen=True)
+class PPOConfig(OnPolicyConfig):
+    """PPO's settings (Stable-Baselines3's defaults)."""
+
+    n_steps: int = field(default=2048, metadata=_help("steps per environment per rollout"))
+    gae_lambda: float = field(default=0.95, metadata=_help("GAE trace parameter, in [0, 1]"))
+    learning_rate: float = field(default=3e-4, metadata=_help("Adam step size"))
+    normalize_advantage: bool = field(
+        default=True, metadata=_help("standardise advantages per minibatch")
+    )
+    batch_size: int = field(
+        default=64, metadata=_help("minibatch size; must divide n_envs * n_steps")
+    )
+    n_epochs: int = field(default=10, metadata=_help("passes over each rollout"))
+    clip_range: float = field(default=0.2, metadata=_help("surrogate clip epsilon, > 0"))
+    clip_schedule: Literal["constant", "linear"] = field(
+        default="constant", metadata=_help("constant, or linear decay to 0 over the budget")
+    )
+    clip_range_vf: float | None = field(
+        default=None, metadata=_help("clip the value update around the old values (None: off)")
+    )
+    target_kl: float | None = field(
+        default=None, metadata=_help("stop an update's epochs when KL > 1.5 * target_kl")
+    )
+    adam_eps: float = field(default=1e-5, metadata=_help("Adam epsilon"))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.batch_size < 1 or self.n_epochs < 1:
+            raise ConfigError(
+                f"batch_size and n_epochs must be >= 1; got {self.batch_size}, {self.n_epochs}"
+            )
+        rollout = self.n_envs * self.n_steps
+        if rollout % self.batch_size != 0:
+            raise ConfigError(
+                f"batch_size {self.batch_size} does not divide the rollout "
+                f"n_envs * n_steps = {self.n_envs} * {self.n_steps} = {rollout}"
+            )
+        if not (self.clip_range > 0.0 and math.isfinite(self.clip_range)):
+            raise ConfigError(f"clip_range must be positive; got {self.clip_range}")
+        if self.clip_range_vf is not None and not self.clip_range_vf > 0.0:
+            raise ConfigError(f"clip_range_vf must be positive or None; got {self.clip_range_vf}")
+        if self.target_kl is not None and not self.target_kl > 0.0:
+            raise ConfigError(f"target_kl must be positive or None; got {self.target_kl}")
+        if not self.adam_eps > 0.0:
+            raise ConfigError(f"adam_eps must be positive; got {self.adam_eps}")
+
+
+def _where_tree(cond: Any, new: Any, old: Any) -> Any:
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(cond, a, b), new, old)
+
+
+class PPO(OnPolicyAgent):
+    """Proximal policy optimisation with the clipped surrogate, in JAX."""
+
+    Config: ClassVar[type] = PPOConfig
+    algo: ClassVar[str] = "ppo"
+    config: PPOConfig
+
+    def _make_optimizer(self, cfg: Any) -> optax.GradientTransformation:
+        clip = optax.clip_by_global_norm(cfg.max_grad_norm) if cfg.max_grad_norm > 0 else None
+        adam = optax.scale_by_adam(eps=cfg.adam_eps)
+        return optax.chain(clip, adam) if clip is not None else adam
+
+    def _update_extras(self, progress_remaining: float) -> dict[str, float]:
+        cfg = self.config
+        c = cfg.clip_range * (progress_remaining if cfg.clip_schedule == "linear" else 1.0)
+        return {"clip_range": c}
+
+    def _make_update(self) -> Any:
+        cfg = self.config
+        tx = self.tx
+        n = cfg.n_envs * cfg.n_steps
+        n_mb = n // cfg.batch_size
+        net, discrete = self.net, self.discrete
+        target_kl = cfg.target_kl
+        clip_vf = cfg.clip_range_vf
+
+        def loss_fn(params: Any, mb: dict[str, Any], clip: Any) -> tuple[Any, dict[str, Any]]:
+            logp, ent, v = dist_terms(net, discrete, params, mb["obs"], mb["actions"])
+            adv = mb["advantages"]
+            if cfg.normalize_advantage and cfg.batch_size > 1:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            log_ratio = logp - mb["log_probs"]
+            ratio = jnp.exp(log_ratio)
+            pg = -jnp.minimum(adv * ratio, adv * jnp.clip(ratio, 1.0 - clip, 1.0 + clip)).mean()
+            if clip_vf is None:
+                v_loss = ((mb["returns"] - v) ** 2).mean()
+            else:
+                v_clipped = mb["values"] + jnp.clip(v - mb["values"], -clip_vf, clip_vf)
+                v_loss = jnp.maximum(
+                    (mb["returns"] - v) ** 2, (mb["returns"] - v_clipped) ** 2
+                ).mean()
+            ent_loss = -ent.mean()
+            loss = pg + cfg.ent_coef * ent_loss + cfg.vf_coef * v_loss
+            approx_kl = ((ratio - 1.0) - log_ratio).mean()
+            clip_frac = (jnp.abs(ratio - 1.0) > clip).mean()
+            return loss, {
+                "policy_loss": pg,
+                "value_loss": v_loss,
+                "entropy": -ent_loss,
+                "approx_kl": approx_kl,
+                "clip_fraction": clip_frac,
+            }
+
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+        @jax.jit
+        def update(
+            params: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
+        ) -> tuple[Any, Any, dict[str, Any]]:
+            clip = extra["clip_range"]
+
+            def minibatch(carry: Any, idx: Any) -> tuple[Any, dict[str, Any]]:
+                params, opt_state, go = carry
+                mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
+                (loss, aux), grads = grad_fn(params, mb, clip)
+                if target_kl is not None:
+                    go = go & (aux["approx_kl"] <= 1.5 * target_kl)
+                updates, new_opt = tx.update(grads, opt_state, params)
+                new_params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
+                params = _where_tree(go, new_params, params)
+                opt_state = _where_tree(go, new_opt, opt_state)
+                return (params, opt_state, go), {**aux, "loss": loss, "stepped": go}
+
+            def epoch(carry: Any, k: Any) -> tuple[Any, dict[str, Any]]:
+                perm = jax.random.permutation(k, n).reshape(n_mb, cfg.batch_size)
+                return jax.lax.scan(minibatch, carry, perm)
+
+            keys = jax.random.split(key, cfg.n_epochs)
+            (params, opt_state, _), aux = jax.lax.scan(
+                epoch, (params, opt_state, jnp.bool_(True)), keys
+            )
+            stepped = aux.pop("stepped").astype(jnp.float32)
+            w = stepped / jnp.maximum(stepped.sum(), 1.0)
+            metrics = {k: (v * w).sum() for k, v in aux.items()}
+            metrics["gradient_steps"] = stepped.sum()
+            metrics["clip_range"] = clip
+            y, v = batch["returns"], batch["values"]
+            metrics["explained_variance"] = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
+            return params, opt_state, metrics
+
+        return update

@@ -1,0 +1,168 @@
+"""PPO: the DP-optimal policy on a grid, the Gaussian policy, determinism, save/load, resume, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jax")
+
+import jax
+
+from markovrl.bellman import bellman_optimality_q
+from markovrl.cli import main
+from markovrl.deep.actor_critic import gaussian_entropy, gaussian_log_prob
+from markovrl.deep.ppo import PPO, PPOConfig
+from markovrl.envs.make import make_env
+
+LAYOUT = ["S..B", ".B..", "...B", "B..G"]  # a 4x4 grid with the text's rewards (+1000 goal)
+
+
+def small(**kw: object) -> PPOConfig:
+    base = dict(n_envs=4, n_steps=32, batch_size=64, n_epochs=2, net_arch=(32,))
+    base.update(kw)
+    return PPOConfig(**base)  # type: ignore[arg-type]
+
+
+def optimal_q(env: object) -> np.ndarray:
+    mdp = env.unwrapped.mdp  # type: ignore[attr-defined]
+    q = np.zeros(mdp.r.shape)
+    for _ in range(2000):
+        q = bellman_optimality_q(mdp.r, mdp.gamma, mdp.P, q, mdp.terminal)
+    return q
+
+
+def test_greedy_policy_is_dp_optimal_along_the_path_from_the_start() -> None:
+    def mk() -> object:
+        return make_env("markovrl/Grid-v0", layout=LAYOUT, max_steps=50)
+
+    env = mk()
+    q = optimal_q(env)
+    cfg = PPOConfig(
+        n_envs=8, n_steps=64, batch_size=128, n_epochs=4, gamma=0.99, learning_rate=1e-3,
+        ent_coef=0.01, net_arch=(64,), max_grad_norm=0.0,
+    )  # fmt: skip
+    agent = PPO(env, cfg)
+    agent.learn(12_288)
+    e = mk()
+    s, _ = e.reset(seed=0)  # type: ignore[attr-defined]
+    for _ in range(20):
+        a = agent.act(s)
+        assert q[s, a] >= q[s].max() - 1e-6, f"state {s}: PPO picks {a}, Q* = {q[s]}"
+        s, _, terminated, truncated, info = e.step(a)  # type: ignore[attr-defined]
+        if terminated or truncated:
+            break
+    assert info["is_success"]
+
+
+def test_same_seed_same_weights_and_actions() -> None:
+    a = PPO(make_env("CartPole-v1"), small(seed=3))
+    b = PPO(make_env("CartPole-v1"), small(seed=3))
+    a.learn(256)
+    b.learn(256)
+    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params), strict=False):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    c = PPO(make_env("CartPole-v1"), small(seed=4))
+    leaves = zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(c.params), strict=False)
+    assert any(not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in leaves)
+
+
+def test_save_load_same_actions_and_resume_continues(tmp_path: Path) -> None:
+    agent = PPO(make_env("CartPole-v1"), small(seed=1, normalize_obs=True))
+    agent.learn(256)
+    agent.save(tmp_path / "ckpt")
+    loaded = PPO.load(tmp_path / "ckpt")
+    assert loaded.steps == 256 and loaded.updates == agent.updates
+    obs = np.random.default_rng(0).normal(size=(50, 4)).astype(np.float32)
+    assert [agent.act(o) for o in obs] == [loaded.act(o) for o in obs]
+    np.testing.assert_array_equal(loaded.obs_rms.mean, agent.obs_rms.mean)  # type: ignore[union-attr]
+    before = [np.asarray(x).copy() for x in jax.tree_util.tree_leaves(loaded.params)]
+    out = loaded.learn(512)  # absolute target: one more rollout of 128 steps... until 512
+    assert out["steps"] == 512 and loaded.updates == agent.updates + 2
+    after = jax.tree_util.tree_leaves(loaded.params)
+    assert any(not np.array_equal(x, np.asarray(y)) for x, y in zip(before, after, strict=False))
+
+
+def test_gaussian_policy_on_pendulum_stays_in_the_box() -> None:
+    mean, log_std = np.array([0.3, -1.0]), np.array([-0.5, 0.2])
+    a = np.array([0.1, 0.4])
+    sd = np.exp(log_std)
+    want = np.sum(-0.5 * ((a - mean) / sd) ** 2 - np.log(sd) - 0.5 * np.log(2 * np.pi))
+    assert float(gaussian_log_prob(mean, log_std, a)) == pytest.approx(want, rel=1e-5)
+    assert float(gaussian_entropy(log_std)) == pytest.approx(
+        np.sum(0.5 * np.log(2 * np.pi * np.e * sd**2)), rel=1e-5
+    )
+    agent = PPO(make_env("Pendulum-v1"), small(seed=0, log_std_init=1.0))
+    out = agent.learn(128)
+    assert out["steps"] == 128 and not agent.discrete
+    acts = [agent.act(np.array([1.0, 0.0, 8.0]), explore=True) for _ in range(30)]
+    assert all(-2.0 <= float(x[0]) <= 2.0 for x in acts)
+    assert any(abs(float(x[0])) == 2.0 for x in acts)  # std e^1: some samples are clipped
+
+
+def _train(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    code = main(["train", "ppo", *argv])
+    captured = capsys.readouterr()
+    return code, captured.out + captured.err
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (["--learning-rate", "-0.1"], "learning_rate"),
+        (["--learning-rate", "0"], "learning_rate"),
+        (["--batch-size", "100"], "does not divide the rollout"),
+        (["--clip-range", "0"], "clip_range"),
+        (["--gae-lambda", "1.5"], "gae_lambda"),
+        (["--torso", "nature_cnn"], "nature_cnn needs image observations"),
+    ],
+)
+def test_cli_refuses_bad_settings_before_training(
+    flags: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    code, text = _train(
+        ["--env", "CartPole-v1", "--steps", "64", "--out", str(out), *flags], capsys
+    )
+    assert code == 2 and "error:" in text and named in text
+    assert "Traceback" not in text and not (out / "metrics.csv").exists()
+
+
+def test_an_action_space_it_cannot_handle_is_refused_by_name() -> None:
+    import gymnasium
+
+    from markovrl.errors import EnvironmentMismatch
+
+    env = make_env("CartPole-v1")
+    env.action_space = gymnasium.spaces.MultiDiscrete([2, 2])
+    with pytest.raises(EnvironmentMismatch, match="MultiDiscrete"):
+        PPO(env, small())
+
+
+def test_cli_train_preset_then_resume_then_eval(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    set_small = ["--n-envs", "4", "--n-steps", "32", "--batch-size", "64", "--n-epochs", "2"]
+    code, text = _train(
+        ["--preset", "cartpole", "--steps", "128", "--out", str(out), "--json", "--quiet",
+         "--eval-episodes", "1", *set_small],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, text
+    summary = json.loads(text.strip().splitlines()[-1])
+    assert summary["steps"] == 128
+    assert (out / "checkpoint" / "arrays.safetensors").exists()
+    assert (out / "metrics.csv").read_text().startswith("step,")
+    code, text = _train(
+        ["--resume", str(out), "--steps", "256", "--json", "--quiet", "--eval-episodes", "1"],
+        capsys,
+    )
+    assert code == 0, text
+    assert json.loads(text.strip().splitlines()[-1])["steps"] == 256
+    assert main(["eval", str(out), "--episodes", "2", "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert ev["algo"] == "ppo" and ev["episodes"] == 2 and ev["mean_return"] >= 8
