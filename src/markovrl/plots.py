@@ -29,6 +29,7 @@ __all__ = [
     "q_table_heatmaps",
     "residual_and_values",
     "save_figure",
+    "sweep_intervals",
     "value_heatmap",
 ]
 
@@ -342,4 +343,33 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
     ax.set_title("state transition diagram (rows 'from', columns 'to')", fontsize=10)
     if out is not None:
         return save_figure(fig, out)
+    return fig
+
+
+def sweep_intervals(
+    rows: Sequence[Mapping[str, Any]], out: str | Path | None = None, title: str = ""
+) -> Any:
+    """A sweep's configurations, best first: mean final return with its 95% interval, seeds as dots.
+
+    ``rows`` are :func:`markovrl.sweep.aggregate`'s (keys ``config_id``, ``label``, ``mean``,
+    ``ci_low``, ``ci_high``, ``returns``); configurations with no finished trial are left out.
+    """
+    plt = _pyplot()
+    shown = [r for r in rows if r.get("mean") is not None]
+    fig, ax = plt.subplots(figsize=(7.0, 0.9 + 0.45 * max(1, len(shown))))
+    ys = np.arange(len(shown))[::-1]
+    for y, r in zip(ys, shown, strict=True):
+        mean = float(r["mean"])
+        lo = float(r["ci_low"]) if r.get("ci_low") is not None else mean
+        hi = float(r["ci_high"]) if r.get("ci_high") is not None else mean
+        ax.errorbar(mean, y, xerr=[[mean - lo], [hi - mean]], fmt="o", color="C0", capsize=4)
+        rets = list(r.get("returns", []))
+        ax.scatter(rets, [y] * len(rets), color="C1", s=10, alpha=0.6, zorder=3)
+    ax.set_yticks(ys)
+    ax.set_yticklabels([f"{r['config_id']}: {r['label']}" for r in shown], fontsize=8)
+    ax.set_xlabel("final greedy return (mean, 95% t-interval; dots: seeds)")
+    ax.set_title(title or "sweep", fontsize=10)
+    ax.grid(axis="x", alpha=0.3)
+    if out is not None:
+        save_figure(fig, out)
     return fig

@@ -751,33 +751,10 @@ def plot_sweep(
     rows: Sequence[Mapping[str, Any]], path: str | os.PathLike[str], title: str = ""
 ) -> Path:
     """A PNG of each configuration's mean final return with its 95% interval, best first."""
-    import matplotlib
+    from markovrl.plots import sweep_intervals
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    shown = [r for r in rows if r["mean"] is not None]
-    fig, ax = plt.subplots(figsize=(7.0, 0.9 + 0.45 * max(1, len(shown))))
-    ys = np.arange(len(shown))[::-1]
-    for y, r in zip(ys, shown, strict=True):
-        lo = r["ci_low"] if r["ci_low"] is not None else r["mean"]
-        hi = r["ci_high"] if r["ci_high"] is not None else r["mean"]
-        ax.errorbar(
-            r["mean"], y, xerr=[[r["mean"] - lo], [hi - r["mean"]]], fmt="o", color="C0", capsize=4
-        )
-        ax.scatter(r["returns"], [y] * len(r["returns"]), color="C1", s=10, alpha=0.6, zorder=3)
-    ax.set_yticks(ys)
-    ax.set_yticklabels([f"{r['config_id']}: {r['label']}" for r in shown], fontsize=8)
-    ax.set_xlabel("final greedy return (mean, 95% t-interval; dots: seeds)")
-    ax.set_title(title or "sweep", fontsize=10)
-    ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
-    out = Path(path)
-    buf = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(buf, dpi=110)
-    plt.close(fig)
-    os.replace(buf, out)
-    return out
+    sweep_intervals(rows, out=Path(path), title=title)
+    return Path(path)
 
 
 def summarize(state: SweepState, rows: Iterable[Mapping[str, Any]] | None = None) -> dict[str, Any]:
