@@ -1,0 +1,77 @@
+"""A2C: learns the optimal action of a bandit and of a two-state MDP; RMSprop as PyTorch has it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+pytest.importorskip("jax")
+
+from markovrl.cli import main  # noqa: E402
+from markovrl.deep.a2c import A2C, A2CConfig  # noqa: E402
+
+
+class TwoStates(gymnasium.Env[np.int64, np.int64]):
+    """State 0: action 0 pays 1 and ends; action 1 pays 0 and leads to state 1, where
+    action 0 pays 0 and action 1 pays 10, then the episode ends. With gamma 0.9 the optimal
+    policy is 1 then 1 (0 + 0.9 * 10 = 9 > 1): greedy-now (action 0) is a trap."""
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Discrete(2)
+        self.action_space = spaces.Discrete(2)
+        self.s = 0
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[int, dict]:
+        super().reset(seed=seed)
+        self.s = 0
+        return 0, {}
+
+    def step(self, action: Any) -> tuple[int, float, bool, bool, dict]:
+        a = int(action)
+        if self.s == 0:
+            if a == 0:
+                return 0, 1.0, True, False, {}
+            self.s = 1
+            return 1, 0.0, False, False, {}
+        return 1, 10.0 * a, True, False, {}
+
+
+def test_a2c_learns_the_optimal_actions_of_a_two_state_mdp() -> None:
+    cfg = A2CConfig(seed=0, n_envs=4, n_steps=4, gamma=0.9, net_arch=(16,), ent_coef=0.01)
+    agent = A2C(TwoStates(), cfg)
+    out = agent.learn(4_000)
+    assert agent.act(0) == 1 and agent.act(1) == 1
+    assert out["mean_return_100"] > 9.0
+    assert agent.evaluate(episodes=3).mean_return == 10.0
+
+
+def test_rmsprop_matches_pytorch_update_rule() -> None:
+    # torch.optim.RMSprop(alpha=0.99, eps=1e-5): v = 0.99 v + 0.01 g^2; p -= lr g / (sqrt(v) + eps)
+    cfg = A2CConfig()
+    tx = A2C(gymnasium.make("CartPole-v1"), cfg).tx
+    p = {"w": np.array([1.0, -2.0], np.float32)}
+    state = tx.init(p)
+    g = {"w": np.array([0.3, 0.1], np.float32)}  # global norm 0.32 < 0.5: not clipped
+    u, state = tx.update(g, state, p)
+    v = 0.01 * g["w"] ** 2
+    np.testing.assert_allclose(np.asarray(u["w"]), g["w"] / (np.sqrt(v) + 1e-5), rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (["--learning-rate", "-1"], "learning_rate"),
+        (["--gae-lambda", "-0.1"], "gae_lambda"),
+        (["--n-steps", "0"], "n_steps"),
+    ],
+)
+def test_cli_refuses_bad_settings(
+    flags: list[str], named: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["train", "a2c", "--env", "CartPole-v1", "--steps", "64", *flags])
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err
