@@ -11,8 +11,8 @@ from gymnasium import spaces
 
 pytest.importorskip("jax")
 
-from markovrl.cli import main  # noqa: E402
-from markovrl.deep.a2c import A2C, A2CConfig  # noqa: E402
+from markovrl.cli import main
+from markovrl.deep.a2c import A2C, A2CConfig
 
 
 class TwoStates(gymnasium.Env[np.int64, np.int64]):
