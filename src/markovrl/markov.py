@@ -187,13 +187,15 @@ def _label_from_text(text: str) -> Any:
 
 def _krylov(op: Any, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray | None:
     """BiCGSTAB, then restarted GMRES; the solution, or None when neither converged."""
-    scale = max(1.0, float(np.abs(b).max()))
+    scale = float(np.abs(b).max()) or 1.0
     for method in ("bicgstab", "gmres"):
         with np.errstate(all="ignore"):
             if method == "bicgstab":
-                x, _ = spla.bicgstab(op, b, x0=x0, rtol=1e-13, atol=0.0, maxiter=3000)
+                x, _ = spla.bicgstab(op, b, x0=x0, rtol=1e-13, atol=1e-11 * scale, maxiter=3000)
             else:
-                x, _ = spla.gmres(op, b, x0=x0, rtol=1e-13, atol=0.0, restart=100, maxiter=20)
+                x, _ = spla.gmres(
+                    op, b, x0=x0, rtol=1e-13, atol=1e-11 * scale, restart=100, maxiter=20
+                )
             if np.all(np.isfinite(x)) and float(np.abs(op @ x - b).max()) <= 1e-9 * scale:
                 return np.asarray(x, dtype=np.float64)
     return None
@@ -534,21 +536,28 @@ class MarkovChain:
     ) -> np.ndarray:
         """``n`` walks of ``steps`` steps from state index ``start``: an ``(n, steps + 1)`` int array.
 
-        Vectorised over the walks: step ``t`` draws ``n`` uniforms and inverts each walk's
-        cumulative row with one ``searchsorted``, so there is no Python loop per walk.
+        Vectorised over the walks: at each step one ``searchsorted`` inverts every walk's
+        cumulative row at its uniform, so there is no Python loop per walk. Walk ``i``
+        consumes the ``i``-th run of ``steps`` uniforms, so the first walk of a seed is the
+        same for every ``n`` (and equals :meth:`sample`).
         """
         if steps < 0 or n < 0:
             raise ValidationError(f"steps and n must be >= 0; got steps={steps}, n={n}")
         keys, cols, indptr = self._cumulative()
         out = np.empty((n, steps + 1), dtype=np.int64)
-        cur = np.broadcast_to(np.asarray(start, dtype=np.int64), (n,)).copy()
-        out[:, 0] = cur
-        for t in range(1, steps + 1):
-            u = rng.random(n)
-            pos = np.searchsorted(keys, cur + u, side="right")
-            pos = np.clip(pos, indptr[cur], indptr[cur + 1] - 1)
-            cur = cols[pos]
-            out[:, t] = cur
+        out[:, 0] = np.broadcast_to(np.asarray(start, dtype=np.int64), (n,))
+        # Walk i uses the i-th run of `steps` uniforms of the stream, so walk 0 is the same
+        # whatever n is; blocks of walks keep the uniforms' memory bounded.
+        block = max(1, 4_000_000 // max(steps, 1))
+        for lo in range(0, n, block):
+            hi = min(n, lo + block)
+            u = rng.random((hi - lo, steps))
+            cur = out[lo:hi, 0].copy()
+            for t in range(1, steps + 1):
+                pos = np.searchsorted(keys, cur + u[:, t - 1], side="right")
+                pos = np.clip(pos, indptr[cur], indptr[cur + 1] - 1)
+                cur = cols[pos]
+                out[lo:hi, t] = cur
         return out
 
     def sample(self, start: Any, steps: int, rng: np.random.Generator) -> list[Any]:
@@ -827,6 +836,8 @@ class MarkovChain:
             cls_of[list(c.indices)] = k
         if trans.size == 0:
             probs = np.zeros((0, len(classes)))
+        elif len(classes) == 1:  # a finite chain leaves its transient states surely
+            probs = np.ones((trans.size, 1))
         else:
             Pt = P[trans]
             Q = Pt[:, trans]
@@ -867,7 +878,7 @@ class MarkovChain:
         is_t[tgt] = True
         # edges out of the target do not matter: the walk has stopped there
         keep = ~is_t[np.repeat(np.arange(n), np.diff(P.indptr))]
-        G = sp.csr_matrix((P.data * keep, P.indices, P.indptr), shape=P.shape)
+        G = sp.csr_matrix((P.data * keep, P.indices.copy(), P.indptr.copy()), shape=P.shape)
         G.eliminate_zeros()
         reaches = _reachable(G.T.tocsr(), tgt)  # can reach the target
         stuck = np.flatnonzero(~reaches)
