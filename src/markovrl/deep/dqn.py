@@ -1,0 +1,986 @@
+"""Deep Q-Learning (text section 5): an online network theta, a target network theta-minus, replay.
+
+The loss is the text's ``L(theta) = E_{(s,a,r,s') ~ U(D)} [(y - Q(s, a; theta))^2]`` with the
+target ``y = r + gamma max_a' Q(s', a'; theta^-)`` from :func:`markovrl.bellman.q_learning_target`
+(or :func:`~markovrl.bellman.double_q_learning_target` for Double DQN), squared or Huber
+(Mnih et al. 2015 clip the error, which is the Huber loss). theta-minus starts equal to
+theta and is copied from it every ``C`` updates (``target_update_interval``; Polyak
+averaging with ``tau < 1`` as an option; ``target_update_unit = "env_steps"`` counts C in
+environment steps as Stable-Baselines3 does). Behaviour is epsilon-greedy with a linear
+schedule; transitions go to :class:`~markovrl.deep.replay.ReplayBuffer`.
+
+Speed: the ``gradient_steps`` updates of one training phase run as one jitted
+``lax.scan`` (their minibatches are drawn on the host at once), exploration is drawn
+with numpy on the host and the network is only called when some environment exploits,
+and nothing waits on the device except the greedy action itself. Checkpoints hold the
+parameters, optimiser state, replay buffer, counters, every RNG state and what is needed
+to rebuild the environments' current episodes, so a resumed run continues bit for bit.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import signal
+import threading
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
+
+import numpy as np
+
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep.replay import ReplayBuffer, ReplaySample
+from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
+
+if TYPE_CHECKING:
+    from markovrl.runs import Run
+
+__all__ = ["DQN", "DQNConfig", "linear_epsilon"]
+
+CHECKPOINT = "checkpoint"
+
+
+def _h(text: str) -> dict[str, str]:
+    return {"help": text}
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyperparameters of :class:`DQN` (defaults follow Stable-Baselines3 where the text is silent)."""
+
+    seed: int = field(default=0, metadata=_h("random seed (networks, exploration, sampling, envs)"))
+    learning_rate: float = field(default=1e-4, metadata=_h("optimiser step size"))
+    buffer_size: int = field(default=1_000_000, metadata=_h("replay buffer capacity |D|"))
+    learning_starts: int = field(
+        default=100, metadata=_h("env steps of random actions before learning")
+    )
+    batch_size: int = field(default=32, metadata=_h("minibatch size"))
+    gamma: float = field(default=0.99, metadata=_h("discount factor"))
+    train_freq: int = field(default=4, metadata=_h("env steps (per env) between training phases"))
+    gradient_steps: int = field(default=1, metadata=_h("gradient updates per training phase"))
+    target_update_interval: int = field(
+        default=1000, metadata=_h("C: copy theta into theta-minus every C updates (or env steps)")
+    )
+    target_update_unit: Literal["updates", "env_steps"] = field(
+        default="updates",
+        metadata=_h("what C counts: gradient updates (the text) or env steps (SB3)"),
+    )
+    tau: float = field(
+        default=1.0, metadata=_h("target update theta- <- tau theta + (1-tau) theta-")
+    )
+    target_network: bool = field(
+        default=True, metadata=_h("use a target network (false: the target uses theta itself)")
+    )
+    double_q: bool = field(
+        default=False, metadata=_h("Double DQN: online net selects, target values")
+    )
+    dueling: bool = field(default=False, metadata=_h("dueling head V(s) + A(s,a) - mean A"))
+    network: Literal["mlp", "nature_cnn"] = field(default="mlp", metadata=_h("network torso"))
+    net_arch: tuple[int, ...] = field(
+        default=(64, 64), metadata=_h("hidden layer widths of the MLP")
+    )
+    loss: Literal["huber", "squared"] = field(
+        default="huber", metadata=_h("huber (Mnih et al. 2015) or squared Bellman error (the text)")
+    )
+    optimizer: Literal["adam", "rmsprop"] = field(default="adam", metadata=_h("adam or rmsprop"))
+    max_grad_norm: float = field(
+        default=10.0, metadata=_h("clip the gradient norm (0: no clipping)")
+    )
+    exploration_fraction: float = field(
+        default=0.1, metadata=_h("fraction of the run over which epsilon decays linearly")
+    )
+    exploration_initial_eps: float = field(default=1.0, metadata=_h("epsilon at the start"))
+    exploration_final_eps: float = field(default=0.05, metadata=_h("epsilon after the decay"))
+    n_step: int = field(default=1, metadata=_h("n-step returns (1: one-step target)"))
+    prioritized: bool = field(default=False, metadata=_h("prioritized replay (Schaul et al. 2016)"))
+    priority_alpha: float = field(default=0.6, metadata=_h("prioritized replay exponent alpha"))
+    priority_beta: float = field(
+        default=0.4, metadata=_h("importance-sampling exponent beta, annealed to 1 over the run")
+    )
+    n_envs: int = field(default=1, metadata=_h("environments stepped in lockstep for collection"))
+    eval_every: int = field(default=0, metadata=_h("greedy evaluation every N env steps (0: off)"))
+    eval_episodes: int = field(default=10, metadata=_h("episodes per periodic evaluation"))
+    checkpoint_every: int = field(
+        default=0, metadata=_h("checkpoint every N env steps (0: end only)")
+    )
+    log_interval: int = field(default=1000, metadata=_h("log metrics every N env steps"))
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, key: str, what: str) -> None:
+            if not ok:
+                raise ConfigError(f"{key} {what}; got {getattr(self, key)!r}")
+
+        need(
+            self.learning_rate > 0 and math.isfinite(self.learning_rate),
+            "learning_rate",
+            "must be > 0",
+        )
+        need(self.buffer_size >= 1, "buffer_size", "must be >= 1")
+        need(self.batch_size >= 1, "batch_size", "must be >= 1")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"batch_size {self.batch_size} is larger than buffer_size {self.buffer_size}"
+            )
+        need(self.learning_starts >= 0, "learning_starts", "must be >= 0")
+        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
+        need(self.train_freq >= 1, "train_freq", "must be >= 1")
+        need(self.gradient_steps >= 1, "gradient_steps", "must be >= 1")
+        need(self.target_update_interval >= 1, "target_update_interval", "must be >= 1")
+        need(0.0 < self.tau <= 1.0, "tau", "must be in (0, 1]")
+        need(
+            len(self.net_arch) >= 1 and all(w >= 1 for w in self.net_arch),
+            "net_arch",
+            "needs widths >= 1",
+        )
+        need(self.max_grad_norm >= 0, "max_grad_norm", "must be >= 0")
+        need(0.0 < self.exploration_fraction <= 1.0, "exploration_fraction", "must be in (0, 1]")
+        need(
+            0.0 <= self.exploration_initial_eps <= 1.0,
+            "exploration_initial_eps",
+            "must be in [0, 1]",
+        )
+        need(0.0 <= self.exploration_final_eps <= 1.0, "exploration_final_eps", "must be in [0, 1]")
+        need(self.n_step >= 1, "n_step", "must be >= 1")
+        need(self.priority_alpha >= 0, "priority_alpha", "must be >= 0")
+        need(0.0 <= self.priority_beta <= 1.0, "priority_beta", "must be in [0, 1]")
+        need(self.n_envs >= 1, "n_envs", "must be >= 1")
+        need(self.eval_every >= 0, "eval_every", "must be >= 0")
+        need(self.eval_episodes >= 1, "eval_episodes", "must be >= 1")
+        need(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
+        need(self.log_interval >= 1, "log_interval", "must be >= 1")
+        for key in ("network", "loss", "optimizer", "target_update_unit"):
+            allowed = typing_args(key)
+            if getattr(self, key) not in allowed:
+                raise ConfigError(
+                    f"{key} must be one of {', '.join(allowed)}; got {getattr(self, key)!r}"
+                )
+
+
+def typing_args(key: str) -> tuple[str, ...]:
+    return {
+        "network": ("mlp", "nature_cnn"),
+        "loss": ("huber", "squared"),
+        "optimizer": ("adam", "rmsprop"),
+        "target_update_unit": ("updates", "env_steps"),
+    }[key]
+
+
+def linear_epsilon(t: int, total: int, initial: float, final: float, fraction: float) -> float:
+    """Epsilon at env step ``t`` of ``total``: ``initial`` to ``final`` over ``fraction * total`` steps."""
+    progress = t / max(fraction * total, 1e-12)
+    return initial + (final - initial) * min(1.0, progress)
+
+
+# --------------------------------------------------------------------------- jitted parts
+@functools.lru_cache(maxsize=64)
+def _functions(
+    net: Any,
+    one_hot: int,
+    loss_kind: str,
+    double_q: bool,
+    target_network: bool,
+    per_update_target: bool,
+    interval: int,
+    tau: float,
+    optimizer: str,
+    lr: float,
+    max_grad_norm: float,
+) -> dict[str, Any]:
+    """The jitted functions of one network and update rule (cached, so agents share compiles)."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from markovrl.bellman import bellman_error, double_q_learning_target, q_learning_target
+
+    def q_values(params: Any, obs: Any) -> Any:
+        x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
+        return net.apply(params, x)
+
+    chain = []
+    if max_grad_norm > 0:
+        chain.append(optax.clip_by_global_norm(max_grad_norm))
+    if optimizer == "adam":
+        chain.append(optax.adam(lr))
+    else:  # Mnih et al. 2015: RMSProp (centred), momentum 0.95, eps 0.01
+        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True))
+    opt = optax.chain(*chain)
+
+    def loss_fn(params: Any, target: Any, b: ReplaySample) -> Any:
+        q = q_values(params, b.obs)
+        q_sa = jnp.take_along_axis(q, b.actions[:, None].astype(jnp.int32), axis=-1)[:, 0]
+        q_next = q_values(target, b.next_obs)
+        if double_q:
+            q_sel = jax.lax.stop_gradient(q_values(params, b.next_obs))
+            y = double_q_learning_target(b.rewards, b.discounts, q_next, q_sel)
+        else:
+            y = q_learning_target(b.rewards, b.discounts, q_next)
+        delta = bellman_error(jax.lax.stop_gradient(y), q_sa)
+        if loss_kind == "huber":
+            per = optax.huber_loss(delta, delta=1.0)
+        else:
+            per = jnp.square(delta)
+        return jnp.mean(b.weights * per), delta
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def polyak(target: Any, params: Any) -> Any:
+        if tau == 1.0:
+            return params
+        return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
+
+    def one_update(state: Any, b: ReplaySample) -> Any:
+        params, target, opt_state, n = state
+        (loss, delta), grads = grad_fn(params, target if target_network else params, b)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        n = n + 1
+        if target_network and per_update_target:
+            due = (n % interval) == 0
+            new_t = polyak(target, params)
+            target = jax.tree.map(lambda a, c: jnp.where(due, a, c), new_t, target)
+        return (params, target, opt_state, n), (loss, delta)
+
+    @jax.jit
+    def train_phase(state: Any, batches: ReplaySample) -> Any:
+        return jax.lax.scan(one_update, state, batches)
+
+    @jax.jit
+    def greedy(params: Any, obs: Any) -> Any:
+        return jnp.argmax(q_values(params, obs), axis=-1)
+
+    return {
+        "q_values": jax.jit(q_values),
+        "train_phase": train_phase,
+        "greedy": greedy,
+        "polyak": jax.jit(polyak),
+        "opt": opt,
+    }
+
+
+def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
+    """``argmax_a Q(s, a)`` of an MLP :class:`QNetwork` in numpy, or None for other networks.
+
+    One observation through a small MLP costs a few microseconds in numpy but a device
+    round trip through a jitted call; acting runs on the host, learning on the device.
+    """
+    import jax
+
+    from markovrl.deep.networks import QNetwork
+
+    if type(net) is not QNetwork or net.torso != "mlp":
+        return None
+    p = jax.device_get(params)["params"]
+    hidden = [
+        (
+            np.asarray(p["MLP_0"][f"dense_{i}"]["kernel"]),
+            np.asarray(p["MLP_0"][f"dense_{i}"]["bias"]),
+        )
+        for i in range(len(net.features))
+    ]
+    if net.dueling:
+        head = [
+            (np.asarray(p[k]["kernel"]), np.asarray(p[k]["bias"])) for k in ("value", "advantage")
+        ]
+    else:
+        head = [(np.asarray(p["q"]["kernel"]), np.asarray(p["q"]["bias"]))]
+    (w0, b0), rest = hidden[0], hidden[1:]
+    dueling = net.dueling
+
+    def greedy(obs: np.ndarray) -> np.ndarray:
+        if one_hot:
+            h = w0[obs.astype(np.int64)] + b0
+        else:
+            h = obs.reshape(obs.shape[0], -1).astype(np.float32) @ w0 + b0
+        np.maximum(h, 0.0, out=h)
+        for w, b in rest:
+            h = h @ w + b
+            np.maximum(h, 0.0, out=h)
+        if dueling:
+            v = h @ head[0][0] + head[0][1]
+            a = h @ head[1][0] + head[1][1]
+            q = v + a - a.mean(axis=-1, keepdims=True)
+        else:
+            q = h @ head[0][0] + head[0][1]
+        return np.argmax(q, axis=-1)
+
+    return greedy
+
+
+# --------------------------------------------------------------------------- spaces
+def _check_spaces(env: Any) -> tuple[tuple[int, ...], Any, int, int]:
+    """``(obs_shape, obs_dtype, one_hot_size, n_actions)``, or a clear error."""
+    from gymnasium import spaces
+
+    name = (
+        getattr(getattr(env, "spec", None), "id", None)
+        or type(getattr(env, "unwrapped", env)).__name__
+    )
+    act = env.action_space
+    if not isinstance(act, spaces.Discrete):
+        raise EnvironmentMismatch(f"DQN needs a Discrete action space; {name} has {act}")
+    if int(act.start) != 0:
+        raise EnvironmentMismatch(f"DQN needs actions numbered from 0; {name} has {act}")
+    obs = env.observation_space
+    if isinstance(obs, spaces.Discrete):
+        if int(obs.start) != 0:
+            raise EnvironmentMismatch(f"DQN needs Discrete observations from 0; {name} has {obs}")
+        return (), np.int32, int(obs.n), int(act.n)
+    if isinstance(obs, spaces.Box):
+        dtype = np.uint8 if obs.dtype == np.uint8 else np.float32
+        return tuple(obs.shape), dtype, 0, int(act.n)
+    raise EnvironmentMismatch(f"DQN needs a Box or Discrete observation space; {name} has {obs}")
+
+
+def _env_id(env: Any) -> str | None:
+    spec = getattr(env, "spec", None)
+    return getattr(spec, "id", None)
+
+
+def _make_copy(env: Any) -> Any:
+    import gymnasium
+
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        raise ConfigError(
+            "n_envs > 1 and periodic evaluation need an env made from a registered id"
+        )
+    return gymnasium.make(spec)
+
+
+def _np_random(env: Any) -> np.random.Generator:
+    return env.unwrapped.np_random  # type: ignore[no-any-return]
+
+
+# --------------------------------------------------------------------------- the agent
+class DQN:
+    """Deep Q-Network agent (Mnih et al. 2015) on any Box/Discrete-observation, Discrete-action env.
+
+    Example:
+        >>> from markovrl.envs.make import make_env
+        >>> agent = DQN(make_env("CartPole-v1"), DQNConfig(learning_starts=10, seed=1))
+        >>> _ = agent.learn(200)
+        >>> agent.num_timesteps
+        200
+    """
+
+    Config: ClassVar[type[DQNConfig]] = DQNConfig
+
+    def __init__(self, env: Any, config: DQNConfig | None = None, network: Any = None) -> None:
+        import jax
+
+        from markovrl.deep.networks import QNetwork
+
+        if isinstance(env, str):
+            from markovrl.envs.make import make_env
+
+            env = make_env(env)
+        self.config = cfg = config if config is not None else DQNConfig()
+        if not isinstance(cfg, DQNConfig):
+            raise ConfigError(f"config must be a DQNConfig; got {type(cfg).__name__}")
+        self.env = env
+        self.obs_shape, self.obs_dtype, self.one_hot, self.n_actions = _check_spaces(env)
+        self.envs = [env] + [_make_copy(env) for _ in range(cfg.n_envs - 1)]
+        self._eval_env: Any = None
+        self.net = (
+            network
+            if network is not None
+            else QNetwork(
+                n_actions=self.n_actions,
+                torso=cfg.network,
+                features=tuple(cfg.net_arch),
+                dueling=cfg.dueling,
+            )
+        )
+        self._fns = _functions(
+            self.net,
+            self.one_hot,
+            cfg.loss,
+            cfg.double_q,
+            cfg.target_network,
+            cfg.target_update_unit == "updates",
+            cfg.target_update_interval,
+            float(cfg.tau),
+            cfg.optimizer,
+            float(cfg.learning_rate),
+            float(cfg.max_grad_norm),
+        )
+        ss = np.random.SeedSequence(cfg.seed)
+        s_agent, s_act, s_jax = ss.spawn(3)
+        self.rng = np.random.default_rng(s_agent)
+        self._act_rng = np.random.default_rng(s_act)
+        key = jax.random.PRNGKey(int(s_jax.generate_state(1)[0]))
+        self._key, init_key = jax.random.split(key)
+        dummy = np.zeros((1, *self.obs_shape), dtype=self.obs_dtype)
+        x = jax.nn.one_hot(dummy, self.one_hot) if self.one_hot else dummy
+        self.params = self.net.init(init_key, x)
+        self.target_params = jax.tree.map(lambda a: a, self.params)
+        self.opt_state = self._fns["opt"].init(self.params)
+        self.buffer = ReplayBuffer(
+            cfg.buffer_size,
+            self.obs_shape,
+            self.obs_dtype,
+            gamma=cfg.gamma,
+            n_envs=cfg.n_envs,
+            n_step=cfg.n_step,
+            prioritized=cfg.prioritized,
+            alpha=cfg.priority_alpha,
+            beta=cfg.priority_beta,
+        )
+        # counters
+        self.num_timesteps = 0  # env steps, summed over envs
+        self.n_calls = 0  # collection iterations (one step of every env)
+        self.n_updates = 0  # gradient updates
+        self.episodes = 0
+        self._target_dirty = False  # online changed since the last env-step target copy
+        self._last_loss: float | None = None
+        self._last_finite: tuple[int, float] | None = None
+        self._pending: list[tuple[int, int, Any]] = []  # (step, updates before, losses)
+        self.recent_returns: deque[float] = deque(maxlen=100)
+        self.last_eval: dict[str, Any] | None = None
+        # the environments' current episodes (to rebuild them on resume)
+        self._obs: np.ndarray | None = None
+        self._ep_start: list[dict[str, Any]] = []
+        self._ep_actions: list[list[int]] = [[] for _ in self.envs]
+        self._ep_return = np.zeros(cfg.n_envs)
+        self._ep_len = np.zeros(cfg.n_envs, dtype=np.int64)
+        self._restore: dict[str, Any] | None = None
+        self._stop = False
+        self._greedy_cache: tuple[Any, Any] | None = None
+
+    # ------------------------------------------------------------------ acting
+    def epsilon(self, t: int, total: int) -> float:
+        """The exploration rate at env step ``t`` of a run of ``total`` steps."""
+        c = self.config
+        return linear_epsilon(
+            t, total, c.exploration_initial_eps, c.exploration_final_eps, c.exploration_fraction
+        )
+
+    def q_values(self, obs: Any) -> np.ndarray:
+        """``Q(s, . ; theta)`` for one observation or a batch of them."""
+        arr = np.asarray(obs, dtype=self.obs_dtype)
+        single = arr.shape == self.obs_shape
+        if single:
+            arr = arr[None]
+        q = np.asarray(self._fns["q_values"](self.params, arr))
+        return q[0] if single else q
+
+    def act(self, obs: Any, explore: bool = False, epsilon: float | None = None) -> Any:
+        """``argmax_a Q(s, a; theta)`` (or epsilon-greedy with ``explore``) for one obs or a batch."""
+        arr = np.asarray(obs, dtype=self.obs_dtype)
+        single = arr.shape == self.obs_shape
+        if single:
+            arr = arr[None]
+        a = np.asarray(self._greedy_fn(self.params)(arr))
+        if explore:
+            eps = self.config.exploration_final_eps if epsilon is None else float(epsilon)
+            mask = self._act_rng.random(a.shape[0]) < eps
+            a = np.where(mask, self._act_rng.integers(0, self.n_actions, a.shape[0]), a)
+        return int(a[0]) if single else a
+
+    def _greedy_fn(self, params: Any) -> Any:
+        """A batch greedy policy for ``params``: numpy on the host for MLPs, else jitted."""
+        cached = self._greedy_cache
+        if cached is not None and cached[0] is params:
+            return cached[1]
+        fn = _host_greedy(self.net, params, self.one_hot)
+        if fn is None:
+            jitted = self._fns["greedy"]
+
+            def fn(obs: np.ndarray) -> np.ndarray:
+                return np.asarray(jitted(params, obs))
+
+        self._greedy_cache = (params, fn)
+        return fn
+
+    # ------------------------------------------------------------------ evaluation
+    def _evaluation_env(self) -> Any:
+        if self._eval_env is None:
+            try:
+                self._eval_env = _make_copy(self.env)
+            except ConfigError:
+                self._eval_env = self.env  # no spec: the training episode restarts after
+        return self._eval_env
+
+    def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
+        """Greedy return over ``episodes`` episodes (seeds ``seed .. seed+episodes-1``)."""
+        env = self._evaluation_env()
+        greedy = self._greedy_fn(self.params)
+        dtype = self.obs_dtype
+
+        def act(o: Any) -> int:
+            return int(greedy(np.asarray(o, dtype=dtype)[None])[0])
+
+        result = evaluate_policy_in_env(env, act, episodes=episodes, seed=seed)
+        if env is self.env:
+            self._obs = None
+        return result
+
+    # ------------------------------------------------------------------ environments
+    def _reset_env(self, i: int, seed: int | None) -> np.ndarray:
+        env = self.envs[i]
+        if seed is not None:
+            start: dict[str, Any] = {"seed": int(seed)}
+        else:
+            start = {"rng": _np_random(env).bit_generator.state}
+        obs, _ = env.reset(seed=seed)
+        if i < len(self._ep_start):
+            self._ep_start[i] = start
+        else:
+            self._ep_start.append(start)
+        self._ep_actions[i] = []
+        self._ep_return[i] = 0.0
+        self._ep_len[i] = 0
+        return np.asarray(obs, dtype=self.obs_dtype)
+
+    def _start_envs(self) -> None:
+        """First reset, or rebuild the saved episodes by replaying their actions."""
+        n = len(self.envs)
+        obs = np.zeros((n, *self.obs_shape), dtype=self.obs_dtype)
+        restore, self._restore = self._restore, None
+        self._ep_start = []
+        for i in range(n):
+            if restore is None:
+                obs[i] = self._reset_env(
+                    i, self.config.seed * 1000 + i if self.num_timesteps == 0 else None
+                )
+                continue
+            obs[i] = self._replay_episode(
+                i, restore["starts"][i], restore["actions"][i], restore["obs"][i]
+            )
+        self._obs = obs
+
+    def _replay_episode(
+        self, i: int, start: dict[str, Any], actions: np.ndarray, saved: np.ndarray
+    ) -> Any:
+        env = self.envs[i]
+        if "seed" in start:
+            o = self._reset_env(i, int(start["seed"]))
+        else:
+            env.reset(seed=0)
+            _np_random(env).bit_generator.state = start["rng"]
+            o = self._reset_env(i, None)
+            self._ep_start[i] = start
+        ret = 0.0
+        for a in actions:
+            o2, r, _, _, _ = env.step(int(a))
+            o = np.asarray(o2, dtype=self.obs_dtype)
+            ret += float(r)
+        self._ep_actions[i] = [int(a) for a in actions]
+        self._ep_return[i] = ret
+        self._ep_len[i] = len(actions)
+        if not np.array_equal(o, saved):
+            warnings.warn(
+                f"environment {i} did not replay to its saved state; starting a new episode",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return self._reset_env(i, None)
+        return o
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self,
+        total_steps: int | None = None,
+        *,
+        episodes: int | None = None,
+        run: Run | None = None,
+        callbacks: list[Callback] | None = None,
+        show_progress: bool = False,
+    ) -> dict[str, Any]:
+        """Train until the agent has taken ``total_steps`` env steps in all (an absolute target).
+
+        ``episodes`` (also absolute) stops earlier once that many episodes have ended. With
+        ``run``, metrics go to ``run.log`` and checkpoints to ``run.path / "checkpoint"``
+        (every ``checkpoint_every`` steps, and on Ctrl-C or SIGTERM, after which
+        ``KeyboardInterrupt`` is raised at a consistent point).
+        """
+        cfg = self.config
+        if total_steps is None:
+            raise ConfigError(
+                "DQN needs a step budget (--steps N): its epsilon schedule spans the run"
+            )
+        total = int(total_steps)
+        if total < 1:
+            raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
+        if cfg.learning_starts >= total:
+            raise ConfigError(
+                f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
+            )
+        with _StopOnSignal(self):
+            return self._learn(total, episodes, run, callbacks or [], show_progress)
+
+    def _learn(
+        self,
+        total: int,
+        episodes: int | None,
+        run: Run | None,
+        callbacks: list[Callback],
+        show_progress: bool,
+    ) -> dict[str, Any]:
+        from markovrl.runs import progress
+
+        cfg = self.config
+        fns = self._fns
+        train_phase, polyak = fns["train_phase"], fns["polyak"]
+        rng = self.rng
+        buf = self.buffer
+        envs = self.envs
+        n = len(envs)
+        A = self.n_actions
+        ls = cfg.learning_starts
+        eps0, eps1 = cfg.exploration_initial_eps, cfg.exploration_final_eps
+        eps_span = max(cfg.exploration_fraction * total, 1e-12)
+        train_freq, G, B = cfg.train_freq, cfg.gradient_steps, cfg.batch_size
+        env_step_target = cfg.target_network and cfg.target_update_unit == "env_steps"
+        target_every = max(cfg.target_update_interval // n, 1)
+        ckpt_every = cfg.checkpoint_every
+        log_every = cfg.log_interval
+        eval_every = cfg.eval_every
+        if self._obs is None:
+            self._start_envs()
+        obs = self._obs
+        assert obs is not None
+        ep_actions = self._ep_actions
+        ep_return, ep_len = self._ep_return, self._ep_len
+        state = self._device_state()
+        host: Any = None
+        t_start = time.perf_counter()
+        steps_start = self.num_timesteps
+        next_log = (self.num_timesteps // log_every + 1) * log_every
+        next_ckpt = (self.num_timesteps // ckpt_every + 1) * ckpt_every if ckpt_every else math.inf
+        next_eval = (self.num_timesteps // eval_every + 1) * eval_every if eval_every else math.inf
+        next_bar = self.num_timesteps + 1000
+        stopped_by_callback = False
+        with progress(total, "dqn", enabled=show_progress) as bar:
+            bar.update(self.num_timesteps)
+            while self.num_timesteps < total:
+                if episodes is not None and self.episodes >= episodes:
+                    break
+                t = self.num_timesteps
+                u = rng.random(n)
+                ra = rng.integers(0, A, size=n)
+                if t < ls:
+                    actions = ra
+                else:
+                    eps = eps0 + (eps1 - eps0) * min(1.0, t / eps_span)
+                    explore = u < eps
+                    if explore.all():
+                        actions = ra
+                    else:
+                        if host is None:
+                            host = self._greedy_fn(state[0])
+                        actions = np.where(explore, ra, host(obs))
+                next_obs = np.empty_like(obs)
+                rewards = np.empty(n, dtype=np.float32)
+                terms = np.empty(n, dtype=bool)
+                truncs = np.empty(n, dtype=bool)
+                done_any = False
+                for i in range(n):
+                    a = int(actions[i])
+                    o2, r, te, tr, _ = envs[i].step(a)
+                    next_obs[i] = o2
+                    rewards[i] = r
+                    terms[i] = te
+                    truncs[i] = tr
+                    ep_actions[i].append(a)
+                    ep_return[i] += r
+                    ep_len[i] += 1
+                    done_any = done_any or te or tr
+                buf.add(obs, actions, rewards, next_obs, terms, truncs)
+                if done_any:
+                    for i in range(n):
+                        if terms[i] or truncs[i]:
+                            self.recent_returns.append(float(ep_return[i]))
+                            self.episodes += 1
+                            next_obs[i] = self._reset_env(i, None)
+                obs = next_obs
+                self._obs = obs
+                self.num_timesteps += n
+                self.n_calls += 1
+                if (
+                    env_step_target
+                    and self.n_calls % target_every == 0
+                    and (self._target_dirty or cfg.tau < 1.0)
+                ):
+                    state = (state[0], polyak(state[1], state[0]), state[2], state[3])
+                    self._target_dirty = False
+                if self.n_calls % train_freq == 0 and self.num_timesteps > ls:
+                    state = self._train(state, train_phase, rng, buf, G, B, total)
+                    host = None
+                now = self.num_timesteps
+                if now >= next_log or now >= next_ckpt or now >= next_eval or callbacks:
+                    self._store_state(state)
+                    if now >= next_eval:
+                        next_eval += eval_every
+                        res = self.evaluate(cfg.eval_episodes, seed=10_000)
+                        self.last_eval = {"step": now, **res.as_dict()}
+                        if self._obs is None:  # evaluated in the training env itself
+                            self._start_envs()
+                            obs = self._obs
+                        if run is not None:
+                            run.log(
+                                now,
+                                eval_mean_return=res.mean_return,
+                                eval_std_return=res.std_return,
+                            )
+                    if now >= next_log:
+                        next_log += log_every
+                        self._check_losses()
+                        if run is not None:
+                            run.log(
+                                now,
+                                **self._metrics(
+                                    total, time.perf_counter() - t_start, now - steps_start
+                                ),
+                            )
+                    if now >= next_ckpt:
+                        next_ckpt += ckpt_every
+                        if run is not None:
+                            self._check_losses()
+                            self.save(Path(run.path) / CHECKPOINT)
+                    if callbacks:
+                        m = {"episodes": self.episodes, "n_updates": self.n_updates}
+                        if any(cb(now, m) is False for cb in callbacks):
+                            stopped_by_callback = True
+                            break
+                if now >= next_bar:
+                    next_bar += 1000
+                    info = ""
+                    if self.recent_returns:
+                        info = f"return {np.mean(self.recent_returns):.1f}"
+                    bar.update(now, info=info)
+                if self._stop:
+                    break
+            bar.update(self.num_timesteps)
+        self._store_state(state)
+        self._check_losses()
+        if self._stop:
+            self._stop = False
+            if run is not None:
+                self.save(Path(run.path) / CHECKPOINT)
+            raise KeyboardInterrupt
+        seconds = time.perf_counter() - t_start
+        out: dict[str, Any] = {
+            "steps": self.num_timesteps,
+            "episodes": self.episodes,
+            "n_updates": self.n_updates,
+            "steps_per_second": (self.num_timesteps - steps_start) / seconds
+            if seconds > 0
+            else None,
+            "mean_return_last_100": float(np.mean(self.recent_returns))
+            if self.recent_returns
+            else None,
+            "last_loss": self._last_loss,
+            "stopped_early": stopped_by_callback,
+        }
+        if self.last_eval is not None:
+            out["last_eval"] = self.last_eval
+        return out
+
+    def _train(
+        self,
+        state: Any,
+        train_phase: Any,
+        rng: np.random.Generator,
+        buf: ReplayBuffer,
+        G: int,
+        B: int,
+        total: int,
+    ) -> Any:
+        beta = None
+        if buf.prioritized:
+            b0 = self.config.priority_beta
+            beta = b0 + (1.0 - b0) * min(1.0, self.num_timesteps / total)
+        batch = buf.sample(rng, B, n_batches=G, beta=beta)
+        state, (losses, deltas) = train_phase(state, batch)
+        if buf.prioritized:
+            buf.update_priorities(batch.indices, np.asarray(deltas))
+        self.n_updates += G
+        self._target_dirty = True
+        self._pending.append((self.num_timesteps, self.n_updates - G, losses))
+        return state
+
+    def _check_losses(self) -> None:
+        """Raise :class:`TrainingDiverged` if a loss since the last check was NaN or infinite."""
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        for step, first_update, dev in pending:
+            losses = np.asarray(dev)
+            bad = ~np.isfinite(losses)
+            if bad.any():
+                k = int(np.argmax(bad))
+                last = self._last_finite if k == 0 else (step, float(losses[k - 1]))
+                tail = (
+                    f"; the last finite loss was {last[1]:.6g} (at step {last[0]})"
+                    if last is not None
+                    else "; no finite loss was seen"
+                )
+                raise TrainingDiverged(
+                    f"DQN loss became {losses[k]} at step {step} (update {first_update + k + 1})"
+                    f"{tail}; the last good checkpoint (if any) is kept. Try a smaller learning_rate."
+                )
+            self._last_loss = float(losses.mean())
+            self._last_finite = (step, self._last_loss)
+
+    def _metrics(self, total: int, seconds: float, steps: int) -> dict[str, Any]:
+        m: dict[str, Any] = {
+            "epsilon": self.epsilon(self.num_timesteps, total)
+            if self.num_timesteps >= self.config.learning_starts
+            else 1.0,
+            "episodes": self.episodes,
+            "n_updates": self.n_updates,
+            "steps_per_second": steps / seconds if seconds > 0 else 0.0,
+        }
+        if self._last_loss is not None:
+            m["loss"] = self._last_loss
+        if self.recent_returns:
+            m["mean_return"] = float(np.mean(self.recent_returns))
+        return m
+
+    def _device_state(self) -> Any:
+        import jax.numpy as jnp
+
+        return (
+            self.params,
+            self.target_params,
+            self.opt_state,
+            jnp.asarray(self.n_updates, jnp.int32),
+        )
+
+    def _store_state(self, state: Any) -> None:
+        self.params, self.target_params, self.opt_state = state[0], state[1], state[2]
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, directory: str | Path) -> Path:
+        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+        import jax
+
+        arrays: dict[str, Any] = {}
+        arrays.update(flatten_tree(jax.device_get(self.params), "params"))
+        arrays.update(flatten_tree(jax.device_get(self.target_params), "target"))
+        for i, leaf in enumerate(jax.tree.leaves(jax.device_get(self.opt_state))):
+            arrays[f"opt/{i}"] = np.asarray(leaf)
+        arrays["jax_key"] = np.asarray(self._key)
+        arrays.update(self.buffer.state_arrays())
+        envs_state: list[dict[str, Any]] = []
+        if self._obs is not None:
+            for i in range(len(self.envs)):
+                arrays[f"env/{i}/actions"] = np.asarray(self._ep_actions[i], dtype=np.int64)
+                arrays[f"env/{i}/obs"] = np.asarray(self._obs[i])
+                envs_state.append(self._ep_start[i])
+        state = {
+            "algo": "dqn",
+            "env_id": _env_id(self.env),
+            "config": config_to_dict(self.config),
+            "counters": {
+                "num_timesteps": self.num_timesteps,
+                "n_calls": self.n_calls,
+                "n_updates": self.n_updates,
+                "episodes": self.episodes,
+                "target_dirty": self._target_dirty,
+            },
+            "rng": self.rng.bit_generator.state,
+            "act_rng": self._act_rng.bit_generator.state,
+            "replay": self.buffer.state_dict(),
+            "envs": envs_state,
+            "recent_returns": list(self.recent_returns),
+            "last_loss": self._last_loss,
+            "last_eval": self.last_eval,
+            "n_opt_leaves": len(jax.tree.leaves(self.opt_state)),
+        }
+        return save_checkpoint(directory, arrays, state)
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any = None) -> DQN:
+        """Rebuild an agent from :meth:`save`'s checkpoint (``env`` defaults to the saved id)."""
+        import jax
+        import jax.numpy as jnp
+
+        arrays, state = load_checkpoint(directory)
+        if state.get("algo") != "dqn":
+            raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
+        cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
+        if env is None:
+            if not state.get("env_id"):
+                raise CheckpointError(f"checkpoint {directory} names no environment; pass env=")
+            from markovrl.envs.make import make_env
+
+            env = make_env(state["env_id"])
+        agent = cls(env, cfg)
+
+        def tree(prefix: str, like: Any) -> Any:
+            flat = {k: v for k, v in arrays.items() if k.startswith(prefix + "/")}
+            loaded = unflatten_tree(flat, prefix)
+            want: Any = jax.tree.structure(jax.device_get(like))
+            got: Any = jax.tree.structure(loaded)
+            if want != got:
+                raise CheckpointError(f"checkpoint {directory}: {prefix} does not fit this network")
+            return jax.tree.map(lambda a, t: jnp.asarray(a).reshape(np.shape(t)), loaded, like)
+
+        try:
+            agent.params = tree("params", agent.params)
+            agent.target_params = tree("target", agent.target_params)
+            treedef: Any = jax.tree.structure(agent.opt_state)
+            k = int(state["n_opt_leaves"])
+            if k != treedef.num_leaves:
+                raise CheckpointError(f"checkpoint {directory}: optimiser state does not fit")
+            # (checkpoint.save_checkpoint stores 0-d arrays as shape (1,): reshape to the template)
+            template = jax.tree.leaves(agent.opt_state)
+            leaves = [
+                jnp.asarray(arrays[f"opt/{i}"]).reshape(np.shape(template[i])) for i in range(k)
+            ]
+            agent.opt_state = jax.tree.unflatten(treedef, leaves)
+            agent._key = jnp.asarray(arrays["jax_key"])
+            c = state["counters"]
+            agent.num_timesteps = int(c["num_timesteps"])
+            agent.n_calls = int(c["n_calls"])
+            agent.n_updates = int(c["n_updates"])
+            agent.episodes = int(c["episodes"])
+            agent._target_dirty = bool(c["target_dirty"])
+            agent.rng.bit_generator.state = state["rng"]
+            agent._act_rng.bit_generator.state = state["act_rng"]
+            agent.buffer.load_state(arrays, state["replay"])
+            agent.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
+            agent._last_loss = state.get("last_loss")
+            agent.last_eval = state.get("last_eval")
+            if state.get("envs"):
+                agent._restore = {
+                    "starts": state["envs"],
+                    "actions": [arrays[f"env/{i}/actions"] for i in range(len(state["envs"]))],
+                    "obs": [arrays[f"env/{i}/obs"] for i in range(len(state["envs"]))],
+                }
+        except KeyError as exc:
+            raise CheckpointError(f"checkpoint {directory} is missing {exc}") from None
+        return agent
+
+
+class _StopOnSignal:
+    """During ``learn``: SIGINT/SIGTERM ask the loop to stop at a consistent point (twice: at once)."""
+
+    def __init__(self, agent: DQN) -> None:
+        self.agent = agent
+        self.old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.agent._stop:
+            raise KeyboardInterrupt
+        self.agent._stop = True
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        self.agent._stop = False
