@@ -1,0 +1,77 @@
+"""Dynamic programming (text section 2.3 and the model-based row of 3.4): planning with a model.
+
+With the model ``(P, R, gamma)`` of a :class:`~markovrl.mdp.TabularMDP` the Bellman
+equations of :mod:`markovrl.bellman` are solved directly:
+
+- :func:`evaluate_policy` / :func:`policy_evaluation`: ``V^pi``, exactly (a sparse linear
+  solve, Krylov for large models) or iteratively;
+- :func:`value_iteration` and :func:`q_value_iteration`: the optimality backup to a
+  fixed point, with the stopping rule that makes the greedy policy tol-optimal;
+- :func:`policy_iteration` and :func:`modified_policy_iteration`.
+
+Each planner returns a frozen :class:`PlanningResult`. The sweeps run in compiled parallel
+numba kernels (``backend="numba"``, the default) or through the pure functions of
+:mod:`markovrl.bellman` (``backend="numpy"``, the reference), over the sparse ``P`` that
+:class:`~markovrl.mdp.TabularMDP` always stores, whether it was given dense or sparse.
+These values are the ground truth the model-free learners are tested against.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from markovrl.mdp import TabularMDP
+from markovrl.planning._common import BACKENDS, Backend, check_choice
+from markovrl.planning.evaluation import (
+    EVALUATION_METHODS,
+    evaluate_policy,
+    policy_evaluation,
+)
+from markovrl.planning.policy_iteration import modified_policy_iteration, policy_iteration
+from markovrl.planning.results import PlanningResult
+from markovrl.planning.value_iteration import greedy_from_v, q_value_iteration, value_iteration
+
+__all__ = [
+    "BACKENDS",
+    "EVALUATION_METHODS",
+    "METHODS",
+    "Method",
+    "PlanningResult",
+    "evaluate_policy",
+    "greedy_from_v",
+    "modified_policy_iteration",
+    "policy_evaluation",
+    "policy_iteration",
+    "q_value_iteration",
+    "solve",
+    "value_iteration",
+]
+
+Method = Literal[
+    "value-iteration", "q-value-iteration", "policy-iteration", "modified-policy-iteration"
+]
+METHODS: tuple[str, ...] = (
+    "value-iteration",
+    "q-value-iteration",
+    "policy-iteration",
+    "modified-policy-iteration",
+)
+
+
+def solve(
+    mdp: TabularMDP,
+    method: Method = "value-iteration",
+    tol: float = 1e-6,
+    max_iter: int | None = None,
+    backend: Backend = "auto",
+    **kwargs: Any,
+) -> PlanningResult:
+    """Solve ``mdp`` with the named planner (one of :data:`METHODS`)."""
+    check_choice("planning method", method, METHODS)
+    fn = {
+        "value-iteration": value_iteration,
+        "q-value-iteration": q_value_iteration,
+        "policy-iteration": policy_iteration,
+        "modified-policy-iteration": modified_policy_iteration,
+    }[method]
+    return fn(mdp, tol=tol, max_iter=max_iter, backend=backend, **kwargs)  # type: ignore[operator]

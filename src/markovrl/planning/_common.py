@@ -1,0 +1,134 @@
+"""Shared checks of the planners: arguments, the model's arrays, termination at gamma = 1.
+
+The stopping rule (Puterman 1994, Theorem 6.3.1; Williams & Baird 1993): if
+``||V_{k+1} - V_k||_inf < epsilon (1 - gamma) / (2 gamma)`` then ``||V_{k+1} - V*||_inf <
+epsilon / 2`` and the policy greedy with respect to ``V_{k+1}`` is epsilon-optimal,
+``||V^pi - V*||_inf < epsilon``. At ``gamma = 1`` the contraction argument is gone; markovrl
+then requires every policy to terminate (checked on the graph of the model, before any
+sweep) and stops when the change is below ``epsilon``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse as sp
+
+from markovrl.errors import ConvergenceError, InvalidMDP, ValidationError
+from markovrl.mdp import TabularMDP
+
+Backend = Literal["auto", "numba", "numpy"]
+BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+
+
+def check_mdp(mdp: Any) -> TabularMDP:
+    if not isinstance(mdp, TabularMDP):
+        raise InvalidMDP(
+            f"planning needs a markovrl.mdp.TabularMDP (use TabularMDP(P, R, gamma) for dense "
+            f"arrays or TabularMDP.from_gymnasium(env)); got {type(mdp).__name__}"
+        )
+    return mdp
+
+
+def check_tol(tol: float) -> float:
+    t = float(tol)
+    if not math.isfinite(t) or t <= 0.0:
+        raise ValidationError(f"tol={tol} must be a positive finite number")
+    return t
+
+
+def check_max_iter(max_iter: int | None) -> int | None:
+    if max_iter is None:
+        return None
+    if isinstance(max_iter, bool) or int(max_iter) != max_iter or int(max_iter) < 1:
+        raise ValidationError(f"max_iter={max_iter} must be a positive integer")
+    return int(max_iter)
+
+
+def check_choice(name: str, value: str, known: tuple[str, ...]) -> str:
+    if value not in known:
+        raise ValidationError(f"unknown {name} {value!r}; known: {', '.join(known)}")
+    return value
+
+
+def resolve_backend(backend: str) -> Backend:
+    check_choice("backend", backend, BACKENDS)
+    return "numba" if backend == "auto" else backend  # type: ignore[return-value]
+
+
+def stop_threshold(tol: float, gamma: float) -> float:
+    """The sup-norm change below which the greedy policy is ``tol``-optimal (see module doc)."""
+    if gamma == 0.0:
+        return math.inf
+    if gamma >= 1.0:
+        return tol
+    return tol * (1.0 - gamma) / (2.0 * gamma)
+
+
+def sweep_budget(first_residual: float, threshold: float, gamma: float) -> int:
+    """Sweeps a contraction needs from its first change down to ``threshold`` (with slack)."""
+    if gamma >= 1.0 or first_residual <= threshold or gamma == 0.0:
+        return 1_000_000 if gamma >= 1.0 else 2
+    k = math.log(threshold / first_residual) / math.log(gamma)
+    return math.ceil(k) + 100
+
+
+class Model:
+    """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`."""
+
+    def __init__(self, mdp: TabularMDP) -> None:
+        P = mdp.P
+        self.mdp = mdp
+        self.S = mdp.n_states
+        self.A = mdp.n_actions
+        self.indptr = P.indptr
+        self.indices = P.indices
+        self.data = P.data
+        self.r = np.ascontiguousarray(mdp.r, dtype=np.float64)
+        self.terminal = np.ascontiguousarray(mdp.terminal, dtype=np.bool_)
+        self.nonterminal = ~self.terminal
+        self.gamma = mdp.gamma
+        # one entry per row (probability 1): the compiled sweeps take a shorter path
+        self.deterministic = bool(P.nnz == self.S * self.A and np.all(np.diff(P.indptr) == 1))
+
+
+def check_terminates(mdp: TabularMDP) -> None:
+    """Refuse ``gamma = 1`` when some policy can avoid the terminal states forever."""
+    from markovrl.planning import _kernels
+
+    if mdp.gamma < 1.0:
+        return
+    if not mdp.terminal.any():
+        raise ConvergenceError(
+            "gamma=1 needs terminal states (an episodic MDP): this MDP has none, so no "
+            "value is finite; use gamma < 1"
+        )
+    PT = sp.csr_matrix(mdp.P.T)
+    closed = _kernels.closed_nonterminal_set(
+        mdp.P.indptr, mdp.P.indices, PT.indptr, PT.indices, mdp.n_actions, mdp.terminal
+    )
+    if closed.any():
+        s = int(np.flatnonzero(closed)[0])
+        raise ConvergenceError(
+            f"gamma=1 needs every policy to terminate, but from state {s} (and "
+            f"{int(closed.sum()) - 1} others) some policy never reaches a terminal state; "
+            "use gamma < 1"
+        )
+
+
+def check_policy_terminates(mdp: TabularMDP, P_pi: sp.csr_matrix) -> None:
+    """Refuse evaluating a policy at ``gamma = 1`` when it cannot reach a terminal state."""
+    from markovrl.planning import _kernels
+
+    if mdp.gamma < 1.0:
+        return
+    T = sp.csr_matrix(P_pi.T)
+    reach = _kernels.states_reaching(T.indptr, T.indices, mdp.terminal.copy())
+    if not reach.all():
+        s = int(np.flatnonzero(~reach)[0])
+        raise ConvergenceError(
+            f"gamma=1: under this policy state {s} (and {int((~reach).sum()) - 1} others) never "
+            "reaches a terminal state, so its value is not finite; use gamma < 1"
+        )

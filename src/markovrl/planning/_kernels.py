@@ -1,0 +1,398 @@
+"""Compiled (numba) sweeps of the Bellman operators of text section 2.3 over a sparse model.
+
+Each kernel restates, in one loop over the CSR arrays of :attr:`TabularMDP.P`, a backup
+that :mod:`markovrl.bellman` defines once as a pure function; the tests check every kernel
+against that function on random MDPs (the pure function is the reference). The sweeps are
+plain Jacobi sweeps (``v_new`` from ``v`` only, never Gauss-Seidel), so the contraction
+argument behind the stopping rule of :mod:`markovrl.planning` holds unchanged. Each sweep
+fuses the backup, the max over actions and the sup-norm change ``||v_new - v||_inf`` into one
+pass, parallel over blocks of states. Terminal states keep value 0, so a terminal
+successor contributes 0 exactly as ``discount = gamma * (1 - terminal[s'])`` says.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import get_num_threads, njit, prange
+
+__all__ = [
+    "closed_nonterminal_set",
+    "evaluate_functional",
+    "expectation_sweep",
+    "improve",
+    "n_blocks",
+    "optimality_q_sweep",
+    "optimality_sweep",
+    "policy_sweep",
+    "q_from_v",
+    "states_reaching",
+]
+
+
+def n_blocks(n_states: int) -> int:
+    """How many blocks of states a parallel sweep splits into (a few per thread)."""
+    return max(1, min(n_states, 8 * get_num_threads()))
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+    deterministic: bool,
+) -> float:  # pragma: no cover - compiled
+    """``v_new = max_a [r + gamma P v]`` (0 at terminal states); return ``||v_new - v||_inf``.
+
+    ``deterministic`` says every row of ``P`` holds one entry (probability 1), so the
+    next state of row ``s*A + a`` is ``indices[s*A + a]``: the same sum, read with less
+    memory traffic.
+    """
+    S, A = r.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        for s in range(lo, hi):
+            if not nonterminal[s]:
+                best = 0.0
+            elif deterministic:
+                best = -np.inf
+                for a in range(A):
+                    q = r[s, a] + gamma * v[indices[s * A + a]]
+                    if q > best:
+                        best = q
+            else:
+                best = -np.inf
+                for a in range(A):
+                    row = s * A + a
+                    acc = 0.0
+                    for k in range(indptr[row], indptr[row + 1]):
+                        acc += data[k] * v[indices[k]]
+                    q = r[s, a] + gamma * acc
+                    if q > best:
+                        best = q
+            v_new[s] = best
+            d = abs(best - v[s])
+            if d > m:
+                m = d
+        res[b] = m
+    return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def improve(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    actions: Any,
+    new_actions: Any,
+    rel_noise: float,
+) -> int:  # pragma: no cover - compiled
+    """Policy improvement: ``new_actions[s] = argmax_a [r + gamma P v]``, keeping
+    ``actions[s]`` unless another action is better by more than ``rel_noise * max(1, |q|)``.
+
+    Returns how many states changed action. ``v`` must be 0 at terminal states.
+    """
+    S, A = r.shape
+    changed = np.zeros(S, dtype=np.int64)
+    for s in prange(S):
+        cur = actions[s]
+        if not nonterminal[s]:
+            new_actions[s] = cur
+            continue
+        best = -np.inf
+        best_a = 0
+        q_cur = 0.0
+        for a in range(A):
+            row = s * A + a
+            acc = 0.0
+            for k in range(indptr[row], indptr[row + 1]):
+                acc += data[k] * v[indices[k]]
+            q = r[s, a] + gamma * acc
+            if a == cur:
+                q_cur = q
+            if q > best:
+                best = q
+                best_a = a
+        if best - q_cur > rel_noise * max(1.0, abs(best)):
+            new_actions[s] = best_a
+            changed[s] = 1
+        else:
+            new_actions[s] = cur
+    return changed.sum()
+
+
+@njit(cache=True)
+def evaluate_functional(
+    nxt: Any, r_pi: Any, nonterminal: Any, gamma: float
+) -> Any:  # pragma: no cover - compiled
+    """Exact ``V^pi`` when every state has one successor ``nxt[s]`` (a deterministic policy
+    on a deterministic model): ``V(s) = r^pi(s) + gamma V(nxt[s])``, 0 at terminals.
+
+    The successor graph is a forest of paths into terminals or cycles; a cycle
+    ``c_0 .. c_{L-1}`` has ``V(c_0) = sum_k gamma^k r(c_k) / (1 - gamma^L)``. Linear time.
+    """
+    S = nxt.shape[0]
+    v = np.zeros(S)
+    state = np.zeros(S, dtype=np.int8)  # 0 new, 1 on the current path, 2 done
+    path = np.empty(S, dtype=np.int64)
+    for s0 in range(S):
+        if state[s0] == 2:
+            continue
+        top = 0
+        s = s0
+        while state[s] == 0 and nonterminal[s]:
+            state[s] = 1
+            path[top] = s
+            top += 1
+            s = nxt[s]
+        if not nonterminal[s] and state[s] != 2:
+            v[s] = 0.0
+            state[s] = 2
+        elif state[s] == 1:  # a cycle: path[i..top) with path[i] == s
+            i = top - 1
+            while path[i] != s:
+                i -= 1
+            acc = 0.0
+            disc = 1.0
+            for k in range(i, top):
+                acc += disc * r_pi[path[k]]
+                disc *= gamma
+            v[s] = acc / (1.0 - disc)
+            state[s] = 2
+            for k in range(top - 1, i, -1):
+                x = path[k]
+                v[x] = r_pi[x] + gamma * v[nxt[x]]
+                state[x] = 2
+            top = i
+        for k in range(top - 1, -1, -1):
+            x = path[k]
+            v[x] = r_pi[x] + gamma * v[nxt[x]]
+            state[x] = 2
+    return v
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_q_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    q: Any,
+    q_new: Any,
+    blocks: int,
+) -> float:  # pragma: no cover - compiled
+    """``q_new = r + gamma P v`` with ``v = max_a q`` given; return ``||q_new - q||_inf``."""
+    S, A = r.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        for s in range(lo, hi):
+            for a in range(A):
+                row = s * A + a
+                acc = 0.0
+                for k in range(indptr[row], indptr[row + 1]):
+                    j = indices[k]
+                    if nonterminal[j]:
+                        acc += data[k] * v[j]
+                x = r[s, a] + gamma * acc
+                q_new[s, a] = x
+                d = abs(x - q[s, a])
+                if d > m:
+                    m = d
+        res[b] = m
+    return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def expectation_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    pi: Any,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+) -> float:  # pragma: no cover - compiled
+    """``v_new = sum_a pi(a|s) [r + gamma P v]`` (0 at terminals); return ``||v_new - v||_inf``."""
+    S, A = r.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        for s in range(lo, hi):
+            x = 0.0
+            if nonterminal[s]:
+                for a in range(A):
+                    w = pi[s, a]
+                    if w == 0.0:
+                        continue
+                    row = s * A + a
+                    acc = 0.0
+                    for k in range(indptr[row], indptr[row + 1]):
+                        acc += data[k] * v[indices[k]]
+                    x += w * (r[s, a] + gamma * acc)
+            v_new[s] = x
+            d = abs(x - v[s])
+            if d > m:
+                m = d
+        res[b] = m
+    return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def policy_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    actions: Any,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+) -> float:  # pragma: no cover - compiled
+    """``v_new = r(s, pi(s)) + gamma P(. | s, pi(s)) v`` for a deterministic policy."""
+    S, A = r.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        for s in range(lo, hi):
+            x = 0.0
+            if nonterminal[s]:
+                a = actions[s]
+                row = s * A + a
+                acc = 0.0
+                for k in range(indptr[row], indptr[row + 1]):
+                    acc += data[k] * v[indices[k]]
+                x = r[s, a] + gamma * acc
+            v_new[s] = x
+            d = abs(x - v[s])
+            if d > m:
+                m = d
+        res[b] = m
+    return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def q_from_v(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    q: Any,
+) -> None:  # pragma: no cover - compiled
+    """``q = r + gamma P v`` with terminal successors counting 0 (``bellman.q_backup``)."""
+    S, A = r.shape
+    for s in prange(S):
+        for a in range(A):
+            row = s * A + a
+            acc = 0.0
+            for k in range(indptr[row], indptr[row + 1]):
+                j = indices[k]
+                if nonterminal[j]:
+                    acc += data[k] * v[j]
+            q[s, a] = r[s, a] + gamma * acc
+
+
+@njit(cache=True)
+def closed_nonterminal_set(
+    indptr: Any, indices: Any, t_indptr: Any, t_indices: Any, n_actions: int, terminal: Any
+) -> Any:  # pragma: no cover - compiled
+    """The largest set C of non-terminal states in which some policy can stay forever.
+
+    ``s`` is in C when some action ``a`` keeps every successor of ``(s, a)`` in C. The
+    fixed point is peeled in linear time from the terminal states backwards, using the
+    transpose (``t_indptr``, ``t_indices``: for each state, the rows ``s*A + a`` that can
+    reach it). C is empty exactly when every stationary policy terminates with probability 1.
+    """
+    S = terminal.shape[0]
+    A = n_actions
+    in_c = ~terminal
+    # escaping[row]: successors of row outside C; closed_count[s]: rows of s with none
+    escaping = np.zeros(S * A, dtype=np.int64)
+    closed_count = np.zeros(S, dtype=np.int64)
+    for row in range(S * A):
+        c = 0
+        for k in range(indptr[row], indptr[row + 1]):
+            if not in_c[indices[k]]:
+                c += 1
+        escaping[row] = c
+        if c == 0:
+            closed_count[row // A] += 1
+    stack = np.empty(S, dtype=np.int64)
+    top = 0
+    for s in range(S):
+        if in_c[s] and closed_count[s] == 0:
+            in_c[s] = False
+            stack[top] = s
+            top += 1
+    while top > 0:
+        top -= 1
+        x = stack[top]
+        for k in range(t_indptr[x], t_indptr[x + 1]):
+            row = t_indices[k]
+            escaping[row] += 1
+            if escaping[row] == 1:
+                s = row // A
+                closed_count[s] -= 1
+                if in_c[s] and closed_count[s] == 0:
+                    in_c[s] = False
+                    stack[top] = s
+                    top += 1
+    return in_c
+
+
+@njit(cache=True)
+def states_reaching(t_indptr: Any, t_indices: Any, targets: Any) -> Any:  # pragma: no cover
+    """States from which some path (in a state-to-state graph given by its transpose) reaches ``targets``."""
+    S = targets.shape[0]
+    seen = targets.copy()
+    stack = np.empty(S, dtype=np.int64)
+    top = 0
+    for s in range(S):
+        if seen[s]:
+            stack[top] = s
+            top += 1
+    while top > 0:
+        top -= 1
+        x = stack[top]
+        for k in range(t_indptr[x], t_indptr[x + 1]):
+            y = t_indices[k]
+            if not seen[y]:
+                seen[y] = True
+                stack[top] = y
+                top += 1
+    return seen
