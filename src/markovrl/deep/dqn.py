@@ -105,7 +105,9 @@ class DQNConfig:
     )
     n_envs: int = field(default=1, metadata=_h("environments stepped in lockstep for collection"))
     eval_every: int = field(default=0, metadata=_h("greedy evaluation every N env steps (0: off)"))
-    eval_episodes: int = field(default=10, metadata=_h("episodes per periodic evaluation"))
+    periodic_eval_episodes: int = field(
+        default=10, metadata=_h("episodes per periodic greedy evaluation")
+    )
     checkpoint_every: int = field(
         default=0, metadata=_h("checkpoint every N env steps (0: end only)")
     )
@@ -151,7 +153,7 @@ class DQNConfig:
         need(0.0 <= self.priority_beta <= 1.0, "priority_beta", "must be in [0, 1]")
         need(self.n_envs >= 1, "n_envs", "must be >= 1")
         need(self.eval_every >= 0, "eval_every", "must be >= 0")
-        need(self.eval_episodes >= 1, "eval_episodes", "must be >= 1")
+        need(self.periodic_eval_episodes >= 1, "periodic_eval_episodes", "must be >= 1")
         need(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
         need(self.log_interval >= 1, "log_interval", "must be >= 1")
         for key in ("network", "loss", "optimizer", "target_update_unit"):
@@ -719,7 +721,7 @@ class DQN:
                     self._store_state(state)
                     if now >= next_eval:
                         next_eval += eval_every
-                        res = self.evaluate(cfg.eval_episodes, seed=10_000)
+                        res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
                         self.last_eval = {"step": now, **res.as_dict()}
                         if self._obs is None:  # evaluated in the training env itself
                             self._start_envs()
