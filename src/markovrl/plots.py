@@ -26,6 +26,7 @@ __all__ = [
     "chain_diagram",
     "learning_curves",
     "mean_and_band",
+    "metric_panels",
     "q_table_heatmaps",
     "residual_and_values",
     "save_figure",
@@ -95,6 +96,23 @@ def mean_and_band(
     return grid, mean, half
 
 
+def _curve(
+    runs: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
+    """The line to draw for a group: one run as logged, several as the mean with a band."""
+    if len(runs) == 1:
+        x = np.asarray(runs[0][0], dtype=float)
+        y = np.asarray(runs[0][1], dtype=float)
+        ok = np.isfinite(x) & np.isfinite(y)
+        x, y = x[ok], y[ok]
+        half = np.zeros_like(y)
+        n_points = x.size
+    else:
+        x, y, half = mean_and_band(runs)
+        n_points = max(int(np.isfinite(np.asarray(r[1], dtype=float)).sum()) for r in runs)
+    return x, y, half, ("." if n_points < 30 else None)
+
+
 def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     if window <= 1 or y.size < window:
         return y
@@ -117,11 +135,11 @@ def learning_curves(
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, runs in groups.items():
         runs = [(x, _smooth(np.asarray(y, dtype=float), smooth)) for x, y in runs]
-        x, mean, half = mean_and_band(runs)
+        x, mean, half, marker = _curve(runs)
         if x.size == 0:
             continue
         n = len(runs)
-        (line,) = ax.plot(x, mean, label=f"{label} (n={n})" if n > 1 else label)
+        (line,) = ax.plot(x, mean, label=f"{label} (n={n})" if n > 1 else label, marker=marker)
         if n > 1:
             ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
     if threshold is not None:
@@ -172,20 +190,27 @@ def value_heatmap(
     im = ax.imshow(v, cmap="viridis", origin="upper")
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     small = rows <= 40 and cols <= 40
-    if small and actions is not None:
-        arrows = ARROWS_8 if int(np.max(actions)) >= 4 else ARROWS_4
-        acts = np.asarray(actions).reshape(rows, cols)
+    if small and (actions is not None or labels):
+        acts = None if actions is None else np.asarray(actions).reshape(rows, cols)
+        arrows = ARROWS_8 if acts is not None and int(np.max(acts)) >= 4 else ARROWS_4
+        lo, hi = float(np.min(v)), float(np.max(v))
         for r in range(rows):
             for c in range(cols):
                 s = r * cols + c
                 text = labels.get(s) if labels else None
+                if not text:
+                    if acts is None:
+                        continue
+                    text = arrows[int(acts[r, c])]
+                # dark text on the bright end of viridis, white on the dark end
+                bright = hi > lo and (v[r, c] - lo) / (hi - lo) > 0.6
                 ax.text(
                     c,
                     r,
-                    text if text else arrows[int(acts[r, c])],
+                    text,
                     ha="center",
                     va="center",
-                    color="white",
+                    color="black" if bright else "white",
                     fontsize=12 if rows <= 10 else 7,
                     fontweight="bold",
                 )
@@ -336,8 +361,9 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
                 fontsize=10,
                 bbox={"fc": "white", "ec": "none", "pad": 0.5},
             )
-    ax.set_xlim(-1.7, 1.7)
-    ax.set_ylim(-1.7, 1.7)
+    pad = r + 0.5  # room for the self-loops and their labels
+    ax.set_xlim(float(xy[:, 0].min()) - pad, float(xy[:, 0].max()) + pad)
+    ax.set_ylim(float(xy[:, 1].min()) - pad, float(xy[:, 1].max()) + pad)
     ax.set_aspect("equal")
     ax.axis("off")
     ax.set_title("state transition diagram (rows 'from', columns 'to')", fontsize=10)
@@ -370,6 +396,60 @@ def sweep_intervals(
     ax.set_xlabel("final greedy return (mean, 95% t-interval; dots: seeds)")
     ax.set_title(title or "sweep", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
+    if out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def metric_panels(
+    groups: Mapping[str, Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]]],
+    out: str | Path | None = None,
+    log_scale: Sequence[str] = ("q_error_inf", "loss", "value_loss", "greedy_gap"),
+    xlabel: str = "environment steps",
+    ncols: int = 3,
+    title: str | None = None,
+) -> Any:
+    """One small panel per metric (metric -> label -> list of ``(x, y)`` runs), mean and 95% band.
+
+    What a run logs besides its return (``||Q - Q*||``, the loss, epsilon, steps per
+    second, ...) side by side. Metrics named in ``log_scale`` whose values are all
+    positive and span more than a decade get a log y axis.
+    """
+    plt = _pyplot()
+    names = list(groups)
+    n = max(1, len(names))
+    ncols = min(ncols, n)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(4.2 * ncols, 2.9 * nrows), squeeze=False, layout="constrained"
+    )
+    for k in range(nrows * ncols):
+        ax = axes[k // ncols][k % ncols]
+        if k >= len(names):
+            ax.set_visible(False)
+            continue
+        metric = names[k]
+        lows, highs = [], []
+        for label, runs in groups[metric].items():
+            x, mean, half, marker = _curve(runs)
+            if x.size == 0:
+                continue
+            lows.append(float(np.min(mean)))
+            highs.append(float(np.max(mean)))
+            (line,) = ax.plot(x, mean, label=label, marker=marker)
+            if len(runs) > 1:
+                ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+        # a log axis only where it helps: positive values spanning more than a decade
+        if metric in log_scale and lows and min(lows) > 0 and max(highs) > 10 * min(lows):
+            ax.set_yscale("log")
+        ax.set_title(metric, fontsize=10)
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.tick_params(labelsize=8)
+        ax.grid(alpha=0.3)
+        if len(groups[metric]) > 1 and k == 0:
+            ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
     if out is not None:
         save_figure(fig, out)
     return fig

@@ -1,10 +1,21 @@
-"""``markovrl plot RUN_DIR [RUN_DIR ...]``: learning curves, and values and Q-tables for grids.
+"""``markovrl plot RUN_DIR [RUN_DIR ...]``: learning curves, diagnostics, values and Q-tables.
 
-Runs of the same algorithm and environment (several seeds) are drawn as one mean line with
-a 95% band. For a tabular run on a grid environment the greedy values with arrows and the
-Q-table (one heat map per action) are drawn too. A folder that is not a run directory, or
-a run with no metrics yet, is refused in one line; a half-written ``metrics.csv`` (a run
-still going, or one killed) still plots what it has.
+Works on the run directory of any algorithm (tabular, DQN, A2C, PPO) and on a sweep
+directory (its trials). Runs of the same algorithm, environment and settings (several
+seeds) are drawn as one mean line with a 95% band; runs that differ are labelled by the
+settings that differ. Three kinds of figure are written:
+
+- ``learning_curve.png``: the return (the evaluation return when the run logged one,
+  else the training return) against environment steps;
+- ``metrics.png``: one panel per other logged quantity (``||Q - Q*||`` and the greedy
+  gap where the exact model is known, the loss, epsilon, steps per second, ...);
+- for a tabular run on a grid: ``values.png`` (``max_a Q(s, a)`` as a heat map, the greedy
+  action as an arrow, bombs ``B``, goals ``G`` and the start ``S`` marked) and
+  ``q_table.png`` (one heat map per action, as the text's section 4.3 tables).
+
+A folder that is not a run directory, or a run with no metrics yet, is refused in one
+line; a half-written ``metrics.csv`` (a run still going, or one killed) still plots what
+it has.
 """
 
 from __future__ import annotations
@@ -20,19 +31,71 @@ import numpy as np
 from markovrl.errors import CheckpointError
 from markovrl.runs import Run, read_metrics
 
-PREFERRED = ("eval_return", "eval_mean_return", "episode_return", "return", "loss")
+#: Return columns, best first: an evaluation of the greedy policy beats training returns.
+RETURNS = (
+    "eval_mean_return",
+    "eval_return",
+    "episode_return",
+    "mean_return",
+    "mean_return_100",
+    "return",
+)
+#: Other columns worth a panel, in the order they are drawn.
+DIAGNOSTICS = (
+    "q_error_inf",
+    "greedy_gap",
+    "v_greedy_s0",
+    "loss",
+    "value_loss",
+    "policy_loss",
+    "mean_q",
+    "epsilon",
+    "mean_length",
+    "episode_length",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "steps_per_second",
+)
+#: Counters and settings that make poor panels.
+SKIP = {
+    "step",
+    "episode",
+    "episodes",
+    "n_updates",
+    "updates",
+    "gradient_steps",
+    "v_star_s0",
+    "eval_std_return",
+    "clip_range",
+    "learning_rate",
+}
+MAX_PANELS = 9
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("plot", help="draw a run's figures", description=__doc__)
-    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
-    p.add_argument("--out", default=None, metavar="DIR", help="folder for the PNGs")
-    p.add_argument("--metric", default=None, help="column of metrics.csv to plot")
+    p = sub.add_parser(
+        "plot",
+        help="draw a run's figures (learning curve, metrics, values, Q-table)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run or sweep directories")
+    p.add_argument(
+        "--out", default=None, metavar="DIR", help="folder for the PNGs (default RUN_DIR/figures)"
+    )
+    p.add_argument("--metric", default=None, help="column of metrics.csv for the learning curve")
     p.add_argument("--smooth", type=int, default=1, help="moving-average window")
     p.set_defaults(func=run)
 
 
-def _pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> str:
+def _numeric(rows: list[dict[str, Any]], col: str) -> bool:
+    return any(isinstance(r.get(col), float) and math.isfinite(r[col]) for r in rows)
+
+
+def pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> str:
+    """The column the learning curve draws: ``wanted``, else the best return column there is."""
     cols = [k for k in rows[0] if k != "step"]
     if wanted is not None:
         if wanted not in cols:
@@ -40,61 +103,128 @@ def _pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> 
                 f"{where}/metrics.csv has no column {wanted!r}; it has {', '.join(cols)}"
             )
         return wanted
-    for name in PREFERRED:
-        if name in cols and any(
-            isinstance(r.get(name), float) and math.isfinite(r[name]) for r in rows
-        ):
+    for name in RETURNS:
+        if name in cols and _numeric(rows, name):
             return name
-    numeric = [
-        c for c in cols if any(isinstance(r.get(c), float) and math.isfinite(r[c]) for r in rows)
-    ]
+    numeric = [c for c in cols if _numeric(rows, c)]
     if not numeric:
         raise CheckpointError(f"{where}/metrics.csv has no numeric column to plot")
     return numeric[0]
 
 
-def run(args: argparse.Namespace) -> int:
-    from markovrl import plots
-
-    groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
-    runs: list[tuple[Run, dict[str, Any]]] = []
-    metric: str | None = args.metric
-    for d in args.run_dirs:
+def expand(paths: list[str]) -> list[Path]:
+    """Run directories named by ``paths``: a sweep directory stands for its trials."""
+    found: list[Path] = []
+    for d in paths:
         path = Path(d)
         if not path.is_dir():
             raise CheckpointError(f"{d} is not a folder")
+        trials = path / "trials"
+        if (path / "sweep.json").exists() and trials.is_dir():
+            kids = sorted(p for p in trials.iterdir() if (p / "config.toml").exists())
+            if not kids:
+                raise CheckpointError(f"{d} is a sweep with no trial run directories yet")
+            found.extend(kids)
+        else:
+            found.append(path)
+    return found
+
+
+def _column(rows: list[dict[str, Any]], col: str) -> tuple[np.ndarray, np.ndarray]:
+    x = np.array([float(r["step"]) for r in rows])
+    y = np.array([r[col] if isinstance(r.get(col), float) else math.nan for r in rows])
+    return x, y
+
+
+def _labels(confs: list[dict[str, Any]]) -> list[str]:
+    """``algo on env``, plus the settings (seed aside) that differ between the runs."""
+    base = [
+        f"{c.get('run', {}).get('algo', '?')} on {c.get('run', {}).get('env', '?')}" for c in confs
+    ]
+    agents = [{k: v for k, v in c.get("agent", {}).items() if k != "seed"} for c in confs]
+    keys = sorted({k for a in agents for k in a})
+    differ = [k for k in keys if len({repr(a.get(k)) for a in agents}) > 1]
+    out = []
+    for b, a in zip(base, agents, strict=True):
+        extra = ", ".join(f"{k}={a.get(k)}" for k in differ)
+        out.append(f"{b} ({extra})" if extra else b)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from markovrl import plots
+
+    loaded: list[tuple[Run, dict[str, Any], list[dict[str, Any]]]] = []  # run, config, rows
+    for path in expand(list(args.run_dirs)):
         run_dir = Run.open(path)
         conf = run_dir.read_config()
         try:
             rows = read_metrics(path)
         except CheckpointError:
-            raise CheckpointError(f"{d} has no metrics yet (no metrics.csv)") from None
+            raise CheckpointError(f"{path} has no metrics yet (no metrics.csv)") from None
         if not rows:
-            raise CheckpointError(f"{d} has no metrics yet (metrics.csv has no complete row)")
-        metric = _pick_metric(rows, metric, d)
-        x = np.array([float(r["step"]) for r in rows])
-        y = np.array(
-            [
-                r.get(metric, math.nan) if isinstance(r.get(metric), float) else math.nan
-                for r in rows
-            ]
-        )
-        r = conf.get("run", {})
-        groups[f"{r.get('algo', '?')} on {r.get('env', '?')}"].append((x, y))
-        runs.append((run_dir, conf))
-    out = Path(args.out) if args.out else runs[0][0].path / "figures"
-    out.mkdir(parents=True, exist_ok=True)
-    plots.learning_curves(
-        groups, out / "learning_curve.png", ylabel=str(metric), smooth=args.smooth
+            raise CheckpointError(f"{path} has no metrics yet (metrics.csv has no complete row)")
+        loaded.append((run_dir, conf, rows))
+    labels = _labels([c for _, c, _ in loaded])
+
+    curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+    panels: dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]] = defaultdict(
+        lambda: defaultdict(list)
     )
+    metrics_used: set[str] = set()
+    for (run_dir, _, rows), label in zip(loaded, labels, strict=True):
+        metric = pick_metric(rows, args.metric, str(run_dir.path))
+        metrics_used.add(metric)
+        curves[label].append(_column(rows, metric))
+        for col in _panel_columns(rows, metric):
+            panels[col][label].append(_column(rows, col))
+
+    first = Path(args.run_dirs[0])
+    out = Path(args.out) if args.out else first / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    ylabel = metrics_used.pop() if len(metrics_used) == 1 else "return"
     written = [out / "learning_curve.png"]
-    for run_dir, conf in runs:
+    plots.learning_curves(curves, written[0], ylabel=ylabel, smooth=args.smooth)
+    if panels:
+        order = [c for c in DIAGNOSTICS if c in panels] + sorted(
+            c for c in panels if c not in DIAGNOSTICS
+        )
+        plots.metric_panels({c: panels[c] for c in order[:MAX_PANELS]}, out / "metrics.png")
+        written.append(out / "metrics.png")
+    for run_dir, conf, _rows in loaded:
         written.extend(
-            _grid_figures(run_dir, conf, out if len(runs) == 1 else out / run_dir.path.name)
+            _grid_figures(run_dir, conf, out if len(loaded) == 1 else out / run_dir.path.name)
         )
     for w in written:
         print(f"wrote {w}")
     return 0
+
+
+def _panel_columns(rows: list[dict[str, Any]], metric: str) -> list[str]:
+    cols = [k for k in rows[0] if k not in SKIP and k != metric and k not in RETURNS]
+    keep = []
+    for c in cols:
+        vals = [r[c] for r in rows if isinstance(r.get(c), float) and math.isfinite(r[c])]
+        if vals and (len(vals) == 1 or max(vals) > min(vals)):
+            keep.append(c)
+    return keep
+
+
+def grid_labels(env: Any, actions: np.ndarray) -> dict[int, str] | None:
+    """Cell marks of a markovrl grid: ``B`` bombs, ``G`` goals, ``#`` walls, ``S`` + its arrow."""
+    from markovrl.plots import ARROWS_8
+
+    layout = getattr(getattr(env, "unwrapped", env), "layout", None)
+    if layout is None or not hasattr(layout, "bombs"):
+        return None
+    marks: dict[int, str] = {}
+    for name, mark in (("walls", "#"), ("bombs", "B"), ("goals", "G")):
+        for s in np.asarray(getattr(layout, name, [])).ravel():
+            marks[int(s)] = mark
+    start = getattr(layout, "start", None)
+    if start is not None and int(start) not in marks:
+        marks[int(start)] = "S" + ARROWS_8[int(actions[int(start)])]
+    return marks
 
 
 def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> list[Path]:
@@ -125,7 +255,12 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> list[Path]:
     acts = np.argmax(q, axis=1)
     v = q.max(axis=1)
     plots.value_heatmap(
-        v, shape, acts, out / "values.png", title="max_a Q(s, a) and the greedy policy"
+        v,
+        shape,
+        acts,
+        out / "values.png",
+        title="max_a Q(s, a) and the greedy policy",
+        labels=grid_labels(env, acts),
     )
     plots.q_table_heatmaps(q, shape, out=out / "q_table.png")
     return [out / "values.png", out / "q_table.png"]
