@@ -1,0 +1,223 @@
+"""``markovrl solve``: dynamic programming on an environment's exact model (text section 2.3).
+
+Builds the environment's :class:`~markovrl.mdp.TabularMDP` (markovrl's grids export theirs;
+Gymnasium's toy-text environments carry ``P``), solves it with value iteration, policy
+iteration (or the Q-value and modified variants), or evaluates the uniform random policy,
+and prints ``V`` as a grid with the greedy policy as arrows. ``--json`` prints one object;
+``--out`` writes a run directory with the config, the residual history, a summary and
+``V``/``Q`` as a safetensors checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import numpy as np
+
+from markovrl import planning
+from markovrl.cli._common import add_output_arguments, env_from_args, print_json
+from markovrl.errors import ValidationError
+from markovrl.mdp import TabularMDP
+from markovrl.planning import PlanningResult
+from markovrl.policies import uniform
+from markovrl.runs import progress
+
+METHODS: tuple[str, ...] = (*planning.METHODS, "evaluate-uniform")
+#: A grid wider or taller than this is summarised, not drawn.
+MAX_DRAWN = 40
+
+# Arrows of Gymnasium's toy-text grids, in their action order.
+_FROZENLAKE_ARROWS = ("←", "↓", "→", "↑")  # 0 left, 1 down, 2 right, 3 up
+_CLIFF_ARROWS = ("↑", "→", "↓", "←")  # 0 up, 1 right, 2 down, 3 left
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "solve",
+        help="dynamic programming: optimal values and policy of an environment's exact model",
+        description="Solve an environment with an exact model (markovrl/GridMaze-v0, "
+        "markovrl/Grid-v0, FrozenLake-v1, CliffWalking-v1, Taxi-v3) by value or policy "
+        "iteration, or evaluate the uniform policy. The greedy policy of value iteration is "
+        "tol-optimal: it stops when ||V_k+1 - V_k|| < tol (1 - gamma) / (2 gamma).",
+    )
+    p.add_argument("env_id", metavar="ENV_ID", help="environment id, e.g. markovrl/GridMaze-v0")
+    p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")
+    p.add_argument("--method", default="value-iteration", choices=METHODS, help="planner")
+    p.add_argument("--gamma", type=float, default=0.99, help="discount factor in [0, 1]")
+    p.add_argument("--tol", type=float, default=1e-6, help="accuracy epsilon (default 1e-6)")
+    p.add_argument("--max-iter", type=int, default=None, help="cap on sweeps / steps")
+    p.add_argument("--backend", default="auto", choices=planning.BACKENDS, help="sweep engine")
+    add_output_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _solve(mdp: TabularMDP, args: argparse.Namespace) -> PlanningResult:
+    method = args.method
+    total = float(args.max_iter) if args.max_iter else None
+    with progress(total, method, enabled=not args.quiet) as bar:
+
+        def callback(k: int, change: float) -> None:
+            bar.advance(1, info=f"change {change:.3g}")
+
+        if method == "evaluate-uniform":
+            return planning.policy_evaluation(
+                mdp, uniform(mdp.n_states, mdp.n_actions), method="exact", tol=args.tol
+            )
+        return planning.solve(
+            mdp,
+            method,
+            tol=args.tol,
+            max_iter=args.max_iter,
+            backend=args.backend,
+            callback=callback,
+        )
+
+
+def grid_text(env: Any, actions: np.ndarray | None, values: np.ndarray) -> str | None:
+    """``V`` and the arrows of a grid environment as text, or None if it is not a grid."""
+    u = getattr(env, "unwrapped", env)
+    layout = getattr(u, "layout", None)
+    if layout is not None and hasattr(layout, "cells"):
+        rows, cols = layout.cells.shape
+        if rows > MAX_DRAWN or cols > MAX_DRAWN:
+            return None
+        from markovrl.envs.layout import render_grid_text
+
+        return render_grid_text(layout, actions=actions, values=values, value_format=".2f")
+    desc = getattr(u, "desc", None)
+    if desc is not None:  # FrozenLake: S start, F frozen, H hole, G goal
+        cells = [[c.decode() if isinstance(c, bytes) else str(c) for c in row] for row in desc]
+        return _draw(cells, actions, values, _FROZENLAKE_ARROWS, keep="HG")
+    shape = getattr(u, "shape", None)
+    if type(u).__name__ == "CliffWalkingEnv" and shape is not None:
+        nr, nc = shape
+        cells = [["." for _ in range(nc)] for _ in range(nr)]
+        cells[nr - 1][0] = "S"
+        for c in range(1, nc - 1):
+            cells[nr - 1][c] = "C"
+        cells[nr - 1][nc - 1] = "G"
+        return _draw(cells, actions, values, _CLIFF_ARROWS, keep="CG")
+    return None
+
+
+def _draw(
+    cells: list[list[str]],
+    actions: np.ndarray | None,
+    values: np.ndarray,
+    arrows: tuple[str, ...],
+    keep: str,
+) -> str | None:
+    nr, nc = len(cells), len(cells[0])
+    if nr * nc != values.shape[0] or nr > MAX_DRAWN or nc > MAX_DRAWN:
+        return None
+    tokens = []
+    for s in range(nr * nc):
+        ch = cells[s // nc][s % nc]
+        mark = ch if (ch in keep or actions is None) else arrows[int(actions[s])]
+        tokens.append(f"{mark} {values[s]:.2f}")
+    w = max(len(t) for t in tokens)
+    lines = [" ".join(t.rjust(w) for t in tokens[r * nc : (r + 1) * nc]) for r in range(nr)]
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    if not np.isfinite(args.gamma) or not 0.0 <= args.gamma <= 1.0:
+        raise ValidationError(f"--gamma {args.gamma} is outside [0, 1]")
+    env = env_from_args(args.env_id, args.env_kwargs)
+    try:
+        mdp = TabularMDP.from_gymnasium(env, args.gamma)
+        res = _solve(mdp, args)
+    finally:
+        env.close()
+    greedy = args.method != "evaluate-uniform"
+    actions = res.actions if greedy else None
+    summary: dict[str, Any] = {
+        "env_id": args.env_id,
+        "n_states": mdp.n_states,
+        "n_actions": mdp.n_actions,
+        **res.summary(),
+        "method": args.method,
+    }
+    if args.out is not None:
+        _write_run(args, mdp, res, summary)
+    if args.json:
+        out = {
+            "V": res.V,
+            "policy": res.actions if greedy else res.policy,
+            **summary,
+        }
+        print_json(out)
+        return 0
+    _print_text(env, mdp, res, args, actions)
+    return 0
+
+
+def _print_text(
+    env: Any, mdp: TabularMDP, res: PlanningResult, args: argparse.Namespace, actions: Any
+) -> None:
+    if args.method == "evaluate-uniform":
+        line = f"solved (I - gamma P^pi) V = r^pi exactly in {res.seconds:.3f} s"
+    elif not res.converged:
+        line = (
+            f"NOT converged: --max-iter {res.iterations} reached (last change {res.residual:.3g})"
+        )
+    elif args.method == "policy-iteration":
+        line = f"policy stable after {res.iterations} improvement steps in {res.seconds:.3f} s"
+    else:
+        line = (
+            f"converged after {res.iterations} sweeps in {res.seconds:.3f} s "
+            f"(last change {res.residual:.3g}; the greedy policy is tol-optimal)"
+        )
+    print(
+        f"{args.method} on {args.env_id}: {mdp.n_states} states, {mdp.n_actions} actions, "
+        f"gamma={res.gamma}, tol={res.tol:g}"
+    )
+    print(line)
+    if args.method == "evaluate-uniform":
+        print("V of the uniform random policy:")
+    else:
+        print("optimal V and the greedy policy:")
+    text = grid_text(env, actions, res.V)
+    if text is not None:
+        sys.stdout.write(text)
+    else:
+        k = min(mdp.n_states, 10)
+        print(f"V[:{k}] = {np.array2string(res.V[:k], precision=3)}")
+        if actions is not None:
+            print(f"policy[:{k}] = {actions[:k].tolist()}")
+        print(f"V ranges over [{res.V.min():.4g}, {res.V.max():.4g}]")
+    start = int(np.argmax(mdp.initial))
+    print(f"V(start state {start}) = {res.V[start]:.6g}")
+
+
+def _write_run(
+    args: argparse.Namespace, mdp: TabularMDP, res: PlanningResult, summary: dict[str, Any]
+) -> None:
+    from markovrl.checkpoint import save_checkpoint
+    from markovrl.runs import Run
+
+    with Run.create(args.method, args.env_id, out=args.out, tensorboard=False) as run:
+        run.write_config(
+            {
+                "command": "solve",
+                "env_id": args.env_id,
+                "env_kwargs": args.env_kwargs or "",
+                "method": args.method,
+                "gamma": args.gamma,
+                "tol": args.tol,
+                "max_iter": args.max_iter,
+                "backend": args.backend,
+            }
+        )
+        for k, change in enumerate(res.residuals, start=1):
+            run.log(k, change=float(change))
+        save_checkpoint(
+            run.path / "checkpoint",
+            {"V": res.V, "Q": res.Q, "policy": res.policy, "actions": res.actions},
+            summary,
+        )
+        run.write_summary({**summary, "run_dir": str(run.path)})
+    if not args.json and not args.quiet:
+        print(f"wrote {run.path}", file=sys.stderr)

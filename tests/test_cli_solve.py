@@ -1,0 +1,154 @@
+"""``markovrl solve``: optimal values, arrows, JSON and run directories from exact models."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from markovrl import planning
+from markovrl.checkpoint import load_checkpoint
+from markovrl.cli import main
+from markovrl.mdp import TabularMDP
+from markovrl.policies import uniform
+
+
+def solve_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:  # type: ignore[type-arg]
+    assert main(["solve", *argv, "--json", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1  # exactly one JSON object
+    return dict(json.loads(out))
+
+
+def test_frozenlake_text_shows_values_and_arrows(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["solve", "FrozenLake-v1", "--gamma", "0.9", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    mdp = TabularMDP.from_gymnasium(gym.make("FrozenLake-v1"), 0.9)
+    res = planning.value_iteration(mdp)
+    assert "converged" in out and "tol-optimal" in out
+    grid = [line for line in out.splitlines() if "H" in line or "G" in line]
+    assert len(grid) == 3  # rows 1, 2 and 3 of the 4x4 map hold holes or the goal
+    assert f"V(start state 0) = {res.V[0]:.6g}" in out
+    # the greedy action of the start state (0 left in FrozenLake) is drawn first
+    assert out.splitlines()[3].split()[0] == "←←↓→↑"[1:][res.actions[0]]
+
+
+def test_json_matches_the_library_and_policy_iteration(capsys: pytest.CaptureFixture[str]) -> None:
+    kw = '{"map_name": "8x8"}'
+    vi = solve_json(capsys, "FrozenLake-v1", "--env-kwargs", kw, "--gamma", "0.95", "--tol", "1e-8")
+    pi = solve_json(
+        capsys,
+        "FrozenLake-v1",
+        "--env-kwargs",
+        kw,
+        "--gamma",
+        "0.95",
+        "--method",
+        "policy-iteration",
+    )
+    for obj in (vi, pi):
+        assert {
+            "V",
+            "policy",
+            "iterations",
+            "seconds",
+            "converged",
+            "residual",
+            "gamma",
+            "method",
+        } <= set(obj)
+        assert obj["converged"] is True and obj["gamma"] == 0.95 and len(obj["V"]) == 64
+    assert vi["method"] == "value-iteration" and pi["method"] == "policy-iteration"
+    np.testing.assert_allclose(vi["V"], pi["V"], atol=5e-9)
+    mdp = TabularMDP.from_gymnasium(gym.make("FrozenLake-v1", map_name="8x8"), 0.95)
+    np.testing.assert_allclose(vi["V"], planning.policy_iteration(mdp).V, atol=5e-9)
+
+
+def test_evaluate_uniform_is_v_of_the_random_policy(capsys: pytest.CaptureFixture[str]) -> None:
+    obj = solve_json(capsys, "CliffWalking-v1", "--gamma", "0.9", "--method", "evaluate-uniform")
+    mdp = TabularMDP.from_gymnasium(gym.make("CliffWalking-v1"), 0.9)
+    expected = planning.evaluate_policy(mdp, uniform(48, 4))
+    np.testing.assert_allclose(obj["V"], expected, atol=1e-9)
+    assert obj["V"][47] == 0.0 and min(obj["V"]) < -100  # the cliff costs -100 a fall
+
+
+def test_out_writes_a_run_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "run"
+    obj = solve_json(capsys, "FrozenLake-v1", "--gamma", "0.9", "--out", str(run_dir))
+    assert (run_dir / "config.toml").read_text().count('method = "value-iteration"') == 1
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["iterations"] == obj["iterations"] and summary["converged"] is True
+    arrays, state = load_checkpoint(run_dir / "checkpoint")
+    np.testing.assert_array_equal(arrays["V"], obj["V"])
+    assert arrays["Q"].shape == (16, 4) and state["method"] == "value-iteration"
+    np.testing.assert_allclose(arrays["Q"].max(axis=1), arrays["V"], atol=1e-6)  # T V vs V
+    assert (run_dir / "metrics.csv").read_text().count("\n") == obj["iterations"] + 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["CartPole-v1"], "no exact model"),
+        (["FrozenLake-v1", "--gamma", "1"], "never reaches a terminal"),
+        (["FrozenLake-v1", "--gamma", "1.5"], "gamma"),
+        (["FrozenLake-v1", "--tol", "0"], "tol"),
+        (["FrozenLake-v1", "--max-iter", "0"], "max_iter"),
+        (["FrozenLake-v1", "--env-kwargs", "[1]"], "env-kwargs"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["solve", *argv, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+def test_unknown_method_lists_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["solve", "FrozenLake-v1", "--method", "magic"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "value-iteration" in err and "policy-iteration" in err and "evaluate-uniform" in err
+
+
+def test_max_iter_reports_not_converged(capsys: pytest.CaptureFixture[str]) -> None:
+    obj = solve_json(capsys, "FrozenLake-v1", "--max-iter", "3")
+    assert obj["converged"] is False and obj["iterations"] == 3
+
+
+def test_gridmaze_prints_values_and_arrows(capsys: pytest.CaptureFixture[str]) -> None:
+    try:
+        gym.make("markovrl/GridMaze-v0")
+    except gym.error.Error:
+        pytest.skip("markovrl/GridMaze-v0 is not registered")
+    assert main(["solve", "markovrl/GridMaze-v0", "--gamma", "0.9", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "G" in out and "B" in out and any(a in out for a in "↑↓←→")
+
+
+def test_the_installed_command_runs() -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "markovrl.cli",
+            "solve",
+            "FrozenLake-v1",
+            "--json",
+            "--gamma",
+            "0.9",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    obj = json.loads(proc.stdout)
+    assert obj["converged"] and len(obj["policy"]) == 16
