@@ -74,7 +74,7 @@ def child(kind: str, capacity: int) -> dict[str, Any]:
         frames = [pool[k % 257]] * STACK
         for step in range(EPISODE):
             k += 1
-            nxt = frames[1:] + [pool[k % 257]]
+            nxt = [*frames[1:], pool[k % 257]]
             done = step == EPISODE - 1
             if kind == "markovrl":
                 o = np.stack(frames, -1)[None]
