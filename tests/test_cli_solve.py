@@ -133,17 +133,9 @@ def test_gridmaze_prints_values_and_arrows(capsys: pytest.CaptureFixture[str]) -
 
 
 def test_the_installed_command_runs() -> None:
+    exe = Path(sys.executable).parent / "markovrl"
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "markovrl.cli",
-            "solve",
-            "FrozenLake-v1",
-            "--json",
-            "--gamma",
-            "0.9",
-        ],
+        [str(exe), "solve", "FrozenLake-v1", "--json", "--gamma", "0.9"],
         capture_output=True,
         text=True,
         timeout=120,
