@@ -446,6 +446,7 @@ class DQN:
         self._pending: list[tuple[int, int, Any]] = []  # (step, updates before, losses)
         self.recent_returns: deque[float] = deque(maxlen=100)
         self.last_eval: dict[str, Any] | None = None
+        self.eval_history: list[tuple[int, float]] = []  # (step, greedy mean return)
         # the environments' current episodes (to rebuild them on resume)
         self._obs: np.ndarray | None = None
         self._ep_start: list[dict[str, Any]] = []
@@ -723,6 +724,7 @@ class DQN:
                         next_eval += eval_every
                         res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
                         self.last_eval = {"step": now, **res.as_dict()}
+                        self.eval_history.append((now, res.mean_return))
                         if self._obs is None:  # evaluated in the training env itself
                             self._start_envs()
                             obs = self._obs
@@ -896,6 +898,7 @@ class DQN:
             "recent_returns": list(self.recent_returns),
             "last_loss": self._last_loss,
             "last_eval": self.last_eval,
+            "eval_history": self.eval_history,
             "n_opt_leaves": len(jax.tree.leaves(self.opt_state)),
         }
         return save_checkpoint(directory, arrays, state)
@@ -953,6 +956,7 @@ class DQN:
             agent.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
             agent._last_loss = state.get("last_loss")
             agent.last_eval = state.get("last_eval")
+            agent.eval_history = [(int(a), float(b)) for a, b in state.get("eval_history", [])]
             if state.get("envs"):
                 agent._restore = {
                     "starts": state["envs"],

@@ -1,0 +1,74 @@
+"""``markovrl ablate dqn``: four variants, a table with intervals, JSON and a plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from markovrl.cli import main
+from markovrl.deep.ablation import variant_config
+from markovrl.deep.dqn import DQNConfig
+
+
+def test_variants_remove_exactly_one_thing_each() -> None:
+    base = DQNConfig(batch_size=32, buffer_size=10_000)
+    assert variant_config(base, True, True) == base
+    no_target = variant_config(base, False, True)
+    assert not no_target.target_network and no_target.buffer_size == 10_000
+    no_replay = variant_config(base, True, False)
+    assert no_replay.target_network and no_replay.buffer_size == 32  # the latest batch only
+
+
+def test_ablate_writes_table_json_and_plot(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "abl"
+    rc = main(
+        [
+            "ablate",
+            "dqn",
+            "--env",
+            "CartPole-v1",
+            "--seeds",
+            "2",
+            "--steps",
+            "400",
+            "--set",
+            "learning_starts=100",
+            "--set",
+            "train_freq=50",
+            "--set",
+            "gradient_steps=10",
+            "--set",
+            "net_arch=[16]",
+            "--eval-every",
+            "200",
+            "--eval-episodes",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+            "--quiet",
+        ]
+    )
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [v["variant"] for v in result["variants"]] == [
+        "replay + target network",
+        "replay, no target network",
+        "target network, no replay",
+        "neither",
+    ]
+    for v in result["variants"]:
+        lo, hi = v["ci95"]
+        assert len(v["final_returns"]) == 2 and lo <= v["mean_final_return"] <= hi
+        assert all(r["final_return"] >= 8 for r in v["runs"])  # CartPole pays 1 per step
+        assert [c[0] for c in v["runs"][0]["curve"]] == [200, 400]
+    assert result["preset"] == "cartpole"  # the preset whose env is --env: batch 64
+    assert (out / "ablation.png").stat().st_size > 1000
+    assert "| neither | no | no (last 64) |" in (out / "ablation.md").read_text()
+
+
+def test_ablate_refuses_learning_starts_beyond_the_run(capsys) -> None:
+    rc = main(["ablate", "dqn", "--env", "CartPole-v1", "--steps", "500", "--preset", "cartpole"])
+    assert (
+        rc == 2 and "learning_starts 1000 is beyond the run of 500 steps" in capsys.readouterr().err
+    )
