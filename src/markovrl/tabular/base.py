@@ -1,0 +1,395 @@
+"""The tabular learner: a Q-table, epsilon-greedy acting, and the text's algorithm flow (4.1-4.3).
+
+:class:`TabularLearner` carries what every model-free tabular control method shares:
+the Q-table ``Q(s, a)`` (an ``(S, A)`` array, zeros by default, kept across episodes),
+the epsilon-greedy behaviour policy of 4.1 with its schedule, the learning rate (constant,
+scheduled or ``1/N(s, a)``), policy extraction ``pi(s) = argmax_a Q(s, a)`` at any time,
+the two ways of running episodes, and saving and loading.
+
+Two paths, one result. When the environment's exact model is known
+(:func:`markovrl.tabular._model.steppable_model`: markovrl's grids, FrozenLake,
+CliffWalking, Taxi) the compiled path runs whole episodes in numba, stepping the model's
+arrays with the environment's own generator; otherwise the generic path steps any
+Gymnasium environment with Discrete spaces through ``env.step``. Both consume the
+learner's generator and the environment's in the same order, so with the same seed they
+give the same Q-table. The learner's generator and the environment's seed both come
+from ``SeedSequence(config.seed)``.
+
+Where a model exists, ``learn`` logs ``||Q - Q*||_inf`` and the greedy policy's exact
+value against the optimum into the run's ``metrics.csv`` every ``log_every`` episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.checkpoint import load_checkpoint, save_checkpoint
+from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
+from markovrl.policies import greedy, greedy_actions
+from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model, time_limit_of
+from markovrl.tabular._truth import GroundTruth
+from markovrl.tabular.config import TabularConfig
+
+if TYPE_CHECKING:
+    from markovrl.runs import Run
+
+__all__ = ["TabularLearner", "check_discrete_env"]
+
+_BIG = 2**62
+
+
+def _env_name(env: Any) -> str:
+    spec = getattr(env, "spec", None)
+    return str(getattr(spec, "id", None) or type(getattr(env, "unwrapped", env)).__name__)
+
+
+def check_discrete_env(env: Any, algo: str) -> tuple[int, int]:
+    """``(S, A)`` of an environment with Discrete observation and action spaces.
+
+    Raises:
+        EnvironmentMismatch: either space is not ``Discrete``; the message names the space
+            and points to DQN for other observation spaces.
+    """
+    from gymnasium import spaces
+
+    obs, act = env.observation_space, env.action_space
+    if not isinstance(act, spaces.Discrete):
+        raise EnvironmentMismatch(
+            f"{algo} needs a Discrete action space; {_env_name(env)} has {act}"
+        )
+    if not isinstance(obs, spaces.Discrete):
+        raise EnvironmentMismatch(
+            f"{algo} needs a Discrete observation space (a table of states); {_env_name(env)} "
+            f"has {obs}: use dqn (markovrl train dqn --env {_env_name(env)}) for such spaces"
+        )
+    if int(obs.start) != 0 or int(act.start) != 0:
+        raise EnvironmentMismatch(
+            f"{algo} needs Discrete spaces starting at 0; {_env_name(env)} has {obs}, {act}"
+        )
+    return int(obs.n), int(act.n)
+
+
+def _check_config(cfg: Any, cls: type, name: str) -> Any:
+    if not isinstance(cfg, cls):
+        raise ConfigError(f"{name} needs a {cls.__name__}; got {type(cfg).__name__}")
+    return cfg
+
+
+class TabularLearner:
+    """Base of the tabular control methods; see the module docstring.
+
+    Args:
+        env: a Gymnasium environment (or its id) with Discrete observation and action spaces.
+        config: the learner's :class:`TabularConfig` (default settings when ``None``).
+
+    Attributes:
+        q: the Q-table, ``(S, A)``.
+        episodes_done, steps_done: counters over every ``learn`` call.
+        backend: ``"compiled"`` or ``"generic"``, the path ``learn`` takes.
+    """
+
+    Config: ClassVar[type] = TabularConfig
+    name: ClassVar[str] = "tabular"
+    method: ClassVar[int] = 0
+
+    def __init__(self, env: Any, config: Any = None) -> None:
+        if isinstance(env, str):
+            from markovrl.envs.make import make_env
+
+            env = make_env(env)
+        cfg: Any = _check_config(
+            self.Config() if config is None else config, self.Config, self.name
+        )
+        self.env = env
+        self.config: Any = cfg
+        self.n_states, self.n_actions = check_discrete_env(env, self.name)
+        S, A = self.n_states, self.n_actions
+        self.q = np.full((S, A), float(cfg.q_init))
+        self.counts = np.zeros((S, A), dtype=np.int64)
+        seeds = np.random.SeedSequence(int(cfg.seed)).spawn(2)
+        self.rng = np.random.default_rng(seeds[0])
+        self.env_seed = int(seeds[1].generate_state(1)[0])
+        self.episodes_done = 0
+        self.steps_done = 0
+        self._env_seeded = False
+        self._eps = cfg.epsilon_schedule_obj()
+        self._alpha = cfg.alpha_schedule_obj()
+        self._tie_random = cfg.tie_break == "random"
+        self._truth: GroundTruth | None = None
+        self._truth_failed = False
+        self.model: SteppableModel | None
+        self.model, why = steppable_model(env)
+        if cfg.backend == "compiled" and self.model is None:
+            raise ConfigError(f"backend='compiled' needs an exact model: {_env_name(env)}: {why}")
+        self.backend = (
+            "compiled" if (self.model is not None and cfg.backend != "generic") else "generic"
+        )
+        limits = [x for x in (time_limit_of(env), cfg.max_episode_steps) if x > 0]
+        self.time_limit = min(limits) if limits else 0
+
+    # ------------------------------------------------------------------ the policy
+    def policy(self) -> np.ndarray:
+        """The greedy policy ``pi(s) = argmax_a Q(s, a)`` as an ``(S, A)`` array (text 4.2)."""
+        return greedy(self.q)
+
+    def greedy_actions(self) -> np.ndarray:
+        """``argmax_a Q(s, a)`` for every state (ties to the lowest index)."""
+        return greedy_actions(self.q)
+
+    def epsilon_at(self, episode: int) -> float:
+        """The exploration rate of episode ``episode`` (0-based, over the learner's life)."""
+        return float(self._eps(episode))
+
+    def alpha_at(self, episode: int) -> float:
+        """The scheduled learning rate of episode ``episode`` (``1/N`` is per pair instead)."""
+        return float(self._alpha(episode))
+
+    def _table_for_acting(self) -> np.ndarray:
+        return self.q
+
+    def select_action(self, s: int, epsilon: float) -> int:
+        """Epsilon-greedy action in ``s`` (text 4.1), drawing from the learner's generator.
+
+        One ``u = rng.random()``; below ``epsilon`` the action is ``int(rng.random() * A)``,
+        else the greedy one, a tie among ``k`` maxima broken by ``int(rng.random() * k)``
+        (with ``tie_break="random"``). The compiled path draws exactly the same way.
+        """
+        rng = self.rng
+        if rng.random() < epsilon:
+            return int(rng.random() * self.n_actions)
+        vals = self._row_for_acting(s)
+        m = max(vals)
+        if self._tie_random and vals.count(m) > 1:
+            ties = [i for i, v in enumerate(vals) if v == m]
+            return ties[int(rng.random() * len(ties))]
+        return vals.index(m)
+
+    def _row_for_acting(self, s: int) -> list[float]:
+        return list(self.q[s].tolist())
+
+    def act(self, obs: Any, explore: bool = False) -> int:
+        """The greedy action in state ``obs`` (epsilon-greedy with the current epsilon if ``explore``)."""
+        s = int(obs)
+        if not 0 <= s < self.n_states:
+            raise ValidationError(f"state {obs!r} is not in 0..{self.n_states - 1}")
+        if explore:
+            return self.select_action(s, self.epsilon_at(self.episodes_done))
+        return int(np.argmax(self._table_for_acting()[s]))
+
+    # ------------------------------------------------------------------ ground truth
+    def ground_truth(self) -> GroundTruth | None:
+        """``Q*`` and ``V*`` of the environment at this learner's gamma (``None`` without a model)."""
+        if self._truth is None and not self._truth_failed:
+            mdp = exact_mdp(self.env, self.config.gamma)
+            if mdp is None or mdp.n_states != self.n_states or mdp.n_actions != self.n_actions:
+                self._truth_failed = True
+                return None
+            try:
+                self._truth = GroundTruth(mdp)
+            except (ArithmeticError, ValueError, RuntimeError):
+                self._truth_failed = True
+        return self._truth
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self,
+        total_steps: int | None = None,
+        *,
+        episodes: int | None = None,
+        run: Run | None = None,
+        callbacks: list[Callback] | None = None,
+        show_progress: bool = False,
+    ) -> dict[str, Any]:
+        """Train for ``episodes`` episodes or ``total_steps`` environment steps (whichever ends first).
+
+        Returns a summary: episodes, steps, backend, seconds, updates per second, and with
+        a model the last ``q_error_inf``, ``v_greedy_s0`` and ``v_star_s0``.
+
+        Raises:
+            ValidationError: no budget, or a non-positive one.
+        """
+        if total_steps is None and episodes is None:
+            raise ValidationError("give a budget: total_steps or episodes")
+        for label, val in (("total_steps", total_steps), ("episodes", episodes)):
+            if val is not None and int(val) < 1:
+                raise ValidationError(f"{label} must be >= 1; got {val}")
+        ep_budget = int(episodes) if episodes is not None else _BIG
+        step_budget = int(total_steps) if total_steps is not None else _BIG
+        cfg = self.config
+        if cfg.log_every > 0:
+            chunk = cfg.log_every
+        elif episodes is not None:
+            chunk = max(1, ep_budget // 100)
+        else:
+            chunk = 100
+        truth = self.ground_truth() if (cfg.track_truth and run is not None) else None
+        from markovrl.runs import progress
+
+        t0 = time.perf_counter()
+        ep0, st0 = self.episodes_done, self.steps_done
+        last: dict[str, Any] = {}
+        total = ep_budget if episodes is not None else step_budget
+        with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
+            while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
+                n = min(chunk, ep_budget - (self.episodes_done - ep0))
+                max_steps = step_budget - (self.steps_done - st0)
+                rets, lens = self._run_chunk(n, max_steps)
+                metrics: dict[str, Any] = {
+                    "episode": self.episodes_done,
+                    "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
+                    "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
+                    "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
+                }
+                if truth is not None:
+                    metrics.update(truth.measure(self._table_for_acting()))
+                last = metrics
+                if run is not None:
+                    run.log(self.steps_done, **metrics)
+                stop = False
+                for cb in callbacks or []:
+                    if cb(self.steps_done, metrics) is False:
+                        stop = True
+                if episodes is not None:
+                    bar.update(self.episodes_done - ep0)
+                else:
+                    bar.update(self.steps_done - st0)
+                if stop:
+                    break
+        seconds = time.perf_counter() - t0
+        steps = self.steps_done - st0
+        summary: dict[str, Any] = {
+            "episodes": self.episodes_done - ep0,
+            "steps": steps,
+            "episodes_total": self.episodes_done,
+            "steps_total": self.steps_done,
+            "backend": self.backend,
+            "learn_seconds": seconds,
+            "updates_per_second": steps / seconds if seconds > 0 else float("nan"),
+        }
+        for k in ("q_error_inf", "v_greedy_s0", "v_star_s0", "mean_return"):
+            if k in last:
+                summary[k] = last[k]
+        return summary
+
+    def _first_state(self) -> int:
+        """Seed the environment on the very first episode (both paths do this in Python)."""
+        if not self._env_seeded:
+            obs, _ = self.env.reset(seed=self.env_seed)
+            self._env_seeded = True
+            return int(obs)
+        return -1
+
+    def _schedules(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        e0 = self.episodes_done
+        if self._eps.kind == "constant":
+            eps = np.full(n, float(self._eps.start))
+        else:
+            eps = np.array([self._eps(e0 + i) for i in range(n)], dtype=np.float64)
+        if self._alpha.kind == "constant":
+            alpha = np.full(n, float(self._alpha.start))
+        else:
+            alpha = np.array([self._alpha(e0 + i) for i in range(n)], dtype=np.float64)
+        return eps, alpha
+
+    def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        if self.backend == "compiled":
+            return self._compiled_chunk(n, max_steps)
+        rets: list[float] = []
+        lens: list[int] = []
+        steps_left = max_steps
+        for _ in range(n):
+            if steps_left <= 0:
+                break
+            s0 = self._first_state()
+            if s0 < 0:
+                obs, _ = self.env.reset()
+                s0 = int(obs)
+            e = self.episodes_done
+            ret, length = self._generic_episode(
+                s0, self.epsilon_at(e), self.alpha_at(e), steps_left
+            )
+            self.episodes_done += 1
+            self.steps_done += length
+            steps_left -= length
+            rets.append(ret)
+            lens.append(length)
+        return np.asarray(rets), np.asarray(lens)
+
+    def _alpha_for(self, s: int, a: int, alpha: float) -> float:
+        if self.config.alpha_schedule == "1/N":
+            self.counts[s, a] += 1
+            return 1.0 / float(self.counts[s, a])
+        return alpha
+
+    # subclasses provide these
+    def _generic_episode(
+        self, s: int, epsilon: float, alpha: float, max_steps: int
+    ) -> tuple[float, int]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
+        """Greedy episodes in the environment (mean, std and success rate of the return)."""
+        return evaluate_policy_in_env(self.env, self.act, episodes=episodes, seed=seed)
+
+    # ------------------------------------------------------------------ persistence
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {"q": self.q, "counts": self.counts}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        self.q = np.array(arrays["q"], dtype=np.float64)
+        self.counts = np.array(arrays["counts"], dtype=np.int64)
+
+    def save(self, directory: str | Path) -> Path:
+        """Write the Q-table(s), visit counts, counters, config and RNG state (safetensors + JSON)."""
+        state = {
+            "algo": self.name,
+            "config": dataclasses.asdict(self.config),
+            "episodes_done": self.episodes_done,
+            "steps_done": self.steps_done,
+            "env_seeded": self._env_seeded,
+            "rng": self.rng.bit_generator.state,
+            "n_states": self.n_states,
+            "n_actions": self.n_actions,
+        }
+        return save_checkpoint(directory, self._arrays(), state)
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any = None) -> TabularLearner:
+        """Load a learner saved by :meth:`save`; it acts greedily exactly as the saved one did."""
+        arrays, state = load_checkpoint(directory)
+        if state.get("algo") != cls.name:
+            raise CheckpointError(
+                f"{directory} holds a {state.get('algo')} learner, not {cls.name}"
+            )
+        if env is None:
+            raise CheckpointError(f"loading a {cls.name} learner needs its environment (env=...)")
+        from markovrl.config import config_from_mapping
+
+        cfg: Any = config_from_mapping(cls.Config, state["config"], where=str(directory))
+        agent = cls(env, cfg)
+        if (agent.n_states, agent.n_actions) != (state["n_states"], state["n_actions"]):
+            raise CheckpointError(
+                f"{directory} was trained with {state['n_states']} states and "
+                f"{state['n_actions']} actions; this environment has {agent.n_states} and "
+                f"{agent.n_actions}"
+            )
+        agent._set_arrays(arrays)
+        agent.episodes_done = int(state["episodes_done"])
+        agent.steps_done = int(state["steps_done"])
+        agent.rng.bit_generator.state = state["rng"]
+        # A loaded learner's environment is a new object: seed it afresh on the next episode,
+        # from the seed and the episode count, so a resumed run is reproducible.
+        agent._env_seeded = False
+        ss = np.random.SeedSequence([int(cfg.seed), agent.episodes_done])
+        agent.env_seed = int(ss.generate_state(1)[0])
+        return agent
