@@ -57,7 +57,7 @@ __all__ = [
 ]
 
 # Below this many states a class is analysed with dense linear algebra.
-_DENSE_LIMIT = 1500
+_DENSE_LIMIT = 500
 
 
 def row_sum_tolerance(dtype: np.dtype | type, n: int) -> float:
@@ -204,8 +204,9 @@ def _krylov(op: Any, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray 
 def _lu_is_cheap(M: Any) -> bool:
     """Whether ``M`` can be permuted (reverse Cuthill-McKee) into a narrow band.
 
-    A band of width ``w`` bounds LU's fill by ``m * w``, so narrow-banded systems (paths,
-    birth-death chains, grids) go straight to LU, where Krylov methods would crawl.
+    A band of width ``w`` bounds LU's fill by ``m * w`` entries and its work by ``m * w^2``,
+    so narrow-banded systems (paths, birth-death chains, small grids) go straight to LU,
+    where Krylov methods would crawl; random graphs, whose band stays wide, do not.
     """
     G = sp.csr_matrix(M)
     G = sp.csr_matrix(G + G.T)
@@ -214,7 +215,8 @@ def _lu_is_cheap(M: Any) -> bool:
     inv[perm] = np.arange(perm.size)
     coo = G.tocoo()
     width = int(np.abs(inv[coo.row] - inv[coo.col]).max()) if coo.nnz else 0
-    return G.shape[0] * (width + 1) <= 20_000_000
+    m = G.shape[0]
+    return m * (width + 1) <= 20_000_000 and m * (width + 1) ** 2 <= 2_000_000_000
 
 
 def _solve(M: Any, b: np.ndarray) -> np.ndarray:
