@@ -310,7 +310,10 @@ class RolloutCollector:
         next_vals[:-1] = values[1:]
         next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
         for t, idx, finals in final_fix:
-            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(finals)))
+            # padded to n_envs rows, so the value function compiles for one shape only
+            padded = np.zeros((n, *finals.shape[1:]), finals.dtype)
+            padded[: len(idx)] = finals
+            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(padded)))[: len(idx)]
         rollout = Rollout(
             obs=np.stack(obs_buf),
             actions=np.stack(act_buf),
@@ -383,6 +386,42 @@ class OnPolicyConfig:
 
 
 # --------------------------------------------------------------------------- agent
+def _orthogonal(rng: np.random.Generator, shape: tuple[int, ...], gain: float) -> np.ndarray:
+    """An orthogonal ``(n_in, n_out)`` matrix times ``gain`` (Saxe et al. 2014), in numpy."""
+    n_in, n_out = shape
+    a = rng.normal(size=(max(n_in, n_out), min(n_in, n_out)))
+    q, r = np.linalg.qr(a)
+    q = q * np.sign(np.diag(r))
+    if n_in < n_out:
+        q = q.T
+    return (gain * q).astype(np.float32)
+
+
+def _init_params(net: ActorCritic, key: Any, dummy: Any, seed: int) -> Any:
+    """The network's initial parameters.
+
+    MLP torsos are initialised in numpy (orthogonal, gain sqrt 2 for hidden layers, 0.01
+    for the policy head, 1 for the value head; zero biases), from a generator seeded by
+    ``seed``: the same values flax's orthogonal initialiser would draw in distribution,
+    without compiling a QR decomposition per layer. The Nature CNN uses flax's own init.
+    """
+    if net.torso != "mlp":
+        return jax.jit(lambda k, x: net.init(k, x)["params"])(key, dummy)
+    shapes = jax.eval_shape(lambda k, x: net.init(k, x)["params"], key, dummy)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0xAC]))
+
+    def fill(path: tuple[Any, ...], leaf: Any) -> Any:
+        names = [str(getattr(p, "key", p)) for p in path]
+        if names[-1] == "log_std":
+            return jnp.full(leaf.shape, net.log_std_init, leaf.dtype)
+        if names[-1] == "bias":
+            return jnp.zeros(leaf.shape, leaf.dtype)
+        gain = {"pi_head": 0.01, "v_head": 1.0}.get(names[0], math.sqrt(2.0))
+        return jnp.asarray(_orthogonal(rng, tuple(leaf.shape), gain))
+
+    return jax.tree_util.tree_map_with_path(fill, shapes)
+
+
 _COMPILED: dict[Any, tuple[Any, ...]] = {}
 
 
@@ -434,10 +473,11 @@ class OnPolicyAgent:
         )
         key = jax.random.PRNGKey(cfg.seed)
         self._key, init_key = jax.random.split(key)
+        self._value_key = jax.random.PRNGKey(0)  # the sampled action is discarded there
         dummy = jnp.zeros((1, *obs_shape), jnp.float32)
-        self.params: Any = self.net.init(init_key, dummy)["params"]
+        self.params: Any = _init_params(self.net, init_key, dummy, cfg.seed)
         self.tx = self._make_optimizer(cfg)
-        self.opt_state: Any = self.tx.init(self.params)
+        self.opt_state: Any = jax.jit(self.tx.init)(self.params)
         self.steps = 0
         self.updates = 0
         self._episodes_done = 0
@@ -517,7 +557,7 @@ class OnPolicyAgent:
                 self._venv,
                 self._encode,
                 lambda o, k: self._packed_step(self.params, o, k),
-                lambda o: self._value_fn(self.params, o),
+                lambda o: self._packed_step(self.params, o, self._value_key)[0][:, -1],
                 self._to_env,
                 self.obs_rms,
                 continuous=not self.discrete,
