@@ -216,7 +216,7 @@ def _lu_is_cheap(M: Any) -> bool:
     coo = G.tocoo()
     width = int(np.abs(inv[coo.row] - inv[coo.col]).max()) if coo.nnz else 0
     m = G.shape[0]
-    return m * (width + 1) <= 20_000_000 and m * (width + 1) ** 2 <= 2_000_000_000
+    return m * (width + 1) <= 20_000_000 and m * (width + 1) ** 2 <= 200_000_000
 
 
 def _solve(M: Any, b: np.ndarray) -> np.ndarray:
