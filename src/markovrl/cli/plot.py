@@ -152,10 +152,20 @@ def _labels(confs: list[dict[str, Any]]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else Path(args.run_dirs[0]) / "figures"
+    for path in draw(list(args.run_dirs), out, metric=args.metric, smooth=args.smooth):
+        print(f"wrote {path}")
+    return 0
+
+
+def draw(
+    run_dirs: list[str], out: Path, metric: str | None = None, smooth: int = 1
+) -> dict[Path, Any]:
+    """Write the figures of ``run_dirs`` into ``out``; return each PNG's path with its figure."""
     from markovrl import plots
 
     loaded: list[tuple[Run, dict[str, Any], list[dict[str, Any]]]] = []  # run, config, rows
-    for path in expand(list(args.run_dirs)):
+    for path in expand(run_dirs):
         run_dir = Run.open(path)
         conf = run_dir.read_config()
         try:
@@ -173,41 +183,35 @@ def run(args: argparse.Namespace) -> int:
     )
     metrics_used: set[str] = set()
     for (run_dir, _, rows), label in zip(loaded, labels, strict=True):
-        metric = pick_metric(rows, args.metric, str(run_dir.path))
-        metrics_used.add(metric)
-        curves[label].append(_column(rows, metric))
-        for col in _panel_columns(rows, metric):
+        chosen = pick_metric(rows, metric, str(run_dir.path))
+        metrics_used.add(chosen)
+        curves[label].append(_column(rows, chosen))
+        for col in _panel_columns(rows, chosen):
             panels[col][label].append(_column(rows, col))
 
-    first = Path(args.run_dirs[0])
-    out = Path(args.out) if args.out else first / "figures"
     out.mkdir(parents=True, exist_ok=True)
     ylabel = metrics_used.pop() if len(metrics_used) == 1 else "return"
-    written = [out / "learning_curve.png"]
-    plots.learning_curves(curves, written[0], ylabel=ylabel, smooth=args.smooth)
+    figs: dict[Path, Any] = {}
+    figs[out / "learning_curve.png"] = plots.learning_curves(
+        curves, out / "learning_curve.png", ylabel=ylabel, smooth=smooth
+    )
     if panels:
         order = [c for c in DIAGNOSTICS if c in panels] + sorted(
             c for c in panels if c not in DIAGNOSTICS
         )
-        plots.metric_panels({c: panels[c] for c in order[:MAX_PANELS]}, out / "metrics.png")
-        written.append(out / "metrics.png")
+        figs[out / "metrics.png"] = plots.metric_panels(
+            {c: panels[c] for c in order[:MAX_PANELS]}, out / "metrics.png"
+        )
     for run_dir, conf, _rows in loaded:
-        written.extend(
+        figs.update(
             _grid_figures(run_dir, conf, out if len(loaded) == 1 else out / run_dir.path.name)
         )
-    for w in written:
-        print(f"wrote {w}")
-    return 0
+    return figs
 
 
 def _panel_columns(rows: list[dict[str, Any]], metric: str) -> list[str]:
     cols = [k for k in rows[0] if k not in SKIP and k != metric and k not in RETURNS]
-    keep = []
-    for c in cols:
-        vals = [r[c] for r in rows if isinstance(r.get(c), float) and math.isfinite(r[c])]
-        if vals and (len(vals) == 1 or max(vals) > min(vals)):
-            keep.append(c)
-    return keep
+    return [c for c in cols if _numeric(rows, c)]
 
 
 def grid_labels(env: Any, actions: np.ndarray) -> dict[int, str] | None:
@@ -227,7 +231,7 @@ def grid_labels(env: Any, actions: np.ndarray) -> dict[int, str] | None:
     return marks
 
 
-def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> list[Path]:
+def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> dict[Path, Any]:
     """V heat map and Q-table panels for a run whose checkpoint holds a Q-table of a grid env."""
     from markovrl import plots
     from markovrl.checkpoint import load_checkpoint
@@ -235,35 +239,36 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> list[Path]:
 
     ck = run_dir.path / "checkpoint"
     if not ck.is_dir():
-        return []
+        return {}
     try:
         arrays, _ = load_checkpoint(ck)
     except CheckpointError:
-        return []
+        return {}
     q = arrays.get("q")
     if q is None or q.ndim != 2:
-        return []
+        return {}
     r = conf.get("run", {})
     try:
         env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     except Exception:
-        return []
+        return {}
     shape = grid_shape(env)
     if shape is None or shape[0] * shape[1] != q.shape[0]:
-        return []
+        return {}
     out.mkdir(parents=True, exist_ok=True)
     acts = np.argmax(q, axis=1)
     v = q.max(axis=1)
-    plots.value_heatmap(
-        v,
-        shape,
-        acts,
-        out / "values.png",
-        title="max_a Q(s, a) and the greedy policy",
-        labels=grid_labels(env, acts),
-    )
-    plots.q_table_heatmaps(q, shape, out=out / "q_table.png")
-    return [out / "values.png", out / "q_table.png"]
+    return {
+        out / "values.png": plots.value_heatmap(
+            v,
+            shape,
+            acts,
+            out / "values.png",
+            title="max_a Q(s, a) and the greedy policy",
+            labels=grid_labels(env, acts),
+        ),
+        out / "q_table.png": plots.q_table_heatmaps(q, shape, out=out / "q_table.png"),
+    }
 
 
 def grid_shape(env: Any) -> tuple[int, int] | None:
