@@ -1,0 +1,248 @@
+"""Tabular control: the compiled path equals the generic one, kernels equal markovrl.bellman,
+the text's 4.3 numbers, settings validation, environment checks, and checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from markovrl.bellman import expected_sarsa_target, q_learning_target
+from markovrl.envs.make import make_env
+from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
+from markovrl.mdp import TabularMDP
+from markovrl.policies import Schedule, epsilon_greedy
+from markovrl.tabular import (
+    SARSA,
+    DoubleQLearning,
+    ExpectedSARSA,
+    MonteCarloConfig,
+    MonteCarloControl,
+    QLearning,
+    TabularConfig,
+)
+from markovrl.tabular import _kernels as K
+from markovrl.tabular._model import steppable_model
+
+LEARNERS = [QLearning, SARSA, ExpectedSARSA, DoubleQLearning, MonteCarloControl]
+ENVS = [
+    ("markovrl/GridMaze-v0", {}),
+    ("markovrl/Grid-v0", {"size": 6, "slippery": 0.2}),
+    ("FrozenLake-v1", {"map_name": "8x8", "is_slippery": True}),
+    ("CliffWalking-v1", {}),
+    ("Taxi-v4", {}),
+]
+
+
+def _train(cls, env_id, kwargs, backend, **cfg_kw):
+    env = make_env(env_id, **kwargs)
+    base = {"seed": 7, "epsilon": 0.3, "alpha": 0.2, "max_episode_steps": 300}
+    base.update(cfg_kw)
+    agent = cls(env, cls.Config(backend=backend, **base))
+    summary = agent.learn(episodes=60)
+    return agent, summary
+
+
+@pytest.mark.parametrize("cls", LEARNERS, ids=lambda c: c.name)
+@pytest.mark.parametrize("env_id,kwargs", ENVS, ids=[e[0] for e in ENVS])
+def test_compiled_and_generic_paths_give_the_same_q_table(cls, env_id, kwargs):
+    """Tianshou-style: the numba kernel and the slow Python loop, same seed, same Q-table."""
+    fast, s_fast = _train(cls, env_id, kwargs, "compiled")
+    slow, s_slow = _train(cls, env_id, kwargs, "generic")
+    assert s_fast["backend"] == "compiled" and s_slow["backend"] == "generic"
+    assert fast.steps_done == slow.steps_done
+    np.testing.assert_array_equal(fast.q, slow.q)
+    np.testing.assert_array_equal(fast.counts, slow.counts)
+    assert fast.rng.random() == slow.rng.random()  # both consumed exactly the same draws
+
+
+@pytest.mark.parametrize("cls", [QLearning, SARSA, MonteCarloControl], ids=lambda c: c.name)
+def test_paths_agree_with_schedules_step_budgets_and_one_over_n(cls):
+    kw = dict(
+        epsilon=1.0,
+        epsilon_schedule="exponential",
+        epsilon_decay=0.97,
+        epsilon_end=0.05,
+        alpha_schedule="1/N",
+    )
+    env_id, kwargs = "FrozenLake-v1", {"is_slippery": True}
+    out = []
+    for backend in ("compiled", "generic"):
+        agent = cls(make_env(env_id, **kwargs), cls.Config(seed=3, backend=backend, **kw))
+        agent.learn(total_steps=777)  # stops mid-episode
+        agent.learn(episodes=20)  # and carries on from a fresh episode
+        out.append(agent)
+    assert out[0].steps_done == out[1].steps_done
+    assert out[0].episodes_done == out[1].episodes_done
+    np.testing.assert_array_equal(out[0].q, out[1].q)
+
+
+def test_auto_backend_picks_compiled_for_known_models_and_generic_otherwise():
+    from gymnasium.wrappers import TransformReward
+
+    assert QLearning(make_env("markovrl/GridMaze-v0")).backend == "compiled"
+    assert QLearning(make_env("CliffWalking-v1")).backend == "compiled"
+    assert QLearning(make_env("Taxi-v4")).backend == "compiled"
+    assert QLearning(make_env("Taxi-v4", fickle_passenger=True)).backend == "generic"
+    wrapped = TransformReward(make_env("FrozenLake-v1"), lambda r: 2 * r)
+    assert QLearning(wrapped).backend == "generic"
+    with pytest.raises(ConfigError, match="exact model"):
+        QLearning(wrapped, TabularConfig(backend="compiled"))
+
+
+def test_kernel_targets_match_markovrl_bellman():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        q = rng.normal(size=(3, 4)) * 10.0 ** rng.integers(-3, 3)
+        q[1, 2] = q[1, 0]  # a tie
+        eps = float(rng.random())
+        for s in range(3):
+            assert K._row_max(q, s, 4) == q_learning_target(0.0, 1.0, q[s])
+            assert K._row_argmax(q, s, 4) == int(np.argmax(q[s]))
+            pi = epsilon_greedy(q[s][None, :], eps)[0]
+            assert K._expected_value(q, s, 4, eps) == expected_sarsa_target(0.0, 1.0, q[s], pi)
+
+
+def test_kernel_transition_draw_matches_tabular_mdp_step():
+    P = np.zeros((2, 1, 2))
+    P[0, 0] = [0.3, 0.7]
+    P[1, 0] = [0.0, 1.0]
+    mdp = TabularMDP(P, np.zeros((2, 1)), 0.9)
+    cum = np.cumsum(mdp.P.data)
+    cum[2:] = mdp.P.data[2:]
+    for seed in range(20):
+        r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+        s2, _, _ = mdp.step(0, 0, r1)
+        k = K._draw_entry(cum, 0, 2, r2, 0)
+        assert mdp.P.indices[k] == s2
+        assert r1.random() == r2.random()
+
+
+def test_toy_text_model_is_the_raw_transition_list():
+    env = make_env("FrozenLake-v1", is_slippery=True)
+    m, why = steppable_model(env)
+    assert m is not None, why
+    assert m.rule == 1 and m.reset_draws and m.time_limit == 100
+    u = env.unwrapped
+    assert m.indptr[-1] == sum(len(u.P[s][a]) for s in range(16) for a in range(4))
+
+
+# ---------------------------------------------------------------- the text's example (4.3)
+def test_the_texts_three_numbers_from_the_real_update():
+    env = make_env("markovrl/GridMaze-v0")
+    agent = QLearning(env, TabularConfig(alpha=0.5, gamma=0.9, epsilon=0.0))
+    assert np.all(agent.q == 0.0) and agent.q.shape == (25, 4)  # R^{25 x 4}, zeros
+    env.reset(seed=0)
+    s2, r, term, _, _ = env.step(3)  # right
+    assert (s2, r, term) == (1, 1.0, False)
+    u1 = agent.update(0, 3, r, s2, term)
+    assert (u1.target, u1.error, u1.value) == (1.0, 1.0, 0.5)
+    s3, r, term, _, _ = env.step(1)  # down, into the bomb
+    assert (s3, r, term) == (6, -100.0, True)
+    assert agent.update(1, 1, r, s3, term).value == -50.0
+    env.reset()
+    assert agent.act(0) == 3  # greedy: argmax [0, 0, 0, 0.5] is right
+    s2, r, term, _, _ = env.step(3)
+    assert agent.update(0, 3, r, s2, term).value == 0.75
+
+
+def test_policy_extraction_and_q_table_persist_across_learn_calls():
+    agent = QLearning(make_env("markovrl/GridMaze-v0"), TabularConfig(seed=1))
+    agent.learn(episodes=50)
+    q1 = agent.q.copy()
+    pi = agent.policy()
+    assert pi.shape == (25, 4) and np.allclose(pi.sum(axis=1), 1.0)
+    np.testing.assert_array_equal(pi.argmax(axis=1), agent.greedy_actions())
+    agent.learn(episodes=1)
+    assert agent.episodes_done == 51
+    assert np.count_nonzero(agent.q != q1) <= 100  # one episode changes at most its own pairs
+
+
+def test_epsilon_schedules_follow_policies_schedule():
+    cfg = TabularConfig(
+        epsilon=1.0, epsilon_schedule="linear", epsilon_end=0.1, epsilon_duration=10
+    )
+    agent = QLearning(make_env("markovrl/GridMaze-v0"), cfg)
+    sched = Schedule("linear", 1.0, 0.1, duration=10)
+    assert [agent.epsilon_at(e) for e in range(12)] == [sched(e) for e in range(12)]
+    assert agent.epsilon_at(100) == pytest.approx(0.1)
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"alpha": 0.0}, "alpha=0.0 is outside \\(0, 1\\]"),
+        ({"alpha": 1.5}, "alpha=1.5"),
+        ({"epsilon": -0.1}, "epsilon=-0.1 is outside \\[0, 1\\]"),
+        ({"gamma": 1.2}, "gamma=1.2"),
+        ({"epsilon_schedule": "cosine"}, "epsilon_schedule"),
+        ({"alpha_schedule": "1/t"}, "alpha_schedule"),
+        ({"backend": "gpu"}, "backend"),
+    ],
+)
+def test_bad_settings_are_refused_by_name(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        TabularConfig(**kw)
+
+
+def test_monte_carlo_config_defaults_to_sample_averages():
+    cfg = MonteCarloConfig()
+    assert cfg.alpha_schedule == "1/N" and cfg.visit == "first"
+    with pytest.raises(ConfigError, match="visit"):
+        MonteCarloConfig(visit="sometimes")
+
+
+def test_non_discrete_spaces_are_refused_with_a_pointer_to_dqn():
+    with pytest.raises(EnvironmentMismatch, match=r"Box.*dqn"):
+        QLearning(make_env("CartPole-v1"))
+    with pytest.raises(EnvironmentMismatch, match="action space"):
+        SARSA(make_env("Pendulum-v1"))
+
+
+def test_non_positive_budgets_are_refused():
+    agent = QLearning(make_env("markovrl/GridMaze-v0"))
+    for kw in ({"episodes": 0}, {"total_steps": -5}, {}):
+        with pytest.raises(ValidationError):
+            agent.learn(**kw)
+
+
+# ---------------------------------------------------------------- checkpoints
+@pytest.mark.parametrize("cls", LEARNERS, ids=lambda c: c.name)
+def test_save_and_load_give_the_same_greedy_actions(cls, tmp_path):
+    env = make_env("FrozenLake-v1", is_slippery=True)
+    agent = cls(env, cls.Config(seed=2, epsilon=0.5))
+    agent.learn(episodes=300)
+    path = agent.save(tmp_path / "ckpt")
+    back = cls.load(path, env=make_env("FrozenLake-v1", is_slippery=True))
+    np.testing.assert_array_equal(back.q, agent.q)
+    np.testing.assert_array_equal(back.greedy_actions(), agent.greedy_actions())
+    assert [back.act(s) for s in range(16)] == [agent.act(s) for s in range(16)]
+    assert back.episodes_done == agent.episodes_done and back.config == agent.config
+    assert back.rng.random() == agent.rng.random()
+    back.learn(episodes=5)  # and it trains on
+
+
+def test_loading_into_the_wrong_environment_is_refused(tmp_path):
+    agent = QLearning(make_env("FrozenLake-v1"))
+    path = agent.save(tmp_path / "ckpt")
+    with pytest.raises(CheckpointError, match="16 states"):
+        QLearning.load(path, env=make_env("markovrl/GridMaze-v0"))
+    with pytest.raises(CheckpointError, match="q-learning"):
+        SARSA.load(path, env=make_env("FrozenLake-v1"))
+
+
+def test_learn_logs_distance_to_q_star_that_shrinks(tmp_path):
+    from markovrl.runs import Run, read_metrics
+
+    run = Run.create("q-learning", "GridMaze", out=tmp_path / "run", tensorboard=False)
+    agent = QLearning(
+        make_env("markovrl/GridMaze-v0"), TabularConfig(alpha=0.5, epsilon=0.3, gamma=0.9)
+    )
+    summary = agent.learn(episodes=10_000, run=run)
+    run.close()
+    rows = read_metrics(tmp_path / "run")
+    assert len(rows) == 100
+    assert {"q_error_inf", "v_greedy_s0", "v_star_s0"} <= set(rows[0])
+    assert rows[-1]["q_error_inf"] < rows[0]["q_error_inf"]
+    # the text's optimum: V*(0) at gamma 0.9, and the learned greedy policy attains it
+    assert summary["v_greedy_s0"] == pytest.approx(summary["v_star_s0"], abs=1e-6)
