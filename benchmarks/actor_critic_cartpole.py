@@ -81,8 +81,8 @@ def run_markovrl(algo: str, seed: int, budget: int, every: int) -> dict[str, Any
     from markovrl.envs.make import make_env
     from markovrl.training import resolve
 
+    spec = resolve(algo, preset="cartpole", seed=seed, steps=budget)  # imports JAX
     clock = _Clock(every)
-    spec = resolve(algo, preset="cartpole", seed=seed, steps=budget)
     agent = spec.agent_cls(make_env("CartPole-v1"), spec.config)
 
     def cb(step: int, _m: dict[str, Any]) -> bool:

@@ -517,7 +517,9 @@ class OnPolicyAgent:
         if found is None:
             found = self._compile()
             _COMPILED[cache_key] = found
-        self._policy_step, self._packed_step, self._value_fn, self._mode_fn, self._update = found
+        self._policy_step, self._packed_step, self._value_fn, self._mode_fn, self._train_step = (
+            found
+        )
 
     def _compile(self) -> tuple[Any, ...]:
         net, discrete = self.net, self.discrete
@@ -548,7 +550,37 @@ class OnPolicyAgent:
             a = a[:, None].astype(jnp.float32) if discrete else a
             return jnp.concatenate([a, logp[:, None], v[:, None]], axis=1), key
 
-        return policy_step, packed_step, value_fn, mode_fn, self._make_update()
+        update = self._make_update()
+        gamma, lam = float(self.config.gamma), float(self.config.gae_lambda)
+
+        @jax.jit
+        def train_step(
+            params: Any, opt_state: Any, key: Any, ro: dict[str, Any], lr: Any, extra: Any
+        ) -> tuple[Any, Any, Any, Any]:
+            """GAE over the rollout, then the algorithm's update: one compiled function."""
+            adv, ret = gae(
+                ro["rewards"],
+                ro["values"],
+                ro["next_values"],
+                ro["terminated"],
+                ro["truncated"],
+                gamma,
+                lam,
+            )
+            obs, actions = ro["obs"], ro["actions"]
+            batch = {
+                "obs": obs.reshape(-1, *obs.shape[2:]),
+                "actions": actions.reshape(-1, *actions.shape[2:]),
+                "log_probs": ro["log_probs"].reshape(-1),
+                "values": ro["values"].reshape(-1),
+                "advantages": adv.reshape(-1),
+                "returns": ret.reshape(-1),
+            }
+            key, sub = jax.random.split(key)
+            params, opt_state, metrics = update(params, opt_state, batch, sub, lr, extra)
+            return params, opt_state, key, metrics
+
+        return policy_step, packed_step, value_fn, mode_fn, train_step
 
     def _ensure_collector(self) -> RolloutCollector:
         if self._collector is None:
@@ -619,32 +651,24 @@ class OnPolicyAgent:
                 self._episodes_done += len(rollout.episode_returns)
                 recent = (recent + rollout.episode_returns)[-100:]
                 remaining = self._progress_remaining(total_steps)
-                adv, ret = gae(
-                    rollout.rewards,
-                    rollout.values,
-                    rollout.next_values,
-                    rollout.terminated,
-                    rollout.truncated,
-                    cfg.gamma,
-                    cfg.gae_lambda,
-                )
-                batch = {
-                    "obs": jnp.asarray(rollout.obs.reshape(-1, *rollout.obs.shape[2:])),
-                    "actions": jnp.asarray(rollout.actions.reshape(-1, *rollout.actions.shape[2:])),
-                    "log_probs": jnp.asarray(rollout.log_probs.reshape(-1)),
-                    "values": jnp.asarray(rollout.values.reshape(-1)),
-                    "advantages": adv.reshape(-1),
-                    "returns": ret.reshape(-1),
-                }
-                self._key, sub = jax.random.split(self._key)
                 lr = self._lr(remaining)
-                self.params, self.opt_state, m = self._update(
+                ro = {
+                    "obs": rollout.obs,
+                    "actions": rollout.actions,
+                    "log_probs": rollout.log_probs,
+                    "values": rollout.values,
+                    "rewards": rollout.rewards,
+                    "next_values": rollout.next_values,
+                    "terminated": rollout.terminated,
+                    "truncated": rollout.truncated,
+                }
+                self.params, self.opt_state, self._key, m = self._train_step(
                     self.params,
                     self.opt_state,
-                    batch,
-                    sub,
-                    jnp.float32(lr),
-                    {k: jnp.float32(v) for k, v in self._update_extras(remaining).items()},
+                    self._key,
+                    ro,
+                    np.float32(lr),
+                    {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
                 )
                 self.updates += 1
                 bar.advance(per_rollout)
