@@ -1,0 +1,81 @@
+"""``markovrl train`` and ``markovrl eval`` with the tabular learners, and their bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from markovrl.cli import main
+from markovrl.runs import read_metrics
+
+
+def test_train_q_learning_on_the_maze_then_eval_reaches_the_goal(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "q-learning", "--env", "markovrl/GridMaze-v0", "--episodes", "5000",
+            "--seed", "0", "--out", str(out), "--quiet", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["backend"] == "compiled" and summary["episodes"] == 5000
+    assert (out / "checkpoint" / "arrays.safetensors").exists()
+    rows = read_metrics(out)
+    assert "q_error_inf" in rows[-1] and "v_greedy_s0" in rows[-1]
+    assert main(["eval", str(out), "--episodes", "5", "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert ev["success_rate"] == 1.0 and ev["mean_return"] > 1000  # the goal's +1000
+
+
+@pytest.mark.parametrize("algo", ["sarsa", "expected-sarsa", "monte-carlo", "double-q-learning"])
+def test_every_tabular_algorithm_trains_from_the_cli(algo, tmp_path, capsys):
+    out = tmp_path / algo
+    argv = ["train", algo, "--env", "FrozenLake-v1", "--env-kwargs", '{"is_slippery": false}',
+            "--steps", "3000", "--alpha", "0.3", "--gamma", "0.95", "--epsilon", "0.2",
+            "--epsilon-schedule", "linear", "--out", str(out), "--quiet", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["steps"] == 3000
+    assert main(["eval", str(out), "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert set(ev) >= {"mean_return", "std_return", "success_rate"}
+
+
+def test_preset_runs_the_generic_path_when_asked(tmp_path, capsys):
+    out = tmp_path / "g"
+    argv = ["train", "q-learning", "--preset", "gridmaze", "--episodes", "50", "--backend",
+            "generic", "--out", str(out), "--quiet", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["backend"] == "generic"
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--alpha", "1.5"], "alpha=1.5 is outside (0, 1]"),
+        (["--alpha", "0"], "alpha=0.0 is outside (0, 1]"),
+        (["--epsilon", "-0.2"], "epsilon=-0.2 is outside [0, 1]"),
+        (["--gamma", "1.01"], "gamma=1.01 is outside [0, 1]"),
+        (["--episodes", "0"], "must be >= 1"),
+        (["--epsilon-schedule", "cosine"], "epsilon_schedule"),
+    ],
+)
+def test_bad_settings_are_one_line(extra, needle, tmp_path, capsys):
+    argv = ["train", "q-learning", "--env", "markovrl/GridMaze-v0", "--out", str(tmp_path / "x")]
+    if "--episodes" not in extra:
+        argv += ["--episodes", "10"]
+    assert main(argv + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and needle in err[0]
+
+
+def test_box_observations_are_refused_pointing_to_dqn(tmp_path, capsys):
+    argv = ["train", "q-learning", "--env", "CartPole-v1", "--episodes", "5",
+            "--out", str(tmp_path / "c")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Box" in err[0] and "dqn" in err[0]
+
+
+def test_unknown_algorithm_lists_the_known_ones(capsys):
+    assert main(["train", "q-learnin", "--env", "FrozenLake-v1", "--episodes", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown algorithm" in err and "q-learning" in err and "monte-carlo" in err
