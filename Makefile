@@ -41,7 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.report
 
 docs: $(STAMP)
-	$(BIN)/python -m markovrl.docs_figures
+	$(BIN)/python docs/make_figures.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

@@ -29,6 +29,7 @@ __all__ = [
     "metric_panels",
     "q_table_heatmaps",
     "residual_and_values",
+    "returns_along_trajectories",
     "save_figure",
     "sweep_intervals",
     "value_heatmap",
@@ -177,7 +178,8 @@ def value_heatmap(
 
     ``actions`` has one action per state (0 up, 1 down, 2 left, 3 right, then the
     diagonals for 8 moves); ``labels`` marks special cells (``{6: "B", 24: "G"}``).
-    Arrows are drawn only on grids of at most 40 x 40 cells.
+    Arrows are drawn only on grids of at most 40 x 40 cells. Without ``actions`` the
+    value of each cell is written in it instead (grids of at most 12 x 12).
     """
     plt = _pyplot()
     rows, cols = shape
@@ -190,7 +192,8 @@ def value_heatmap(
     im = ax.imshow(v, cmap="viridis", origin="upper")
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     small = rows <= 40 and cols <= 40
-    if small and (actions is not None or labels):
+    numbers = actions is None and rows <= 12 and cols <= 12
+    if small and (actions is not None or labels or numbers):
         acts = None if actions is None else np.asarray(actions).reshape(rows, cols)
         arrows = ARROWS_8 if acts is not None and int(np.max(acts)) >= 4 else ARROWS_4
         lo, hi = float(np.min(v)), float(np.max(v))
@@ -200,8 +203,11 @@ def value_heatmap(
                 text = labels.get(s) if labels else None
                 if not text:
                     if acts is None:
-                        continue
-                    text = arrows[int(acts[r, c])]
+                        if not numbers:
+                            continue
+                        text = f"{v[r, c]:.3g}"  # no policy to draw: write V itself
+                    else:
+                        text = arrows[int(acts[r, c])]
                 # dark text on the bright end of viridis, white on the dark end
                 bright = hi > lo and (v[r, c] - lo) / (hi - lo) > 0.6
                 ax.text(
@@ -268,12 +274,25 @@ def residual_and_values(
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     res = np.asarray(residuals, dtype=float)
-    ax1.semilogy(
-        np.arange(1, res.size + 1), np.maximum(res, 1e-300), marker="." if res.size < 60 else None
-    )
+    sweeps = np.arange(1, res.size + 1)
+    pos = res > 0
+    ax1.semilogy(sweeps[pos], res[pos], marker="." if res.size < 60 else None)
+    if (~pos).any():
+        # a change of exactly 0 has no place on a log axis: mark it at the bottom edge
+        ax1.plot(
+            sweeps[~pos],
+            np.full(int((~pos).sum()), 0.0),
+            linestyle="none",
+            marker="v",
+            color="C3",
+            label="change exactly 0",
+            transform=ax1.get_xaxis_transform(),
+            clip_on=False,
+        )
     if threshold is not None:
         ax1.axhline(threshold, color="grey", linestyle="--", label="stopping threshold")
-        ax1.legend()
+    if threshold is not None or (~pos).any():
+        ax1.legend(fontsize=8)
     ax1.set_xlabel("sweep")
     ax1.set_ylabel("||V_k+1 - V_k||_inf")
     ax1.set_title("Bellman residual per sweep")
@@ -450,6 +469,37 @@ def metric_panels(
             ax.legend(fontsize=7)
     if title:
         fig.suptitle(title)
+    if out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def returns_along_trajectories(
+    episodes: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    gamma: float,
+    out: str | Path | None = None,
+) -> Any:
+    """Rewards ``R_{t+1}`` (bars) and returns ``G_t`` (line) along sampled episodes, one panel each.
+
+    ``episodes`` maps a title to ``(rewards, returns)`` of one trajectory, with
+    ``rewards[t] = R_{t+1}`` and ``returns[t] = G_t`` (text section 1.3). The y axis is
+    symmetric-log, so a +1 step and a +1000 goal are both visible.
+    """
+    plt = _pyplot()
+    n = max(1, len(episodes))
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 3.6), squeeze=False, layout="constrained")
+    for ax, (title, (rewards, returns)) in zip(axes[0], episodes.items(), strict=False):
+        r = np.asarray(rewards, dtype=float)
+        g = np.asarray(returns, dtype=float)
+        t = np.arange(r.size)
+        ax.bar(t, r, color="#9ecae1", label="R_{t+1}")
+        ax.plot(t, g, color="#d62728", marker="o", markersize=3, label="G_t")
+        ax.axhline(0.0, color="grey", linewidth=0.8)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_xlabel("t")
+        ax.set_title(f"{title} (gamma = {gamma:g}, G_0 = {g[0]:.4g})", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
     if out is not None:
         save_figure(fig, out)
     return fig

@@ -137,15 +137,16 @@ def _column(rows: list[dict[str, Any]], col: str) -> tuple[np.ndarray, np.ndarra
 
 
 def _labels(confs: list[dict[str, Any]]) -> list[str]:
-    """``algo on env``, plus the settings (seed aside) that differ between the runs."""
+    """``algo on env``, plus the settings (seed aside) that differ between runs of that pair."""
     base = [
         f"{c.get('run', {}).get('algo', '?')} on {c.get('run', {}).get('env', '?')}" for c in confs
     ]
     agents = [{k: v for k, v in c.get("agent", {}).items() if k != "seed"} for c in confs]
-    keys = sorted({k for a in agents for k in a})
-    differ = [k for k in keys if len({repr(a.get(k)) for a in agents}) > 1]
     out = []
     for b, a in zip(base, agents, strict=True):
+        peers = [p for pb, p in zip(base, agents, strict=True) if pb == b]
+        keys = sorted({k for p in peers for k in p})
+        differ = [k for k in keys if len({repr(p.get(k)) for p in peers}) > 1]
         extra = ", ".join(f"{k}={a.get(k)}" for k in differ)
         out.append(f"{b} ({extra})" if extra else b)
     return out
