@@ -179,7 +179,7 @@ def ablation() -> None:
     """Section 5: with and without the target network and replay (Mnih et al. 2015)."""
     d = fresh("ablate-dqn")
     markovrl(
-        "ablate", "dqn", "--env", MAZE, "--seeds", "2", "--steps", "6000",
+        "ablate", "dqn", "--env", MAZE, "--seeds", "2", "--steps", "12000",
         "--eval-every", "1000", "--out", rel(d), "--quiet",
     )  # fmt: skip
     for name in ("ablation.png", "ablation.md"):

@@ -71,3 +71,87 @@ def test_residual_figure_is_log_scale(tmp_path):
     )
     assert fig.axes[0].get_yscale() == "log"
     assert len(fig.axes[0].lines[0].get_xdata()) == res.size
+
+
+def test_seeds_logged_at_the_same_steps_are_averaged_step_by_step():
+    x = np.array([0.0, 10.0, 30.0])
+    grid, mean, half = plots.mean_and_band(
+        [(x, np.array([0.0, 1.0, 2.0])), (x, np.array([2.0, 3.0, 4.0]))]
+    )
+    np.testing.assert_array_equal(grid, x)
+    np.testing.assert_allclose(mean, [1.0, 2.0, 3.0])
+    # t(0.975, 1) * s / sqrt(2) with s = sqrt(2)
+    np.testing.assert_allclose(half, 12.706204736174698, rtol=1e-6)
+
+
+def test_few_seeds_keep_the_axis_on_the_data(tmp_path):
+    x = np.arange(10.0)
+    fig = plots.learning_curves({"a": [(x, x), (x, x + 1.0)]}, tmp_path / "lc.png")
+    lo, hi = fig.axes[0].get_ylim()
+    assert -2.0 < lo < 0.0 and 10.0 < hi < 12.0  # the band (t with 1 dof) would reach far past
+
+
+def test_metric_panels_one_per_metric_none_empty(tmp_path):
+    x = np.arange(1.0, 21.0)
+    groups = {
+        "q_error_inf": {"q-learning": [(x, 1000 * 0.8**x)]},
+        "epsilon": {"q-learning": [(x, np.full(20, 0.1))]},
+        "loss": {"dqn": [(x, 1 + 0 * x)], "ppo": [(x, 2 + 0 * x)]},
+        "steps_per_second": {"dqn": [(x, 500 + x)]},
+    }
+    fig = plots.metric_panels(groups, tmp_path / "m.png")
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in shown] == list(groups)
+    assert all(ax.lines for ax in shown)
+    assert shown[0].get_yscale() == "log"  # ||Q - Q*|| falls over decades
+    assert shown[1].get_yscale() == "linear"
+    assert len(shown[2].lines) == 2 and shown[2].get_legend() is None  # legend on panel 0 only
+    w, h = _png_size(tmp_path / "m.png")
+    assert w > 3 * h / 2 * 0.9  # 3 panels wide, 2 high
+
+
+def test_returns_figure_matches_the_recursion(tmp_path):
+    from markovrl.mdp import discounted_return
+
+    r = np.array([1.0, 1.0, -100.0])
+    g = discounted_return(r, 0.9)
+    fig = plots.returns_along_trajectories({"walk": (r, g)}, 0.9, tmp_path / "g.png")
+    ax = fig.axes[0]
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), [1 + 0.9 * (1 - 90.0), 1 - 90.0, -100.0])
+    assert len(ax.patches) == 3  # one bar per reward
+    assert "G_0 = -79.1" in ax.get_title()
+
+
+def test_exact_zero_residual_is_marked_not_plotted_as_a_tiny_number(tmp_path):
+    res = np.array([1000.0, 900.0, 810.0, 0.0])
+    fig = plots.residual_and_values(res, np.arange(4.0), None, out=tmp_path / "r.png")
+    ax = fig.axes[0]
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), res[:3])
+    assert ax.get_ylim()[0] > 1.0  # the axis is not stretched down to 1e-300
+    assert "change exactly 0" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_value_heatmap_without_policy_writes_values_and_reads_on_bright_cells(tmp_path):
+    v = np.array([-50.0, 0.0, 18.5, 300.0])
+    fig = plots.value_heatmap(v, (2, 2), None, tmp_path / "v.png", labels={1: "B"})
+    texts = {t.get_text(): t.get_color() for t in fig.axes[0].texts}
+    assert set(texts) == {"-50", "B", "18.5", "300"}
+    assert texts["300"] == "black" and texts["-50"] == "white"
+
+
+def test_chain_diagram_has_an_edge_per_nonzero_entry(tmp_path):
+    from markovrl.markov import MarkovChain
+
+    P = np.array([[0.25, 0.5, 0.25], [1 / 3, 0.0, 2 / 3], [0.5, 0.0, 0.5]])
+    chain = MarkovChain(P, states=[1, 2, 3])
+    fig = plots.chain_diagram(chain, tmp_path / "c.png")
+    ax = fig.axes[0]
+    labels = sorted(t.get_text() for t in ax.texts if "/" in t.get_text())
+    assert labels == sorted(["1/4", "1/2", "1/4", "1/3", "2/3", "1/2", "1/2"])
+    assert sorted(t.get_text() for t in ax.texts if t.get_text() in {"1", "2", "3"}) == [
+        "1",
+        "2",
+        "3",
+    ]
+    w, h = _png_size(tmp_path / "c.png")
+    assert 250 < w < 1000 and 250 < h < 1000

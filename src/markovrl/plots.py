@@ -71,7 +71,9 @@ def mean_and_band(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and 95% t-interval of several ``(x, y)`` curves on their common x range.
 
-    Returns ``(x, mean, half_width)``; with one curve the half width is 0.
+    Runs logged at the same steps are averaged step by step; others are first
+    interpolated onto ``points`` steps of their common range. Returns
+    ``(x, mean, half_width)``; with one curve the half width is 0.
     """
     cleaned = []
     for x, y in curves:
@@ -83,6 +85,16 @@ def mean_and_band(
             cleaned.append((x[ok][order], y[ok][order]))
     if not cleaned:
         return np.array([]), np.array([]), np.array([])
+    if all(
+        c[0].shape == cleaned[0][0].shape and np.array_equal(c[0], cleaned[0][0]) for c in cleaned
+    ):
+        # the runs logged at the same steps (seeds of one setting): no interpolation needed
+        ys0 = np.stack([c[1] for c in cleaned])
+        n0 = ys0.shape[0]
+        if n0 < 2:
+            return cleaned[0][0], ys0[0], np.zeros(ys0.shape[1])
+        half0 = _t_quantile_975(n0 - 1) * ys0.std(axis=0, ddof=1) / math.sqrt(n0)
+        return cleaned[0][0], ys0.mean(axis=0), half0
     lo = max(c[0][0] for c in cleaned)
     hi = min(c[0][-1] for c in cleaned)
     if hi <= lo:
@@ -134,6 +146,8 @@ def learning_curves(
     """One line per group (label -> list of ``(x, y)`` runs): the mean with a 95% band."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
+    seen: list[np.ndarray] = []
+    clipped = False
     for label, runs in groups.items():
         runs = [(x, _smooth(np.asarray(y, dtype=float), smooth)) for x, y in runs]
         x, mean, half, marker = _curve(runs)
@@ -141,8 +155,21 @@ def learning_curves(
             continue
         n = len(runs)
         (line,) = ax.plot(x, mean, label=f"{label} (n={n})" if n > 1 else label, marker=marker)
+        seen.extend(np.asarray(y, dtype=float) for _, y in runs)
         if n > 1:
             ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+            clipped = clipped or bool(np.any(half > 0))
+    if clipped and seen:
+        # with few seeds a t-interval can reach far past anything observed; keep the
+        # axis on the observed runs (the band runs on past the edge)
+        allv = np.concatenate(seen)
+        allv = allv[np.isfinite(allv)]
+        if allv.size:
+            lo, hi = float(allv.min()), float(allv.max())
+            if threshold is not None:
+                lo, hi = min(lo, threshold), max(hi, threshold)
+            pad = 0.08 * (hi - lo) if hi > lo else max(1.0, abs(hi) * 0.1)
+            ax.set_ylim(lo - pad, hi + pad)
     if threshold is not None:
         ax.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"{threshold:g}")
     ax.set_xlabel(xlabel)
@@ -326,7 +353,7 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
 
     States sit on a circle; each transition ``i -> j`` with ``P[i, j] > 0`` is a curved
     arrow labelled with its probability (as a fraction when it is one), and a self-loop
-    is drawn beside its state. Returns the figure, or writes it to ``out`` as a PNG.
+    is drawn beside its state. Returns the figure (written to ``out`` as a PNG if given).
     """
     n = int(chain.n_states)
     if n > max_states:
@@ -387,7 +414,7 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
     ax.axis("off")
     ax.set_title("state transition diagram (rows 'from', columns 'to')", fontsize=10)
     if out is not None:
-        return save_figure(fig, out)
+        save_figure(fig, out)
     return fig
 
 

@@ -42,6 +42,7 @@ RETURNS = (
 )
 #: Other columns worth a panel, in the order they are drawn.
 DIAGNOSTICS = (
+    *RETURNS,
     "q_error_inf",
     "greedy_gap",
     "v_greedy_s0",
@@ -211,7 +212,7 @@ def draw(
 
 
 def _panel_columns(rows: list[dict[str, Any]], metric: str) -> list[str]:
-    cols = [k for k in rows[0] if k not in SKIP and k != metric and k not in RETURNS]
+    cols = [k for k in rows[0] if k not in SKIP and k != metric]
     return [c for c in cols if _numeric(rows, c)]
 
 
