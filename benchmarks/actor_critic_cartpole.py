@@ -12,6 +12,7 @@ order markovrl, SB3, SBX per seed, so no library inherits another's compiled cod
 
     .venv/bin/python -m benchmarks.actor_critic_cartpole            # 3 seeds
     .venv/bin/python -m benchmarks.actor_critic_cartpole --quick    # 1 seed, PPO only
+    .venv/bin/python -m benchmarks.actor_critic_cartpole --pendulum --seeds 1   # PPO, Box actions
 """
 
 from __future__ import annotations
@@ -165,6 +166,58 @@ def spawn(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str, 
     raise RuntimeError(f"{lib} {algo} seed {seed} failed:\n{proc.stderr[-3000:]}")
 
 
+def pendulum(seed: int) -> dict[str, Any]:
+    """PPO on Pendulum-v1 with the ``pendulum`` preset (RL Zoo budget 1e5 steps), once."""
+    import gymnasium
+
+    from markovrl.agent import evaluate_policy_in_env
+    from markovrl.envs.make import make_env
+    from markovrl.training import resolve
+
+    spec = resolve("ppo", preset="pendulum", seed=seed)
+    t0 = time.perf_counter()
+    agent = spec.agent_cls(make_env(spec.env_id), spec.config)
+    curve: list[tuple[int, float]] = []
+
+    def cb(step: int, m: dict[str, Any]) -> None:
+        if m.get("mean_return_100") is not None:
+            curve.append((step, float(m["mean_return_100"])))
+
+    agent.learn(spec.steps, callbacks=[cb])
+    seconds = time.perf_counter() - t0
+    env = gymnasium.make("Pendulum-v1")
+    ev = evaluate_policy_in_env(env, lambda o: agent.act(o), 10, EVAL_SEED)
+    return {
+        "seed": seed,
+        "steps": agent.steps,
+        "train_seconds": seconds,
+        "final_greedy_mean_return": ev.mean_return,
+        "final_greedy_std": ev.std_return,
+        "target_above": -250.0,
+        "met": ev.mean_return > -250.0,
+        "training_curve": curve[:: max(1, len(curve) // 25)],
+    }
+
+
+def main_pendulum(seeds: list[int]) -> None:
+    runs = [pendulum(s) for s in seeds]
+    rows = [
+        [r["seed"], r["steps"], r["train_seconds"], r["final_greedy_mean_return"], r["met"]]
+        for r in runs
+    ]
+    table = (
+        "### PPO on Pendulum-v1 (RL Zoo settings without gSDE), greedy mean of 10 episodes\n\n"
+        + md_table(["seed", "steps", "train s", "final greedy mean return", "above -250"], rows)
+        + "\n"
+    )
+    write_results(
+        "ppo_pendulum",
+        {"machine": machine(["jax", "flax", "optax", "gymnasium"]), "runs": runs},
+        table,
+    )
+    print(table)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1 seed, PPO only")
@@ -172,6 +225,7 @@ def main() -> None:
     ap.add_argument("--a2c-budget", type=int, default=200_000)
     ap.add_argument("--eval-every", type=int, default=5_000)
     ap.add_argument("--no-a2c", action="store_true")
+    ap.add_argument("--pendulum", action="store_true", help="PPO on Pendulum-v1 instead")
     ap.add_argument("--worker", nargs=5, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     threads = set_threads(1)
@@ -181,6 +235,9 @@ def main() -> None:
         worker(lib, algo, int(seed), int(budget), int(every))
         return
     seeds = list(range(1 if args.quick else args.seeds))
+    if args.pendulum:
+        main_pendulum(seeds)
+        return
     plan = [("ppo", ["markovrl", "sb3", "sbx"], PPO_BUDGET)]
     if not (args.quick or args.no_a2c):
         plan.append(("a2c", ["markovrl", "sb3"], args.a2c_budget))

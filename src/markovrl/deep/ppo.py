@@ -150,7 +150,7 @@ class PPO(OnPolicyAgent):
 
             def minibatch(carry: Any, idx: Any) -> tuple[Any, dict[str, Any]]:
                 params, opt_state, go = carry
-                mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
+                mb = batch if idx is None else jax.tree_util.tree_map(lambda x: x[idx], batch)
                 (loss, aux), grads = grad_fn(params, mb, clip)
                 if target_kl is not None:
                     go = go & (aux["approx_kl"] <= 1.5 * target_kl)
@@ -161,6 +161,9 @@ class PPO(OnPolicyAgent):
                 return (params, opt_state, go), {**aux, "loss": loss, "stepped": go}
 
             def epoch(carry: Any, k: Any) -> tuple[Any, dict[str, Any]]:
+                if n_mb == 1:  # one minibatch is the whole rollout: its order cannot matter
+                    carry, aux = minibatch(carry, None)
+                    return carry, jax.tree_util.tree_map(lambda x: x[None], aux)
                 perm = jax.random.permutation(k, n).reshape(n_mb, cfg.batch_size)
                 return jax.lax.scan(minibatch, carry, perm)
 
