@@ -102,6 +102,23 @@ def test_kernel_targets_match_markovrl_bellman():
             assert K._expected_value(q, s, 4, eps) == expected_sarsa_target(0.0, 1.0, q[s], pi)
 
 
+def test_generic_targets_equal_markovrl_bellman_named_targets():
+    from markovrl.bellman import double_q_learning_target, sarsa_target
+    from markovrl.tabular.learners import _first_argmax, expected_value_epsilon_greedy
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        row = rng.normal(size=4) * 10.0 ** rng.integers(-3, 3)
+        other = rng.normal(size=4)
+        eps = float(rng.random())
+        pi = epsilon_greedy(row[None, :], eps)[0]
+        lst = row.tolist()
+        assert expected_value_epsilon_greedy(lst, eps) == expected_sarsa_target(0.0, 1.0, row, pi)
+        assert max(lst) == q_learning_target(0.0, 1.0, row)
+        assert lst[2] == sarsa_target(0.0, 1.0, row, 2)
+        assert other[_first_argmax(lst)] == double_q_learning_target(0.0, 1.0, other, row)
+
+
 def test_kernel_transition_draw_matches_tabular_mdp_step():
     P = np.zeros((2, 1, 2))
     P[0, 0] = [0.3, 0.7]

@@ -227,7 +227,7 @@ class TabularLearner:
         elif episodes is not None:
             chunk = max(1, ep_budget // 100)
         else:
-            chunk = 100
+            chunk = 1000
         truth = self.ground_truth() if (cfg.track_truth and run is not None) else None
         from markovrl.runs import progress
 
@@ -237,8 +237,9 @@ class TabularLearner:
         total = ep_budget if episodes is not None else step_budget
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
-                n = min(chunk, ep_budget - (self.episodes_done - ep0))
                 max_steps = step_budget - (self.steps_done - st0)
+                # an episode takes at least one step; cap the per-call schedule arrays
+                n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
                 rets, lens = self._run_chunk(n, max_steps)
                 metrics: dict[str, Any] = {
                     "episode": self.episodes_done,
@@ -247,7 +248,7 @@ class TabularLearner:
                     "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
                 }
                 if truth is not None:
-                    metrics.update(truth.measure(self._table_for_acting()))
+                    metrics.update(truth.measure(self.q))
                 last = metrics
                 if run is not None:
                     run.log(self.steps_done, **metrics)
@@ -300,6 +301,19 @@ class TabularLearner:
     def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "compiled":
             return self._compiled_chunk(n, max_steps)
+        self._begin_generic()
+        try:
+            return self._generic_chunk(n, max_steps)
+        finally:
+            self._end_generic()
+
+    def _begin_generic(self) -> None:
+        """Before a run of generic episodes (the TD learners switch to Python-list rows)."""
+
+    def _end_generic(self) -> None:
+        """After a run of generic episodes (write the rows back into the Q-table)."""
+
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         rets: list[float] = []
         lens: list[int] = []
         steps_left = max_steps

@@ -1,8 +1,9 @@
 """Model-free tabular control (text 3.4 and 4): Q-learning, SARSA, expected SARSA, double Q, Monte Carlo.
 
 Every TD update here is the text's ``Q(s, a) <- Q(s, a) + alpha [y - Q(s, a)]`` with the
-target ``y`` from :mod:`markovrl.bellman` and the Bellman error from
-:func:`markovrl.bellman.bellman_error`:
+target ``y = r + discount * v(s')`` from :func:`markovrl.bellman.bellman_target` (each
+method chooses ``v(s')`` exactly as its named target in :mod:`markovrl.bellman` does, which
+the tests check) and the Bellman error from :func:`markovrl.bellman.bellman_error`:
 
 - :class:`QLearning` (off-policy): ``y = r + gamma max_a' Q(s', a')`` (4, 4.2).
 - :class:`SARSA` (on-policy): ``y = r + gamma Q(s', a')`` with ``a'`` the next action taken.
@@ -24,15 +25,8 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from markovrl.bellman import (
-    bellman_error,
-    double_q_learning_target,
-    expected_sarsa_target,
-    q_learning_target,
-    sarsa_target,
-)
+from markovrl.bellman import bellman_error, bellman_target
 from markovrl.mdp import discounted_return
-from markovrl.policies import epsilon_greedy
 from markovrl.tabular import _kernels as K
 from markovrl.tabular.base import TabularLearner
 from markovrl.tabular.config import MonteCarloConfig, TabularConfig
@@ -44,6 +38,7 @@ __all__ = [
     "MonteCarloControl",
     "QLearning",
     "TDUpdate",
+    "expected_value_epsilon_greedy",
 ]
 
 
@@ -55,15 +50,64 @@ class TDUpdate(NamedTuple):
     value: float
 
 
+def _first_argmax(row: Any) -> int:
+    """``argmax`` with ties to the lowest index (as ``numpy.argmax``), on a list or an array row."""
+    m = max(row)
+    for i, v in enumerate(row):
+        if v == m:
+            return i
+    return 0  # pragma: no cover - a row of NaNs
+
+
+def expected_value_epsilon_greedy(row: Any, epsilon: float) -> float:
+    """``sum_a pi(a|s') Q(s', a)`` under the epsilon-greedy ``pi`` (greedy mass on the first
+    maximum), summed left to right: the value :func:`markovrl.bellman.expected_sarsa_target`
+    bootstraps from with :func:`markovrl.policies.epsilon_greedy`, on one row."""
+    A = len(row)
+    g = _first_argmax(row)
+    base = epsilon / A
+    top = (1.0 - epsilon) * 1.0 + base
+    low = (1.0 - epsilon) * 0.0 + base
+    acc = (top if g == 0 else low) * row[0]
+    for b in range(1, A):
+        acc += (top if g == b else low) * row[b]
+    return float(acc)
+
+
 class _TDLearner(TabularLearner):
-    """The TD loop of text 4.2, shared by the four TD methods."""
+    """The TD loop of text 4.2, shared by the four TD methods.
+
+    During generic episodes the table is read and written as Python lists of rows (one
+    list per state), which costs far less per step than indexing an ndarray; it is
+    copied back into :attr:`q` after every run of episodes. Each target is
+    :func:`markovrl.bellman.bellman_target` with the method's ``v(s')``, the same number
+    the named targets of :mod:`markovrl.bellman` give (tests check it).
+    """
 
     Config: ClassVar[type] = TabularConfig
     on_policy_next: ClassVar[bool] = False  # SARSA chooses a' before its update
+    _rows: list[Any] | None = None
 
-    def _target(
-        self, r: float, discount: float, s2: int, a2: int, epsilon: float
-    ) -> tuple[float, np.ndarray]:
+    def _tables_list(self) -> list[np.ndarray]:
+        return [self.q]
+
+    def _begin_generic(self) -> None:
+        self._rows = [t.tolist() for t in self._tables_list()]
+
+    def _end_generic(self) -> None:
+        rows = self._rows
+        self._rows = None
+        if rows is not None:
+            for t, r in zip(self._tables_list(), rows, strict=True):
+                t[...] = r
+
+    def _row_for_acting(self, s: int) -> list[float]:
+        if self._rows is not None:
+            return self._rows[0][s]  # read only
+        return list(self.q[s].tolist())
+
+    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
+        """``(v(s'), index of the table to update)``."""
         raise NotImplementedError  # pragma: no cover
 
     def update(
@@ -80,27 +124,33 @@ class _TDLearner(TabularLearner):
     ) -> TDUpdate:
         """Apply one TD update from the transition ``(s, a, r, s')`` and return it.
 
-        ``alpha`` defaults to the current episode's scheduled rate (``1/N(s, a)`` with that
-        schedule); ``a2`` is SARSA's next action; ``epsilon`` is expected SARSA's target
-        policy (default: the current episode's).
+        ``Q(s, a) <- Q(s, a) + alpha [y - Q(s, a)]`` with ``y = r + gamma (1 - terminated) v(s')``
+        (text 4). ``alpha`` defaults to the current episode's scheduled rate (``1/N(s, a)``
+        with that schedule); ``a2`` is SARSA's next action; ``epsilon`` is expected
+        SARSA's target policy (default: the current episode's).
         """
         if alpha is None:
             alpha = self.alpha_at(self.episodes_done)
         if epsilon is None:
             epsilon = self.epsilon_at(self.episodes_done)
+        tabs: list[Any] = self._rows if self._rows is not None else self._tables_list()
         discount = self.config.gamma * (1.0 - float(terminated))
-        y, table = self._target(float(r), discount, s2, a2, epsilon)
-        delta = bellman_error(y, table[s, a])
-        table[s, a] = table[s, a] + self._alpha_for_table(table, s, a, alpha) * delta
-        return TDUpdate(float(y), float(delta), float(table[s, a]))
+        v, k = self._v_next(tabs, s2, a2, epsilon)
+        y = bellman_target(float(r), discount, v)
+        row = tabs[k][s]
+        old = row[a]
+        delta = bellman_error(y, old)
+        new = old + self._alpha_for_table(k, s, a, alpha) * delta
+        row[a] = new
+        return TDUpdate(float(y), float(delta), float(new))
 
-    def _alpha_for_table(self, table: np.ndarray, s: int, a: int, alpha: float) -> float:
+    def _alpha_for_table(self, k: int, s: int, a: int, alpha: float) -> float:
         return self._alpha_for(s, a, alpha)
 
     def _generic_episode(
         self, s: int, epsilon: float, alpha: float, max_steps: int
     ) -> tuple[float, int]:
-        env = self.env
+        step = self.env.step
         limit = self.time_limit
         select = self.select_action
         update = self.update
@@ -111,15 +161,14 @@ class _TDLearner(TabularLearner):
         while True:
             if not sarsa:
                 a = select(s, epsilon)
-            obs, r, term, trunc, _ = env.step(a)
+            obs, r, term, trunc, _ = step(a)
             s2 = int(obs)
-            r = float(r)
             t += 1
             ret += r
             a2 = select(s2, epsilon) if (sarsa and not term) else 0
             update(s, a, r, s2, term, alpha=alpha, a2=a2, epsilon=epsilon)
             if term or trunc or (limit and t >= limit) or t >= max_steps:
-                return ret, t
+                return float(ret), t
             s = s2
             a = a2
 
@@ -149,6 +198,9 @@ class _TDLearner(TabularLearner):
 class QLearning(_TDLearner):
     """Q-learning (text 4): off-policy TD control toward ``r + gamma max_a' Q(s', a')``.
 
+    The target is :func:`markovrl.bellman.q_learning_target`'s (``bellman_target`` with
+    ``v(s') = max_a' Q(s', a')``).
+
     Example:
         >>> from markovrl.envs.make import make_env
         >>> agent = QLearning(make_env("markovrl/GridMaze-v0"), TabularConfig(alpha=0.5, gamma=0.9))
@@ -159,41 +211,36 @@ class QLearning(_TDLearner):
     name = "q-learning"
     method = K.Q_LEARNING
 
-    def _target(
-        self, r: float, discount: float, s2: int, a2: int, epsilon: float
-    ) -> tuple[float, np.ndarray]:
-        return q_learning_target(r, discount, self.q[s2]), self.q
+    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
+        return max(tabs[0][s2]), 0
 
 
 class SARSA(_TDLearner):
-    """SARSA: on-policy TD control toward ``r + gamma Q(s', a')``, ``a'`` the action taken next."""
+    """SARSA: on-policy TD control toward ``r + gamma Q(s', a')``, ``a'`` the action taken next
+    (:func:`markovrl.bellman.sarsa_target`)."""
 
     name = "sarsa"
     method = K.SARSA
     on_policy_next = True
 
-    def _target(
-        self, r: float, discount: float, s2: int, a2: int, epsilon: float
-    ) -> tuple[float, np.ndarray]:
-        return sarsa_target(r, discount, self.q[s2], a2), self.q
+    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
+        return tabs[0][s2][a2], 0
 
 
 class ExpectedSARSA(_TDLearner):
-    """Expected SARSA: TD control toward the expectation of ``Q(s', .)`` under epsilon-greedy."""
+    """Expected SARSA: TD control toward the expectation of ``Q(s', .)`` under epsilon-greedy
+    (:func:`markovrl.bellman.expected_sarsa_target` with :func:`markovrl.policies.epsilon_greedy`)."""
 
     name = "expected-sarsa"
     method = K.EXPECTED_SARSA
 
-    def _target(
-        self, r: float, discount: float, s2: int, a2: int, epsilon: float
-    ) -> tuple[float, np.ndarray]:
-        row = self.q[s2]
-        pi = epsilon_greedy(row[None, :], epsilon)[0]
-        return expected_sarsa_target(r, discount, row, pi), self.q
+    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
+        return expected_value_epsilon_greedy(tabs[0][s2], epsilon), 0
 
 
 class DoubleQLearning(_TDLearner):
-    """Double Q-learning (van Hasselt 2010): two tables, each valued by the other.
+    """Double Q-learning (van Hasselt 2010): two tables, each valued by the other
+    (:func:`markovrl.bellman.double_q_learning_target`).
 
     ``q`` is their mean; acting is epsilon-greedy on ``Q_A + Q_B``. Each update draws a
     coin (``rng.random() < 0.5`` updates ``Q_A``) after the environment step.
@@ -217,23 +264,27 @@ class DoubleQLearning(_TDLearner):
         self.q_a = np.array(value, dtype=np.float64)
         self.q_b = np.array(value, dtype=np.float64)
 
+    def _tables_list(self) -> list[np.ndarray]:
+        return [self.q_a, self.q_b]
+
     def _row_for_acting(self, s: int) -> list[float]:
+        if self._rows is not None:
+            return [x + y for x, y in zip(self._rows[0][s], self._rows[1][s], strict=True)]
         return list((self.q_a[s] + self.q_b[s]).tolist())
 
     def _table_for_acting(self) -> np.ndarray:
         return self.q_a + self.q_b
 
-    def _target(
-        self, r: float, discount: float, s2: int, a2: int, epsilon: float
-    ) -> tuple[float, np.ndarray]:
-        if self.rng.random() < 0.5:
-            return double_q_learning_target(r, discount, self.q_b[s2], self.q_a[s2]), self.q_a
-        return double_q_learning_target(r, discount, self.q_a[s2], self.q_b[s2]), self.q_b
+    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
+        qa, qb = tabs
+        if self.rng.random() < 0.5:  # update A: select with A, value with B
+            return qb[s2][_first_argmax(qa[s2])], 0
+        return qa[s2][_first_argmax(qb[s2])], 1
 
-    def _alpha_for_table(self, table: np.ndarray, s: int, a: int, alpha: float) -> float:
+    def _alpha_for_table(self, k: int, s: int, a: int, alpha: float) -> float:
         if self.config.alpha_schedule != "1/N":
             return alpha
-        counts = self.counts if table is self.q_a else self.counts_b
+        counts = self.counts if k == 0 else self.counts_b
         counts[s, a] += 1
         return 1.0 / float(counts[s, a])
 
