@@ -19,6 +19,7 @@ to rebuild the environments' current episodes, so a resumed run continues bit fo
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import signal
@@ -112,6 +113,21 @@ class DQNConfig:
         default=0, metadata=_h("checkpoint every N env steps (0: end only)")
     )
     log_interval: int = field(default=1000, metadata=_h("log metrics every N env steps"))
+    # Atari from pixels (markovrl.deep.atari, markovrl.deep.frame_replay)
+    atari: Literal["auto", "on", "off"] = field(
+        default="auto", metadata=_h("Nature preprocessing for raw ALE games (auto: when given one)")
+    )
+    replay: Literal["auto", "transitions", "frames"] = field(
+        default="auto",
+        metadata=_h("replay store: transitions, or frames stored once (auto: frames on Atari)"),
+    )
+    exploration_steps: int = field(
+        default=0, metadata=_h("epsilon decays over this many env steps (0: exploration_fraction)")
+    )
+    short_runs: Literal["refuse", "shrink"] = field(
+        default="refuse",
+        metadata=_h("learning_starts beyond the run: refuse, or learn after 10% of it (warns)"),
+    )
 
     def __post_init__(self) -> None:
         def need(ok: bool, key: str, what: str) -> None:
@@ -156,6 +172,14 @@ class DQNConfig:
         need(self.periodic_eval_episodes >= 1, "periodic_eval_episodes", "must be >= 1")
         need(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
         need(self.log_interval >= 1, "log_interval", "must be >= 1")
+        need(self.exploration_steps >= 0, "exploration_steps", "must be >= 0")
+        need(self.atari in ("auto", "on", "off"), "atari", "must be auto, on or off")
+        need(
+            self.replay in ("auto", "transitions", "frames"),
+            "replay",
+            "must be auto, transitions or frames",
+        )
+        need(self.short_runs in ("refuse", "shrink"), "short_runs", "must be refuse or shrink")
         for key in ("network", "loss", "optimizer", "target_update_unit"):
             allowed = typing_args(key)
             if getattr(self, key) not in allowed:
@@ -251,7 +275,13 @@ def _functions(
 
     @jax.jit
     def train_phase(state: Any, batches: ReplaySample) -> Any:
-        return jax.lax.scan(one_update, state, batches)
+        # XLA:CPU runs a convolution's gradient inside a loop ~10x slower: one update of
+        # a phase (Atari's train every 4 steps) is called directly, short phases unrolled
+        g = jax.tree.leaves(batches)[0].shape[0]
+        if g == 1:
+            state, out = one_update(state, jax.tree.map(lambda x: x[0], batches))
+            return state, jax.tree.map(lambda x: x[None], out)
+        return jax.lax.scan(one_update, state, batches, unroll=True if g <= 8 else 1)
 
     @jax.jit
     def greedy(params: Any, obs: Any) -> Any:
@@ -386,9 +416,22 @@ class DQN:
         self.config = cfg = config if config is not None else DQNConfig()
         if not isinstance(cfg, DQNConfig):
             raise ConfigError(f"config must be a DQNConfig; got {type(cfg).__name__}")
+        from markovrl.deep.atari import atari_setup
+
+        self._atari = atari_setup(env, cfg.atari, cfg.n_envs)  # raw ALE screens: Nature wrappers
+        if self._atari is not None:
+            env = self._atari.envs[0]
+            if cfg.network == "mlp" and network is None:
+                raise ConfigError(
+                    "DQN on Atari frames needs network='nature_cnn' "
+                    "(--preset nature, or --set network=nature_cnn)"
+                )
         self.env = env
         self.obs_shape, self.obs_dtype, self.one_hot, self.n_actions = _check_spaces(env)
-        self.envs = [env] + [_make_copy(env) for _ in range(cfg.n_envs - 1)]
+        if self._atari is not None:
+            self.envs = list(self._atari.envs)
+        else:
+            self.envs = [env] + [_make_copy(env) for _ in range(cfg.n_envs - 1)]
         self._eval_env: Any = None
         self.net = (
             network
@@ -424,17 +467,37 @@ class DQN:
         self.params = self.net.init(init_key, x)
         self.target_params = jax.tree.map(lambda a: a, self.params)
         self.opt_state = self._fns["opt"].init(self.params)
-        self.buffer = ReplayBuffer(
-            cfg.buffer_size,
-            self.obs_shape,
-            self.obs_dtype,
-            gamma=cfg.gamma,
-            n_envs=cfg.n_envs,
-            n_step=cfg.n_step,
-            prioritized=cfg.prioritized,
-            alpha=cfg.priority_alpha,
-            beta=cfg.priority_beta,
-        )
+        self.buffer: Any
+        frames = cfg.replay == "frames" or (cfg.replay == "auto" and self._atari is not None)
+        if frames:
+            from markovrl.deep.frame_replay import FrameReplayBuffer
+
+            if cfg.prioritized:
+                raise ConfigError("replay='frames' samples uniformly; set prioritized=false")
+            if len(self.obs_shape) != 3 or self.obs_dtype != np.uint8:
+                raise ConfigError(
+                    f"replay='frames' needs (H, W, stack) uint8 observations; got {self.obs_shape}"
+                )
+            self.buffer = FrameReplayBuffer(
+                cfg.buffer_size,
+                self.obs_shape[:-1],
+                self.obs_shape[-1],
+                gamma=cfg.gamma,
+                n_envs=cfg.n_envs,
+                n_step=cfg.n_step,
+            )
+        else:
+            self.buffer = ReplayBuffer(
+                cfg.buffer_size,
+                self.obs_shape,
+                self.obs_dtype,
+                gamma=cfg.gamma,
+                n_envs=cfg.n_envs,
+                n_step=cfg.n_step,
+                prioritized=cfg.prioritized,
+                alpha=cfg.priority_alpha,
+                beta=cfg.priority_beta,
+            )
         # counters
         self.num_timesteps = 0  # env steps, summed over envs
         self.n_calls = 0  # collection iterations (one step of every env)
@@ -461,8 +524,9 @@ class DQN:
     def epsilon(self, t: int, total: int) -> float:
         """The exploration rate at env step ``t`` of a run of ``total`` steps."""
         c = self.config
+        fraction = c.exploration_steps / total if c.exploration_steps else c.exploration_fraction
         return linear_epsilon(
-            t, total, c.exploration_initial_eps, c.exploration_final_eps, c.exploration_fraction
+            t, total, c.exploration_initial_eps, c.exploration_final_eps, fraction
         )
 
     def q_values(self, obs: Any) -> np.ndarray:
@@ -504,6 +568,8 @@ class DQN:
 
     # ------------------------------------------------------------------ evaluation
     def _evaluation_env(self) -> Any:
+        if self._eval_env is None and self._atari is not None:
+            self._eval_env = self._atari.make_eval()
         if self._eval_env is None:
             try:
                 self._eval_env = _make_copy(self.env)
@@ -511,7 +577,9 @@ class DQN:
                 self._eval_env = self.env  # no spec: the training episode restarts after
         return self._eval_env
 
-    def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
+    def evaluate(
+        self, episodes: int = 10, seed: int = 0, epsilon: float | None = None
+    ) -> EvalResult:
         """Greedy return over ``episodes`` episodes (seeds ``seed .. seed+episodes-1``)."""
         env = self._evaluation_env()
         greedy = self._greedy_fn(self.params)
@@ -520,10 +588,39 @@ class DQN:
         def act(o: Any) -> int:
             return int(greedy(np.asarray(o, dtype=dtype)[None])[0])
 
-        result = evaluate_policy_in_env(env, act, episodes=episodes, seed=seed)
+        if epsilon is None:  # Atari: the Nature protocol's epsilon 0.05; else greedy
+            from markovrl.deep.atari import EVAL_EPSILON
+
+            epsilon = EVAL_EPSILON if self._atari is not None else 0.0
+        result = evaluate_policy_in_env(
+            env,
+            act,
+            episodes=episodes,
+            seed=seed,
+            epsilon=epsilon,
+            rng=np.random.default_rng(seed),
+        )
         if env is self.env:
             self._obs = None
         return result
+
+    def record(
+        self, path: str | Path, seed: int = 0, epsilon: float | None = None
+    ) -> dict[str, Any]:
+        """Write one evaluation episode as a GIF (``markovrl eval RUN --record FILE.gif``)."""
+        from markovrl.deep.atari import EVAL_EPSILON, greedy_actor, record_episode, render_env
+
+        if self._atari is not None:
+            env = self._atari.make_eval(render_mode="rgb_array")
+            eps = EVAL_EPSILON if epsilon is None else epsilon
+        else:
+            env = render_env(self.env)
+            eps = 0.0 if epsilon is None else epsilon
+        act = greedy_actor(self._greedy_fn(self.params), self.obs_dtype)
+        try:
+            return record_episode(env, act, str(path), seed=seed, epsilon=eps)
+        finally:
+            env.close()
 
     # ------------------------------------------------------------------ environments
     def _reset_env(self, i: int, seed: int | None) -> np.ndarray:
@@ -557,6 +654,9 @@ class DQN:
             obs[i] = self._replay_episode(
                 i, restore["starts"][i], restore["actions"][i], restore["obs"][i]
             )
+        sync = getattr(self.buffer, "sync_episodes", None)
+        if sync is not None:  # frame replay: an episode cut here has no next frame
+            sync(obs)
         self._obs = obs
 
     def _replay_episode(
@@ -612,6 +712,16 @@ class DQN:
         total = int(total_steps)
         if total < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
+        if cfg.learning_starts >= total and cfg.short_runs == "shrink":
+            lowered = max(total // 10, cfg.batch_size)
+            if lowered < total:
+                warnings.warn(
+                    f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps; "
+                    f"learning starts after {lowered} steps instead (short_runs='shrink')",
+                    UserWarning,
+                    stacklevel=2,
+                )
+                self.config = cfg = dataclasses.replace(cfg, learning_starts=lowered)
         if cfg.learning_starts >= total:
             raise ConfigError(
                 f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
@@ -639,7 +749,7 @@ class DQN:
         A = self.n_actions
         ls = cfg.learning_starts
         eps0, eps1 = cfg.exploration_initial_eps, cfg.exploration_final_eps
-        eps_span = max(cfg.exploration_fraction * total, 1e-12)
+        eps_span = max(cfg.exploration_steps or cfg.exploration_fraction * total, 1e-12)
         train_freq, G, B = cfg.train_freq, cfg.gradient_steps, cfg.batch_size
         env_step_target = cfg.target_network and cfg.target_update_unit == "env_steps"
         target_every = max(cfg.target_update_interval // n, 1)

@@ -177,35 +177,34 @@ def td_episodes(  # type: ignore[no-untyped-def]
             trunc = (not term) and time_limit > 0 and t >= time_limit
             disc = 0.0 if term else gamma
             a2 = 0
+            which = 0
             if method == Q_LEARNING:
                 target = r + disc * _row_max(q, s2, A)
-                cnt = counts
-                tab = q
             elif method == SARSA:
                 if not term:
                     a2 = _select(q, qb, False, s2, A, eps, rng, tie_random)
                 target = r + disc * q[s2, a2]
-                cnt = counts
-                tab = q
             elif method == EXPECTED_SARSA:
                 target = r + disc * _expected_value(q, s2, A, eps)
-                cnt = counts
-                tab = q
+            elif rng.random() < 0.5:  # double Q, update A: select with A, value with B
+                target = r + disc * qb[s2, _row_argmax(q, s2, A)]
             else:
-                if rng.random() < 0.5:  # update A: select with A, value with B
-                    target = r + disc * qb[s2, _row_argmax(q, s2, A)]
-                    cnt = counts
-                    tab = q
+                target = r + disc * q[s2, _row_argmax(qb, s2, A)]
+                which = 1
+            if which == 0:
+                if one_over_n:
+                    counts[s, a] += 1
+                    alpha = 1.0 / counts[s, a]
                 else:
-                    target = r + disc * q[s2, _row_argmax(qb, s2, A)]
-                    cnt = counts_b
-                    tab = qb
-            if one_over_n:
-                cnt[s, a] += 1
-                alpha = 1.0 / cnt[s, a]
+                    alpha = alpha0
+                q[s, a] = q[s, a] + alpha * (target - q[s, a])
             else:
-                alpha = alpha0
-            tab[s, a] = tab[s, a] + alpha * (target - tab[s, a])
+                if one_over_n:
+                    counts_b[s, a] += 1
+                    alpha = 1.0 / counts_b[s, a]
+                else:
+                    alpha = alpha0
+                qb[s, a] = qb[s, a] + alpha * (target - qb[s, a])
             if term or trunc:
                 ep_returns[e] = ret
                 ep_lengths[e] = t

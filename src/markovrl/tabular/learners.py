@@ -214,6 +214,45 @@ class QLearning(_TDLearner):
     def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
         return max(tabs[0][s2]), 0
 
+    def _generic_episode(
+        self, s: int, epsilon: float, alpha: float, max_steps: int
+    ) -> tuple[float, int]:
+        # :meth:`update` and :meth:`select_action` written into one loop, so that the
+        # learner adds as little as possible to the environment's own step (the same
+        # arithmetic and the same draws: the parity tests compare it with the kernel).
+        if self.config.alpha_schedule == "1/N":
+            return super()._generic_episode(s, epsilon, alpha, max_steps)
+        assert self._rows is not None
+        rows = self._rows[0]
+        step = self.env.step
+        rand = self.rng.random
+        n_actions = self.n_actions
+        tie_random = self._tie_random
+        gamma = self.config.gamma
+        limit = self.time_limit
+        ret = 0.0
+        t = 0
+        while True:
+            row = rows[s]
+            if rand() < epsilon:
+                a = int(rand() * n_actions)
+            else:
+                m = max(row)
+                if tie_random and row.count(m) > 1:
+                    ties = [i for i, v in enumerate(row) if v == m]
+                    a = ties[int(rand() * len(ties))]
+                else:
+                    a = row.index(m)
+            obs, r, term, trunc, _ = step(a)
+            s2 = int(obs)
+            t += 1
+            ret += r
+            y = bellman_target(float(r), gamma * (1.0 - float(term)), max(rows[s2]))
+            row[a] = row[a] + alpha * bellman_error(y, row[a])
+            if term or trunc or (limit and t >= limit) or t >= max_steps:
+                return float(ret), t
+            s = s2
+
 
 class SARSA(_TDLearner):
     """SARSA: on-policy TD control toward ``r + gamma Q(s', a')``, ``a'`` the action taken next
