@@ -203,3 +203,34 @@ def test_deep_runs_plot(algo, overrides, loss, tmp_path):
     assert loss in panels
     summary = json.loads((run / "summary.json").read_text())
     assert summary["run_dir"] == str(run)
+
+
+def test_solve_run_plots_residuals_beside_v_star(tmp_path):
+    from markovrl.envs.make import make_env
+    from markovrl.planning import value_iteration
+
+    run = tmp_path / "vi"
+    assert main(["solve", MAZE, "--gamma", "0.9", "--out", str(run), "--quiet", "--json"]) == 0
+    fig = draw([str(run)], tmp_path / "figs")[tmp_path / "figs" / "planning.png"]
+    res = value_iteration(make_env(MAZE).unwrapped.model(0.9), tol=1e-6)
+    left, right = fig.axes[0], fig.axes[1]
+    assert left.get_yscale() == "log"
+    positive = res.residuals[res.residuals > 0]
+    np.testing.assert_allclose(left.lines[0].get_ydata(), positive)
+    # in the deterministic maze the news of the goal travels one cell per sweep
+    np.testing.assert_allclose(positive, 1000 * 0.9 ** np.arange(positive.size))
+    np.testing.assert_allclose(right.images[0].get_array(), res.V.reshape(5, 5))
+    texts = {
+        (round(t.get_position()[1]), round(t.get_position()[0])): t.get_text() for t in right.texts
+    }
+    assert texts[(4, 3)] == ARROWS[3] and texts[(4, 4)] == "G"
+
+
+def test_policy_evaluation_run_plots_v_with_numbers(tmp_path):
+    run = tmp_path / "pe"
+    argv = ["solve", MAZE, "--method", "evaluate-uniform", "--gamma", "0.9", "--out", str(run)]
+    assert main([*argv, "--quiet", "--json"]) == 0
+    fig = draw([str(run)], tmp_path / "figs")[tmp_path / "figs" / "planning.png"]
+    (ax,) = [a for a in fig.axes if a.images]
+    texts = [t.get_text() for t in ax.texts]
+    assert "S\n-52.7" in texts and texts.count("B") == 5 and "G" in texts

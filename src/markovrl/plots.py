@@ -326,7 +326,14 @@ def residual_and_values(
     ax1.grid(alpha=0.3, which="both")
     v = np.asarray(values, dtype=float)
     if shape is not None:
-        value_heatmap(v, shape, actions, ax=ax2, labels=labels, title="V*(s) and the greedy policy")
+        value_heatmap(
+            v,
+            shape,
+            actions,
+            ax=ax2,
+            labels=labels,
+            title="V*(s) and the greedy policy" if actions is not None else "V(s)",
+        )
     else:
         ax2.bar(np.arange(v.size), v)
         ax2.set_xlabel("state")

@@ -173,10 +173,22 @@ def draw(
         try:
             rows = read_metrics(path)
         except CheckpointError:
+            if conf.get("command") == "solve":  # exact policy evaluation has no sweeps
+                loaded.append((run_dir, conf, []))
+                continue
             raise CheckpointError(f"{path} has no metrics yet (no metrics.csv)") from None
-        if not rows:
+        if not rows and conf.get("command") != "solve":
             raise CheckpointError(f"{path} has no metrics yet (metrics.csv has no complete row)")
         loaded.append((run_dir, conf, rows))
+    figs: dict[Path, Any] = {}
+    planned = [x for x in loaded if x[1].get("command") == "solve"]
+    loaded = [x for x in loaded if x[1].get("command") != "solve"]
+    out.mkdir(parents=True, exist_ok=True)
+    for run_dir, conf, rows in planned:
+        name = "planning.png" if len(planned) == 1 else f"planning-{run_dir.path.name}.png"
+        figs.update(_planning_figure(run_dir, conf, rows, out / name))
+    if not loaded:
+        return figs
     labels = _labels([c for _, c, _ in loaded])
 
     curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
@@ -191,9 +203,7 @@ def draw(
         for col in _panel_columns(rows, chosen):
             panels[col][label].append(_column(rows, col))
 
-    out.mkdir(parents=True, exist_ok=True)
     ylabel = metrics_used.pop() if len(metrics_used) == 1 else "return"
-    figs: dict[Path, Any] = {}
     figs[out / "learning_curve.png"] = plots.learning_curves(
         curves, out / "learning_curve.png", ylabel=ylabel, smooth=smooth
     )
@@ -214,6 +224,59 @@ def draw(
 def _panel_columns(rows: list[dict[str, Any]], metric: str) -> list[str]:
     cols = [k for k in rows[0] if k not in SKIP and k != metric]
     return [c for c in cols if _numeric(rows, c)]
+
+
+def _planning_figure(
+    run_dir: Run, conf: dict[str, Any], rows: list[dict[str, Any]], out: Path
+) -> dict[Path, Any]:
+    """A ``markovrl solve --out`` run: the residual per sweep beside V and the greedy policy."""
+    from markovrl import plots
+    from markovrl.checkpoint import load_checkpoint
+    from markovrl.envs.make import make_env, parse_env_kwargs
+
+    try:
+        arrays, _ = load_checkpoint(run_dir.path / "checkpoint")
+    except CheckpointError:
+        raise CheckpointError(f"{run_dir.path} has no checkpoint with V yet") from None
+    v = np.asarray(arrays["V"], dtype=float)
+    env_id = str(conf.get("env_id", ""))
+    kwargs = conf.get("env_kwargs") or {}
+    env = make_env(env_id, **(parse_env_kwargs(kwargs) if isinstance(kwargs, str) else kwargs))
+    shape = grid_shape(env)
+    if shape is not None and shape[0] * shape[1] != v.size:
+        shape = None
+    greedy = conf.get("method") != "evaluate-uniform" and "actions" in arrays
+    acts = np.asarray(arrays["actions"]).astype(int) if greedy else None
+    # arrows are markovrl's action order (0 up, 1 down, 2 left, 3 right): only its grids
+    ours = getattr(getattr(env, "unwrapped", env), "layout", None) is not None
+    labels = grid_labels(env, acts if acts is not None else np.zeros(v.size, int))
+    if labels is not None and acts is None:
+        start = int(env.unwrapped.layout.start)
+        labels[start] = f"S\n{v[start]:.3g}"
+    res = [float(r["change"]) for r in rows if isinstance(r.get("change"), float)]
+    gamma, tol = float(conf.get("gamma", 0.0)), float(conf.get("tol", 0.0))
+    threshold = tol * (1 - gamma) / (2 * gamma) if 0 < gamma < 1 and tol > 0 else None
+    title = f"{conf.get('method', 'planning')} on {env_id} (gamma {gamma:g})"
+    if not res and shape is not None:  # exact evaluation: no sweeps to draw, only V
+        what = "the uniform random policy" if acts is None else "the greedy policy"
+        fig = plots.value_heatmap(
+            v, shape, acts if ours else None, out, f"V(s) of {what}\n{title}", labels
+        )
+        return {out: fig}
+    fig = plots.residual_and_values(
+        res,
+        v,
+        shape,
+        acts if ours else None,
+        None,
+        threshold=threshold if res else None,
+        labels=labels if ours else None,
+    )
+    fig.suptitle(title, fontsize=10)
+    from markovrl.plots import save_figure
+
+    save_figure(fig, out)
+    return {out: fig}
 
 
 def grid_labels(env: Any, actions: np.ndarray) -> dict[int, str] | None:
