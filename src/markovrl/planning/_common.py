@@ -10,14 +10,19 @@ sweep) and stops when the change is below ``epsilon``.
 
 from __future__ import annotations
 
+import functools
 import math
-from typing import Any, Literal
+from collections.abc import Callable
+from typing import Any, Literal, ParamSpec, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from markovrl.errors import ConvergenceError, InvalidMDP, ValidationError
 from markovrl.mdp import TabularMDP
+
+_P = ParamSpec("_P")
+_T = TypeVar("_T")
 
 Backend = Literal["auto", "numba", "numpy"]
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
@@ -83,8 +88,10 @@ class Model:
         self.mdp = mdp
         self.S = mdp.n_states
         self.A = mdp.n_actions
-        self.indptr = P.indptr
-        self.indices = P.indices
+        # one index dtype (int32 when it fits) so the compiled kernels have one signature
+        idx = np.int32 if P.nnz < 2**31 - 1 and P.shape[0] < 2**31 - 1 else np.int64
+        self.indptr = P.indptr.astype(idx, copy=False)
+        self.indices = P.indices.astype(idx, copy=False)
         self.data = P.data
         self.r = np.ascontiguousarray(mdp.r, dtype=np.float64)
         self.terminal = np.ascontiguousarray(mdp.terminal, dtype=np.bool_)
@@ -132,3 +139,18 @@ def check_policy_terminates(mdp: TabularMDP, P_pi: sp.csr_matrix) -> None:
             f"gamma=1: under this policy state {s} (and {int((~reach).sum()) - 1} others) never "
             "reaches a terminal state, so its value is not finite; use gamma < 1"
         )
+
+
+def sized_threads(fn: Callable[_P, _T]) -> Callable[_P, _T]:
+    """Run a planner's compiled sweeps on one thread when its model (first argument) is small."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _T:
+        from markovrl.planning import _kernels
+
+        mdp = args[0] if args else kwargs.get("mdp")
+        nnz = int(mdp.P.nnz) if isinstance(mdp, TabularMDP) else _kernels.PARALLEL_MIN_NNZ
+        with _kernels.threads_for(nnz):
+            return fn(*args, **kwargs)
+
+    return wrapper

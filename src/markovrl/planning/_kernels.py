@@ -12,10 +12,12 @@ successor contributes 0 exactly as ``discount = gamma * (1 - terminal[s'])`` say
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import get_num_threads, njit, prange, set_num_threads
 
 __all__ = [
     "closed_nonterminal_set",
@@ -28,12 +30,32 @@ __all__ = [
     "policy_sweep",
     "q_from_v",
     "states_reaching",
+    "threads_for",
 ]
 
 
 def n_blocks(n_states: int) -> int:
     """How many blocks of states a parallel sweep splits into (a few per thread)."""
     return max(1, min(n_states, 8 * get_num_threads()))
+
+
+#: Below this many stored transitions a sweep runs on one thread: starting the other
+#: threads would cost more than the work (and much more on a busy machine).
+PARALLEL_MIN_NNZ = 1 << 20
+
+
+@contextmanager
+def threads_for(nnz: int) -> Iterator[None]:
+    """Run the enclosed kernels on one thread when the model is small (see PARALLEL_MIN_NNZ)."""
+    if nnz >= PARALLEL_MIN_NNZ:
+        yield
+        return
+    before = get_num_threads()
+    set_num_threads(1)
+    try:
+        yield
+    finally:
+        set_num_threads(before)
 
 
 @njit(parallel=True, cache=True, fastmath=False)

@@ -34,6 +34,7 @@ from markovrl.planning._common import (
     check_policy_terminates,
     check_tol,
     resolve_backend,
+    sized_threads,
     sweep_budget,
 )
 from markovrl.planning.results import PlanningResult
@@ -42,8 +43,9 @@ __all__ = ["DIRECT_SOLVE_MAX_STATES", "EVALUATION_METHODS", "evaluate_policy", "
 
 EvaluationMethod = Literal["exact", "iterative"]
 EVALUATION_METHODS: tuple[str, ...] = ("exact", "iterative")
-#: Above this many states ``method="exact"`` uses a Krylov solver instead of SuperLU.
-DIRECT_SOLVE_MAX_STATES = 20_000
+#: Above this many states ``method="exact"`` uses a Krylov solver instead of SuperLU: on a
+#: random sparse model the LU factors fill in and a direct solve at 10^4 states takes minutes.
+DIRECT_SOLVE_MAX_STATES = 1_000
 
 
 def _system(mdp: TabularMDP, P_pi: sp.csr_matrix, r_pi: np.ndarray) -> tuple[Any, np.ndarray]:
@@ -155,6 +157,7 @@ def evaluate_policy(
     return policy_evaluation(mdp, pi, method, tol, max_iter, backend).V
 
 
+@sized_threads
 def policy_evaluation(
     mdp: TabularMDP,
     pi: Any,

@@ -29,6 +29,7 @@ from markovrl.planning._common import (
     check_terminates,
     check_tol,
     resolve_backend,
+    sized_threads,
     stop_threshold,
 )
 from markovrl.planning.evaluation import solve_linear
@@ -60,6 +61,7 @@ def _improve(q: np.ndarray, actions: np.ndarray, nonterminal: np.ndarray) -> np.
     return np.where(keep, actions, best).astype(np.int64)
 
 
+@sized_threads
 def policy_iteration(
     mdp: TabularMDP,
     tol: float = 1e-10,
@@ -158,6 +160,7 @@ def policy_iteration(
     )
 
 
+@sized_threads
 def modified_policy_iteration(
     mdp: TabularMDP,
     tol: float = 1e-6,

@@ -31,6 +31,7 @@ from markovrl.planning._common import (
     check_terminates,
     check_tol,
     resolve_backend,
+    sized_threads,
     stop_threshold,
     sweep_budget,
 )
@@ -50,6 +51,7 @@ def _q_of(mdp: TabularMDP, v: np.ndarray, backend: str) -> np.ndarray:
     return np.asarray(bellman.q_backup(mdp.r, mdp.gamma, mdp.P, v, mdp.terminal))
 
 
+@sized_threads
 def greedy_from_v(
     mdp: TabularMDP, v: np.ndarray, backend: Backend = "auto"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -84,6 +86,7 @@ def _budget_exceeded(name: str, k: int, d: float, thr: float) -> ConvergenceErro
     )
 
 
+@sized_threads
 def value_iteration(
     mdp: TabularMDP,
     tol: float = 1e-6,
@@ -185,6 +188,7 @@ def value_iteration(
     )
 
 
+@sized_threads
 def q_value_iteration(
     mdp: TabularMDP,
     tol: float = 1e-6,
