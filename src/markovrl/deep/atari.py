@@ -26,6 +26,8 @@ frames) with the same no-op starts; agents act epsilon-greedily with epsilon 0.0
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -36,12 +38,16 @@ from markovrl.errors import ConfigError
 
 __all__ = [
     "EVAL_EPSILON",
+    "AtariSetup",
     "ChannelsLast",
     "EpisodicLife",
     "FireReset",
     "atari_kwargs",
+    "atari_setup",
     "is_atari",
     "make_atari",
+    "record_episode",
+    "render_env",
 ]
 
 EVAL_EPSILON = 0.05
@@ -200,3 +206,97 @@ def make_atari(
         env = ClipReward(env, -1.0, 1.0)
     env = FrameStackObservation(env, stack, padding_type="reset")
     return ChannelsLast(env)
+
+
+def record_episode(
+    env: Any,
+    act: Any,
+    path: str,
+    seed: int = 0,
+    epsilon: float = 0.0,
+    fps: int = 15,
+    max_steps: int = 27_000,
+) -> dict[str, Any]:
+    """Play one episode of ``act`` in ``env`` (made with ``render_mode="rgb_array"``) into a GIF.
+
+    Works for any environment that renders RGB frames: Atari games (one frame per agent
+    step, 15 frames per second is real time at frame skip 4) and classic control alike.
+    With ``epsilon > 0`` the action is random with that probability (the Nature protocol
+    uses 0.05). Returns the episode's return, length and the file written.
+    """
+    import imageio.v2 as imageio
+
+    if getattr(env, "render_mode", None) != "rgb_array":
+        raise ConfigError("record_episode needs an env made with render_mode='rgb_array'")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    frames: list[Any] = [np.asarray(env.render())]
+    total, n, done = 0.0, 0, False
+    while not done and n < max_steps:
+        if epsilon > 0.0 and rng.random() < epsilon:
+            action = int(rng.integers(env.action_space.n))
+        else:
+            action = act(obs)
+        obs, r, terminated, truncated, _ = env.step(action)
+        frames.append(np.asarray(env.render()))
+        total += float(r)
+        n += 1
+        done = bool(terminated or truncated)
+    imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    return {"path": str(path), "return": total, "length": n, "frames": len(frames)}
+
+
+def _is_raw_screen(env: Any) -> bool:
+    shape = getattr(env.observation_space, "shape", None)
+    return shape is not None and tuple(shape[:2]) == (210, 160)
+
+
+@dataclass(frozen=True)
+class AtariSetup:
+    """The environments an agent trains and evaluates on when it is given an ALE game."""
+
+    env_id: str
+    kwargs: dict[str, Any]
+    envs: list[Any]  # training envs (life-loss episodes, clipped rewards)
+
+    def make_eval(self, render_mode: str | None = None) -> Any:
+        """Whole games, raw scores, the same no-op starts (the evaluation protocol)."""
+        return make_atari(self.env_id, training=False, render_mode=render_mode, **self.kwargs)
+
+
+def atari_setup(env: Any, mode: str = "auto", n_envs: int = 1) -> AtariSetup | None:
+    """Rebuild a raw ALE env (210x160 screens) with the Nature preprocessing, or ``None``.
+
+    ``mode`` ``"auto"`` preprocesses raw ALE screens and leaves everything else as it is
+    (an env already preprocessed, or not a game); ``"on"`` insists; ``"off"`` never does.
+    """
+    if mode == "off":
+        return None
+    if mode not in ("auto", "on"):
+        raise ConfigError(f"atari must be auto, on or off; got {mode!r}")
+    if not (is_atari(env) and _is_raw_screen(env)):
+        if mode == "on" and not is_atari(env):
+            raise ConfigError("atari='on' needs an ALE game such as ALE/Breakout-v5")
+        return None
+    env_id, kwargs = atari_kwargs(env)
+    envs = [make_atari(env_id, training=True, **kwargs) for _ in range(n_envs)]
+    return AtariSetup(env_id, kwargs, envs)
+
+
+def render_env(env: Any) -> Any:
+    """A fresh copy of a registered env that renders ``rgb_array`` frames."""
+    import gymnasium
+
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        raise ConfigError("recording needs an env made from a registered id")
+    return gymnasium.make(spec.id, render_mode="rgb_array", **dict(spec.kwargs))
+
+
+def greedy_actor(q_greedy: Callable[[np.ndarray], np.ndarray], dtype: Any) -> Callable[[Any], int]:
+    """``obs -> int(argmax_a Q(obs, a))`` from a batch greedy function."""
+
+    def act(obs: Any) -> int:
+        return int(q_greedy(np.asarray(obs, dtype=dtype)[None])[0])
+
+    return act

@@ -148,6 +148,7 @@ class FrameReplayBuffer:
         self.written = np.zeros(self.n_envs, dtype=np.int64)  # slots ever written, per env
         self.starting = np.ones(self.n_envs, dtype=bool)  # the next add starts an episode
         self.finals = 0  # final-frame slots now stored
+        self.prioritized = False  # uniform sampling only (ReplayBuffer's interface)
         self.added = 0  # transitions ever added
 
     # ------------------------------------------------------------------ memory
@@ -277,6 +278,24 @@ class FrameReplayBuffer:
             self.starting[e] = ended
         self.added += self.n_envs
         return flat
+
+    def sync_episodes(self, obs: np.ndarray) -> None:
+        """Environments were reset (or rebuilt) outside an episode's end: drop what dangles.
+
+        For each env whose stored episode ``obs[e]`` does not continue, the newest
+        transition (still waiting for its next frame) is dropped and the next add starts a
+        new episode.
+        """
+        obs = np.asarray(obs)
+        for e in range(self.n_envs):
+            if self.starting[e]:
+                continue
+            prev = (int(self.pos[e]) - 1) % self.rows
+            continues = self.stack > 1 and np.array_equal(obs[e][..., -2], self.frames[prev, e])
+            if not continues:
+                self.is_transition[prev, e] = False
+                self.finals += 1
+                self.starting[e] = True
 
     # ------------------------------------------------------------------ sample
     def sample_indices(
