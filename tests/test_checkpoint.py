@@ -71,3 +71,10 @@ def test_failed_save_keeps_previous_checkpoint(tmp_path):
     arrays, state = load_checkpoint(tmp_path / "ck")
     assert state["step"] == 1
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_scalars_keep_their_shape(tmp_path):
+    save_checkpoint(tmp_path / "ck", {"count": np.int32(7), "view": np.arange(6)[::2]}, {})
+    arrays, _ = load_checkpoint(tmp_path / "ck")
+    assert arrays["count"].shape == () and int(arrays["count"]) == 7
+    np.testing.assert_array_equal(arrays["view"], [0, 2, 4])

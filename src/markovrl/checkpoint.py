@@ -79,7 +79,7 @@ def save_checkpoint(
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
-        flat = {k: np.ascontiguousarray(np.asarray(v)) for k, v in arrays.items()}
+        flat = {k: np.require(np.asarray(v), requirements="C") for k, v in arrays.items()}
         save_file(flat, str(tmp / ARRAYS))
         with open(tmp / ARRAYS, "rb+") as fh:
             os.fsync(fh.fileno())
