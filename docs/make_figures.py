@@ -51,17 +51,6 @@ def fresh(name: str) -> Path:
     return d
 
 
-def maze_labels(env, actions=None):  # type: ignore[no-untyped-def]
-    from markovrl.cli.plot import grid_labels
-
-    acts = np.zeros(env.unwrapped.layout.n_states, dtype=int) if actions is None else actions
-    marks = grid_labels(env, acts) or {}
-    if actions is None:
-        start = env.unwrapped.layout.start
-        marks[int(start)] = "S"
-    return marks
-
-
 # --------------------------------------------------------------------------- the steps
 def chain() -> None:
     """Section 1.2: the state diagram of the text's chain (third row corrected) and a walk."""
@@ -100,50 +89,19 @@ def returns() -> None:
 
 def policy_evaluation() -> None:
     """Section 2.1-2.2: V of the uniform random policy, by solving the Bellman equation."""
-    from markovrl import plots
-    from markovrl.envs.make import make_env
-    from markovrl.planning import evaluate_policy
-    from markovrl.policies import uniform
-
-    markovrl("solve", MAZE, "--method", "evaluate-uniform", "--gamma", "0.9", "--quiet")
-    env = make_env(MAZE)
-    mdp = env.unwrapped.model(0.9)
-    v = evaluate_policy(mdp, uniform(mdp.n_states, mdp.n_actions))
-    marks = maze_labels(env)
-    start = int(env.unwrapped.layout.start)
-    marks[start] = f"S\n{v[start]:.3g}"
-    plots.value_heatmap(
-        v,
-        (5, 5),
-        None,
-        FIG / "policy_evaluation.png",
-        title="V^pi(s) of the uniform random policy (gamma 0.9)",
-        labels=marks,
-    )
-    print(f"wrote {rel(FIG / 'policy_evaluation.png')}")
+    d = fresh("policy-evaluation")
+    markovrl(
+        "solve", MAZE, "--method", "evaluate-uniform", "--gamma", "0.9",
+        "--out", rel(d), "--quiet",
+    )  # fmt: skip
+    markovrl("plot", rel(d), "--out", rel(FIG / "policy-evaluation"))
 
 
 def value_iteration() -> None:
     """Section 2.3: value iteration's residual per sweep beside V* and the greedy policy."""
-    from markovrl import plots
-    from markovrl.envs.make import make_env
-    from markovrl.planning import value_iteration as vi
-
-    markovrl("solve", MAZE, "--gamma", "0.9", "--quiet")
-    env = make_env(MAZE)
-    mdp = env.unwrapped.model(0.9)
-    tol = 1e-6
-    res = vi(mdp, tol=tol)
-    plots.residual_and_values(
-        res.residuals,
-        res.V,
-        (5, 5),
-        res.actions,
-        FIG / "value_iteration.png",
-        threshold=tol * (1 - 0.9) / (2 * 0.9),
-        labels=maze_labels(env, res.actions),
-    )
-    print(f"wrote {rel(FIG / 'value_iteration.png')}")
+    d = fresh("value-iteration")
+    markovrl("solve", MAZE, "--gamma", "0.9", "--out", rel(d), "--quiet")
+    markovrl("plot", rel(d), "--out", rel(FIG / "value-iteration"))
 
 
 def q_learning() -> None:
@@ -157,12 +115,9 @@ def q_learning() -> None:
         )  # fmt: skip
         dirs.append(rel(d))
     markovrl("plot", *dirs, "--out", rel(FIG / "q-learning"))
-    # the per-run figures of the seed-0 run, named plainly
-    out = FIG / "q-learning"
-    for name in ("values.png", "q_table.png"):
-        shutil.move(out / "q-learning-seed0" / name, out / name)
-    for d in dirs:
-        shutil.rmtree(out / Path(d).name, ignore_errors=True)
+    for d in dirs:  # the per-run figures of the three; one seed's are drawn next
+        shutil.rmtree(FIG / "q-learning" / Path(d).name, ignore_errors=True)
+    markovrl("plot", dirs[0], "--out", rel(FIG / "q-learning" / "seed0"))
 
 
 def dqn() -> None:

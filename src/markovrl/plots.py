@@ -260,8 +260,12 @@ def q_table_heatmaps(
     action_names: Sequence[str] | None = None,
     out: str | Path | None = None,
     title: str = "Q(s, a), one panel per action",
+    labels: Mapping[int, str] | None = None,
 ) -> Any:
-    """The Q-table as one small heat map per action, on a shared colour scale."""
+    """The Q-table as one small heat map per action, on a shared colour scale.
+
+    ``labels`` marks special cells in every panel (``{6: "B", 24: "G"}``).
+    """
     plt = _pyplot()
     q = np.asarray(q, dtype=float)
     rows, cols = shape
@@ -280,6 +284,10 @@ def q_table_heatmaps(
         im = ax.imshow(q[:, a].reshape(rows, cols), cmap="viridis", vmin=vmin, vmax=vmax)
         ax.set_title(f"a = {a} ({names[a]})")
         _grid_axes(ax, rows, cols)
+        if labels and rows <= 40 and cols <= 40:
+            for cell, mark in labels.items():
+                r, c = divmod(int(cell), cols)
+                ax.text(c, r, mark, ha="center", va="center", color="white", fontsize=9)
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.03, pad=0.02)
     fig.suptitle(title)

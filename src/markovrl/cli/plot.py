@@ -11,7 +11,9 @@ settings that differ. Three kinds of figure are written:
   gap where the exact model is known, the loss, epsilon, steps per second, ...);
 - for a tabular run on a grid: ``values.png`` (``max_a Q(s, a)`` as a heat map, the greedy
   action as an arrow, bombs ``B``, goals ``G`` and the start ``S`` marked) and
-  ``q_table.png`` (one heat map per action, as the text's section 4.3 tables).
+  ``q_table.png`` (one heat map per action, as the text's section 4.3 tables);
+- for a ``markovrl solve --out`` run: ``planning.png``, the residual per sweep (log
+  scale) beside ``V`` and the greedy policy (text section 2.3).
 
 A folder that is not a run directory, or a run with no metrics yet, is refused in one
 line; a half-written ``metrics.csv`` (a run still going, or one killed) still plots what
@@ -323,6 +325,8 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> dict[Path, A
     out.mkdir(parents=True, exist_ok=True)
     acts = np.argmax(q, axis=1)
     v = q.max(axis=1)
+    marks = grid_labels(env, acts)
+    terminal_marks = {k: m for k, m in (marks or {}).items() if m in ("B", "G", "#")}
     return {
         out / "values.png": plots.value_heatmap(
             v,
@@ -330,9 +334,11 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> dict[Path, A
             acts,
             out / "values.png",
             title="max_a Q(s, a) and the greedy policy",
-            labels=grid_labels(env, acts),
+            labels=marks,
         ),
-        out / "q_table.png": plots.q_table_heatmaps(q, shape, out=out / "q_table.png"),
+        out / "q_table.png": plots.q_table_heatmaps(
+            q, shape, out=out / "q_table.png", labels=terminal_marks
+        ),
     }
 
 
