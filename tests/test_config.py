@@ -62,3 +62,14 @@ def test_flags_override_set_override_base():
     ns = p.parse_args(["--set", "batch_size=8", "--learning-rate", "0.5"])
     cfg = config_from_args(Toy, ns, base={"batch_size": 4, "learning_rate": 0.1, "seed": 3})
     assert (cfg.batch_size, cfg.learning_rate, cfg.seed) == (8, 0.5, 3)
+
+
+@dataclass(frozen=True)
+class Percent:
+    fraction: float = field(default=0.1, metadata={"help": "share of the run (10% by default)"})
+
+
+def test_help_with_percent_sign_renders():
+    p = argparse.ArgumentParser()
+    add_config_arguments(p, Percent)
+    assert "10% by default" in p.format_help()

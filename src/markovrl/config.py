@@ -236,7 +236,7 @@ def add_config_arguments(
             dest=f"cfg__{f.name}",
             default=None,
             metavar="V",
-            help=f"{help_text} (default: {default})",
+            help=f"{help_text} (default: {default})".replace("%", "%%"),
         )
 
 
