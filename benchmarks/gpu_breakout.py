@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         try:
             s = stats() or {}
             mem = {k: s.get(k) for k in ("bytes_in_use", "peak_bytes_in_use", "bytes_limit")}
-        except Exception:  # noqa: BLE001 - not every backend reports memory
+        except Exception:  # not every backend reports memory
             mem = None
     t_eval = time.perf_counter()
     ev = agent.evaluate(episodes=args.eval_episodes, seed=10_000)
