@@ -27,3 +27,23 @@ def test_ppo_preset_solves_cartpole() -> None:
 
     agent.learn(spec.steps, callbacks=[cb])
     assert solved and solved[-1] > 0, "PPO did not reach a greedy mean return of 475"
+
+
+@pytest.mark.slow
+def test_nature_cnn_torso_on_pixel_observations(tmp_path: object) -> None:
+    from pathlib import Path
+
+    import numpy as np
+
+    from markovrl.deep.ppo import PPO, PPOConfig
+
+    env = make_env("markovrl/Grid-v0", size=5, obs="image", image_scale=8, image_channels=1)
+    cfg = PPOConfig(n_envs=2, n_steps=16, batch_size=16, n_epochs=1, torso="nature_cnn")
+    agent = PPO(env, cfg)
+    assert agent.learn(32)["steps"] == 32
+    agent.save(Path(str(tmp_path)) / "ckpt")
+    loaded = PPO.load(Path(str(tmp_path)) / "ckpt", env=env)
+    frames = [env.unwrapped.observation(s) for s in range(25)]  # type: ignore[attr-defined]
+    assert [agent.act(f) for f in frames] == [loaded.act(f) for f in frames]
+    assert all(0 <= a < 4 for a in (agent.act(f) for f in frames))
+    assert np.asarray(frames[0]).dtype == np.uint8  # bytes in, scaled inside the network
