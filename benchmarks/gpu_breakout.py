@@ -18,7 +18,6 @@ frames). It also runs on a CPU as a smoke test:
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     if args.quick:
         args.device, args.minutes = "cpu", 1.0
-    os.environ["JAX_PLATFORMS"] = "cuda" if args.device == "gpu" else "cpu"
+    from markovrl.errors import ConfigError
+    from markovrl.training import set_device
+
+    try:
+        set_device(args.device)  # JAX_PLATFORMS=cuda or cpu, before JAX starts
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from None
     import jax
 
     dev = jax.devices()[0]

@@ -34,7 +34,25 @@ def set_device(device: str | None) -> None:
         return
     if device not in ("cpu", "gpu"):
         raise ConfigError(f"device must be auto, cpu or gpu; got {device!r}")
+    if device == "gpu" and not _has_cuda_plugin():
+        raise ConfigError(
+            "--device gpu needs JAX's CUDA backend: pip install 'jax[cuda12]' on a machine "
+            "with an NVIDIA GPU (or use --device cpu)"
+        )
     os.environ["JAX_PLATFORMS"] = "cuda" if device == "gpu" else "cpu"
+
+
+def _has_cuda_plugin() -> bool:
+    """Whether a JAX CUDA plugin is installed (without starting JAX)."""
+    import importlib.util
+
+    for name in ("jax_cuda12_plugin", "jax_cuda13_plugin", "jax_plugins.xla_cuda12"):
+        try:
+            if importlib.util.find_spec(name) is not None:
+                return True
+        except (ImportError, ValueError):
+            continue
+    return False
 
 
 @dataclass(frozen=True)
