@@ -84,3 +84,13 @@ def test_atari_needs_the_cnn_and_uniform_frame_replay():
         DQN(make_env("ALE/Breakout-v5"), DQNConfig(buffer_size=1000))
     with pytest.raises(ConfigError, match="prioritized"):
         DQN(make_env("ALE/Breakout-v5"), DQNConfig(**{**SMALL, "prioritized": True}))
+
+
+def test_device_gpu_without_cuda_is_one_clear_error(monkeypatch):
+    from markovrl import training
+
+    if training._has_cuda_plugin():
+        pytest.skip("this machine has JAX's CUDA backend")
+    monkeypatch.delenv("JAX_PLATFORMS", raising=False)
+    with pytest.raises(ConfigError, match=r"jax\[cuda12\]"):
+        training.set_device("gpu")
