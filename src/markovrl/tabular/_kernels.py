@@ -101,6 +101,35 @@ def _row_argmax(q, s, A):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
+def _row_best(q, s, A):  # type: ignore[no-untyped-def]
+    # (max, first argmax, number of maxima) of row s in one pass: the max is _row_max's,
+    # the argmax _row_argmax's, the count the tie count _select finds.
+    m = q[s, 0]
+    a = 0
+    n = 1
+    for b in range(1, A):
+        v = q[s, b]
+        if v > m:
+            m = v
+            a = b
+            n = 1
+        elif v == m:
+            n += 1
+    return m, a, n
+
+
+@njit(cache=True, inline="always")
+def _kth_max(q, s, A, m, k):  # type: ignore[no-untyped-def]
+    # the k-th (0-based) action whose value equals the row's maximum m
+    for b in range(A):
+        if q[s, b] == m:
+            if k == 0:
+                return b
+            k -= 1
+    return 0
+
+
+@njit(cache=True, inline="always")
 def _expected_value(q, s, A, eps):  # type: ignore[no-untyped-def]
     # sum_a pi(a|s) Q(s, a) with pi epsilon-greedy (greedy mass on the first maximum), summed
     # left to right as numpy's add.reduce does for rows of fewer than 8 actions.
@@ -112,6 +141,101 @@ def _expected_value(q, s, A, eps):  # type: ignore[no-untyped-def]
     for b in range(1, A):
         acc += (top if g == b else low) * q[s, b]
     return acc
+
+
+@njit(cache=True)
+def q_learning_episodes(  # type: ignore[no-untyped-def]
+    q,
+    counts,
+    indptr,
+    next_state,
+    cum,
+    reward,
+    done,
+    rule,
+    deterministic,
+    reset_draws,
+    init_cum,
+    start,
+    time_limit,
+    first_s0,
+    gamma,
+    eps_arr,
+    alpha_arr,
+    one_over_n,
+    tie_random,
+    max_steps,
+    rng,
+    env_rng,
+    ep_returns,
+    ep_lengths,
+):
+    """Q-learning episodes: :func:`td_episodes` with ``method=Q_LEARNING``, the same draws
+    and arithmetic, written for speed.
+
+    The pass over ``Q(s', .)`` that gives the target's ``max_a' Q(s', a')`` also gives the
+    greedy action (and tie count) of ``s'`` for the next step, reused unless the update
+    just changed that row (``s' == s``). With ``deterministic`` (every row one entry, the
+    :data:`RULE_MDP` rule draws nothing) entry ``s * A + a`` is the transition itself.
+    """
+    A = q.shape[1]
+    steps = 0
+    n_ep = eps_arr.shape[0]
+    limit = time_limit if time_limit > 0 else max_steps + 1
+    for e in range(n_ep):
+        eps = eps_arr[e]
+        alpha = alpha_arr[e]
+        if e == 0 and first_s0 >= 0:
+            s = first_s0
+        else:
+            s = _reset(start, reset_draws, init_cum, env_rng)
+        ret = 0.0
+        t = 0
+        known = False  # (g_m, g_a, g_n) describe row s
+        g_m = 0.0
+        g_a = 0
+        g_n = 1
+        while True:
+            if rng.random() < eps:
+                a = int(rng.random() * A)
+            else:
+                if not known:
+                    g_m, g_a, g_n = _row_best(q, s, A)
+                a = g_a
+                if tie_random and g_n > 1:
+                    j = int(rng.random() * g_n)
+                    a = j if g_n == A else _kth_max(q, s, A, g_m, j)
+            row = s * A + a
+            if deterministic:
+                k = row
+            else:
+                k = _draw_entry(cum, indptr[row], indptr[row + 1], env_rng, rule)
+            s2 = next_state[k]
+            r = reward[k]
+            term = done[k]
+            t += 1
+            steps += 1
+            ret += r
+            g_m, g_a, g_n = _row_best(q, s2, A)
+            target = r + (0.0 if term else gamma) * g_m
+            if one_over_n:
+                counts[s, a] += 1
+                alpha = 1.0 / counts[s, a]
+            old = q[s, a]
+            q[s, a] = old + alpha * (target - old)
+            if term or t >= limit:
+                ep_returns[e] = ret
+                ep_lengths[e] = t
+                break
+            if steps >= max_steps:
+                ep_returns[e] = ret
+                ep_lengths[e] = t
+                return e + 1, steps, True
+            known = s2 != s
+            s = s2
+        if steps >= max_steps:
+            return e + 1, steps, False
+    return n_ep, steps, False
 
 
 @njit(cache=True)
@@ -127,6 +251,7 @@ def td_episodes(  # type: ignore[no-untyped-def]
     reward,
     done,
     rule,
+    deterministic,
     reset_draws,
     init_cum,
     start,
@@ -167,7 +292,10 @@ def td_episodes(  # type: ignore[no-untyped-def]
             if method != SARSA:
                 a = _select(q, qb, use_b, s, A, eps, rng, tie_random)
             row = s * A + a
-            k = _draw_entry(cum, indptr[row], indptr[row + 1], env_rng, rule)
+            if deterministic:
+                k = row
+            else:
+                k = _draw_entry(cum, indptr[row], indptr[row + 1], env_rng, rule)
             s2 = next_state[k]
             r = reward[k]
             term = done[k]
@@ -231,6 +359,7 @@ def mc_episodes(  # type: ignore[no-untyped-def]
     reward,
     done,
     rule,
+    deterministic,
     reset_draws,
     init_cum,
     start,
@@ -272,7 +401,10 @@ def mc_episodes(  # type: ignore[no-untyped-def]
         while True:
             a = _select(q, q, False, s, A, eps, rng, tie_random)
             row = s * A + a
-            k = _draw_entry(cum, indptr[row], indptr[row + 1], env_rng, rule)
+            if deterministic:
+                k = row
+            else:
+                k = _draw_entry(cum, indptr[row], indptr[row + 1], env_rng, rule)
             s2 = next_state[k]
             r = reward[k]
             term = done[k]

@@ -45,7 +45,9 @@ class SteppableModel:
     Entry ``k`` of row ``s * A + a`` (``indptr[row] <= k < indptr[row + 1]``) leads to
     ``next_state[k]`` with reward ``reward[k]``; ``done[k]`` says whether that transition
     terminates; ``cum[k]`` is the running sum of the row's probabilities. ``rule`` is
-    :data:`RULE_MDP` or :data:`RULE_TOY_TEXT`. Resets start at ``start`` when
+    :data:`RULE_MDP` or :data:`RULE_TOY_TEXT`; ``deterministic`` says every row has one
+    entry under :data:`RULE_MDP` (so a step draws nothing and entry ``s * A + a`` is the
+    transition). Resets start at ``start`` when
     ``reset_draws`` is false, else draw ``argmax(init_cum > rng.random())``.
     """
 
@@ -55,6 +57,7 @@ class SteppableModel:
     reward: np.ndarray
     done: np.ndarray
     rule: int
+    deterministic: bool  # every row one entry and RULE_MDP: no draw, entry row = s * A + a
     reset_draws: bool
     init_cum: np.ndarray
     start: int
@@ -101,17 +104,23 @@ def _running_sum(probs: np.ndarray, indptr: np.ndarray) -> np.ndarray:
     return cum
 
 
+def _one_entry_rows(indptr: np.ndarray) -> bool:
+    return bool(np.all(np.diff(indptr) == 1))
+
+
 def _from_grid(u: Any, limit: int) -> SteppableModel:
     dyn = u.dynamics
     S, A = int(dyn.n_states), int(dyn.n_actions)
     nxt = np.ascontiguousarray(dyn.indices, dtype=np.int64)
+    indptr = np.ascontiguousarray(dyn.indptr, dtype=np.int64)
     return SteppableModel(
-        indptr=np.ascontiguousarray(dyn.indptr, dtype=np.int64),
+        indptr=indptr,
         next_state=nxt,
         cum=np.ascontiguousarray(dyn.cumprobs, dtype=np.float64),
         reward=np.ascontiguousarray(dyn.rewards, dtype=np.float64),
         done=np.ascontiguousarray(np.asarray(dyn.terminal)[nxt], dtype=np.bool_),
         rule=RULE_MDP,
+        deterministic=_one_entry_rows(indptr),
         reset_draws=False,
         init_cum=np.zeros(1),
         start=int(dyn.start_state),
@@ -133,6 +142,7 @@ def _from_mdp(mdp: TabularMDP, start: int, limit: int) -> SteppableModel:
         reward=np.ascontiguousarray(mdp.transition_rewards, dtype=np.float64),
         done=np.ascontiguousarray(mdp.terminal[nxt], dtype=np.bool_),
         rule=RULE_MDP,
+        deterministic=_one_entry_rows(indptr),
         reset_draws=False,
         init_cum=np.zeros(1),
         start=start,
@@ -170,6 +180,7 @@ def _from_toy_text(u: Any, limit: int) -> SteppableModel:
         reward=np.asarray(rews, dtype=np.float64),
         done=np.asarray(done, dtype=np.bool_),
         rule=RULE_TOY_TEXT,
+        deterministic=False,  # categorical_sample draws even for a one-entry row
         reset_draws=True,
         init_cum=np.cumsum(np.asarray(u.initial_state_distrib, dtype=np.float64)),
         start=0,

@@ -22,7 +22,10 @@ value against the optimum into the run's ``metrics.csv`` every ``log_every`` epi
 from __future__ import annotations
 
 import dataclasses
+import operator
 import time
+from collections.abc import Callable, Iterator
+from itertools import chain
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -79,6 +82,46 @@ def _check_config(cfg: Any, cls: type, name: str) -> Any:
     if not isinstance(cfg, cls):
         raise ConfigError(f"{name} needs a {cls.__name__}; got {type(cfg).__name__}")
     return cfg
+
+
+class Uniforms:
+    """``rng.random()`` drawn in blocks and handed out one at a time, for the generic loops.
+
+    ``next()`` returns the same numbers, in the same order, as successive ``rng.random()``
+    calls would (numpy fills ``rng.random(n)`` with the same stream), at a fraction of a
+    Python-level call's cost. :meth:`close` puts the generator back to the state one draw
+    per number handed out leaves it in, so the learner's generator (and the parity with
+    the compiled path) is exactly as if each number had been drawn alone.
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = 2048) -> None:
+        self.rng = rng
+        self.block = block
+        self._state: Any = None
+        self._it: Any = None
+        self.next: Callable[[], float] = chain.from_iterable(self._blocks()).__next__
+
+    def _blocks(self) -> Iterator[Iterator[float]]:
+        bg = self.rng.bit_generator
+        while True:
+            self._state = bg.state
+            self._it = iter(self.rng.random(self.block).tolist())
+            yield self._it
+
+    def close(self) -> None:
+        """Rewind the generator to just after the numbers handed out."""
+        if self._state is None:
+            return
+        used = self.block - operator.length_hint(self._it)
+        self.rng.bit_generator.state = self._state
+        if used:
+            self.rng.random(used)
+        self._state = None
+        self.next = _closed
+
+
+def _closed() -> float:
+    raise RuntimeError("the uniform stream of a finished run of generic episodes was used")
 
 
 class TabularLearner:
@@ -171,6 +214,8 @@ class TabularLearner:
         return vals.index(m)
 
     def _row_for_acting(self, s: int) -> list[float]:
+        if self._rows is not None:
+            return list(self._rows[0][s])
         return list(self.q[s].tolist())
 
     def act(self, obs: Any, explore: bool = False) -> int:
@@ -301,51 +346,69 @@ class TabularLearner:
     def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "compiled":
             return self._compiled_chunk(n, max_steps)
+        self._uniforms = Uniforms(self.rng)
         self._begin_generic()
         try:
-            return self._generic_chunk(n, max_steps)
+            rets, lens = self._generic_chunk(n, max_steps)
         finally:
             self._end_generic()
+            self._uniforms.close()
+        self.episodes_done += len(rets)
+        self.steps_done += int(sum(lens))
+        return np.asarray(rets, dtype=np.float64), np.asarray(lens, dtype=np.int64)
+
+    _rows: list[Any] | None = None
+    _crows: list[Any] | None = None
+
+    def _tables_list(self) -> list[np.ndarray]:
+        """The Q-table(s) a generic loop reads and writes as Python-list rows."""
+        return [self.q]
+
+    def _counts_list(self) -> list[np.ndarray]:
+        """The visit counts ``N(s, a)`` beside each table of :meth:`_tables_list`."""
+        return [self.counts]
 
     def _begin_generic(self) -> None:
-        """Before a run of generic episodes (the TD learners switch to Python-list rows)."""
+        """Before a run of generic episodes: switch to Python-list rows (one list per state),
+        which cost far less per step than indexing an ndarray."""
+        self._rows = [t.tolist() for t in self._tables_list()]
+        self._crows = [c.tolist() for c in self._counts_list()]
 
     def _end_generic(self) -> None:
-        """After a run of generic episodes (write the rows back into the Q-table)."""
+        """After a run of generic episodes: write the rows back into the tables."""
+        rows, crows = self._rows, self._crows
+        self._rows = self._crows = None
+        if rows is not None:
+            for t, r in zip(self._tables_list(), rows, strict=True):
+                t[...] = r
+        if crows is not None:
+            for c, r in zip(self._counts_list(), crows, strict=True):
+                c[...] = r
 
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        rets: list[float] = []
-        lens: list[int] = []
-        steps_left = max_steps
-        for _ in range(n):
-            if steps_left <= 0:
-                break
-            s0 = self._first_state()
-            if s0 < 0:
-                obs, _ = self.env.reset()
-                s0 = int(obs)
-            e = self.episodes_done
-            ret, length = self._generic_episode(
-                s0, self.epsilon_at(e), self.alpha_at(e), steps_left
-            )
-            self.episodes_done += 1
-            self.steps_done += length
-            steps_left -= length
-            rets.append(ret)
-            lens.append(length)
-        return np.asarray(rets), np.asarray(lens)
+    def _episode_start(self) -> int:
+        """The first state of a generic episode: the very first one seeds the environment."""
+        if not self._env_seeded:
+            obs, _ = self.env.reset(seed=self.env_seed)
+            self._env_seeded = True
+        else:
+            obs, _ = self.env.reset()
+        return int(obs)
+
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        """Up to ``n`` episodes through ``env.step`` within ``max_steps`` steps: their returns
+        and lengths. Exploration draws come from ``self._uniforms.next`` (the learner's
+        generator, in blocks) in exactly the order the compiled kernel draws them."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def _stop_after(self, steps_left: int) -> int:
+        """The step at which an episode ends at the latest: the time limit or the budget."""
+        return min(self.time_limit, steps_left) if self.time_limit > 0 else steps_left
 
     def _alpha_for(self, s: int, a: int, alpha: float) -> float:
         if self.config.alpha_schedule == "1/N":
             self.counts[s, a] += 1
             return 1.0 / float(self.counts[s, a])
         return alpha
-
-    # subclasses provide these
-    def _generic_episode(
-        self, s: int, epsilon: float, alpha: float, max_steps: int
-    ) -> tuple[float, int]:  # pragma: no cover - abstract
-        raise NotImplementedError
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover - abstract

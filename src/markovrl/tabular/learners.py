@@ -21,6 +21,7 @@ episode (time limit) still bootstraps.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -74,37 +75,37 @@ def expected_value_epsilon_greedy(row: Any, epsilon: float) -> float:
     return float(acc)
 
 
+def _select(row: list[float], epsilon: float, draw: Callable[[], float], A: int, tie: bool) -> int:
+    """Epsilon-greedy on one list row with draws from ``draw``: the rule of
+    :meth:`TabularLearner.select_action` (the generic loops write it inline)."""
+    if draw() < epsilon:
+        return int(draw() * A)
+    m = max(row)
+    if tie and (nt := row.count(m)) > 1:
+        j = int(draw() * nt)  # the j-th maximum
+        if nt == A:  # every action ties
+            a = j
+        else:
+            a = row.index(m)
+            while j:
+                a = row.index(m, a + 1)
+                j -= 1
+        return a
+    return row.index(m)
+
+
 class _TDLearner(TabularLearner):
     """The TD loop of text 4.2, shared by the four TD methods.
 
-    During generic episodes the table is read and written as Python lists of rows (one
-    list per state), which costs far less per step than indexing an ndarray; it is
-    copied back into :attr:`q` after every run of episodes. Each target is
+    Generic episodes run in one Python loop per method (:meth:`_generic_chunk`), with the
+    table as Python lists of rows, exploration numbers drawn in blocks
+    (:class:`markovrl.tabular.base.Uniforms`) and epsilon-greedy written inline: the same
+    draws in the same order as the kernel. Each target is
     :func:`markovrl.bellman.bellman_target` with the method's ``v(s')``, the same number
     the named targets of :mod:`markovrl.bellman` give (tests check it).
     """
 
     Config: ClassVar[type] = TabularConfig
-    on_policy_next: ClassVar[bool] = False  # SARSA chooses a' before its update
-    _rows: list[Any] | None = None
-
-    def _tables_list(self) -> list[np.ndarray]:
-        return [self.q]
-
-    def _begin_generic(self) -> None:
-        self._rows = [t.tolist() for t in self._tables_list()]
-
-    def _end_generic(self) -> None:
-        rows = self._rows
-        self._rows = None
-        if rows is not None:
-            for t, r in zip(self._tables_list(), rows, strict=True):
-                t[...] = r
-
-    def _row_for_acting(self, s: int) -> list[float]:
-        if self._rows is not None:
-            return self._rows[0][s]  # read only
-        return list(self.q[s].tolist())
 
     def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
         """``(v(s'), index of the table to update)``."""
@@ -147,33 +148,17 @@ class _TDLearner(TabularLearner):
     def _alpha_for_table(self, k: int, s: int, a: int, alpha: float) -> float:
         return self._alpha_for(s, a, alpha)
 
-    def _generic_episode(
-        self, s: int, epsilon: float, alpha: float, max_steps: int
-    ) -> tuple[float, int]:
-        step = self.env.step
-        limit = self.time_limit
-        select = self.select_action
-        update = self.update
-        ret = 0.0
-        t = 0
-        sarsa = self.on_policy_next
-        a = select(s, epsilon) if sarsa else 0
-        while True:
-            if not sarsa:
-                a = select(s, epsilon)
-            obs, r, term, trunc, _ = step(a)
-            s2 = int(obs)
-            t += 1
-            ret += r
-            a2 = select(s2, epsilon) if (sarsa and not term) else 0
-            update(s, a, r, s2, term, alpha=alpha, a2=a2, epsilon=epsilon)
-            if term or trunc or (limit and t >= limit) or t >= max_steps:
-                return float(ret), t
-            s = s2
-            a = a2
-
     def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self.q, self.q, self.counts, self.counts
+
+    def _loop_setup(self, n: int) -> tuple[Any, ...]:
+        eps, alpha = self._schedules(n)
+        assert self._rows is not None and self._crows is not None
+        return (
+            eps.tolist(), alpha.tolist(), self._rows, self._crows,
+            self.config.alpha_schedule == "1/N", self._uniforms.next, self.env.step,
+            self._episode_start, self.n_actions, self._tie_random, float(self.config.gamma),
+        )  # fmt: skip
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         m = self.model
@@ -183,13 +168,16 @@ class _TDLearner(TabularLearner):
         rets = np.zeros(n)
         lens = np.zeros(n, dtype=np.int64)
         qa, qb, ca, cb = self._tables()
-        ne, steps, _cut = K.td_episodes(
-            self.method, qa, qb, ca, cb,
-            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.reset_draws,
-            m.init_cum, m.start, self.time_limit,
-            s0, float(self.config.gamma), eps, alpha, self.config.alpha_schedule == "1/N",
-            self._tie_random, int(max_steps), self.rng, self.env.unwrapped.np_random, rets, lens,
+        model = (
+            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic,
+            m.reset_draws, m.init_cum, m.start, self.time_limit, s0, float(self.config.gamma),
+            eps, alpha, self.config.alpha_schedule == "1/N", self._tie_random, int(max_steps),
+            self.rng, self.env.unwrapped.np_random, rets, lens,
         )  # fmt: skip
+        if self.method == K.Q_LEARNING:
+            ne, steps, _cut = K.q_learning_episodes(qa, ca, *model)
+        else:
+            ne, steps, _cut = K.td_episodes(self.method, qa, qb, ca, cb, *model)
         self.episodes_done += int(ne)
         self.steps_done += int(steps)
         return rets[:ne], lens[:ne]
@@ -214,44 +202,66 @@ class QLearning(_TDLearner):
     def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
         return max(tabs[0][s2]), 0
 
-    def _generic_episode(
-        self, s: int, epsilon: float, alpha: float, max_steps: int
-    ) -> tuple[float, int]:
-        # :meth:`update` and :meth:`select_action` written into one loop, so that the
-        # learner adds as little as possible to the environment's own step (the same
-        # arithmetic and the same draws: the parity tests compare it with the kernel).
-        if self.config.alpha_schedule == "1/N":
-            return super()._generic_episode(s, epsilon, alpha, max_steps)
-        assert self._rows is not None
-        rows = self._rows[0]
-        step = self.env.step
-        rand = self.rng.random
-        n_actions = self.n_actions
-        tie_random = self._tie_random
-        gamma = self.config.gamma
-        limit = self.time_limit
-        ret = 0.0
-        t = 0
-        while True:
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        # select_action and update in one loop. max Q(s', .) serves the target and, unless
+        # the update just changed that row (s' == s), the next step's greedy choice.
+        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
+            self._loop_setup(n)
+        )
+        rows, crows = tabs[0], ctabs[0]
+        target = bellman_target
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        for e in range(n):
+            if left <= 0:
+                break
+            epsilon = eps_l[e]
+            alpha = alpha_l[e]
+            stop = self._stop_after(left)
+            s = start()
             row = rows[s]
-            if rand() < epsilon:
-                a = int(rand() * n_actions)
-            else:
-                m = max(row)
-                if tie_random and row.count(m) > 1:
-                    ties = [i for i, v in enumerate(row) if v == m]
-                    a = ties[int(rand() * len(ties))]
+            m = max(row)
+            ret = 0.0
+            t = 0
+            while True:
+                if draw() < epsilon:
+                    a = int(draw() * A)
+                elif tie and (nt := row.count(m)) > 1:
+                    j = int(draw() * nt)  # the j-th maximum
+                    if nt == A:  # every action ties
+                        a = j
+                    else:
+                        a = row.index(m)
+                        while j:
+                            a = row.index(m, a + 1)
+                            j -= 1
                 else:
                     a = row.index(m)
-            obs, r, term, trunc, _ = step(a)
-            s2 = int(obs)
-            t += 1
-            ret += r
-            y = bellman_target(float(r), gamma * (1.0 - float(term)), max(rows[s2]))
-            row[a] = row[a] + alpha * bellman_error(y, row[a])
-            if term or trunc or (limit and t >= limit) or t >= max_steps:
-                return float(ret), t
-            s = s2
+                obs, r, term, trunc, _ = step(a)
+                s2 = int(obs)
+                t += 1
+                ret += r
+                row2 = rows[s2]
+                m2 = max(row2)
+                y = target(float(r), 0.0 if term else gamma, m2)
+                if one_over_n:
+                    c = crows[s][a] + 1
+                    crows[s][a] = c
+                    alpha = 1.0 / c
+                old = row[a]
+                row[a] = old + alpha * (y - old)
+                if term or trunc or t >= stop:
+                    break
+                if s2 == s:
+                    m2 = max(row2)
+                s = s2
+                row = row2
+                m = m2
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
 
 
 class SARSA(_TDLearner):
@@ -260,10 +270,70 @@ class SARSA(_TDLearner):
 
     name = "sarsa"
     method = K.SARSA
-    on_policy_next = True
 
     def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
         return tabs[0][s2][a2], 0
+
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        # a' is chosen (from the row before the update) ahead of the update, as the kernel does
+        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
+            self._loop_setup(n)
+        )
+        rows, crows = tabs[0], ctabs[0]
+        target = bellman_target
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        for e in range(n):
+            if left <= 0:
+                break
+            epsilon = eps_l[e]
+            alpha = alpha_l[e]
+            stop = self._stop_after(left)
+            s = start()
+            row = rows[s]
+            a = _select(row, epsilon, draw, A, tie)
+            ret = 0.0
+            t = 0
+            while True:
+                obs, r, term, trunc, _ = step(a)
+                s2 = int(obs)
+                t += 1
+                ret += r
+                row2 = rows[s2]
+                if term:
+                    a2 = 0
+                elif draw() < epsilon:
+                    a2 = int(draw() * A)
+                else:
+                    m = max(row2)
+                    if tie and (nt := row2.count(m)) > 1:
+                        j = int(draw() * nt)  # the j-th maximum
+                        if nt == A:  # every action ties
+                            a2 = j
+                        else:
+                            a2 = row2.index(m)
+                            while j:
+                                a2 = row2.index(m, a2 + 1)
+                                j -= 1
+                    else:
+                        a2 = row2.index(m)
+                y = target(float(r), 0.0 if term else gamma, row2[a2])
+                if one_over_n:
+                    c = crows[s][a] + 1
+                    crows[s][a] = c
+                    alpha = 1.0 / c
+                old = row[a]
+                row[a] = old + alpha * (y - old)
+                if term or trunc or t >= stop:
+                    break
+                s = s2
+                row = row2
+                a = a2
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
 
 
 class ExpectedSARSA(_TDLearner):
@@ -275,6 +345,78 @@ class ExpectedSARSA(_TDLearner):
 
     def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
         return expected_value_epsilon_greedy(tabs[0][s2], epsilon), 0
+
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        # expected_value_epsilon_greedy inline, its weights fixed per episode; max Q(s', .)
+        # also serves the next greedy choice as in Q-learning's loop
+        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
+            self._loop_setup(n)
+        )
+        rows, crows = tabs[0], ctabs[0]
+        target = bellman_target
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        rest = range(1, A)
+        for e in range(n):
+            if left <= 0:
+                break
+            epsilon = eps_l[e]
+            alpha = alpha_l[e]
+            base = epsilon / A
+            top = (1.0 - epsilon) * 1.0 + base
+            w = [(1.0 - epsilon) * 0.0 + base] * A  # pi(a|s') off the greedy action
+            low = w[0]
+            stop = self._stop_after(left)
+            s = start()
+            row = rows[s]
+            m = max(row)
+            ret = 0.0
+            t = 0
+            while True:
+                if draw() < epsilon:
+                    a = int(draw() * A)
+                elif tie and (nt := row.count(m)) > 1:
+                    j = int(draw() * nt)  # the j-th maximum
+                    if nt == A:  # every action ties
+                        a = j
+                    else:
+                        a = row.index(m)
+                        while j:
+                            a = row.index(m, a + 1)
+                            j -= 1
+                else:
+                    a = row.index(m)
+                obs, r, term, trunc, _ = step(a)
+                s2 = int(obs)
+                t += 1
+                ret += r
+                row2 = rows[s2]
+                m2 = max(row2)
+                g = row2.index(m2)
+                w[g] = top
+                v = w[0] * row2[0]
+                for b in rest:
+                    v += w[b] * row2[b]
+                w[g] = low
+                y = target(float(r), 0.0 if term else gamma, v)
+                if one_over_n:
+                    c = crows[s][a] + 1
+                    crows[s][a] = c
+                    alpha = 1.0 / c
+                old = row[a]
+                row[a] = old + alpha * (y - old)
+                if term or trunc or t >= stop:
+                    break
+                if s2 == s:
+                    m2 = max(row2)
+                s = s2
+                row = row2
+                m = m2
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
 
 
 class DoubleQLearning(_TDLearner):
@@ -306,6 +448,9 @@ class DoubleQLearning(_TDLearner):
     def _tables_list(self) -> list[np.ndarray]:
         return [self.q_a, self.q_b]
 
+    def _counts_list(self) -> list[np.ndarray]:
+        return [self.counts, self.counts_b]
+
     def _row_for_acting(self, s: int) -> list[float]:
         if self._rows is not None:
             return [x + y for x, y in zip(self._rows[0][s], self._rows[1][s], strict=True)]
@@ -326,6 +471,70 @@ class DoubleQLearning(_TDLearner):
         counts = self.counts if k == 0 else self.counts_b
         counts[s, a] += 1
         return 1.0 / float(counts[s, a])
+
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        # acting reads rows of Q_A + Q_B kept beside the tables (each entry re-added after
+        # its update: the same sum the kernel forms when it acts)
+        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
+            self._loop_setup(n)
+        )
+        rows_a, rows_b = tabs
+        sums = [[x + y for x, y in zip(ra, rb, strict=True)] for ra, rb in zip(*tabs, strict=True)]
+        target = bellman_target
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        for e in range(n):
+            if left <= 0:
+                break
+            epsilon = eps_l[e]
+            alpha = alpha_l[e]
+            stop = self._stop_after(left)
+            s = start()
+            ret = 0.0
+            t = 0
+            while True:
+                srow = sums[s]
+                if draw() < epsilon:
+                    a = int(draw() * A)
+                else:
+                    m = max(srow)
+                    if tie and (nt := srow.count(m)) > 1:
+                        j = int(draw() * nt)  # the j-th maximum
+                        if nt == A:  # every action ties
+                            a = j
+                        else:
+                            a = srow.index(m)
+                            while j:
+                                a = srow.index(m, a + 1)
+                                j -= 1
+                    else:
+                        a = srow.index(m)
+                obs, r, term, trunc, _ = step(a)
+                s2 = int(obs)
+                t += 1
+                ret += r
+                if draw() < 0.5:  # update A: select with A, value with B
+                    sel, val, k = rows_a[s2], rows_b[s2], 0
+                else:
+                    sel, val, k = rows_b[s2], rows_a[s2], 1
+                y = target(float(r), 0.0 if term else gamma, val[sel.index(max(sel))])
+                if one_over_n:
+                    crow = ctabs[k][s]
+                    c = crow[a] + 1
+                    crow[a] = c
+                    alpha = 1.0 / c
+                row = tabs[k][s]
+                old = row[a]
+                row[a] = old + alpha * (y - old)
+                srow[a] = rows_a[s][a] + rows_b[s][a]
+                if term or trunc or t >= stop:
+                    break
+                s = s2
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
 
     def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self.q_a, self.q_b, self.counts, self.counts_b
@@ -384,27 +593,76 @@ class MonteCarloControl(TabularLearner):
             q[s, a] = q[s, a] + step * bellman_error(G[t], q[s, a])
         return G
 
-    def _generic_episode(
-        self, s: int, epsilon: float, alpha: float, max_steps: int
-    ) -> tuple[float, int]:
-        env = self.env
-        limit = self.time_limit
-        states: list[int] = []
-        actions: list[int] = []
-        rewards: list[float] = []
-        t = 0
-        while True:
-            a = self.select_action(s, epsilon)
-            obs, r, term, trunc, _ = env.step(a)
-            states.append(s)
-            actions.append(a)
-            rewards.append(float(r))
-            t += 1
-            if term or trunc or (limit and t >= limit) or t >= max_steps:
+    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
+        # update_episode on list rows: G_t = bellman_target(R_{t+1}, gamma, G_{t+1}), backwards
+        eps, alpha_arr = self._schedules(n)
+        assert self._rows is not None and self._crows is not None
+        rows, crows = self._rows[0], self._crows[0]
+        one_over_n = self.config.alpha_schedule == "1/N"
+        first = self.config.visit == "first"
+        draw = self._uniforms.next
+        step = self.env.step
+        A, tie, gamma = self.n_actions, self._tie_random, float(self.config.gamma)
+        target = bellman_target
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        for e, (epsilon, alpha) in enumerate(zip(eps.tolist(), alpha_arr.tolist(), strict=True)):
+            if left <= 0 or e >= n:
                 break
-            s = int(obs)
-        self.update_episode(states, actions, rewards, alpha)
-        return float(sum(rewards)), t
+            stop = self._stop_after(left)
+            s = self._episode_start()
+            states: list[int] = []
+            actions: list[int] = []
+            rewards: list[float] = []
+            ret = 0.0
+            t = 0
+            while True:
+                row = rows[s]
+                if draw() < epsilon:
+                    a = int(draw() * A)
+                else:
+                    m = max(row)
+                    if tie and (nt := row.count(m)) > 1:
+                        j = int(draw() * nt)  # the j-th maximum
+                        if nt == A:  # every action ties
+                            a = j
+                        else:
+                            a = row.index(m)
+                            while j:
+                                a = row.index(m, a + 1)
+                                j -= 1
+                    else:
+                        a = row.index(m)
+                obs, r, term, trunc, _ = step(a)
+                states.append(s)
+                actions.append(a)
+                rewards.append(float(r))
+                ret += r
+                t += 1
+                if term or trunc or t >= stop:
+                    break
+                s = int(obs)
+            if first:  # (s, a) -> its first time step
+                sas = [x * A + y for x, y in zip(states, actions, strict=True)]
+                first_t = dict(zip(reversed(sas), range(t - 1, -1, -1), strict=True))
+            G = 0.0
+            for k in range(t - 1, -1, -1):
+                G = target(rewards[k], gamma, G)
+                if first and first_t[sas[k]] != k:
+                    continue
+                st, at = states[k], actions[k]
+                if one_over_n:
+                    c = crows[st][at] + 1
+                    crows[st][at] = c
+                    alpha = 1.0 / c
+                row = rows[st]
+                old = row[at]
+                row[at] = old + alpha * (G - old)
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         m = self.model
@@ -416,7 +674,7 @@ class MonteCarloControl(TabularLearner):
         bs, ba, br = self._buf
         ne, steps, _cut, bs, ba, br = K.mc_episodes(
             self.q, self.counts, self._first_t,
-            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.reset_draws,
+            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic, m.reset_draws,
             m.init_cum, m.start, self.time_limit,
             s0, float(self.config.gamma), eps, alpha, self.config.alpha_schedule == "1/N",
             self._tie_random, self.config.visit == "first", int(max_steps),
