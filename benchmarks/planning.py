@@ -181,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="only the small cases")
     ap.add_argument("--pairs", type=int, default=3, help="rounds of alternation (>= 3)")
     ap.add_argument("--big-limit", type=float, default=300.0, help="peer time limit, 10^6 states")
+    ap.add_argument("--cases", nargs="+", choices=CASES, default=None, help="cases to run")
+    ap.add_argument("--gammas", nargs="+", type=float, default=list(GAMMAS), help="discounts")
     ap.add_argument("--worker", nargs=4, metavar=("SOLVER", "CASE", "GAMMA", "V_OUT"))
     args = ap.parse_args(argv)
     if args.worker:
@@ -188,12 +190,12 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker(solver, case, float(gamma), v_out)))
         return 0
     threads = set_threads(os.cpu_count() or 1)
-    cases = QUICK_CASES if args.quick else CASES
+    cases = args.cases or (QUICK_CASES if args.quick else CASES)
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         for case in cases:
-            for gamma in GAMMAS:
+            for gamma in args.gammas:
                 big = case == "grid1000"
                 pairs = 1 if (big and gamma == 0.99) else args.pairs
                 limit = args.big_limit if big else 600.0
@@ -233,7 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         "build and whole-command seconds recorded separately",
         "rows": rows,
     }
-    jp, mp = write_results("planning_quick" if args.quick else "planning", data, table)
+    name = "planning_quick" if args.quick else "planning"
+    if args.cases:
+        name += "_" + "_".join(args.cases)
+    jp, mp = write_results(name, data, table)
     print(table)
     print(f"wrote {jp} and {mp}")
     return 0
