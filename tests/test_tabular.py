@@ -134,6 +134,55 @@ def test_kernel_transition_draw_matches_tabular_mdp_step():
         assert r1.random() == r2.random()
 
 
+def test_block_drawn_uniforms_are_the_generators_own_stream_and_rewind_exactly():
+    from markovrl.tabular.base import Uniforms
+
+    for used in (0, 1, 7, 8, 9, 20):  # within a block, at its end, across blocks
+        rng, ref = np.random.default_rng(5), np.random.default_rng(5)
+        u = Uniforms(rng, block=8)
+        got = [u.next() for _ in range(used)]
+        u.close()
+        assert got == [ref.random() for _ in range(used)]
+        assert rng.random() == ref.random()  # as if each number had been drawn alone
+
+
+def test_deterministic_models_step_without_draws_as_the_grid_does():
+    maze = steppable_model(make_env("markovrl/GridMaze-v0"))[0]
+    slip = steppable_model(make_env("markovrl/Grid-v0", size=6, slippery=0.2))[0]
+    cliff = steppable_model(make_env("CliffWalking-v1"))[0]
+    assert maze is not None and slip is not None and cliff is not None
+    assert maze.deterministic and not slip.deterministic
+    assert not cliff.deterministic  # toy-text draws for every step, one-entry rows too
+    S, A = maze.n_states, maze.n_actions
+    np.testing.assert_array_equal(maze.indptr, np.arange(S * A + 1))  # entry s*A+a is the step
+
+
+def test_q_learning_kernel_equals_the_general_td_kernel():
+    env = make_env("markovrl/Grid-v0", size=6, slippery=0.2)
+    m = steppable_model(env)[0]
+    assert m is not None
+    out = []
+    for fast in (True, False):
+        q = np.zeros((m.n_states, m.n_actions))
+        counts = np.zeros(q.shape, dtype=np.int64)
+        rng, env_rng = np.random.default_rng(1), np.random.default_rng(2)
+        eps, alpha = np.full(200, 0.3), np.full(200, 0.2)
+        rets, lens = np.zeros(200), np.zeros(200, dtype=np.int64)
+        args = (m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic,
+                m.reset_draws, m.init_cum, m.start, 50, m.start, 0.9, eps, alpha, False, True,
+                5000, rng, env_rng, rets, lens)  # fmt: skip
+        if fast:
+            res = K.q_learning_episodes(q, counts, *args)
+        else:
+            res = K.td_episodes(K.Q_LEARNING, q, q, counts, counts, *args)
+        out.append((res, q, rets, lens, rng.random(), env_rng.random()))
+    (r1, q1, re1, l1, u1, v1), (r2, q2, re2, l2, u2, v2) = out
+    assert r1 == r2 and (u1, v1) == (u2, v2)
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(re1, re2)
+    np.testing.assert_array_equal(l1, l2)
+
+
 def test_toy_text_model_is_the_raw_transition_list():
     env = make_env("FrozenLake-v1", is_slippery=True)
     m, why = steppable_model(env)

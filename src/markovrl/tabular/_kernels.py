@@ -6,7 +6,7 @@ Each kernel restates, inside its loop, a target that :mod:`markovrl.bellman` def
 and the environment's sampling rule from :mod:`markovrl.tabular._model`. They consume
 random numbers in exactly the order the generic Python loop does, from the same two
 generators (the learner's for exploration, the environment's ``np_random`` for
-transitions), so both paths produce the same Q-table; ``tests/test_tabular_parity.py``
+transitions), so both paths produce the same Q-table; ``tests/test_tabular.py``
 checks this, and checks each target against the pure function.
 
 Exploration draws (both paths): one ``u = rng.random()``; if ``u < epsilon`` the action

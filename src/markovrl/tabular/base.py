@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 __all__ = ["TabularLearner", "check_discrete_env"]
 
 _BIG = 2**62
+_KERNEL_EPISODES = 2**14
 
 
 def _env_name(env: Any) -> str:
@@ -345,17 +346,31 @@ class TabularLearner:
 
     def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "compiled":
-            return self._compiled_chunk(n, max_steps)
+            # calls of at most _KERNEL_EPISODES episodes: the per-episode schedule and
+            # result arrays stay small (allocating them for a million episodes at a time
+            # cost more than short episodes' steps), and the results are the same
+            rets_l: list[np.ndarray] = []
+            lens_l: list[np.ndarray] = []
+            done, st0 = 0, self.steps_done
+            while done < n and self.steps_done - st0 < max_steps:
+                k = min(n - done, _KERNEL_EPISODES)
+                rets, lens = self._compiled_chunk(k, max_steps - (self.steps_done - st0))
+                rets_l.append(rets)
+                lens_l.append(lens)
+                done += len(rets)
+            if len(rets_l) == 1:
+                return rets_l[0], lens_l[0]
+            return np.concatenate(rets_l), np.concatenate(lens_l)
         self._uniforms = Uniforms(self.rng)
         self._begin_generic()
         try:
-            rets, lens = self._generic_chunk(n, max_steps)
+            g_rets, g_lens = self._generic_chunk(n, max_steps)
         finally:
             self._end_generic()
             self._uniforms.close()
-        self.episodes_done += len(rets)
-        self.steps_done += int(sum(lens))
-        return np.asarray(rets, dtype=np.float64), np.asarray(lens, dtype=np.int64)
+        self.episodes_done += len(g_rets)
+        self.steps_done += int(sum(g_lens))
+        return np.asarray(g_rets, dtype=np.float64), np.asarray(g_lens, dtype=np.int64)
 
     _rows: list[Any] | None = None
     _crows: list[Any] | None = None
