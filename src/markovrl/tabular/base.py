@@ -85,6 +85,12 @@ def _check_config(cfg: Any, cls: type, name: str) -> Any:
     return cfg
 
 
+def _write_rows(table: np.ndarray, rows: list[list[Any]]) -> None:
+    """Copy Python-list rows back into ``table`` (flat, far faster than from nested lists)."""
+    flat = np.fromiter(chain.from_iterable(rows), dtype=table.dtype, count=table.size)
+    table[...] = flat.reshape(table.shape)
+
+
 class Uniforms:
     """``rng.random()`` drawn in blocks and handed out one at a time, for the generic loops.
 
@@ -387,7 +393,9 @@ class TabularLearner:
         """Before a run of generic episodes: switch to Python-list rows (one list per state),
         which cost far less per step than indexing an ndarray."""
         self._rows = [t.tolist() for t in self._tables_list()]
-        self._crows = [c.tolist() for c in self._counts_list()]
+        # N(s, a) changes only under alpha = 1/N; otherwise the loops leave it alone
+        one_over_n = self.config.alpha_schedule == "1/N"
+        self._crows = [c.tolist() if one_over_n else [] for c in self._counts_list()]
 
     def _end_generic(self) -> None:
         """After a run of generic episodes: write the rows back into the tables."""
@@ -395,10 +403,11 @@ class TabularLearner:
         self._rows = self._crows = None
         if rows is not None:
             for t, r in zip(self._tables_list(), rows, strict=True):
-                t[...] = r
+                _write_rows(t, r)
         if crows is not None:
             for c, r in zip(self._counts_list(), crows, strict=True):
-                c[...] = r
+                if r:
+                    _write_rows(c, r)
 
     def _episode_start(self) -> int:
         """The first state of a generic episode: the very first one seeds the environment."""

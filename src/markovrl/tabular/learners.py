@@ -479,7 +479,7 @@ class DoubleQLearning(_TDLearner):
             self._loop_setup(n)
         )
         rows_a, rows_b = tabs
-        sums = [[x + y for x, y in zip(ra, rb, strict=True)] for ra, rb in zip(*tabs, strict=True)]
+        sums = (self.q_a + self.q_b).tolist()  # the tables' rows hold the same numbers
         target = bellman_target
         rets: list[float] = []
         lens: list[int] = []
