@@ -3,7 +3,8 @@
 Every TD update here is the text's ``Q(s, a) <- Q(s, a) + alpha [y - Q(s, a)]`` with the
 target ``y = r + discount * v(s')`` from :func:`markovrl.bellman.bellman_target` (each
 method chooses ``v(s')`` exactly as its named target in :mod:`markovrl.bellman` does, which
-the tests check) and the Bellman error from :func:`markovrl.bellman.bellman_error`:
+the tests check) and the Bellman error ``y - Q(s, a)`` (:func:`markovrl.bellman.bellman_error`
+in :meth:`_TDLearner.update`; the generic loops subtract inline, the same number):
 
 - :class:`QLearning` (off-policy): ``y = r + gamma max_a' Q(s', a')`` (4, 4.2).
 - :class:`SARSA` (on-policy): ``y = r + gamma Q(s', a')`` with ``a'`` the next action taken.
