@@ -286,21 +286,31 @@ class TabularLearner:
         t0 = time.perf_counter()
         ep0, st0 = self.episodes_done, self.steps_done
         last: dict[str, Any] = {}
+        eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
         total = ep_budget if episodes is not None else step_budget
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
                 max_steps = step_budget - (self.steps_done - st0)
                 # an episode takes at least one step; cap the per-call schedule arrays
                 n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
+                t_chunk, steps_before = time.perf_counter(), self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
+                t_chunk = time.perf_counter() - t_chunk
                 metrics: dict[str, Any] = {
                     "episode": self.episodes_done,
                     "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
                     "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
                     "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
+                    "mean_q": float(np.mean(self.q)),
+                    "steps_per_second": (self.steps_done - steps_before) / t_chunk
+                    if t_chunk > 0
+                    else float("nan"),
                 }
                 if truth is not None:
                     metrics.update(truth.measure(self.q))
+                if cfg.eval_every > 0 and self.episodes_done // cfg.eval_every > eval_mark:
+                    eval_mark = self.episodes_done // cfg.eval_every
+                    metrics["eval_return"] = self._periodic_eval().mean_return
                 last = metrics
                 if run is not None:
                     run.log(self.steps_done, **metrics)
@@ -438,6 +448,17 @@ class TabularLearner:
         raise NotImplementedError  # pragma: no cover - abstract
 
     # ------------------------------------------------------------------ evaluation
+    def _periodic_eval(self) -> EvalResult:
+        """Greedy episodes on a separate copy of the env, so training's RNG streams are untouched."""
+        if getattr(self, "_eval_env", None) is None:
+            import gymnasium
+
+            spec = getattr(self.env, "spec", None)
+            self._eval_env = gymnasium.make(spec) if spec is not None else self.env
+        return evaluate_policy_in_env(
+            self._eval_env, self.act, episodes=self.config.periodic_eval_episodes, seed=1_000_000
+        )
+
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
         """Greedy episodes in the environment (mean, std and success rate of the return)."""
         return evaluate_policy_in_env(self.env, self.act, episodes=episodes, seed=seed)

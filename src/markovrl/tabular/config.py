@@ -85,6 +85,13 @@ class TabularConfig:
     log_every: int = field(
         default=0, metadata={"help": "episodes between metrics rows (0: about 100 rows a run)"}
     )
+    eval_every: int = field(
+        default=0,
+        metadata={"help": "episodes between greedy evaluations logged as eval_return (0: none)"},
+    )
+    periodic_eval_episodes: int = field(
+        default=10, metadata={"help": "greedy episodes in each periodic evaluation"}
+    )
     track_truth: bool = field(
         default=True,
         metadata={"help": "log ||Q - Q*||_inf and the greedy policy's value when a model exists"},
@@ -120,6 +127,12 @@ class TabularConfig:
             raise ConfigError(f"max_episode_steps must be >= 0; got {self.max_episode_steps}")
         if self.log_every < 0:
             raise ConfigError(f"log_every must be >= 0; got {self.log_every}")
+        if self.eval_every < 0:
+            raise ConfigError(f"eval_every must be >= 0; got {self.eval_every}")
+        if self.periodic_eval_episodes < 1:
+            raise ConfigError(
+                f"periodic_eval_episodes must be >= 1; got {self.periodic_eval_episodes}"
+            )
         if not math.isfinite(float(self.q_init)):
             raise ConfigError(f"q_init must be finite; got {self.q_init}")
 
