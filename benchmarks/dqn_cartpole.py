@@ -46,7 +46,9 @@ class Clock:
         self.env = gymnasium.make("CartPole-v1")
         self.every, self.episodes = every, episodes
         self.eval_seconds = 0.0
+        self.eval_cpu = 0.0
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         self.evals: list[dict[str, float]] = []
 
     def maybe(self, step: int, act: Any) -> None:
@@ -54,9 +56,10 @@ class Clock:
             return
         from markovrl.agent import evaluate_policy_in_env
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = evaluate_policy_in_env(self.env, act, episodes=self.episodes, seed=10_000)
         self.eval_seconds += time.perf_counter() - t
+        self.eval_cpu += time.process_time() - c
         self.evals.append(
             {
                 "step": step,
@@ -66,11 +69,13 @@ class Clock:
         )
 
     def result(self, wall: float) -> dict[str, Any]:
+        cpu = time.process_time() - self.cpu0
         first = next((e for e in self.evals if e["mean_return"] >= 475), None)
         return {
             "wall_seconds": wall,
             "train_seconds": wall - self.eval_seconds,
             "eval_seconds": self.eval_seconds,
+            "train_cpu_seconds": cpu - self.eval_cpu,
             "first_475_step": first["step"] if first else None,
             "first_475_train_seconds": first["train_seconds"] if first else None,
             "final_eval": self.evals[-1]["mean_return"] if self.evals else None,
@@ -96,6 +101,7 @@ def run_markovrl(seed: int, steps: int, every: int, episodes: int) -> dict[str, 
         return True
 
     t0 = clock.t0 = time.perf_counter()
+    clock.cpu0 = time.process_time()
     agent.learn(steps, callbacks=[cb])
     return clock.result(time.perf_counter() - t0)
 
@@ -123,6 +129,7 @@ def _sb3_like(cls: Any, seed: int, steps: int, every: int, episodes: int) -> dic
             return True
 
     t0 = clock.t0 = time.perf_counter()
+    clock.cpu0 = time.process_time()
     model.learn(steps, callback=CB())
     return clock.result(time.perf_counter() - t0)
 
@@ -141,11 +148,74 @@ def run_sbx(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
     return _sb3_like(DQN, seed, steps, every, episodes)
 
 
+def phase_costs(pairs: int) -> dict[str, Any]:
+    """CPU seconds of one training phase (128 updates of batch 64) in markovrl and in SBX.
+
+    Both buffers are filled by a short ``learn``; then one phase of each library runs in
+    turn, ``pairs`` times (after one untimed phase each, which compiles). CPU time
+    (``time.process_time``, all threads) rather than wall time: on a shared machine it is
+    the work done, not the waiting.
+    """
+    import gymnasium
+    import jax
+    import numpy as np
+    from sbx import DQN as SbxDQN
+
+    from markovrl.deep.dqn import DQN, DQNConfig
+    from markovrl.envs.make import make_env
+
+    G, B = int(ZOO["gradient_steps"]), int(ZOO["batch_size"])
+    cfg = DQNConfig(seed=0, net_arch=(256, 256), target_update_unit="env_steps", **ZOO)
+    ours = DQN(make_env("CartPole-v1"), cfg)
+    ours.learn(1300)
+    train_phase = ours._fns["train_phase"]
+    rng = np.random.default_rng(0)
+    state = ours._device_state()
+    peer = SbxDQN(
+        "MlpPolicy",
+        gymnasium.make("CartPole-v1"),
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=0,
+        verbose=0,
+        **ZOO,
+    )
+    peer.learn(1300)
+
+    def run_ours() -> None:
+        nonlocal state
+        state, _ = train_phase(state, ours.buffer.sample(rng, B, n_batches=G))
+        jax.block_until_ready(state)
+
+    def run_sbx() -> None:
+        peer.train(B, G)
+        jax.block_until_ready(peer.policy.qf_state.params)
+
+    cpu: dict[str, list[float]] = {"markovrl": [], "sbx": []}
+    wall: dict[str, list[float]] = {"markovrl": [], "sbx": []}
+    run_ours(), run_sbx()
+    for _ in range(pairs):
+        for name, fn in (("markovrl", run_ours), ("sbx", run_sbx)):
+            c, w = time.process_time(), time.perf_counter()
+            fn()
+            cpu[name].append(time.process_time() - c)
+            wall[name].append(time.perf_counter() - w)
+    return {
+        "gradient_steps": G,
+        "batch_size": B,
+        "pairs": pairs,
+        "cpu_seconds": cpu,
+        "wall_seconds": wall,
+        "cpu_ms_per_update_median": {k: 1e3 * statistics.median(v) / G for k, v in cpu.items()},
+        "cpu_ms_per_update_min": {k: 1e3 * min(v) / G for k, v in cpu.items()},
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="2 seeds of 20k steps")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--libs", default="markovrl,sb3,sbx")
+    ap.add_argument("--phase-pairs", type=int, default=8, help="alternating phase timings")
     args = ap.parse_args()
     threads = set_threads(THREADS)
     seeds, steps = (2, 20_000) if args.quick else (args.seeds, 50_000)
@@ -163,6 +233,8 @@ def main() -> None:
                 flush=True,
             )
 
+    phases = phase_costs(2 if args.quick else args.phase_pairs)
+
     def med(name: str, key: str) -> float | None:
         xs = [r[key] for r in runs[name] if r[key] is not None]
         return statistics.median(xs) if xs else None
@@ -177,6 +249,7 @@ def main() -> None:
                 med(name, "train_seconds"),
                 min(r["train_seconds"] for r in rs),
                 max(r["train_seconds"] for r in rs),
+                med(name, "train_cpu_seconds"),
                 med(name, "wall_seconds"),
                 med(name, "first_475_train_seconds"),
                 med(name, "first_475_step"),
@@ -190,6 +263,7 @@ def main() -> None:
             "train s (median)",
             "min",
             "max",
+            "train CPU s (median)",
             "wall s incl. eval",
             "s to first eval >= 475",
             "steps to first >= 475",
@@ -214,7 +288,32 @@ def main() -> None:
         f"{' (reduced from 5)' if seeds < 5 else ''}, greedy eval of {episodes} episodes every {every} "
         f"steps (time reported apart), {THREADS} thread each, runs alternating.\n"
     )
+    n_phases = (steps - int(ZOO["learning_starts"])) // int(ZOO["train_freq"])
+    per = phases["cpu_ms_per_update_median"]
+    floor = {k: n_phases * int(ZOO["gradient_steps"]) * v / 1e3 for k, v in per.items()}
+    share = None
+    if "sbx" in runs:
+        share = floor["sbx"] / statistics.median(r["train_cpu_seconds"] for r in runs["sbx"])
+    table += (
+        f"\nOne training phase ({phases['gradient_steps']} updates of batch {phases['batch_size']}, "
+        f"256x256 MLP, Adam), CPU time, {phases['pairs']} alternating pairs: markovrl "
+        f"{per['markovrl']:.3f} ms per update, SBX {per['sbx']:.3f} ms (min "
+        f"{phases['cpu_ms_per_update_min']['markovrl']:.3f} / "
+        f"{phases['cpu_ms_per_update_min']['sbx']:.3f}); both run the same XLA:CPU program "
+        f"(forward on s and s', backward, Adam) near the matmul floor (four 64x256x256 "
+        f"matmuls, ~0.09 ms each here). The run's {n_phases} phases cost "
+        f"{floor['markovrl']:.1f} s (markovrl) and {floor['sbx']:.1f} s (SBX) of CPU"
+    )
+    if share is not None:
+        table += (
+            f", which is {100 * share:.0f}% of SBX's median training CPU time: markovrl cannot "
+            f"take less than that share of SBX's time without a cheaper update, so the "
+            f"target of 1/2 is {'out of reach' if share > 0.5 else 'within reach'} on this CPU"
+        )
+    table += ".\n"
     data = {
+        "phase_costs": phases,
+        "phases_per_run": n_phases,
         "benchmark": "dqn_cartpole",
         "settings": {
             "steps": steps,
