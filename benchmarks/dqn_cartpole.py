@@ -23,7 +23,7 @@ from typing import Any
 from benchmarks._common import machine, md_table, ratio_median, set_threads, write_results
 
 THREADS = 1
-ZOO = {
+ZOO: dict[str, Any] = {
     "learning_rate": 2.3e-3,
     "batch_size": 64,
     "buffer_size": 100_000,
@@ -139,7 +139,11 @@ def run_sb3(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
     from stable_baselines3 import DQN
 
     torch.set_num_threads(THREADS)
-    return _sb3_like(lambda *a, **k: DQN(*a, device="cpu", **k), seed, steps, every, episodes)
+
+    def make(*a: Any, **k: Any) -> Any:
+        return DQN(*a, device="cpu", **k)  # type: ignore[misc]
+
+    return _sb3_like(make, seed, steps, every, episodes)
 
 
 def run_sbx(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
@@ -192,7 +196,8 @@ def phase_costs(pairs: int) -> dict[str, Any]:
 
     cpu: dict[str, list[float]] = {"markovrl": [], "sbx": []}
     wall: dict[str, list[float]] = {"markovrl": [], "sbx": []}
-    run_ours(), run_sbx()
+    run_ours()
+    run_sbx()
     for _ in range(pairs):
         for name, fn in (("markovrl", run_ours), ("sbx", run_sbx)):
             c, w = time.process_time(), time.perf_counter()
@@ -279,8 +284,10 @@ def main() -> None:
                 [r["train_seconds"] for r in runs["markovrl"]],
                 [r["train_seconds"] for r in runs[peer]],
             )
-    solved = {n: sum(1 for r in runs[n] if (r["final_eval"] or 0) >= 475) for n in libs}
-    met = "sbx" in ratios and ratios["sbx"] <= 0.5 and solved["markovrl"] >= solved.get("sbx", 0)
+    n_solved = {n: sum(1 for r in runs[n] if (r["final_eval"] or 0) >= 475) for n in libs}
+    met = (
+        "sbx" in ratios and ratios["sbx"] <= 0.5 and n_solved["markovrl"] >= n_solved.get("sbx", 0)
+    )
     table += "\n\n" + ", ".join(f"markovrl / {p} train time = {v:.2f}" for p, v in ratios.items())
     table += (
         f". Target: at most 0.5 of SBX's time, as many seeds solved: {'met' if met else 'MISSED'}. "
