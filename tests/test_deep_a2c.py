@@ -75,3 +75,35 @@ def test_cli_refuses_bad_settings(
     code = main(["train", "a2c", "--env", "CartPole-v1", "--steps", "64", *flags])
     err = capsys.readouterr().err
     assert code == 2 and named in err and "Traceback" not in err
+
+
+def _logged(row: dict[str, Any], name: str) -> bool:
+    """A metrics.csv cell that holds a number (rows of other kinds leave it empty: NaN)."""
+    v = row.get(name)
+    return isinstance(v, float) and not np.isnan(v)
+
+
+def test_run_logs_returns_losses_rate_and_periodic_eval(tmp_path: Any) -> None:
+    from markovrl.runs import Run, read_metrics
+
+    cfg = A2CConfig(
+        seed=0, n_envs=4, n_steps=4, gamma=0.9, net_arch=(16,), ent_coef=0.01,
+        log_interval=400, eval_every=1000, periodic_eval_episodes=3,
+    )  # fmt: skip
+    agent = A2C(TwoStates(), cfg)
+    run = Run.create("a2c", "two-states", out=tmp_path / "run")
+    out = agent.learn(2_000, run=run)
+    run.close()
+    rows = read_metrics(tmp_path / "run")
+    train_rows = [r for r in rows if _logged(r, "policy_loss")]
+    eval_rows = [r for r in rows if _logged(r, "eval_mean_return")]
+    assert [int(r["step"]) for r in eval_rows] == [1008, 2000]  # first update past 1000, 2000
+    assert len(train_rows) == 5 and int(train_rows[-1]["step"]) == 2000
+    for r in train_rows:
+        # returns are 1 (one step), 0 or 10 (two steps): the mean length is 1..2
+        assert 1.0 <= r["episode_length"] <= 2.0 and 0.0 <= r["episode_return"] <= 10.0
+        assert 0.0 < r["entropy"] <= np.log(2) + 1e-6 and r["value_loss"] >= 0.0
+        assert r["steps_per_second"] > 0.0
+    # the greedy policy is deterministic and the env too: three equal episodes
+    assert all(r["eval_std_return"] == 0.0 for r in eval_rows)
+    assert eval_rows[-1]["eval_mean_return"] == out["last_eval"]["mean_return"] == 10.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -63,10 +64,14 @@ def test_same_seed_same_weights_and_actions() -> None:
     b = PPO(make_env("CartPole-v1"), small(seed=3))
     a.learn(256)
     b.learn(256)
-    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params), strict=False):
+    for x, y in zip(
+        jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params), strict=False
+    ):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     c = PPO(make_env("CartPole-v1"), small(seed=4))
-    leaves = zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(c.params), strict=False)
+    leaves = zip(
+        jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(c.params), strict=False
+    )
     assert any(not np.array_equal(np.asarray(x), np.asarray(y)) for x, y in leaves)
 
 
@@ -166,3 +171,47 @@ def test_cli_train_preset_then_resume_then_eval(
     assert main(["eval", str(out), "--episodes", "2", "--json"]) == 0
     ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert ev["algo"] == "ppo" and ev["episodes"] == 2 and ev["mean_return"] >= 8
+
+
+def _logged(row: dict[str, Any], name: str) -> bool:
+    """A metrics.csv cell that holds a number (rows of other kinds leave it empty: NaN)."""
+    v = row.get(name)
+    return isinstance(v, float) and not np.isnan(v)
+
+
+def test_run_logs_episodes_losses_kl_rate_and_periodic_eval(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from markovrl.runs import read_metrics
+
+    ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    out = tmp_path / "run"
+    code, text = _train(
+        ["--env", "CartPole-v1", "--steps", "1024", "--out", str(out), "--quiet", "--json",
+         "--n-envs", "4", "--n-steps", "32", "--batch-size", "64", "--n-epochs", "2",
+         "--log-interval", "256", "--eval-every", "512", "--periodic-eval-episodes", "2",
+         "--eval-episodes", "1"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, text
+    rows = read_metrics(out)
+    train_rows = [r for r in rows if _logged(r, "policy_loss")]
+    eval_rows = [r for r in rows if _logged(r, "eval_mean_return")]
+    assert [int(r["step"]) for r in train_rows] == [256, 512, 768, 1024]
+    assert [int(r["step"]) for r in eval_rows] == [512, 1024]
+    for r in train_rows:
+        # CartPole pays 1 per step: an episode's return is its length
+        assert r["episode_return"] == pytest.approx(r["episode_length"])
+        assert r["approx_kl"] >= 0.0  # (rho - 1) - log rho >= 0 for every sample
+        assert 0.0 <= r["clip_fraction"] <= 1.0
+        assert 0.0 < r["entropy"] <= np.log(2) + 1e-6  # two actions
+        assert r["value_loss"] >= 0.0 and r["steps_per_second"] > 0.0
+    for r in eval_rows:  # 2 greedy episodes of 1..500 steps, reward 1 each
+        assert 1.0 <= r["eval_mean_return"] <= 500.0 and r["eval_std_return"] >= 0.0
+    acc = ea.EventAccumulator(str(out / "tensorboard"), size_guidance={ea.SCALARS: 0})
+    acc.Reload()
+    for tag in ("episode_return", "approx_kl", "eval_mean_return", "steps_per_second"):
+        want = [(int(r["step"]), r[tag]) for r in rows if _logged(r, tag)]
+        got = [(e.step, e.value) for e in acc.Scalars(tag)]
+        assert [s for s, _ in got] == [s for s, _ in want], tag
+        np.testing.assert_allclose([v for _, v in got], [v for _, v in want], rtol=1e-6)

@@ -64,9 +64,11 @@ class A2C(OnPolicyAgent):
         cfg = self.config
         tx = self.tx
         net, discrete = self.net, self.discrete
+        unravel = self._flat.unravel
 
-        def loss_fn(params: Any, batch: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-            logp, ent, v = dist_terms(net, discrete, params, batch["obs"], batch["actions"])
+        def loss_fn(theta: Any, batch: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+            obs, actions = batch["obs"], batch["actions"]
+            logp, ent, v = dist_terms(net, discrete, unravel(theta), obs, actions)
             adv = batch["advantages"]
             if cfg.normalize_advantage:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -78,15 +80,14 @@ class A2C(OnPolicyAgent):
 
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
-        @jax.jit
         def update(
-            params: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
+            theta: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
         ) -> tuple[Any, Any, dict[str, Any]]:
-            (loss, aux), grads = grad_fn(params, batch)
-            updates, opt_state = tx.update(grads, opt_state, params)
-            params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
+            (loss, aux), grads = grad_fn(theta, batch)
+            updates, opt_state = tx.update(grads, opt_state, theta)
+            theta = theta - lr * updates
             y, v = batch["returns"], batch["values"]
             ev = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
-            return params, opt_state, {**aux, "loss": loss, "explained_variance": ev}
+            return theta, opt_state, {**aux, "loss": loss, "explained_variance": ev}
 
         return update

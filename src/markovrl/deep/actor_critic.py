@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,7 @@ from gymnasium import spaces
 from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
 from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
 from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
 from markovrl.deep.networks import NatureCNN
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
@@ -60,6 +62,8 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+
+enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
 
 
 # --------------------------------------------------------------------------- distributions
@@ -366,11 +370,19 @@ class OnPolicyConfig:
         default=False, metadata=_help("standardise observations with running statistics")
     )
     log_interval: int = field(default=2048, metadata=_help("log metrics every ~N env steps"))
+    eval_every: int = field(
+        default=0, metadata=_help("greedy evaluation every N env steps (0: off)")
+    )
+    periodic_eval_episodes: int = field(
+        default=10, metadata=_help("episodes per periodic greedy evaluation")
+    )
 
     def __post_init__(self) -> None:
-        for name in ("n_envs", "n_steps", "log_interval"):
+        for name in ("n_envs", "n_steps", "log_interval", "periodic_eval_episodes"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if self.eval_every < 0:
+            raise ConfigError(f"eval_every must be >= 0 (0: off); got {self.eval_every}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError(f"gamma must be in [0, 1]; got {self.gamma}")
         if not 0.0 <= self.gae_lambda <= 1.0:
@@ -413,13 +425,40 @@ def _init_params(net: ActorCritic, key: Any, dummy: Any, seed: int) -> Any:
     def fill(path: tuple[Any, ...], leaf: Any) -> Any:
         names = [str(getattr(p, "key", p)) for p in path]
         if names[-1] == "log_std":
-            return jnp.full(leaf.shape, net.log_std_init, leaf.dtype)
+            return jnp.asarray(np.full(leaf.shape, net.log_std_init, leaf.dtype))
         if names[-1] == "bias":
-            return jnp.zeros(leaf.shape, leaf.dtype)
+            return jnp.asarray(np.zeros(leaf.shape, leaf.dtype))
         gain = {"pi_head": 0.01, "v_head": 1.0}.get(names[0], math.sqrt(2.0))
         return jnp.asarray(_orthogonal(rng, tuple(leaf.shape), gain))
 
     return jax.tree_util.tree_map_with_path(fill, shapes)
+
+
+class FlatParams:
+    """A parameter pytree as one flat float32 vector ``theta``, and back.
+
+    The optimiser (gradient clipping, Adam or RMSprop) runs on ``theta``: its update is a
+    handful of elementwise operations on one array instead of the same operations for
+    every weight and bias, which makes the compiled update several times smaller and
+    quicker to compile, for the same arithmetic (the global gradient norm included).
+    """
+
+    def __init__(self, params: Any) -> None:
+        leaves, self.treedef = jax.tree_util.tree_flatten(params)
+        self.shapes = [tuple(x.shape) for x in leaves]
+        self.sizes = [int(np.prod(sh)) for sh in self.shapes]
+        self.size = int(sum(self.sizes))
+
+    def ravel(self, params: Any) -> Any:
+        leaves = jax.tree_util.tree_leaves(params)
+        return jnp.concatenate([jnp.reshape(x, (-1,)).astype(jnp.float32) for x in leaves])
+
+    def unravel(self, theta: Any) -> Any:
+        out, i = [], 0
+        for sh, n in zip(self.shapes, self.sizes, strict=True):
+            out.append(theta[i : i + n].reshape(sh))
+            i += n
+        return jax.tree_util.tree_unflatten(self.treedef, out)
 
 
 _COMPILED: dict[Any, tuple[Any, ...]] = {}
@@ -474,13 +513,19 @@ class OnPolicyAgent:
         key = jax.random.PRNGKey(cfg.seed)
         self._key, init_key = jax.random.split(key)
         self._value_key = jax.random.PRNGKey(0)  # the sampled action is discarded there
-        dummy = jnp.zeros((1, *obs_shape), jnp.float32)
+        dummy = np.zeros((1, *obs_shape), np.float32)
         self.params: Any = _init_params(self.net, init_key, dummy, cfg.seed)
         self.tx = self._make_optimizer(cfg)
-        self.opt_state: Any = jax.jit(self.tx.init)(self.params)
+        self._flat = FlatParams(self.params)
+        # the optimisers' initial states are zeros (moments, step count): built without a compile
+        shapes = jax.eval_shape(self.tx.init, jax.ShapeDtypeStruct((self._flat.size,), jnp.float32))
+        self.opt_state: Any = jax.tree_util.tree_map(
+            lambda x: jnp.asarray(np.zeros(x.shape, x.dtype)), shapes
+        )
         self.steps = 0
         self.updates = 0
         self._episodes_done = 0
+        self.last_eval: dict[str, Any] | None = None
         self._venv: Any = None
         self._collector: RolloutCollector | None = None
         self._build_functions()
@@ -493,7 +538,11 @@ class OnPolicyAgent:
         raise NotImplementedError
 
     def _make_update(self) -> Callable[..., Any]:
-        """A jitted ``(params, opt_state, batch, key, lr, extra) -> (params, opt_state, metrics)``."""
+        """``(theta, opt_state, batch, key, lr, extra) -> (theta, opt_state, metrics)``.
+
+        ``theta`` is the flat parameter vector (:class:`FlatParams`; ``self._flat.unravel``
+        gives the network's pytree); the function is traced inside the jitted train step.
+        """
         raise NotImplementedError
 
     def _update_extras(self, progress_remaining: float) -> dict[str, float]:
@@ -508,7 +557,9 @@ class OnPolicyAgent:
         # agents with the same settings (seed aside) and spaces share compiled functions
         cache_key = (
             type(self),
-            dataclasses.replace(self.config, seed=0, log_interval=1),
+            dataclasses.replace(
+                self.config, seed=0, log_interval=1, eval_every=0, periodic_eval_episodes=1
+            ),
             self.discrete,
             self.action_dim,
             self._obs_shape,
@@ -551,6 +602,7 @@ class OnPolicyAgent:
             return jnp.concatenate([a, logp[:, None], v[:, None]], axis=1), key
 
         update = self._make_update()
+        flat = self._flat
         gamma, lam = float(self.config.gamma), float(self.config.gae_lambda)
 
         @jax.jit
@@ -577,8 +629,8 @@ class OnPolicyAgent:
                 "returns": ret.reshape(-1),
             }
             key, sub = jax.random.split(key)
-            params, opt_state, metrics = update(params, opt_state, batch, sub, lr, extra)
-            return params, opt_state, key, metrics
+            theta, opt_state, metrics = update(flat.ravel(params), opt_state, batch, sub, lr, extra)
+            return flat.unravel(theta), opt_state, key, metrics
 
         return policy_step, packed_step, value_fn, mode_fn, train_step
 
@@ -623,8 +675,16 @@ class OnPolicyAgent:
         """Train until the step counter reaches ``total_steps`` (an absolute target).
 
         Each iteration collects ``n_envs * n_steps`` steps, computes GAE advantages and
-        updates; metrics go to ``run`` every ``log_interval`` steps and every callback is
-        called after each update with ``(step, metrics)`` (returning ``False`` stops).
+        updates. Every ``log_interval`` steps a row goes to ``run`` (``metrics.csv`` and
+        TensorBoard): ``episode_return`` and ``episode_length`` (means over the episodes
+        that ended since the last row), ``mean_return_100``, the losses (``policy_loss``,
+        ``value_loss``, ``entropy``, ``loss``; PPO adds ``approx_kl`` and
+        ``clip_fraction``), ``learning_rate`` and ``steps_per_second`` (over the interval,
+        evaluations excluded). With ``eval_every > 0`` the greedy policy plays
+        ``periodic_eval_episodes`` episodes (seeds from 10000) at the first update past
+        each multiple, logged as ``eval_mean_return`` and ``eval_std_return``. Every
+        callback is called after each update with ``(step, metrics)`` (returning ``False``
+        stops).
         """
         if total_steps is None:
             if episodes is not None:
@@ -640,16 +700,23 @@ class OnPolicyAgent:
         collector = self._ensure_collector()
         per_rollout = cfg.n_envs * cfg.n_steps
         log_every = max(1, cfg.log_interval // per_rollout)
+        eval_every = cfg.eval_every
+        next_eval = (self.steps // eval_every + 1) * eval_every if eval_every else math.inf
         recent: list[float] = []
+        ep_returns: list[float] = []  # episodes ended since the last log row
+        ep_lengths: list[int] = []
         metrics: dict[str, Any] = {}
         stopped = False
         start = self.steps
+        t_row, steps_row, eval_seconds = time.perf_counter(), self.steps, 0.0
         with progress(max(0, total_steps - start), f"{self.algo} steps", show_progress) as bar:
             while self.steps < total_steps and not stopped:
                 rollout, self._key = collector.collect(cfg.n_steps, self._key)
                 self.steps += per_rollout
                 self._episodes_done += len(rollout.episode_returns)
                 recent = (recent + rollout.episode_returns)[-100:]
+                ep_returns += rollout.episode_returns
+                ep_lengths += rollout.episode_lengths
                 remaining = self._progress_remaining(total_steps)
                 lr = self._lr(remaining)
                 ro = {
@@ -672,6 +739,20 @@ class OnPolicyAgent:
                 )
                 self.updates += 1
                 bar.advance(per_rollout)
+                evaluated: dict[str, float] = {}
+                if self.steps >= next_eval:
+                    while next_eval <= self.steps:
+                        next_eval += eval_every
+                    t_eval = time.perf_counter()
+                    res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
+                    eval_seconds += time.perf_counter() - t_eval
+                    evaluated = {
+                        "eval_mean_return": res.mean_return,
+                        "eval_std_return": res.std_return,
+                    }
+                    self.last_eval = {"step": self.steps, **res.as_dict()}
+                    if run is not None:
+                        run.log(self.steps, **evaluated)
                 if self.updates % log_every == 0 or self.steps >= total_steps:
                     metrics = {k: float(v) for k, v in m.items()}
                     if not all(math.isfinite(v) for v in metrics.values()):
@@ -679,23 +760,40 @@ class OnPolicyAgent:
                         raise TrainingDiverged(
                             f"{self.algo} diverged at step {self.steps}: {', '.join(bad)} not finite"
                         )
+                    now = time.perf_counter()
+                    busy = now - t_row - eval_seconds
                     metrics["learning_rate"] = lr
                     metrics["episodes"] = self._episodes_done
+                    metrics["steps_per_second"] = (
+                        (self.steps - steps_row) / busy if busy > 0 else 0.0
+                    )
+                    t_row, steps_row, eval_seconds = now, self.steps, 0.0
+                    if ep_returns:
+                        metrics["episode_return"] = float(np.mean(ep_returns))
+                        metrics["episode_length"] = float(np.mean(ep_lengths))
+                        ep_returns, ep_lengths = [], []
                     if recent:
                         metrics["mean_return_100"] = float(np.mean(recent))
                     if run is not None:
                         run.log(self.steps, **metrics)
                 for cb in callbacks or []:
-                    info = {**metrics, "mean_return_100": np.mean(recent) if recent else None}
+                    info = {
+                        **metrics,
+                        **evaluated,
+                        "mean_return_100": np.mean(recent) if recent else None,
+                    }
                     if cb(self.steps, info) is False:
                         stopped = True
-        return {
+        out: dict[str, Any] = {
             "steps": self.steps,
             "updates": self.updates,
             "episodes": self._episodes_done,
             "mean_return_100": float(np.mean(recent)) if recent else None,
             "stopped_early": stopped,
         }
+        if self.last_eval is not None:
+            out["last_eval"] = self.last_eval
+        return out
 
     # -- acting
     def _obs_batch(self, obs: Any) -> np.ndarray:

@@ -112,9 +112,10 @@ class PPO(OnPolicyAgent):
         net, discrete = self.net, self.discrete
         target_kl = cfg.target_kl
         clip_vf = cfg.clip_range_vf
+        unravel = self._flat.unravel
 
-        def loss_fn(params: Any, mb: dict[str, Any], clip: Any) -> tuple[Any, dict[str, Any]]:
-            logp, ent, v = dist_terms(net, discrete, params, mb["obs"], mb["actions"])
+        def loss_fn(theta: Any, mb: dict[str, Any], clip: Any) -> tuple[Any, dict[str, Any]]:
+            logp, ent, v = dist_terms(net, discrete, unravel(theta), mb["obs"], mb["actions"])
             adv = mb["advantages"]
             if cfg.normalize_advantage and cfg.batch_size > 1:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -142,23 +143,24 @@ class PPO(OnPolicyAgent):
 
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
-        @jax.jit
         def update(
-            params: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
+            theta: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
         ) -> tuple[Any, Any, dict[str, Any]]:
             clip = extra["clip_range"]
 
             def minibatch(carry: Any, idx: Any) -> tuple[Any, dict[str, Any]]:
-                params, opt_state, go = carry
+                theta, opt_state, go = carry
                 mb = batch if idx is None else jax.tree_util.tree_map(lambda x: x[idx], batch)
-                (loss, aux), grads = grad_fn(params, mb, clip)
-                if target_kl is not None:
+                (loss, aux), grads = grad_fn(theta, mb, clip)
+                if target_kl is None:
+                    updates, opt_state = tx.update(grads, opt_state, theta)
+                    theta = theta - lr * updates
+                else:
                     go = go & (aux["approx_kl"] <= 1.5 * target_kl)
-                updates, new_opt = tx.update(grads, opt_state, params)
-                new_params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
-                params = _where_tree(go, new_params, params)
-                opt_state = _where_tree(go, new_opt, opt_state)
-                return (params, opt_state, go), {**aux, "loss": loss, "stepped": go}
+                    updates, new_opt = tx.update(grads, opt_state, theta)
+                    theta = jnp.where(go, theta - lr * updates, theta)
+                    opt_state = _where_tree(go, new_opt, opt_state)
+                return (theta, opt_state, go), {**aux, "loss": loss, "stepped": go}
 
             def epoch(carry: Any, k: Any) -> tuple[Any, dict[str, Any]]:
                 if n_mb == 1:  # one minibatch is the whole rollout: its order cannot matter
@@ -168,8 +170,8 @@ class PPO(OnPolicyAgent):
                 return jax.lax.scan(minibatch, carry, perm)
 
             keys = jax.random.split(key, cfg.n_epochs)
-            (params, opt_state, _), aux = jax.lax.scan(
-                epoch, (params, opt_state, jnp.bool_(True)), keys
+            (theta, opt_state, _), aux = jax.lax.scan(
+                epoch, (theta, opt_state, jnp.bool_(True)), keys
             )
             stepped = aux.pop("stepped").astype(jnp.float32)
             w = stepped / jnp.maximum(stepped.sum(), 1.0)
@@ -178,6 +180,6 @@ class PPO(OnPolicyAgent):
             metrics["clip_range"] = clip
             y, v = batch["returns"], batch["values"]
             metrics["explained_variance"] = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
-            return params, opt_state, metrics
+            return theta, opt_state, metrics
 
         return update
