@@ -407,7 +407,10 @@ class DQN:
     def __init__(self, env: Any, config: DQNConfig | None = None, network: Any = None) -> None:
         import jax
 
+        from markovrl.deep._jax import enable_compilation_cache
         from markovrl.deep.networks import QNetwork
+
+        enable_compilation_cache()  # persistent XLA cache, before the first compile
 
         if isinstance(env, str):
             from markovrl.envs.make import make_env
