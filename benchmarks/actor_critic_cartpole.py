@@ -7,8 +7,14 @@ to 0 over 1e5 steps; A2C: 8 envs, ent_coef 0, the library defaults otherwise), t
 (at the first update past each multiple) the run pauses its clock and plays 10 greedy
 episodes on a separate env (seeds 10000..10009); it stops at the first mean >= 475 or at
 the budget. The clock covers building the agent and learning, JIT compilation included,
-evaluations excluded; each (library, algorithm, seed) runs in a fresh process, in the
-order markovrl, SB3, SBX per seed, so no library inherits another's compiled code.
+evaluations excluded; the seconds spent importing the library are recorded beside it.
+Each (library, algorithm, seed) runs in a fresh process, so no run inherits another's
+compiled code in memory. markovrl runs twice per seed: *cold*, with an empty persistent
+compilation cache (``MARKOVRL_JAX_CACHE`` pointing at a new directory: everything is
+compiled), then *warm*, a fresh process reading the cache the cold run filled (import and
+cache loads counted). SBX, also JAX, runs as installed (no persistent cache) and, for
+the same comparison, warm with JAX's cache on. Order per seed: markovrl cold, SB3,
+markovrl warm, SBX, SBX warm.
 
     .venv/bin/python -m benchmarks.actor_critic_cartpole            # 3 seeds
     .venv/bin/python -m benchmarks.actor_critic_cartpole --quick    # 1 seed, PPO only
@@ -23,12 +29,25 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 from benchmarks._common import machine, md_table, set_threads, write_results
 
+COLD, WARM = "markovrl (cold cache)", "markovrl (warm cache)"
+SBX_WARM = "sbx (warm JAX cache)"
+ROWS: dict[str, Any] = {  # row -> (library, worker environment) given the cache dirs
+    COLD: lambda ours, theirs: ("markovrl", {"MARKOVRL_JAX_CACHE": ours}),
+    WARM: lambda ours, theirs: ("markovrl", {"MARKOVRL_JAX_CACHE": ours}),
+    "sb3": lambda ours, theirs: ("sb3", {}),
+    "sbx": lambda ours, theirs: ("sbx", {}),
+    SBX_WARM: lambda ours, theirs: (
+        "sbx",
+        {"JAX_COMPILATION_CACHE_DIR": theirs, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2"},
+    ),
+}
 THRESHOLD = 475.0
 EVAL_EPISODES = 10
 EVAL_SEED = 10_000
@@ -80,10 +99,13 @@ class _Clock:
 
 
 def run_markovrl(algo: str, seed: int, budget: int, every: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
     from markovrl.envs.make import make_env
     from markovrl.training import resolve
 
-    spec = resolve(algo, preset="cartpole", seed=seed, steps=budget)  # imports JAX
+    # imports JAX; the preset's own periodic evaluation is off: the clock evaluates here
+    spec = resolve(algo, preset="cartpole", seed=seed, steps=budget, overrides={"eval_every": 0})
+    import_seconds = time.perf_counter() - t0
     clock = _Clock(every)
     agent = spec.agent_cls(make_env("CartPole-v1"), spec.config)
 
@@ -92,12 +114,16 @@ def run_markovrl(algo: str, seed: int, budget: int, every: int) -> dict[str, Any
 
     # PPO anneals over the RL Zoo budget whatever the cap, like the peers below
     agent.learn(PPO_BUDGET if algo == "ppo" else budget, callbacks=[cb])
-    return _result(clock, agent.steps)
+    return _result(clock, agent.steps, import_seconds)
 
 
 def run_sb3(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    Algo: Any
     if lib == "sbx":
-        from sbx import PPO as Algo
+        from sbx import PPO as SbxPPO
+
+        Algo = SbxPPO
     else:
         import torch
 
@@ -108,6 +134,7 @@ def run_sb3(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
+    import_seconds = time.perf_counter() - t0
     clock = _Clock(every)
     venv = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
     if algo == "ppo":
@@ -130,11 +157,12 @@ def run_sb3(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str
             return not self.stop
 
     model.learn(PPO_BUDGET if algo == "ppo" else budget, callback=Cb())
-    return _result(clock, int(model.num_timesteps))
+    return _result(clock, int(model.num_timesteps), import_seconds)
 
 
-def _result(clock: _Clock, steps: int) -> dict[str, Any]:
+def _result(clock: _Clock, steps: int, import_seconds: float) -> dict[str, Any]:
     return {
+        "import_seconds": import_seconds,
         "solved": clock.solved_at is not None,
         "seconds_to_475": clock.solved_at[1] if clock.solved_at else None,
         "steps_to_475": clock.solved_at[0] if clock.solved_at else None,
@@ -153,16 +181,26 @@ def worker(lib: str, algo: str, seed: int, budget: int, every: int) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def spawn(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str, Any]:
+def spawn(
+    lib: str, algo: str, seed: int, budget: int, every: int, env: dict[str, str] | None = None
+) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "benchmarks.actor_critic_cartpole", "--worker"]
     cmd += [lib, algo, str(seed), str(budget), str(every)]
+    full = os.environ.copy()
+    for k in ("JAX_COMPILATION_CACHE_DIR", "MARKOVRL_JAX_CACHE"):
+        full.pop(k, None)  # each row states its own cache
+    full["MARKOVRL_JAX_CACHE"] = "off"
+    full.update(env or {})
+    load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy(), check=False)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=full, check=False)
     wall = time.perf_counter() - t0
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             res = json.loads(line[7:])
             res["process_seconds"] = wall
+            res["load_average_1min_before"] = load_before
+            res["cache"] = {k: v for k, v in (env or {}).items() if "CACHE" in k}
             return res
     raise RuntimeError(f"{lib} {algo} seed {seed} failed:\n{proc.stderr[-3000:]}")
 
@@ -175,7 +213,7 @@ def pendulum(seed: int) -> dict[str, Any]:
     from markovrl.envs.make import make_env
     from markovrl.training import resolve
 
-    spec = resolve("ppo", preset="pendulum", seed=seed)
+    spec = resolve("ppo", preset="pendulum", seed=seed, overrides={"eval_every": 0})
     t0 = time.perf_counter()
     agent = spec.agent_cls(make_env(spec.env_id), spec.config)
     curve: list[tuple[int, float]] = []
@@ -243,24 +281,33 @@ def main() -> None:
     if args.render:
         saved = json.loads(Path(args.render).read_text())
         args.eval_every, args.a2c_budget = saved["eval_every"], saved["a2c_budget"]
-        render(saved["runs"], args, saved["seeds"], saved["threads"])
+        render(saved["runs"], args, saved["seeds"], saved["threads"], saved.get("load_average"))
         return
-    plan = [("ppo", ["markovrl", "sb3", "sbx"], PPO_BUDGET)]
+    plan = [("ppo", [COLD, "sb3", WARM, "sbx", SBX_WARM], PPO_BUDGET)]
     if not (args.quick or args.no_a2c):
-        plan.append(("a2c", ["markovrl", "sb3"], args.a2c_budget))
+        plan.append(("a2c", [COLD, "sb3", WARM], args.a2c_budget))
     results: dict[str, dict[str, list[dict[str, Any]]]] = {}
-    for algo, libs, budget in plan:
-        results[algo] = {lib: [] for lib in libs}
-        for seed in seeds:
-            for lib in libs:
-                r = spawn(lib, algo, seed, budget, args.eval_every)
-                results[algo][lib].append(r)
-                print(
-                    f"{algo} {lib} seed {seed}: solved={r['solved']} "
-                    f"t={r['seconds_to_475']} steps={r['steps_to_475']} final={r['final_eval']}",
-                    flush=True,
-                )
-    render(results, args, seeds, threads)
+    load = {"before": os.getloadavg()}
+    with tempfile.TemporaryDirectory(prefix="markovrl-bench-jax-") as tmp:
+        for algo, rows, budget in plan:
+            results[algo] = {row: [] for row in rows}
+            for seed in seeds:
+                ours = str(Path(tmp) / f"markovrl-{algo}-{seed}")  # new, empty: cold
+                theirs = str(Path(tmp) / f"sbx-{algo}-{seed}")
+                for row in rows:
+                    lib, env = ROWS[row](ours, theirs)
+                    if row == SBX_WARM:  # fill SBX's cache first, outside the measurement
+                        spawn(lib, algo, seed, budget, args.eval_every, env)
+                    r = spawn(lib, algo, seed, budget, args.eval_every, env)
+                    results[algo][row].append(r)
+                    print(
+                        f"{algo} {row} seed {seed}: solved={r['solved']} "
+                        f"t={r['seconds_to_475']} steps={r['steps_to_475']} "
+                        f"import={r['import_seconds']:.2f} load={r['load_average_1min_before']:.1f}",
+                        flush=True,
+                    )
+    load["after"] = os.getloadavg()
+    render(results, args, seeds, threads, load)
 
 
 def _rate(run: dict[str, Any]) -> float | None:
@@ -271,91 +318,124 @@ def _rate(run: dict[str, Any]) -> float | None:
     return float((ev[-1][0] - ev[0][0]) / (ev[-1][1] - ev[0][1]))
 
 
-def render(results: dict[str, Any], args: Any, seeds: list[int], threads: Any) -> None:
+def _ratio(num: list[dict[str, Any]], den: list[dict[str, Any]], key: str) -> float | None:
+    """Median over seeds of ``num / den`` where both solved (the pairs share a seed)."""
+    r = [
+        _secs(o, key) / _secs(p, key)
+        for o, p in zip(num, den, strict=True)
+        if o["solved"] and p["solved"]
+    ]
+    return statistics.median(r) if r else None
+
+
+def _secs(run: dict[str, Any], key: str) -> float:
+    t = float(run["seconds_to_475"])
+    return t + float(run.get("import_seconds", 0.0)) if key == "with_import" else t
+
+
+def render(
+    results: dict[str, Any], args: Any, seeds: list[int], threads: Any, load: Any = None
+) -> None:
     rows = []
     figures: dict[str, Any] = {}
-    for algo, per_lib in results.items():
-        ours = per_lib["markovrl"]
-        for lib, runs in per_lib.items():
+    for algo, per_row in results.items():
+        for name, runs in per_row.items():
             t = [r["seconds_to_475"] for r in runs if r["solved"]]
-            med = statistics.median(t) if t else None
-            ratios = [
-                o["seconds_to_475"] / p["seconds_to_475"]
-                for o, p in zip(ours, runs, strict=True)
-                if o["solved"] and p["solved"]
-            ]
+            ti = [_secs(r, "with_import") for r in runs if r["solved"]]
             steps = [r["steps_to_475"] for r in runs if r["solved"]]
             finals = [r["final_eval"] for r in runs if r["final_eval"] is not None]
             rates = [x for x in (_rate(r) for r in runs) if x is not None]
             fig = {
                 "solved": f"{len(t)}/{len(runs)}",
-                "median_seconds_to_475": med,
+                "median_seconds_to_475": statistics.median(t) if t else None,
                 "min": min(t) if t else None,
                 "max": max(t) if t else None,
+                "median_seconds_to_475_with_import": statistics.median(ti) if ti else None,
+                "median_import_seconds": statistics.median(r["import_seconds"] for r in runs),
                 "median_steps_to_475": statistics.median(steps) if steps else None,
                 "median_final_eval": statistics.median(finals) if finals else None,
-                "median_ratio_markovrl_over_this": statistics.median(ratios) if ratios else None,
                 "median_steady_steps_per_s": statistics.median(rates) if rates else None,
                 "median_seconds_before_first_eval": statistics.median(
                     r["evals"][0][1] for r in runs
                 ),
             }
-            figures[f"{algo}/{lib}"] = fig
+            figures[f"{algo}/{name}"] = fig
             rows.append(
                 [
                     algo.upper(),
-                    lib,
+                    name,
                     fig["solved"],
-                    med if med is not None else "-",
+                    fig["median_seconds_to_475"] if t else "-",
                     f"{fig['min']:.1f}-{fig['max']:.1f}" if t else "-",
+                    fig["median_seconds_to_475_with_import"] if ti else "-",
+                    fig["median_import_seconds"],
                     fig["median_steps_to_475"] or "-",
-                    fig["median_final_eval"] if finals else "-",
-                    fig["median_ratio_markovrl_over_this"] if lib != "markovrl" and ratios else "-",
                     fig["median_seconds_before_first_eval"],
                     fig["median_steady_steps_per_s"] or "-",
                 ]
             )
     header = [
-        "algorithm", "library", "solved", "median s to 475", "min-max s",
-        "median steps to 475", "median last eval", "markovrl / this (median of pairs)",
+        "algorithm", "library (compilation cache)", "solved", "median s to 475",
+        "min-max s", "median s to 475 + import", "median import s", "median steps to 475",
         f"s to first eval ({args.eval_every} steps, incl. JIT)", "steady steps/s (evals to evals)",
     ]  # fmt: skip
     table = (
         "### Actor-critic on CartPole-v1 (RL Zoo settings), time to a greedy mean return >= 475\n\n"
         + md_table(header, rows)
         + f"\n\n{len(seeds)} seed(s); 10 greedy episodes every {args.eval_every} steps, clock "
-        "paused during evaluation; JIT compilation and model construction counted; one thread "
-        f"each. A2C budget capped at {args.a2c_budget} steps (the Zoo's is 5e5; runs stop at "
-        "475 anyway).\n"
+        "paused during evaluation; JIT compilation (or loading it from the cache) and model "
+        "construction counted; imports in their own column; one thread each; every run a "
+        "fresh process. *cold cache*: markovrl's persistent compilation cache empty, "
+        "everything compiled; *warm cache*: a fresh process reading the cache the cold run "
+        "of the same seed filled. SBX runs as installed (no persistent cache) and with JAX's "
+        f"cache warm. A2C budget capped at {args.a2c_budget} steps (the Zoo's is 5e5; runs "
+        "stop at 475 anyway).\n"
     )
-    for algo in results:
-        f = figures.get(f"{algo}/sb3", {})
-        r = f.get("median_ratio_markovrl_over_this")
-        verdict = "met" if r is not None and r <= 0.5 else "NOT met"
+    if load is not None:
         table += (
-            f"\nTarget {algo.upper()}: markovrl at most 1/2 of SB3's time: {verdict} (ratio {r:.2f})."
+            f"\nLoad average (1, 5, 15 min) on this shared {os.cpu_count()}-core machine: "
+            f"{', '.join(f'{x:.1f}' for x in load['before'])} before, "
+            f"{', '.join(f'{x:.1f}' for x in load['after'])} after.\n"
         )
-    if "ppo/sbx" in figures:
-        r = figures["ppo/sbx"].get("median_ratio_markovrl_over_this")
-        verdict = "met" if r is not None and r < 1.0 else "NOT met"
-        rr = f"{r:.2f}" if r is not None else "n/a"
-        table += f"\nTarget PPO: markovrl ahead of SBX: {verdict} (ratio {rr}).\n"
+    ratios: dict[str, Any] = {}
+    table += "\nTargets (median over seeds of the per-seed ratio, clock as in the table; with imports in brackets):\n\n"
+    for algo, per_row in results.items():
+        checks = [(COLD, "sb3", 0.5, "<="), (WARM, "sb3", 0.5, "<=")]
+        if algo == "ppo":
+            checks += [(COLD, "sbx", 1.0, "<"), (WARM, "sbx", 1.0, "<"), (WARM, SBX_WARM, 1.0, "<")]
+        for ours, peer, bound, op in checks:
+            if ours not in per_row or peer not in per_row:
+                continue
+            r = _ratio(per_row[ours], per_row[peer], "clock")
+            ri = _ratio(per_row[ours], per_row[peer], "with_import")
+            ok = r is not None and (r <= bound if op == "<=" else r < bound)
+            ratios[f"{algo}/{ours} over {peer}"] = {"ratio": r, "ratio_with_import": ri, "met": ok}
+            goal = "at most 1/2 of" if bound == 0.5 else "ahead of"
+            rs = f"{r:.2f}" if r is not None else "n/a"
+            ris = f"{ri:.2f}" if ri is not None else "n/a"
+            table += (
+                f"- {algo.upper()} {ours} {goal} {peer}: {'met' if ok else 'NOT met'} "
+                f"(ratio {rs} [{ris}])\n"
+            )
     table += (
         "\nWhere the time goes: markovrl's steady-state rate is several times SB3's (last "
-        "column), but on this shared 2-core machine compiling its jitted rollout step and "
-        "update takes most of the seconds before the first evaluation, and CartPole is solved "
-        "within 10k-25k steps, so start-up decides the time to 475.\n"
+        "column); cold, compiling the jitted rollout step and update takes most of the "
+        "seconds before the first evaluation, and CartPole is solved within 10k-25k steps, "
+        "so start-up decides the time to 475. Warm, the compiled code is read from "
+        "~/.cache/markovrl/jax (MARKOVRL_JAX_CACHE) in a fraction of a second.\n"
     )
     data = {
         "machine": machine(
             ["jax", "flax", "optax", "gymnasium", "stable_baselines3", "sbx-rl", "torch"]
         ),
+        "load_average": load,
         "threads": threads,
         "seeds": seeds,
         "eval_every": args.eval_every,
         "threshold": THRESHOLD,
         "a2c_budget": args.a2c_budget,
         "figures": figures,
+        "targets": ratios,
         "runs": results,
     }
     name = "actor_critic_cartpole_quick" if args.quick else "actor_critic_cartpole"

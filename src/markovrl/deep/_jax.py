@@ -8,8 +8,10 @@ instead of compiling it again. The cache lives in ``~/.cache/markovrl/jax`` (or
 ``$XDG_CACHE_HOME/markovrl/jax``); the environment variable ``MARKOVRL_JAX_CACHE`` names
 another directory, and ``MARKOVRL_JAX_CACHE=off`` turns the cache off. A cache directory
 the user gave JAX itself (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``) is left as it
-is. Only compilations that took at least :data:`MIN_COMPILE_SECONDS` are stored. Deleting
-the directory is always safe: it only costs the next run its compile time again.
+is. Entries are keyed by the compiled program, the JAX version and the machine, so a
+changed network, setting or JAX install simply compiles (and stores) anew; the directory
+grows by a few hundred kilobytes per distinct configuration. Deleting it is always
+safe: it only costs the next run its compile time again.
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ from pathlib import Path
 
 __all__ = ["MIN_COMPILE_SECONDS", "cache_dir", "enable_compilation_cache"]
 
-#: compilations faster than this are not written to the cache (JAX's default is 1 s)
-MIN_COMPILE_SECONDS = 0.2
+#: compilations faster than this are not written to the cache (JAX's default is 1 s). 0:
+#: everything, the many small eager operations of building an agent included (each
+#: entry is a few kilobytes; reading one back is quicker than compiling it, measured).
+MIN_COMPILE_SECONDS = 0.0
 
 _OFF = {"off", "0", "false", "no", "none", ""}
 _enabled: Path | None = None
