@@ -80,9 +80,10 @@ def test_we_do_not_stop_early_like_the_span_rule() -> None:
     v_star = best_deterministic_value(mdp)
     np.testing.assert_allclose(v_star, [392.299107, 386.160714], atol=1e-5)
     tol = 0.01
-    res = planning.value_iteration(mdp, tol=tol)
-    assert np.max(np.abs(res.V - v_star)) < tol / 2
-    assert np.max(np.abs(planning.evaluate_policy(mdp, res.policy) - v_star)) < tol
+    for sweep in ("gauss-seidel", "jacobi"):
+        res = planning.value_iteration(mdp, tol=tol, sweep=sweep)  # type: ignore[arg-type]
+        assert np.max(np.abs(res.V - v_star)) < tol / 2
+        assert np.max(np.abs(planning.evaluate_policy(mdp, res.policy) - v_star)) < tol
 
 
 @pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99])
@@ -91,10 +92,11 @@ def test_greedy_policy_is_tol_optimal_on_random_mdps(gamma: float) -> None:
         mdp = random_mdp(seed, 5, 3, gamma, n_terminal=1)
         v_star = best_deterministic_value(mdp)
         tol = 1e-3
-        res = planning.value_iteration(mdp, tol=tol)
-        assert np.max(np.abs(res.V - v_star)) < tol / 2
-        v_pi = planning.evaluate_policy(mdp, res.policy)
-        assert np.all(v_pi >= v_star - tol)
+        for sweep in ("gauss-seidel", "jacobi"):
+            res = planning.value_iteration(mdp, tol=tol, sweep=sweep)  # type: ignore[arg-type]
+            assert np.max(np.abs(res.V - v_star)) < tol / 2
+            v_pi = planning.evaluate_policy(mdp, res.policy)
+            assert np.all(v_pi >= v_star - tol)
 
 
 def test_episodic_gamma_one_closed_form() -> None:
@@ -129,17 +131,49 @@ def test_value_and_policy_iteration_agree(
 ) -> None:
     mdp = random_mdp(seed, S, A, gamma, n_terminal=min(n_terminal, S))
     tol = 1e-6
-    vi = planning.value_iteration(mdp, tol=tol)
+    vi = planning.value_iteration(mdp, tol=tol, sweep="gauss-seidel")
+    vi_j = planning.value_iteration(mdp, tol=tol, sweep="jacobi")
     pi = planning.policy_iteration(mdp)
+    pi_cold = planning.policy_iteration(mdp, warm_start=0)
     mpi = planning.modified_policy_iteration(mdp, tol=tol, m=5)
-    qvi = planning.q_value_iteration(mdp, tol=tol)
-    assert pi.converged and vi.converged
-    np.testing.assert_allclose(vi.V, pi.V, atol=tol / 2)
-    np.testing.assert_allclose(mpi.V, pi.V, atol=tol / 2)
-    np.testing.assert_allclose(qvi.V, pi.V, atol=tol / 2)
+    mpi_j = planning.modified_policy_iteration(mdp, tol=tol, m=5, sweep="jacobi")
+    qvi = planning.q_value_iteration(mdp, tol=tol, sweep="gauss-seidel")
+    qvi_j = planning.q_value_iteration(mdp, tol=tol, sweep="jacobi")
+    assert pi.converged and vi.converged and vi_j.converged
+    for res in (vi, vi_j, mpi, mpi_j, qvi, qvi_j):
+        np.testing.assert_allclose(res.V, pi.V, atol=tol / 2)
+    np.testing.assert_allclose(pi_cold.V, pi.V, atol=1e-8)
+    # Gauss-Seidel stops only on a certified Jacobi change
+    for res in (vi, qvi):
+        assert res.sweeps[-1] == "jacobi" and res.residuals[-1] < planning_threshold(tol, gamma)
+    assert set(vi_j.sweeps) == {"jacobi"}
     # every greedy policy found is tol-optimal
-    for res in (vi, mpi, qvi):
+    for res in (vi, vi_j, mpi, qvi, qvi_j):
         assert np.all(planning.evaluate_policy(mdp, res.policy) >= pi.V - tol)
+
+
+def planning_threshold(tol: float, gamma: float) -> float:
+    from markovrl.planning._common import stop_threshold
+
+    return stop_threshold(tol, gamma)
+
+
+def test_gauss_seidel_stops_only_after_a_jacobi_certificate() -> None:
+    """Every Jacobi sweep but the last failed the rule (so sweeping went on); the last one
+    met it; no run ends on a Gauss-Seidel sweep. The kinds are recorded per sweep."""
+    for seed, gamma in product(range(6), (0.9, 0.99)):
+        mdp = random_mdp(seed, 30, 3, gamma, n_terminal=1, branching=5)
+        tol = 1e-6
+        thr = planning_threshold(tol, gamma)
+        res = planning.value_iteration(mdp, tol=tol)  # default: Gauss-Seidel
+        kinds = np.array(res.sweeps)
+        assert kinds.shape == res.residuals.shape and kinds[0] == "gauss-seidel"
+        jac = np.flatnonzero(kinds == "jacobi")
+        assert jac[-1] == kinds.size - 1 and res.residuals[-1] < thr
+        assert np.all(res.residuals[jac[:-1]] >= thr)
+        ref = planning.value_iteration(mdp, tol=tol, sweep="jacobi")
+        assert res.iterations < ref.iterations  # fewer sweeps for the same guarantee
+        np.testing.assert_allclose(res.V, ref.V, atol=tol)
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.6, 0.95])
@@ -226,9 +260,10 @@ def test_frozenlake_against_independent_dense_solve(map_name: str, slippery: boo
     v_star = dense_toy_text(env, gamma)
     mdp = TabularMDP.from_gymnasium(env, gamma)
     tol = 1e-7
-    vi = planning.value_iteration(mdp, tol=tol)
+    for sweep in ("gauss-seidel", "jacobi"):
+        vi = planning.value_iteration(mdp, tol=tol, sweep=sweep)  # type: ignore[arg-type]
+        np.testing.assert_allclose(vi.V, v_star, atol=tol / 2)
     pi = planning.policy_iteration(mdp)
-    np.testing.assert_allclose(vi.V, v_star, atol=tol / 2)
     np.testing.assert_allclose(pi.V, v_star, atol=1e-9)
     assert vi.V[0] > 0  # the goal is reachable from the start
 
@@ -325,6 +360,52 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     assert np.array_equal(new[nt], greedy[nt])
 
 
+@pytest.mark.parametrize("forward", [True, False])
+def test_gauss_seidel_kernels_match_the_pure_backup_state_by_state(forward: bool) -> None:
+    """In place: state s is backed up (by the pure function) from the values already updated
+    earlier in the sweep's order and the old ones elsewhere."""
+    S, A, g = 40, 3, 0.9
+    mdp = random_mdp(5, S, A, g, n_terminal=4, branching=4)
+    m = Model(mdp)
+    rng = np.random.default_rng(1)
+    v0 = np.where(mdp.terminal, 0.0, rng.normal(size=S))
+    order = range(S) if forward else range(S - 1, -1, -1)
+    acts = rng.integers(0, A, size=S)
+    one_hot = np.eye(A)[acts]
+    ref_v, ref_p = v0.copy(), v0.copy()
+    for s in order:
+        ref_v[s] = (
+            0.0
+            if mdp.terminal[s]
+            else bellman.bellman_optimality_v(mdp.r, g, mdp.P, ref_v, mdp.terminal)[s]
+        )
+        ref_p[s] = (
+            0.0
+            if mdp.terminal[s]
+            else bellman.bellman_expectation_v(mdp.r, g, mdp.P, ref_p, one_hot, mdp.terminal)[s]
+        )
+    v = v0.copy()
+    d = _kernels.optimality_gs_sweep(
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, forward, False
+    )
+    np.testing.assert_allclose(v, ref_v, rtol=1e-13, atol=1e-13)
+    assert d == pytest.approx(np.max(np.abs(ref_v - v0)), rel=1e-12)
+    v = v0.copy()
+    _kernels.policy_gs_sweep(m.indptr, m.indices, m.data, m.r, m.nonterminal, g, acts, v, forward)
+    np.testing.assert_allclose(v, ref_p, rtol=1e-13, atol=1e-13)
+    # Q: row s from max_a' Q of the rows already updated
+    q0 = rng.normal(size=(S, A))
+    ref_q = q0.copy()
+    for s in order:
+        ref_q[s] = bellman.q_backup(mdp.r, g, mdp.P, ref_q.max(axis=1), mdp.terminal)[s]
+    q, vq = q0.copy(), q0.max(axis=1)
+    _kernels.optimality_q_gs_sweep(
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, g, vq, q, forward
+    )
+    np.testing.assert_allclose(q, ref_q, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(vq, ref_q.max(axis=1), rtol=1e-13, atol=1e-13)
+
+
 def deterministic_grid(n: int, gamma: float) -> TabularMDP:
     """An n x n grid, 8 moves, -1 a move, bumping the border stays, goal (terminal) at the end."""
     S, A = n * n, 8
@@ -349,6 +430,13 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
     vi = planning.value_iteration(mdp, tol=1e-9)
     ref = planning.value_iteration(mdp, tol=1e-9, backend="numpy")
     np.testing.assert_allclose(vi.V, ref.V, atol=1e-12)
+    # costs from V0 = 0 (above V*): stale optimistic values shrink one ring a sweep either
+    # way, so Gauss-Seidel needs no more sweeps than Jacobi here (plus its certificate)
+    assert vi.iterations <= ref.iterations + 1
+    pi_cold = planning.policy_iteration(mdp, warm_start=0)
+    pi_warm = planning.policy_iteration(mdp)
+    assert pi_warm.iterations < pi_cold.iterations  # same optimal values, fewer steps
+    np.testing.assert_allclose(pi_warm.V, pi_cold.V, atol=1e-12)
     # closed form: d king moves to the goal cost sum_{k<d} gamma^k
     rows, cols = np.divmod(np.arange(n * n), n)
     d = np.maximum(n - 1 - rows, n - 1 - cols)
@@ -366,6 +454,27 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
     np.testing.assert_allclose(v, planning.evaluate_policy(mdp, np.eye(8)[acts]), atol=1e-9)
 
 
+def test_gauss_seidel_crosses_a_row_major_grid_in_a_few_sweeps() -> None:
+    """markovrl/Grid-v0 (+1 a step, +1000 the goal; V rises from 0): alternating forward and
+    backward sweeps carry the goal's value across the grid, where Jacobi needs about one sweep
+    per cell of the longest path; same V within tol, every greedy policy tol-optimal."""
+    from markovrl.envs.make import make_env
+
+    env = make_env("markovrl/Grid-v0", size=30, moves=8)
+    mdp = TabularMDP.from_gymnasium(env, 0.99)
+    tol = 1e-6
+    gs = planning.value_iteration(mdp, tol=tol)
+    jac = planning.value_iteration(mdp, tol=tol, sweep="jacobi")
+    assert gs.sweeps[-1] == "jacobi" and gs.converged and jac.converged
+    assert gs.iterations <= 10 and jac.iterations >= 29  # the grid is 30 cells across
+    np.testing.assert_allclose(gs.V, jac.V, atol=tol)
+    pi = planning.policy_iteration(mdp)
+    assert pi.iterations <= 3  # warm-started from Gauss-Seidel sweeps
+    np.testing.assert_allclose(gs.V, pi.V, atol=tol / 2)
+    for res in (gs, jac):
+        assert np.all(planning.evaluate_policy(mdp, res.policy) >= pi.V - tol)
+
+
 # --------------------------------------------------------------------------- stopping, bad input
 def test_max_iter_stops_and_says_not_converged() -> None:
     mdp = random_mdp(0, 10, 2, 0.99)
@@ -375,7 +484,7 @@ def test_max_iter_stops_and_says_not_converged() -> None:
 
 
 def test_residuals_contract_by_gamma() -> None:
-    res = planning.value_iteration(random_mdp(1, 20, 3, 0.8), tol=1e-8)
+    res = planning.value_iteration(random_mdp(1, 20, 3, 0.8), tol=1e-8, sweep="jacobi")
     r = res.residuals
     assert np.all(r[1:] <= 0.8 * r[:-1] + 1e-12)
     assert r[-1] < 1e-8 * (1 - 0.8) / (2 * 0.8) <= r[-2]
@@ -395,6 +504,12 @@ def test_bad_arguments_are_refused() -> None:
         planning.solve(mdp, "dynamic-magic")  # type: ignore[arg-type]
     with pytest.raises(ValidationError, match="numba"):
         planning.value_iteration(mdp, backend="cuda")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match="gauss-seidel, jacobi"):
+        planning.value_iteration(mdp, sweep="sor")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match="backend='numba'"):
+        planning.q_value_iteration(mdp, sweep="gauss-seidel", backend="numpy")
+    with pytest.raises(ValidationError, match="warm_start"):
+        planning.policy_iteration(mdp, warm_start=-1)
     with pytest.raises(ValidationError, match="exact"):
         planning.evaluate_policy(mdp, np.full((3, 2), 0.5), method="guess")  # type: ignore[arg-type]
     with pytest.raises(InvalidPolicy, match="shape"):

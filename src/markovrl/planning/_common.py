@@ -26,6 +26,8 @@ _T = TypeVar("_T")
 
 Backend = Literal["auto", "numba", "numpy"]
 BACKENDS: tuple[str, ...] = ("auto", "numba", "numpy")
+Sweep = Literal["auto", "gauss-seidel", "jacobi"]
+SWEEPS: tuple[str, ...] = ("auto", "gauss-seidel", "jacobi")
 
 
 def check_mdp(mdp: Any) -> TabularMDP:
@@ -61,6 +63,18 @@ def check_choice(name: str, value: str, known: tuple[str, ...]) -> str:
 def resolve_backend(backend: str) -> Backend:
     check_choice("backend", backend, BACKENDS)
     return "numba" if backend == "auto" else backend  # type: ignore[return-value]
+
+
+def resolve_sweep(sweep: str, backend: Backend) -> Literal["gauss-seidel", "jacobi"]:
+    """``"auto"`` is Gauss-Seidel on the compiled backend and Jacobi on the numpy reference."""
+    check_choice("sweep", sweep, SWEEPS)
+    if sweep == "auto":
+        return "gauss-seidel" if backend == "numba" else "jacobi"
+    if sweep == "gauss-seidel" and backend != "numba":
+        raise ValidationError(
+            "sweep='gauss-seidel' needs backend='numba' (the numpy reference sweeps are Jacobi)"
+        )
+    return sweep  # type: ignore[return-value]
 
 
 def stop_threshold(tol: float, gamma: float) -> float:

@@ -2,9 +2,11 @@
 
 Each kernel restates, in one loop over the CSR arrays of :attr:`TabularMDP.P`, a backup
 that :mod:`markovrl.bellman` defines once as a pure function; the tests check every kernel
-against that function on random MDPs (the pure function is the reference). The sweeps are
-plain Jacobi sweeps (``v_new`` from ``v`` only, never Gauss-Seidel), so the contraction
-argument behind the stopping rule of :mod:`markovrl.planning` holds unchanged. Each sweep
+against that function on random MDPs (the pure function is the reference). The parallel
+sweeps are Jacobi sweeps (``v_new`` from ``v`` only), the operator ``L`` of the stopping
+theorem of :mod:`markovrl.planning`; the ``*_gs_sweep`` kernels are single-threaded in-place
+Gauss-Seidel sweeps in a forward or backward state order (Puterman 1994, section 6.3.3), used
+to get near ``V*`` in fewer sweeps, after which a Jacobi sweep certifies the stop. Each Jacobi sweep
 fuses the backup, the max over actions and the sup-norm change ``||v_new - v||_inf`` into one
 pass, parallel over blocks of states. Terminal states keep value 0, so a terminal
 successor contributes 0 exactly as ``discount = gamma * (1 - terminal[s'])`` says.
@@ -25,8 +27,11 @@ __all__ = [
     "expectation_sweep",
     "improve",
     "n_blocks",
+    "optimality_gs_sweep",
+    "optimality_q_gs_sweep",
     "optimality_q_sweep",
     "optimality_sweep",
+    "policy_gs_sweep",
     "policy_sweep",
     "q_from_v",
     "states_reaching",
@@ -418,3 +423,126 @@ def states_reaching(t_indptr: Any, t_indices: Any, targets: Any) -> Any:  # prag
                 stack[top] = y
                 top += 1
     return seen
+
+
+# ----------------------------------------------------------------- Gauss-Seidel sweeps
+# In-place sweeps on one thread (a parallel in-place sweep would race on ``v``). State ``s``
+# is backed up from the values already updated in this sweep (``s' < s`` forward,
+# ``s' > s`` backward) and the old ones elsewhere; the returned change is the in-place
+# ``max_s |v_new(s) - v_old(s)|``, which is NOT the Jacobi change ``||L v - v||_inf`` that the
+# stopping theorem needs: the planners certify with a Jacobi sweep before they stop.
+
+
+@njit(cache=True, fastmath=False)
+def optimality_gs_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    forward: bool,
+    deterministic: bool,
+) -> float:  # pragma: no cover - compiled
+    """One in-place Gauss-Seidel sweep of ``v(s) <- max_a [r + gamma P v](s)`` (0 at terminals),
+    states in order ``0..S-1`` (``forward``) or ``S-1..0``; returns the largest in-place change.
+    """
+    S, A = r.shape
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        if not nonterminal[s]:
+            best = 0.0
+        elif deterministic:
+            best = -np.inf
+            for a in range(A):
+                q = r[s, a] + gamma * v[indices[s * A + a]]
+                if q > best:
+                    best = q
+        else:
+            best = -np.inf
+            for a in range(A):
+                row = s * A + a
+                acc = 0.0
+                for k in range(indptr[row], indptr[row + 1]):
+                    acc += data[k] * v[indices[k]]
+                q = r[s, a] + gamma * acc
+                if q > best:
+                    best = q
+        d = abs(best - v[s])
+        if d > m:
+            m = d
+        v[s] = best
+    return m
+
+
+@njit(cache=True, fastmath=False)
+def optimality_q_gs_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    q: Any,
+    forward: bool,
+) -> float:  # pragma: no cover - compiled
+    """In-place Gauss-Seidel sweep of ``q(s, a) <- r + gamma P max_a' q``; ``v = max_a q``
+    is kept current (``v(s)`` refreshed right after row ``s``). Terminal successors count 0.
+    Returns the largest in-place change of ``q``.
+    """
+    S, A = r.shape
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        best = -np.inf
+        for a in range(A):
+            row = s * A + a
+            acc = 0.0
+            for k in range(indptr[row], indptr[row + 1]):
+                j = indices[k]
+                if nonterminal[j]:
+                    acc += data[k] * v[j]
+            x = r[s, a] + gamma * acc
+            d = abs(x - q[s, a])
+            if d > m:
+                m = d
+            q[s, a] = x
+            if x > best:
+                best = x
+        v[s] = best
+    return m
+
+
+@njit(cache=True, fastmath=False)
+def policy_gs_sweep(
+    indptr: Any,
+    indices: Any,
+    data: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    actions: Any,
+    v: Any,
+    forward: bool,
+) -> float:  # pragma: no cover - compiled
+    """In-place Gauss-Seidel sweep of ``v(s) <- r(s, pi(s)) + gamma P(. | s, pi(s)) v``."""
+    S, A = r.shape
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        x = 0.0
+        if nonterminal[s]:
+            a = actions[s]
+            row = s * A + a
+            acc = 0.0
+            for k in range(indptr[row], indptr[row + 1]):
+                acc += data[k] * v[indices[k]]
+            x = r[s, a] + gamma * acc
+        d = abs(x - v[s])
+        if d > m:
+            m = d
+        v[s] = x
+    return m

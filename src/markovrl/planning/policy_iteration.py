@@ -7,7 +7,17 @@ stable: it is then optimal, in finitely many steps. Modified policy iteration re
 exact evaluation by ``m`` sweeps of the policy's backup ``T_pi``; it stops with value
 iteration's guarantee, when ``||T V_k - V_k||_inf < tol (1 - gamma) / (2 gamma)``, the greedy
 policy then being tol-optimal (Puterman 1994, Theorem 6.5.9). It starts from
-``min(0, min r) / (1 - gamma)``, below ``V*``, so that its iterates rise monotonically.
+``min(0, min r) / (1 - gamma)``, below ``V*``, so that its iterates rise monotonically; its
+partial evaluation sweeps are Gauss-Seidel sweeps (in place, alternating order) on the compiled
+backend, which keeps that monotonicity (the Gauss-Seidel operator of ``T_pi`` is monotone with
+the same fixed point) and changes nothing in the stopping rule, which always uses the Jacobi
+``T V_k``.
+
+Policy iteration's first policy is, by default, greedy with respect to a few Gauss-Seidel
+value-iteration sweeps (``warm_start``): every step after it is still an exact evaluation and
+a greedy improvement, so the result is the same optimal policy, reached in far fewer
+improvement steps (on a 1000x1000 grid a handful instead of hundreds, each of which costs a
+full evaluation and a greedy sweep).
 """
 
 from __future__ import annotations
@@ -24,17 +34,19 @@ from markovrl.planning import _kernels
 from markovrl.planning._common import (
     Backend,
     Model,
+    Sweep,
     check_max_iter,
     check_mdp,
     check_terminates,
     check_tol,
     resolve_backend,
+    resolve_sweep,
     sized_threads,
     stop_threshold,
 )
 from markovrl.planning.evaluation import solve_linear
 from markovrl.planning.results import PlanningResult
-from markovrl.planning.value_iteration import Callback, greedy_from_v
+from markovrl.planning.value_iteration import Callback, greedy_from_v, value_iteration
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
 
@@ -69,6 +81,7 @@ def policy_iteration(
     backend: Backend = "auto",
     actions0: np.ndarray | None = None,
     callback: Callback | None = None,
+    warm_start: int = 20,
 ) -> PlanningResult:
     """Solve ``mdp`` by (Howard's) policy iteration; the policy returned is optimal.
 
@@ -78,10 +91,15 @@ def policy_iteration(
         max_iter: cap on improvement steps (default: the number of deterministic
             policies can never be reached; 10,000 is the practical cap, then raise).
         backend: for the greedy step, ``"numba"``, ``"numpy"`` or ``"auto"``.
-        actions0: the first policy, one action per state (default: greedy on ``r``).
+        actions0: the first policy, one action per state (default: see ``warm_start``).
         callback: called as ``callback(k, ||V_k - V_{k-1}||_inf)`` after each step.
+        warm_start: without ``actions0``, the first policy is greedy with respect to at most
+            this many value-iteration sweeps from 0 (Gauss-Seidel on the compiled backend);
+            ``0`` starts from the policy greedy on ``r``. Only the starting point changes:
+            each step is still an exact evaluation, and the result is an optimal policy.
 
-    The ``residuals`` are the sup-norm changes of ``V^pi`` between steps.
+    The ``residuals`` are the sup-norm changes of ``V^pi`` between steps (the first one from
+    the warm-start values); ``extra["warm_start_sweeps"]`` says how many sweeps ran.
     """
     t0 = time.perf_counter()
     check_mdp(mdp)
@@ -91,7 +109,14 @@ def policy_iteration(
     check_terminates(mdp)
     S, A = mdp.n_states, mdp.n_actions
     nonterminal = ~mdp.terminal
-    if actions0 is None:
+    if isinstance(warm_start, bool) or int(warm_start) != warm_start or warm_start < 0:
+        raise ValidationError(f"warm_start={warm_start} must be a non-negative integer (sweeps)")
+    v = np.zeros(S)
+    warm_sweeps = 0
+    if actions0 is None and warm_start > 0:
+        warm = value_iteration(mdp, tol=tol, max_iter=int(warm_start), backend=be)
+        actions, v, warm_sweeps = warm.actions.copy(), warm.V, warm.iterations
+    elif actions0 is None:
         actions = np.argmax(mdp.r, axis=1).astype(np.int64)
     else:
         actions = np.asarray(actions0, dtype=np.int64)
@@ -99,7 +124,6 @@ def policy_iteration(
             raise ValidationError(f"actions0 must hold one action in 0..{A - 1} per state ({S})")
     cap = max_iter if max_iter is not None else 10_000
     mo = Model(mdp)
-    v = np.zeros(S)
     res: list[float] = []
     converged = False
     new_actions = np.empty_like(actions)
@@ -157,6 +181,7 @@ def policy_iteration(
         method="policy-iteration",
         gamma=mdp.gamma,
         tol=tol,
+        extra={"warm_start_sweeps": float(warm_sweeps)},
     )
 
 
@@ -168,12 +193,14 @@ def modified_policy_iteration(
     max_iter: int | None = None,
     backend: Backend = "auto",
     callback: Callback | None = None,
+    sweep: Sweep = "auto",
 ) -> PlanningResult:
     """Modified policy iteration: greedy step, then ``m`` sweeps of ``T_pi`` (Puterman 6.5).
 
     ``m = 0`` is value iteration; large ``m`` approaches policy iteration. The stopping rule
     and its guarantee are value iteration's (see the module docstring); the ``residuals``
-    are ``||T V_k - V_k||_inf``.
+    are ``||T V_k - V_k||_inf``. ``sweep`` picks the partial evaluation sweeps:
+    ``"gauss-seidel"`` (in place, alternating order; ``"auto"`` with numba) or ``"jacobi"``.
     """
     t0 = time.perf_counter()
     check_mdp(mdp)
@@ -182,6 +209,7 @@ def modified_policy_iteration(
     if isinstance(m, bool) or int(m) != m or m < 0:
         raise ValidationError(f"m={m} must be a non-negative integer (partial evaluation sweeps)")
     be = resolve_backend(backend)
+    kind = resolve_sweep(sweep, be)
     check_terminates(mdp)
     g = mdp.gamma
     thr = stop_threshold(tol, g)
@@ -207,8 +235,12 @@ def modified_policy_iteration(
         if d < thr:
             converged = True
             break
-        for _ in range(int(m)):
-            if be == "numba":
+        for j in range(int(m)):
+            if kind == "gauss-seidel":
+                _kernels.policy_gs_sweep(
+                    mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, j % 2 == 0
+                )
+            elif be == "numba":
                 _kernels.policy_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, tmp, blocks
                 )

@@ -31,6 +31,8 @@ class PlanningResult:
         method: the planner's name (``"value-iteration"``, ...).
         gamma: the discount used.
         tol: the requested accuracy ``epsilon``.
+        sweeps: for the sweeping planners, the kind of each entry of ``residuals``
+            (``"gauss-seidel"`` or ``"jacobi"``); empty for policy iteration.
     """
 
     V: np.ndarray
@@ -45,6 +47,7 @@ class PlanningResult:
     gamma: float
     tol: float
     extra: dict[str, float] = field(default_factory=dict)
+    sweeps: tuple[str, ...] = ()
 
     @property
     def residual(self) -> float:
@@ -61,5 +64,6 @@ class PlanningResult:
             "converged": self.converged,
             "residual": self.residual,
             "seconds": self.seconds,
+            **({"gauss_seidel_sweeps": self.sweeps.count("gauss-seidel")} if self.sweeps else {}),
             **self.extra,
         }

@@ -10,12 +10,29 @@ Baird 1993): once ``||V_{k+1} - V_k||_inf < tol (1 - gamma) / (2 gamma)``,
 correction and can return values far from ``V*``; markovrl does not.) At ``gamma = 1`` the
 MDP must be episodic with every policy terminating (checked first, on the model's graph);
 the sweeps then stop when the change is below ``tol``.
+
+Gauss-Seidel (``sweep="gauss-seidel"``, the default on the compiled backend; Puterman 1994,
+section 6.3.3): the backup is applied in place, state by state, each state reading the values
+already updated in the same sweep, with the order alternating forward ``0..S-1`` and backward
+``S-1..0``. On a row-major grid a forward sweep carries values down and right across the whole
+grid and a backward one up and left (the "fast sweeping" idea), so far fewer sweeps reach
+``V*`` (8 instead of 108 on the 100x100 8-move grid from ``V_0 = 0``). It helps most where
+values rise towards ``V*`` along the sweep order; stale values above ``V*`` (costs from
+``V_0 = 0``) and long cycles of wandering states still shrink at about ``gamma`` a sweep. The Gauss-Seidel operator is a gamma contraction with the same fixed point ``V*``, but
+the stopping theorem above is stated for the Jacobi operator ``L``. So markovrl never stops on
+a Gauss-Seidel change: once the in-place change falls below the threshold it CERTIFIES with a
+Jacobi sweep ``V_{k+1} = L V_k`` and stops only if ``||L V_k - V_k||_inf < tol (1 - gamma) /
+(2 gamma)``; otherwise it goes back to Gauss-Seidel with a tighter in-place threshold. The
+returned ``V`` is that last Jacobi backup ``V_{k+1}`` and the policy its greedy policy, so the
+guarantee is exactly the Jacobi one. ``residuals`` holds every sweep's change and
+``sweeps`` says which kind each one was.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Final, Literal
 
 import numpy as np
 
@@ -26,11 +43,13 @@ from markovrl.planning import _kernels
 from markovrl.planning._common import (
     Backend,
     Model,
+    Sweep,
     check_max_iter,
     check_mdp,
     check_terminates,
     check_tol,
     resolve_backend,
+    resolve_sweep,
     sized_threads,
     stop_threshold,
     sweep_budget,
@@ -79,6 +98,65 @@ def _initial_v(mdp: TabularMDP, v0: np.ndarray | None) -> np.ndarray:
     return v
 
 
+JACOBI: Final = "jacobi"
+GAUSS_SEIDEL: Final = "gauss-seidel"
+
+
+def iterate_certified(
+    name: str,
+    jacobi: Callable[[], float],
+    gauss_seidel: Callable[[bool], float] | None,
+    thr: float,
+    gamma: float,
+    max_iter: int | None,
+    callback: Callback | None,
+) -> tuple[list[float], list[str], bool]:
+    """Sweep until a JACOBI change is below ``thr`` (see the module docstring).
+
+    ``jacobi()`` applies ``L`` (its iterate becomes ``L V``) and returns ``||L V - V||_inf``;
+    ``gauss_seidel(forward)`` applies one in-place sweep and returns its largest change.
+    With ``gauss_seidel`` given, Gauss-Seidel sweeps (alternating order) run until their
+    change is below ``thr``; then a Jacobi sweep certifies, and if it fails Gauss-Seidel resumes
+    with a tighter threshold. Returns the changes, the kind of each sweep and whether the rule
+    was met (False only when ``max_iter`` ran out).
+    """
+    res: list[float] = []
+    kinds: list[str] = []
+    budget = max_iter
+    gs_thr = thr
+    use_gs = gauss_seidel is not None
+    forward = True
+    while True:
+        kind: Literal["jacobi", "gauss-seidel"]
+        if use_gs and gauss_seidel is not None:
+            d = float(gauss_seidel(forward))
+            forward = not forward
+            kind = GAUSS_SEIDEL
+        else:
+            d = float(jacobi())
+            kind = JACOBI
+        res.append(d)
+        kinds.append(kind)
+        if callback is not None:
+            callback(len(res), d)
+        if not np.isfinite(d):
+            raise ConvergenceError(f"{name} diverged (non-finite values)")
+        if kind == JACOBI:
+            if d < thr:
+                return res, kinds, True
+            if gauss_seidel is not None:  # not certified: back to Gauss-Seidel, tighter
+                use_gs = True
+                gs_thr = gs_thr * max(0.5 * thr / d, 1e-3) if d > 0 else gs_thr
+        elif d < gs_thr:
+            use_gs = False  # certify with a Jacobi sweep
+        if budget is None:
+            budget = sweep_budget(d, thr, gamma)
+        if len(res) >= budget:
+            if max_iter is None:
+                raise _budget_exceeded(name, len(res), d, thr)
+            return res, kinds, False
+
+
 def _budget_exceeded(name: str, k: int, d: float, thr: float) -> ConvergenceError:
     return ConvergenceError(
         f"{name} did not converge in {k} sweeps, more than the contraction needs "
@@ -94,6 +172,7 @@ def value_iteration(
     backend: Backend = "auto",
     v0: np.ndarray | None = None,
     callback: Callback | None = None,
+    sweep: Sweep = "auto",
 ) -> PlanningResult:
     """Solve ``mdp`` by value iteration; the greedy policy returned is ``tol``-optimal.
 
@@ -106,9 +185,14 @@ def value_iteration(
             :func:`markovrl.bellman.bellman_optimality_v`), or ``"auto"`` (numba).
         v0: starting values (default 0).
         callback: called as ``callback(k, change)`` after each sweep.
+        sweep: ``"gauss-seidel"`` (in place, alternating order, certified by a Jacobi
+            sweep before stopping: see the module docstring), ``"jacobi"``, or ``"auto"``
+            (Gauss-Seidel with numba, Jacobi with numpy). Both return a ``tol``-optimal
+            greedy policy and ``V`` within ``tol / 2`` of ``V*``.
 
     Raises:
-        ValidationError: a non-positive ``tol`` or ``max_iter``, an unknown backend.
+        ValidationError: a non-positive ``tol`` or ``max_iter``, an unknown backend or
+            sweep, Gauss-Seidel with the numpy backend.
         ConvergenceError: ``gamma = 1`` and some policy never terminates.
 
     Example:
@@ -125,53 +209,65 @@ def value_iteration(
     tol = check_tol(tol)
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
+    kind = resolve_sweep(sweep, be)
     check_terminates(mdp)
     g = mdp.gamma
     thr = stop_threshold(tol, g)
-    v = _initial_v(mdp, v0)
-    res: list[float] = []
-    budget = max_iter
-    converged = False
+    state = {"v": _initial_v(mdp, v0)}
+    gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model(mdp)
         blocks = _kernels.n_blocks(m.S)
-        v_new = np.empty_like(v)
-    while True:
-        if be == "numba":
-            d = float(
-                _kernels.optimality_sweep(
-                    m.indptr,
-                    m.indices,
-                    m.data,
-                    m.r,
-                    m.nonterminal,
-                    g,
-                    v,
-                    v_new,
-                    blocks,
-                    m.deterministic,
-                )
+        spare = np.empty_like(state["v"])
+
+        def jacobi() -> float:
+            nonlocal spare
+            v = state["v"]
+            d = _kernels.optimality_sweep(
+                m.indptr,
+                m.indices,
+                m.data,
+                m.r,
+                m.nonterminal,
+                g,
+                v,
+                spare,
+                blocks,
+                m.deterministic,
             )
-            v, v_new = v_new, v
-        else:
+            state["v"], spare = spare, v
+            return float(d)
+
+        if kind == GAUSS_SEIDEL:
+
+            def gauss_seidel(forward: bool) -> float:
+                return float(
+                    _kernels.optimality_gs_sweep(
+                        m.indptr,
+                        m.indices,
+                        m.data,
+                        m.r,
+                        m.nonterminal,
+                        g,
+                        state["v"],
+                        forward,
+                        m.deterministic,
+                    )
+                )
+
+    else:
+
+        def jacobi() -> float:
+            v = state["v"]
             nxt = bellman.bellman_optimality_v(mdp.r, g, mdp.P, v, mdp.terminal)
             nxt = np.where(mdp.terminal, 0.0, nxt)
-            d = float(np.max(np.abs(nxt - v)))
-            v = nxt
-        res.append(d)
-        if callback is not None:
-            callback(len(res), d)
-        if not np.isfinite(d):
-            raise ConvergenceError("value iteration diverged (non-finite values)")
-        if d < thr:
-            converged = True
-            break
-        if budget is None:
-            budget = sweep_budget(d, thr, g)
-        if len(res) >= budget:
-            if max_iter is None:
-                raise _budget_exceeded("value iteration", len(res), d, thr)
-            break
+            state["v"] = nxt
+            return float(np.max(np.abs(nxt - v)))
+
+    res, kinds, converged = iterate_certified(
+        "value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
+    )
+    v = state["v"]
     q, pi, actions = greedy_from_v(mdp, v, be)
     return PlanningResult(
         V=v,
@@ -185,6 +281,7 @@ def value_iteration(
         method="value-iteration",
         gamma=g,
         tol=tol,
+        sweeps=tuple(kinds),
     )
 
 
@@ -196,19 +293,23 @@ def q_value_iteration(
     backend: Backend = "auto",
     q0: np.ndarray | None = None,
     callback: Callback | None = None,
+    sweep: Sweep = "auto",
 ) -> PlanningResult:
     """Value iteration on action values, ``Q_{k+1} = r + gamma P max_a' Q_k`` (text 2.3).
 
     It stops when ``||Q_{k+1} - Q_k||_inf < tol (1 - gamma) / (2 gamma)``. Since
     ``||max Q_{k+1} - max Q_k||_inf <= ||Q_{k+1} - Q_k||_inf``, ``V = max_a Q_{k+1}`` then
     meets value iteration's rule, and the returned ``Q`` is one more backup of that ``V``,
-    whose greedy policy is ``tol``-optimal. Arguments as :func:`value_iteration`.
+    whose greedy policy is ``tol``-optimal. Arguments as :func:`value_iteration`; with
+    ``sweep="gauss-seidel"`` the in-place sweeps update ``Q(s, .)`` row by row (``max_a Q(s, a)``
+    refreshed after each row) and the stop is again certified by a Jacobi sweep.
     """
     t0 = time.perf_counter()
     check_mdp(mdp)
     tol = check_tol(tol)
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
+    kind = resolve_sweep(sweep, be)
     check_terminates(mdp)
     g = mdp.gamma
     thr = stop_threshold(tol, g)
@@ -219,40 +320,51 @@ def q_value_iteration(
         q = np.array(q0, dtype=np.float64)
         if q.shape != (S, A) or not np.all(np.isfinite(q)):
             raise ValidationError(f"q0 must be a finite array of shape ({S}, {A}); got {q.shape}")
-    res: list[float] = []
-    budget = max_iter
-    converged = False
+    state = {"q": q}
+    gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model(mdp)
         blocks = _kernels.n_blocks(S)
-        q_new = np.empty_like(q)
-    while True:
-        if be == "numba":
-            v = q.max(axis=1)
-            d = float(
-                _kernels.optimality_q_sweep(
-                    m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, q, q_new, blocks
-                )
+        spare = np.empty_like(q)
+        v_cur = np.empty(S)
+        fresh = [False]  # whether v_cur = max_a q holds (kept by the Gauss-Seidel sweeps)
+
+        def jacobi() -> float:
+            nonlocal spare
+            qq = state["q"]
+            v = qq.max(axis=1)
+            d = _kernels.optimality_q_sweep(
+                m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, qq, spare, blocks
             )
-            q, q_new = q_new, q
-        else:
-            nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, q, mdp.terminal))
-            d = float(np.max(np.abs(nxt - q)))
-            q = nxt
-        res.append(d)
-        if callback is not None:
-            callback(len(res), d)
-        if not np.isfinite(d):
-            raise ConvergenceError("Q-value iteration diverged (non-finite values)")
-        if d < thr:
-            converged = True
-            break
-        if budget is None:
-            budget = sweep_budget(d, thr, g)
-        if len(res) >= budget:
-            if max_iter is None:
-                raise _budget_exceeded("Q-value iteration", len(res), d, thr)
-            break
+            state["q"], spare = spare, qq
+            fresh[0] = False
+            return float(d)
+
+        if kind == GAUSS_SEIDEL:
+
+            def gauss_seidel(forward: bool) -> float:
+                qq = state["q"]
+                if not fresh[0]:
+                    np.max(qq, axis=1, out=v_cur)
+                    fresh[0] = True
+                return float(
+                    _kernels.optimality_q_gs_sweep(
+                        m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v_cur, qq, forward
+                    )
+                )
+
+    else:
+
+        def jacobi() -> float:
+            qq = state["q"]
+            nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, qq, mdp.terminal))
+            state["q"] = nxt
+            return float(np.max(np.abs(nxt - qq)))
+
+    res, kinds, converged = iterate_certified(
+        "Q-value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
+    )
+    q = state["q"]
     v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
     q_final, pi, actions = greedy_from_v(mdp, v, be)
     return PlanningResult(
@@ -267,4 +379,5 @@ def q_value_iteration(
         method="q-value-iteration",
         gamma=g,
         tol=tol,
+        sweeps=tuple(kinds),
     )
