@@ -132,6 +132,51 @@ def test_gridmaze_prints_values_and_arrows(capsys: pytest.CaptureFixture[str]) -
     assert "G" in out and "B" in out and any(a in out for a in "↑↓←→")
 
 
+@pytest.mark.parametrize(
+    ("env_id", "marks"), [("FrozenLake-v1", {"H", "G"}), ("markovrl/GridMaze-v0", {"B", "G"})]
+)
+def test_plot_writes_residuals_beside_the_value_heat_map(
+    env_id: str, marks: set[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import matplotlib.image
+
+    from markovrl.cli.solve import solution_figure
+    from markovrl.envs.make import make_env
+
+    png = tmp_path / "vi.png"
+    obj = solve_json(capsys, env_id, "--gamma", "0.9", "--plot", str(png))
+    assert obj["plot"] == str(png) and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert matplotlib.image.imread(png).shape[1] > 600  # two panels side by side
+    env = make_env(env_id)
+    res = planning.value_iteration(TabularMDP.from_gymnasium(env, 0.9))
+    fig = solution_figure(env, res)
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert len(panels) == 2
+    assert panels[0].get_yscale() == "log"
+    # the residual curve is the recorded change per sweep, ending below the threshold line
+    y = panels[0].lines[0].get_ydata()
+    np.testing.assert_allclose(y, res.residuals[res.residuals > 0])
+    thr = [ln for ln in panels[0].lines if ln.get_label() == "stopping threshold"]
+    assert thr and res.residuals[-1] < thr[0].get_ydata()[0]
+    assert panels[1].images and panels[1].images[0].get_array().shape == grid_shape_of(env)
+    texts = {t.get_text()[:1] for t in panels[1].texts}
+    assert marks <= texts
+
+
+def grid_shape_of(env: object) -> tuple[int, int]:
+    from markovrl.cli.plot import grid_shape
+
+    shape = grid_shape(env)
+    assert shape is not None
+    return shape
+
+
+def test_plot_of_an_exact_evaluation_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["solve", "FrozenLake-v1", "--method", "evaluate-uniform", "--plot", "x.png"]
+    assert main([*argv, "--quiet"]) == 2
+    assert "no sweeps" in capsys.readouterr().err
+
+
 def test_the_installed_command_runs() -> None:
     exe = Path(sys.executable).parent / "markovrl"
     proc = subprocess.run(

@@ -5,7 +5,8 @@ Gymnasium's toy-text environments carry ``P``), solves it with value iteration, 
 iteration (or the Q-value and modified variants), or evaluates the uniform random policy,
 and prints ``V`` as a grid with the greedy policy as arrows. ``--json`` prints one object;
 ``--out`` writes a run directory with the config, the residual history, a summary and
-``V``/``Q`` as a safetensors checkpoint.
+``V``/``Q`` as a safetensors checkpoint; ``--plot PNG`` draws the change per sweep (log scale,
+with the stopping threshold) beside ``V`` as a heat map with the greedy arrows.
 """
 
 from __future__ import annotations
@@ -49,6 +50,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--tol", type=float, default=1e-6, help="accuracy epsilon (default 1e-6)")
     p.add_argument("--max-iter", type=int, default=None, help="cap on sweeps / steps")
     p.add_argument("--backend", default="auto", choices=planning.BACKENDS, help="sweep engine")
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="PNG",
+        help="write the change per sweep (log scale) beside V and the greedy arrows to PNG",
+    )
     add_output_arguments(p)
     p.set_defaults(func=run)
 
@@ -122,9 +129,63 @@ def _draw(
     return "\n".join(lines) + "\n"
 
 
+#: FrozenLake's actions (0 left, 1 down, 2 right, 3 up) in markovrl's order (0 up, 1 down,
+#: 2 left, 3 right), which the heat map's arrows use.
+_FROZENLAKE_TO_MARKOVRL = np.array([2, 1, 3, 0])
+
+
+def solution_figure(env: Any, res: PlanningResult) -> Any:
+    """The change per sweep (log scale) beside ``V`` as a heat map with the greedy arrows.
+
+    The grid shape comes from markovrl's layouts (bombs ``B``, goals ``G``, walls ``#`` and the
+    start marked) or FrozenLake's map (holes ``H``, the goal ``G``, the start ``S``); another
+    environment's ``V`` is drawn as bars.
+    """
+    from markovrl import plots
+    from markovrl.cli.plot import grid_labels, grid_shape
+    from markovrl.planning._common import stop_threshold
+
+    u = getattr(env, "unwrapped", env)
+    shape = grid_shape(env)
+    if shape is not None and shape[0] * shape[1] != res.V.size:
+        shape = None
+    actions: np.ndarray | None = None
+    labels: dict[int, str] | None = None
+    if getattr(u, "layout", None) is not None:
+        actions = res.actions
+        labels = grid_labels(env, res.actions)
+    elif getattr(u, "desc", None) is not None:  # FrozenLake
+        actions = _FROZENLAKE_TO_MARKOVRL[res.actions]
+        cells = [c.decode() if isinstance(c, bytes) else str(c) for c in np.ravel(u.desc)]
+        labels = {k: c for k, c in enumerate(cells) if c in "HG"}
+        labels |= {
+            k: "S" + plots.ARROWS_4[int(actions[k])] for k, c in enumerate(cells) if c == "S"
+        }
+    sweeping = res.method != "policy-iteration"
+    fig = plots.residual_and_values(
+        res.residuals.tolist(),
+        res.V,
+        shape,
+        actions,
+        None,
+        threshold=stop_threshold(res.tol, res.gamma) if sweeping and res.gamma > 0 else None,
+        labels=labels,
+    )
+    if not sweeping:
+        fig.axes[0].set_xlabel("improvement step")
+        fig.axes[0].set_title("change of V^pi per policy-iteration step")
+    fig.suptitle(f"{res.method} (gamma {res.gamma:g}, tol {res.tol:g})", fontsize=10)
+    return fig
+
+
 def run(args: argparse.Namespace) -> int:
     if not np.isfinite(args.gamma) or not 0.0 <= args.gamma <= 1.0:
         raise ValidationError(f"--gamma {args.gamma} is outside [0, 1]")
+    if args.plot is not None and args.method == "evaluate-uniform":
+        raise ValidationError(
+            "--plot draws the change per sweep, but --method evaluate-uniform solves exactly "
+            "(no sweeps); use value-iteration"
+        )
     env = env_from_args(args.env_id, args.env_kwargs)
     try:
         mdp = TabularMDP.from_gymnasium(env, args.gamma)
@@ -142,6 +203,13 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.out is not None:
         _write_run(args, mdp, res, summary)
+    if args.plot is not None:
+        from markovrl.plots import save_figure
+
+        path = save_figure(solution_figure(env, res), args.plot)
+        summary["plot"] = str(path)
+        if not args.json and not args.quiet:
+            print(f"wrote {path}", file=sys.stderr)
     if args.json:
         out = {
             "V": res.V,
