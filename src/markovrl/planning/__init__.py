@@ -9,8 +9,10 @@ equations of :mod:`markovrl.bellman` are solved directly:
   fixed point, with the stopping rule that makes the greedy policy tol-optimal;
 - :func:`policy_iteration` and :func:`modified_policy_iteration`.
 
-Each planner returns a frozen :class:`PlanningResult`. The sweeps run in compiled parallel
-numba kernels (``backend="numba"``, the default) or through the pure functions of
+Each planner returns a frozen :class:`PlanningResult`. The sweeps run in compiled numba
+kernels (``backend="numba"``, the default: in-place Gauss-Seidel sweeps in alternating order,
+each stop certified by a parallel Jacobi sweep, ``sweep="gauss-seidel"``; or Jacobi sweeps
+only, ``sweep="jacobi"``) or through the pure functions of
 :mod:`markovrl.bellman` (``backend="numpy"``, the reference), over the sparse ``P`` that
 :class:`~markovrl.mdp.TabularMDP` always stores, whether it was given dense or sparse.
 These values are the ground truth the model-free learners are tested against.
@@ -21,7 +23,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from markovrl.mdp import TabularMDP
-from markovrl.planning._common import BACKENDS, Backend, check_choice
+from markovrl.planning._common import BACKENDS, SWEEPS, Backend, Sweep, check_choice
 from markovrl.planning.evaluation import (
     EVALUATION_METHODS,
     evaluate_policy,
@@ -35,8 +37,10 @@ __all__ = [
     "BACKENDS",
     "EVALUATION_METHODS",
     "METHODS",
+    "SWEEPS",
     "Method",
     "PlanningResult",
+    "Sweep",
     "evaluate_policy",
     "greedy_from_v",
     "modified_policy_iteration",
