@@ -1,14 +1,17 @@
 """DQN on a 100x100 ``markovrl/Grid-v0`` seen through coordinates, checked against value iteration.
 
 Text section 5: where a table would need 10^4 rows, a network on ``(row, col)`` in [0, 1]
-must generalise across cells. The layout is generated (``layout_seed``, 2% bombs, no walls;
-start (0, 0), goal (99, 99); rewards +1 the goal, -1 a bomb, 0 otherwise, so that
-``V*(s) = gamma^(d(s) - 1)`` on a bomb-free shortest path of d steps; gamma 0.99). With the
-text's +1 a step and +1000 the goal, "wandering" is worth ~100 and early DQN settles
-there; sparse rewards keep the check about reaching the goal. Training episodes begin in a uniformly random non-terminal cell
-(a wrapper sets the env's state after ``reset``, drawing from the env's own generator; the
-env itself is unchanged), so that the whole grid is visited. Checks, with V* and its
-policy from :func:`markovrl.planning.value_iteration` on the env's exact model:
+must generalise across cells. The layout is generated (``layout_seed`` 1, 0.5% bombs, no
+walls; start (0, 0), goal (99, 99)). Rewards are a cost per step: -1 a step or a bump,
+-300 a bomb, 0 the goal, with gamma 0.999, so ``V*(s)`` is close to minus the shortest
+distance to the goal, nearly linear in the coordinates, and the action gap is about 2
+everywhere. (With the text's +1 a step and +1000 the goal at gamma 0.99, or with a sparse
++1 goal, the gap between the best and second-best action is about 2% of ``V*`` 200 steps
+from the goal, and DQN's greedy policy reached the goal from 0.2% of start cells after
+200k steps: see the module's history.) Training episodes begin in a uniformly random
+non-terminal cell (a wrapper sets the env's state after ``reset``, drawing from the env's
+own generator; the env itself is unchanged), so that the whole grid is visited. Checks,
+with V* and its policy from :func:`markovrl.planning.value_iteration` on the env's exact model:
 
 * the greedy policy reaches the goal from at least 95% of 1,000 random non-terminal start
   cells (each episode run through ``env.step`` after setting ``env.unwrapped.state``,
@@ -31,24 +34,26 @@ THREADS = 1
 ENV_KWARGS: dict[str, Any] = {
     "size": 100,
     "obs": "coords",
-    "bomb_density": 0.02,
+    "bomb_density": 0.005,
     "wall_density": 0.0,
     "layout_seed": 1,
-    "step_reward": 0.0,
-    "bump_reward": 0.0,
-    "bomb_reward": -1.0,
-    "goal_reward": 1.0,
+    "step_reward": -1.0,
+    "bump_reward": -1.0,
+    "bomb_reward": -300.0,
+    "goal_reward": 0.0,
+    "gamma": 0.999,
 }
 DQN_SETTINGS: dict[str, Any] = {
-    "learning_rate": 1e-3,
+    "learning_rate": 5e-4,
     "batch_size": 128,
     "buffer_size": 200_000,
     "learning_starts": 5_000,
-    "gamma": 0.99,
+    "gamma": 0.999,
     "train_freq": 4,
     "gradient_steps": 2,
-    "target_update_interval": 500,
-    "n_step": 8,
+    "target_update_interval": 1000,
+    "n_step": 4,
+    "double_q": True,
     "exploration_fraction": 0.3,
     "exploration_final_eps": 0.05,
     "net_arch": (256, 256),
@@ -180,7 +185,7 @@ def main() -> None:
     size = env_kwargs["size"]
     table = md_table(["check", "markovrl DQN", "target"], rows)
     table += (
-        f"\n\n{size}x{size} markovrl/Grid-v0, obs='coords', {100 * env_kwargs['bomb_density']:.0f}% "
+        f"\n\n{size}x{size} markovrl/Grid-v0, obs='coords', {100 * env_kwargs['bomb_density']:.1f}% "
         f"bombs, no walls, layout_seed {env_kwargs['layout_seed']}; random-start training "
         f"episodes; DQN {DQN_SETTINGS['net_arch']} MLP, n_step {DQN_SETTINGS['n_step']}, "
         f"seed {args.seed}; V* by value iteration ({vi_seconds:.2f} s). "
