@@ -107,6 +107,6 @@ def report(summary: dict[str, Any], as_json: bool) -> None:
     ev = summary.get("eval")
     if ev is not None:
         print(
-            "greedy evaluation: "
+            "evaluation of the learned policy: "
             + format_eval(EvalResult(**{**ev, "returns": tuple(ev["returns"])}))
         )
