@@ -1,16 +1,16 @@
-"""Ground truth for tabular learners: ``Q*`` from the Bellman optimality equation (text 2.3, 4).
+"""Ground truth for learners: ``Q*`` from the Bellman optimality equation (text 2.3, 4, 5).
 
-Where an environment's exact model is known, a learner's Q-table can be measured against
-``Q*`` (value iteration, :mod:`markovrl.planning`) and its greedy policy's value against
-the optimum (exact policy evaluation). :class:`GroundTruth` holds ``Q*`` and ``V*`` and
-computes both measures.
+Where an environment's exact model is known, a learner's action values (a Q-table, or a
+Q-network evaluated at every state) can be measured against ``Q*`` from value iteration,
+and its greedy policy's value against the optimum by exact policy evaluation.
+:class:`GroundTruth` holds ``Q*`` and ``V*`` and computes both measures; the tabular
+learners and DQN log them as ``q_error_inf``, ``v_greedy_s0``, ``v_star_s0`` and
+``greedy_gap``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from markovrl.errors import ConvergenceError
 from markovrl.mdp import TabularMDP
@@ -27,33 +27,18 @@ def optimal_q(mdp: TabularMDP, tol: float = 1e-9) -> np.ndarray:
 
 
 def greedy_policy_value(mdp: TabularMDP, actions: np.ndarray) -> np.ndarray:
-    """``V^pi`` of the deterministic policy ``actions[s]`` by one sparse linear solve.
+    """``V^pi`` of the deterministic policy ``actions[s]``, by exact policy evaluation.
 
     Raises:
         ConvergenceError: ``gamma = 1`` and the policy never reaches a terminal state from
-            some state (the linear system is singular).
+            some state (its value is undefined).
     """
-    pi = deterministic(actions, mdp.n_actions)
-    S = mdp.n_states
-    P_pi = mdp.P_pi(pi).tocsr()
-    r_pi = mdp.r_pi(pi)
-    keep = ~mdp.terminal
-    idx = np.flatnonzero(keep)
-    M = sp.identity(idx.size, format="csc") - mdp.gamma * P_pi[idx][:, idx].tocsc()
-    with np.errstate(all="ignore"):
-        import warnings
+    from markovrl.planning import evaluate_policy
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            v_sub = spla.spsolve(M, r_pi[idx])
-    v_sub = np.atleast_1d(np.asarray(v_sub, dtype=np.float64))
-    if not np.all(np.isfinite(v_sub)):
-        raise ConvergenceError(
-            "the greedy policy never terminates from some state at gamma = 1; its value is undefined"
-        )
-    v = np.zeros(S)
-    v[idx] = v_sub
-    return v
+    return np.asarray(
+        evaluate_policy(mdp, deterministic(actions, mdp.n_actions), method="exact"),
+        dtype=np.float64,
+    )
 
 
 class GroundTruth:
@@ -67,7 +52,7 @@ class GroundTruth:
         self.initial = mdp.initial
 
     def measure(self, q: np.ndarray) -> dict[str, float]:
-        """``||Q - Q*||_inf`` and ``V^greedy(s0)`` against ``V*(s0)`` (expected over the start)."""
+        """``||Q - Q*||_inf`` over non-terminal states and ``V^greedy(s0)`` against ``V*(s0)``."""
         nonterm = ~self.mdp.terminal
         err = float(np.max(np.abs(q[nonterm] - self.q_star[nonterm]))) if nonterm.any() else 0.0
         v_star0 = float(self.initial @ self.v_star)

@@ -34,9 +34,9 @@ import numpy as np
 from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
 from markovrl.checkpoint import load_checkpoint, save_checkpoint
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
+from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
 from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model, time_limit_of
-from markovrl.tabular._truth import GroundTruth
 from markovrl.tabular.config import TabularConfig
 
 if TYPE_CHECKING:
