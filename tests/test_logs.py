@@ -80,3 +80,23 @@ def test_dqn_run_logs_match(tmp_path):
     train(spec, out=tmp_path / "dqn", eval_episodes=1)
     _, tags = _assert_events_equal_csv(tmp_path / "dqn")
     assert {"loss", "epsilon", "steps_per_second", "eval_mean_return"} <= tags
+
+
+def test_dqn_logs_mean_q_and_its_distance_to_q_star(tmp_path):
+    """On the maze, DQN rows carry mean Q, ||Q - Q*||_inf and the greedy policy's gap, measured at every state."""
+    from markovrl.runs import read_metrics
+    from markovrl.training import resolve, train
+
+    pytest.importorskip("jax")
+    spec = resolve("dqn", preset="gridmaze", steps=1500, seed=0, overrides={"learning_starts": 200})
+    train(spec, out=tmp_path / "r", eval_episodes=1)
+    rows = [
+        r
+        for r in read_metrics(tmp_path / "r")
+        if "q_error_inf" in r and r["q_error_inf"] == r["q_error_inf"]
+    ]
+    assert rows
+    last = rows[-1]
+    assert last["q_error_inf"] >= 0.0
+    assert last["v_star_s0"] == pytest.approx(last["v_greedy_s0"] + last["greedy_gap"])
+    assert last["mean_length"] >= 1.0

@@ -37,7 +37,13 @@ from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
 from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
-from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
+from markovrl.errors import (
+    CheckpointError,
+    ConfigError,
+    EnvironmentMismatch,
+    MarkovRLError,
+    TrainingDiverged,
+)
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
@@ -511,6 +517,8 @@ class DQN:
         self._last_finite: tuple[int, float] | None = None
         self._pending: list[tuple[int, int, Any]] = []  # (step, updates before, losses)
         self.recent_returns: deque[float] = deque(maxlen=100)
+        self.recent_lengths: deque[int] = deque(maxlen=100)
+        self._truth: Any = None  # GroundTruth and every state's observation, once computed
         self.last_eval: dict[str, Any] | None = None
         self.eval_history: list[tuple[int, float]] = []  # (step, greedy mean return)
         # the environments' current episodes (to rebuild them on resume)
@@ -814,6 +822,7 @@ class DQN:
                     for i in range(n):
                         if terms[i] or truncs[i]:
                             self.recent_returns.append(float(ep_return[i]))
+                            self.recent_lengths.append(int(ep_len[i]))
                             self.episodes += 1
                             next_obs[i] = self._reset_env(i, None)
                 obs = next_obs
@@ -960,7 +969,44 @@ class DQN:
             m["loss"] = self._last_loss
         if self.recent_returns:
             m["mean_return"] = float(np.mean(self.recent_returns))
+            m["mean_length"] = float(np.mean(self.recent_lengths)) if self.recent_lengths else 0.0
+        m.update(self._q_metrics())
         return m
+
+    def _q_metrics(self) -> dict[str, float]:
+        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
+
+        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
+        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
+        is taken over the current observations. Nothing here draws from a training RNG.
+        """
+        if self._truth is None:
+            self._truth = False
+            try:
+                from markovrl.mdp import TabularMDP
+                from markovrl.planning.truth import GroundTruth
+
+                mdp = TabularMDP.from_gymnasium(self.env, self.config.gamma)
+                u = self.env.unwrapped
+                if hasattr(u, "observations"):
+                    all_obs = np.asarray(u.observations())
+                elif self.one_hot:
+                    all_obs = np.arange(mdp.n_states)
+                else:
+                    all_obs = None
+                if all_obs is not None and len(all_obs) == mdp.n_states and mdp.n_states <= 100_000:
+                    self._truth = (GroundTruth(mdp), all_obs)
+            except (MarkovRLError, ValueError, TypeError, AttributeError, RuntimeError):
+                self._truth = False
+        if self._truth:
+            truth, all_obs = self._truth
+            q = np.asarray(self.q_values(all_obs), dtype=np.float64)
+            out = {"mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
+            out.update(truth.measure(q))
+            return out
+        if self._obs is not None:
+            return {"mean_q": float(np.mean(np.max(self.q_values(self._obs), axis=-1)))}
+        return {}
 
     def _device_state(self) -> Any:
         import jax.numpy as jnp
