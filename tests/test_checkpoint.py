@@ -68,7 +68,7 @@ def test_failed_save_keeps_previous_checkpoint(tmp_path):
 
     with pytest.raises(TypeError):
         save_checkpoint(tmp_path / "ck", {"q": np.ones(3)}, {"bad": Unserialisable()})
-    arrays, state = load_checkpoint(tmp_path / "ck")
+    _, state = load_checkpoint(tmp_path / "ck")
     assert state["step"] == 1
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
