@@ -5,15 +5,20 @@ with 8 moves at 100x100 and 1000x1000 (10^6 states, 8x10^6 state-actions; defaul
 bombs, walls, a goal), each at gamma 0.9 and 0.99, tolerance epsilon = 1e-6 for everyone.
 
 markovrl and QuantEcon stop on the same rule, ``||V_{k+1} - V_k||_inf < eps (1 - gamma) / (2
-gamma)``, so they do the same work; pymdptoolbox stops on the span of the change with
+gamma)`` for a Jacobi step. QuantEcon sweeps Jacobi; markovrl's default sweeps Gauss-Seidel (in
+place, alternating order) and certifies the stop with a Jacobi sweep (same guarantee, fewer
+sweeps); its Jacobi sweeps are timed too ("markovrl-jacobi", skipped at 10^6 states, gamma 0.99,
+for the time budget). Policy iteration ("markovrl-pi") starts from the greedy policy of 20
+Gauss-Seidel sweeps and evaluates each policy exactly; pymdptoolbox stops on the span of the change with
 threshold ``eps (1 - gamma) / gamma``, which is weaker (it stops earlier, with values
 further from V*): its sweeps and its error against markovrl's V are reported beside its time.
 
-Each solve runs in a fresh subprocess (so peak memory is that solver's alone, read from
-``ru_maxrss``), in the order markovrl, QuantEcon, pymdptoolbox, repeated (at least 3 rounds;
-the 10^6-state gamma 0.99 case 1 round, its peers with a time limit, for the time budget). The
-clock covers the solve call only: the model is built first and each library's compiled code is
-warmed up on a tiny MDP first (both markovrl and QuantEcon use numba); model building time is
+Each solver runs in a process of its own per case (so peak memory is that solver's alone, read
+from ``ru_maxrss``), which builds the model and warms the solver's compiled code up on a tiny
+MDP once (both markovrl and QuantEcon use numba); the driver then asks the processes for one
+timed solve each in turn, markovrl, QuantEcon, pymdptoolbox, markovrl PI, markovrl Jacobi,
+round after round (at least 3 rounds; the 10^6-state gamma 0.99 case 1 round, the peers with a
+time limit, for the time budget). The clock covers the solve call only; model building time is
 reported separately. pymdptoolbox's input checks (which cannot allocate at 10^6 states) are
 bypassed at run time by replacing ``mdptoolbox.util.check``; nothing is patched on disk.
 
@@ -43,6 +48,7 @@ GAMMAS = (0.9, 0.99)
 CASES = ("random10k", "grid100", "grid1000")
 QUICK_CASES = ("random10k", "grid100")
 SOLVERS = ("markovrl", "quantecon", "mdptoolbox")
+OURS = ("markovrl-pi", "markovrl-jacobi")
 
 
 # --------------------------------------------------------------------------- models
@@ -74,28 +80,41 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def worker(solver: str, case: str, gamma: float, v_out: str) -> dict[str, Any]:
-    """One timed solve in this process; returns the figures, writes V to ``v_out`` (.npy)."""
+def prepare(solver: str, case: str, gamma: float) -> tuple[dict[str, Any], Any]:
+    """Build the model and warm the solver up; return its figures and a timed ``solve()``.
+
+    ``solve()`` returns ``(seconds, V, sweeps, extra)`` with the clock on the solve call only.
+    """
     t0 = time.perf_counter()
     mdp = build_model(case, gamma)
     build_s = time.perf_counter() - t0
     S, A = mdp.n_states, mdp.n_actions
-    out: dict[str, Any] = {"solver": solver, "case": case, "gamma": gamma, "S": S, "A": A}
+    meta: dict[str, Any] = {"solver": solver, "case": case, "gamma": gamma, "S": S, "A": A}
     if solver.startswith("markovrl"):
         from markovrl import planning
 
         tiny = build_model("grid100", gamma)
         tw = time.perf_counter()
         planning.value_iteration(tiny, tol=1e-2)
+        planning.value_iteration(tiny, tol=1e-2, sweep="jacobi")
         planning.policy_iteration(tiny)
         warm = time.perf_counter() - tw
-        rss0 = _rss_mb()
-        fn = planning.policy_iteration if solver == "markovrl-pi" else planning.value_iteration
-        t = time.perf_counter()
-        res = fn(mdp, tol=TOL) if solver == "markovrl" else fn(mdp)
-        secs = time.perf_counter() - t
-        V, sweeps = res.V, res.iterations
-        assert res.converged
+
+        def solve() -> tuple[float, np.ndarray, int, dict[str, Any]]:
+            t = time.perf_counter()
+            if solver == "markovrl-pi":
+                res = planning.policy_iteration(mdp)
+            else:
+                sweep = "jacobi" if solver == "markovrl-jacobi" else "gauss-seidel"
+                res = planning.value_iteration(mdp, tol=TOL, sweep=sweep)  # type: ignore[arg-type]
+            secs = time.perf_counter() - t
+            assert res.converged
+            extra = {
+                "gauss_seidel_sweeps": res.sweeps.count("gauss-seidel"),
+                "warm_start_sweeps": res.extra.get("warm_start_sweeps", 0.0),
+            }
+            return secs, res.V, res.iterations, extra
+
     elif solver == "quantecon":
         import scipy.sparse as sp
         from quantecon.markov import DiscreteDP
@@ -111,11 +130,13 @@ def worker(solver: str, case: str, gamma: float, v_out: str) -> dict[str, Any]:
         tb = time.perf_counter()
         ddp = DiscreteDP(mdp.r.ravel(), sp.csr_matrix(mdp.P), gamma, s_idx, a_idx)
         build_s += time.perf_counter() - tb
-        rss0 = _rss_mb()
-        t = time.perf_counter()
-        res = ddp.solve(method="value_iteration", epsilon=TOL, max_iter=10**6)
-        secs = time.perf_counter() - t
-        V, sweeps = np.asarray(res.v), int(res.num_iter)
+
+        def solve() -> tuple[float, np.ndarray, int, dict[str, Any]]:
+            t = time.perf_counter()
+            res = ddp.solve(method="value_iteration", epsilon=TOL, max_iter=10**6)
+            secs = time.perf_counter() - t
+            return secs, np.asarray(res.v), int(res.num_iter), {}
+
     elif solver == "mdptoolbox":
         import mdptoolbox.mdp
         import mdptoolbox.util
@@ -123,56 +144,98 @@ def worker(solver: str, case: str, gamma: float, v_out: str) -> dict[str, Any]:
         # the checks build dense intermediates that cannot be allocated at 10^6 states
         mdptoolbox.util.check = lambda P, R: None
         warm = 0.0
-        tb = time.perf_counter()
         Pa = [mdp.P[a::A].tocsr() for a in range(A)]
-        vi = mdptoolbox.mdp.ValueIteration(Pa, mdp.r, gamma, epsilon=TOL, max_iter=10**6)
-        build_s += time.perf_counter() - tb
-        rss0 = _rss_mb()
-        t = time.perf_counter()
-        vi.run()
-        secs = time.perf_counter() - t
-        V, sweeps = np.asarray(vi.V), int(vi.iter)
+
+        def solve() -> tuple[float, np.ndarray, int, dict[str, Any]]:
+            # a fresh object each time (its run() continues from its own V); set-up untimed
+            vi = mdptoolbox.mdp.ValueIteration(Pa, mdp.r, gamma, epsilon=TOL, max_iter=10**6)
+            t = time.perf_counter()
+            vi.run()
+            secs = time.perf_counter() - t
+            return secs, np.asarray(vi.V), int(vi.iter), {}
+
     else:
         raise SystemExit(f"unknown solver {solver}")
-    np.save(v_out, np.asarray(V, dtype=np.float64))
-    out.update(
-        seconds=secs,
-        sweeps=sweeps,
-        build_seconds=build_s,
-        warmup_seconds=warm,
-        rss_before_solve_mb=rss0,
-        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-    )
-    return out
+    meta.update(build_seconds=build_s, warmup_seconds=warm, rss_before_solve_mb=_rss_mb())
+    return meta, solve
 
 
-def run_one(
-    solver: str, case: str, gamma: float, tmp: Path, tag: str, limit: float | None
-) -> dict[str, Any]:
-    v_out = tmp / f"{solver}-{case}-{gamma}-{tag}.npy"
-    cmd = [
-        sys.executable,
-        "-m",
-        "benchmarks.planning",
-        "--worker",
-        solver,
-        case,
-        str(gamma),
-        str(v_out),
-    ]
-    t = time.perf_counter()
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, check=False)
-    except subprocess.TimeoutExpired:
-        return {"solver": solver, "case": case, "gamma": gamma, "timed_out": limit}
-    wall = time.perf_counter() - t
-    if proc.returncode != 0:
-        tail = proc.stderr.strip().splitlines()[-3:]
-        return {"solver": solver, "case": case, "gamma": gamma, "failed": " | ".join(tail)}
-    res = dict(json.loads(proc.stdout.strip().splitlines()[-1]))
-    res["command_seconds"] = wall
-    res["v_path"] = str(v_out)
-    return res
+def serve(solver: str, case: str, gamma: float, v_dir: str) -> None:
+    """A worker process: prepare once, then one timed solve per ``run TAG`` line on stdin.
+
+    Each answer is one JSON line; V goes to ``v_dir/<solver>-<case>-<gamma>-<TAG>.npy``.
+    """
+    meta, solve = prepare(solver, case, gamma)
+    print(json.dumps({"ready": True, **meta}), flush=True)
+    for line in sys.stdin:
+        cmd = line.split()
+        if not cmd or cmd[0] != "run":
+            break
+        secs, V, sweeps, extra = solve()
+        v_out = Path(v_dir) / f"{solver}-{case}-{gamma}-{cmd[1]}.npy"
+        np.save(v_out, np.asarray(V, dtype=np.float64))
+        out = dict(meta, seconds=secs, sweeps=sweeps, v_path=str(v_out), **extra)
+        out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(json.dumps(out), flush=True)
+
+
+class Worker:
+    """The driver's handle on one :func:`serve` process (its own memory, its own clock)."""
+
+    def __init__(self, solver: str, case: str, gamma: float, tmp: Path) -> None:
+        self.solver = solver
+        self.dead: dict[str, Any] | None = None
+        cmd = [sys.executable, "-m", "benchmarks.planning", "--serve", solver, case]
+        self.proc = subprocess.Popen(
+            [*cmd, str(gamma), str(tmp)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.base = {"solver": solver, "case": case, "gamma": gamma}
+        self._read(None)  # ready
+
+    def _read(self, limit: float | None) -> dict[str, Any]:
+        import select
+
+        assert self.proc.stdout is not None
+        ready, _, _ = select.select([self.proc.stdout], [], [], limit)
+        if not ready:
+            self.close()
+            self.dead = {**self.base, "timed_out": limit}
+            return self.dead
+        line = self.proc.stdout.readline()
+        if not line:
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            self.dead = {**self.base, "failed": " | ".join(err.strip().splitlines()[-3:])}
+            return self.dead
+        return dict(json.loads(line))
+
+    def run(self, tag: str, limit: float | None) -> dict[str, Any]:
+        if self.dead is not None:
+            return self.dead
+        assert self.proc.stdin is not None
+        t = time.perf_counter()
+        self.proc.stdin.write(f"run {tag}\n")
+        self.proc.stdin.flush()
+        res = self._read(limit)
+        res["command_seconds"] = time.perf_counter() - t
+        return res
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            if self.proc.stdin is not None:
+                try:
+                    self.proc.stdin.write("quit\n")
+                    self.proc.stdin.close()
+                except BrokenPipeError:
+                    pass
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
 # --------------------------------------------------------------------------- driver
@@ -183,13 +246,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--big-limit", type=float, default=300.0, help="peer time limit, 10^6 states")
     ap.add_argument("--cases", nargs="+", choices=CASES, default=None, help="cases to run")
     ap.add_argument("--gammas", nargs="+", type=float, default=list(GAMMAS), help="discounts")
-    ap.add_argument("--worker", nargs=4, metavar=("SOLVER", "CASE", "GAMMA", "V_OUT"))
+    ap.add_argument("--serve", nargs=4, metavar=("SOLVER", "CASE", "GAMMA", "V_DIR"))
     args = ap.parse_args(argv)
-    if args.worker:
-        solver, case, gamma, v_out = args.worker
-        print(json.dumps(worker(solver, case, float(gamma), v_out)))
+    if args.serve:
+        solver, case, gamma, v_dir = args.serve
+        serve(solver, case, float(gamma), v_dir)
         return 0
     threads = set_threads(os.cpu_count() or 1)
+    uptime_start = _uptime()
+    t_start = time.perf_counter()
     cases = args.cases or (QUICK_CASES if args.quick else CASES)
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as td:
@@ -199,11 +264,16 @@ def main(argv: list[str] | None = None) -> int:
                 big = case == "grid1000"
                 pairs = 1 if (big and gamma == 0.99) else args.pairs
                 limit = args.big_limit if big else 600.0
-                runs: dict[str, list[dict[str, Any]]] = {s: [] for s in (*SOLVERS, "markovrl-pi")}
+                solvers = [*SOLVERS, *OURS]
+                if big and gamma == 0.99:
+                    solvers.remove("markovrl-jacobi")
+                runs: dict[str, list[dict[str, Any]]] = {s: [] for s in solvers}
+                load = os.getloadavg()
+                workers = {s: Worker(s, case, gamma, tmp) for s in solvers}
                 for k in range(pairs):
-                    for s in (*SOLVERS, "markovrl-pi"):
+                    for s in solvers:
                         lim = None if s.startswith("markovrl") else limit
-                        r = run_one(s, case, gamma, tmp, str(k), lim)
+                        r = workers[s].run(str(k), lim)
                         runs[s].append(r)
                         print(
                             json.dumps(
@@ -223,14 +293,28 @@ def main(argv: list[str] | None = None) -> int:
                             ),
                             flush=True,
                         )
-                rows.append(_summarise(case, gamma, runs, pairs))
+                for w in workers.values():
+                    w.close()
+                row = _summarise(case, gamma, runs, pairs)
+                row["load_average_at_start"] = load
+                rows.append(row)
     table = _table(rows)
+    rounds = ", ".join(f"{r['case']} gamma {r['gamma']}: {r['rounds']}" for r in rows)
+    table += (
+        f"Rounds (solvers alternating, one process per solver and case): {rounds}. "
+        f"Load average (1, 5, 15 min) at the start: {uptime_start.split('load average:')[-1].strip()}; "
+        f"at the end: {_uptime().split('load average:')[-1].strip()} on {os.cpu_count()} cores "
+        "shared with other work.\n"
+    )
     data = {
         "benchmark": "planning",
         "tol": TOL,
         "threads": threads,
         "machine": machine(["quantecon", "pymdptoolbox"]),
         "load_average": os.getloadavg(),
+        "uptime_start": uptime_start,
+        "uptime_end": _uptime(),
+        "total_seconds": time.perf_counter() - t_start,
         "clock": "solve call only (model built and compiled code warmed up first); "
         "build and whole-command seconds recorded separately",
         "rows": rows,
@@ -242,6 +326,15 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     print(f"wrote {jp} and {mp}")
     return 0
+
+
+def _uptime() -> str:
+    try:
+        return subprocess.run(
+            ["uptime"], capture_output=True, text=True, check=False
+        ).stdout.strip()
+    except OSError:
+        return f"load average {os.getloadavg()}"
 
 
 def _summarise(
@@ -258,6 +351,7 @@ def _summarise(
         if ok:
             entry["seconds"] = summary([r["seconds"] for r in ok])
             entry["sweeps"] = ok[0]["sweeps"]
+            entry["gauss_seidel_sweeps"] = ok[0].get("gauss_seidel_sweeps")
             entry["peak_rss_mb"] = max(r["peak_rss_mb"] for r in ok)
             entry["rss_before_solve_mb"] = max(r["rss_before_solve_mb"] for r in ok)
             entry["build_seconds"] = statistics.median(r["build_seconds"] for r in ok)
@@ -276,16 +370,43 @@ def _summarise(
             row[f"speedup_vs_{peer}"] = statistics.median(ratios)
         elif runs[peer] and runs[peer][0].get("timed_out") and mk and mk[0]:
             row[f"speedup_vs_{peer}"] = (
-                f"> {runs[peer][0]['timed_out'] / statistics.median(mk):.3g}"
+                f"> {runs[peer][0]['timed_out'] / statistics.median([x for x in mk if x]):.3g}"
             )
     return row
 
 
-def _fmt_solver(e: dict[str, Any]) -> str:
+def _fmt_solver(e: dict[str, Any] | None, unit: str = "sw") -> str:
+    if e is None:
+        return "not run"
     if "seconds" not in e:
         return str(e.get("error"))
     s = e["seconds"]
-    return f"{s['median']:.3g} s [{s['min']:.3g}-{s['max']:.3g}], {e['sweeps']} sw, {e['peak_rss_mb']:.0f} MB"
+    gs = e.get("gauss_seidel_sweeps")
+    sw = f"{e['sweeps']} {unit}" + (f" ({gs} GS)" if gs and unit == "sw" else "")
+    return f"{s['median']:.3g} s [{s['min']:.3g}-{s['max']:.3g}], {sw}, {e['peak_rss_mb']:.0f} MB"
+
+
+def _targets(r: dict[str, Any]) -> str:
+    """Whether the issue's targets hold on this row, or by how much they are missed."""
+    notes = []
+    for peer in ("quantecon", "mdptoolbox"):
+        x = r.get(f"speedup_vs_{peer}")
+        if isinstance(x, float):
+            notes.append(
+                f"{peer} >=10x: "
+                + ("met" if x >= 10 else f"missed ({x:.3g}x, {10 / x:.3g}x short)")
+            )
+    if r["case"] == "grid1000" and r["gamma"] == 0.9:
+        for name, key in (("VI", "markovrl"), ("PI", "markovrl-pi")):
+            e = r.get(key) or {}
+            if "seconds" in e:
+                t, mb = e["seconds"]["median"], e["peak_rss_mb"]
+                ok = t <= 10 and mb <= 3072
+                notes.append(
+                    f"{name} <=10 s, <=3 GB: "
+                    + ("met" if ok else f"missed ({t:.3g} s, {mb:.0f} MB)")
+                )
+    return "; ".join(notes)
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
@@ -295,16 +416,19 @@ def _table(rows: list[dict[str, Any]]) -> str:
         "markovrl VI",
         "QuantEcon VI",
         "pymdptoolbox VI (span rule)",
+        "markovrl VI, Jacobi sweeps",
         "markovrl PI",
         "speedup vs QE",
         "speedup vs mdptoolbox",
-        "|V_QE - V|, |V_mdpt - V|",
+        "|V_QE - V|, |V_mdpt - V|, |V_jacobi - V|",
+        "targets",
     ]
     body = []
     for r in rows:
         diffs = ", ".join(
             f"{r[s]['max_abs_diff_vs_markovrl']:.2g}" if "max_abs_diff_vs_markovrl" in r[s] else "-"
-            for s in ("quantecon", "mdptoolbox")
+            for s in ("quantecon", "mdptoolbox", "markovrl-jacobi")
+            if s in r
         )
         sp = [r.get(f"speedup_vs_{p}", "-") for p in ("quantecon", "mdptoolbox")]
         body.append(
@@ -314,16 +438,19 @@ def _table(rows: list[dict[str, Any]]) -> str:
                 _fmt_solver(r["markovrl"]),
                 _fmt_solver(r["quantecon"]),
                 _fmt_solver(r["mdptoolbox"]),
-                _fmt_solver(r["markovrl-pi"]),
+                _fmt_solver(r.get("markovrl-jacobi")),
+                _fmt_solver(r["markovrl-pi"], "steps"),
                 *[f"{x:.3g}x" if isinstance(x, float) else str(x) for x in sp],
                 diffs,
+                _targets(r),
             ]
         )
     note = (
-        f"\nValue iteration to eps = {TOL:g} (markovrl and QuantEcon: sup-norm rule, same sweeps; "
+        f"\nValue iteration to eps = {TOL:g} (markovrl and QuantEcon: the sup-norm rule on a "
+        "Jacobi step; markovrl sweeps Gauss-Seidel (GS) and certifies with Jacobi sweeps; "
         "pymdptoolbox: its span rule, fewer sweeps, values further from V*). Medians of the "
         "rounds (min-max), solve call only, peak RSS of the solver's own process "
-        "(model included). Target: markovrl >= 10x faster than each peer; "
+        "(model included), markovrl PI: improvement steps. Target: markovrl >= 10x faster than each peer; "
         "10^6 states, gamma 0.9: VI and PI within 10 s and 3 GB.\n"
     )
     return md_table(header, body) + "\n" + note
