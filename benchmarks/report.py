@@ -34,7 +34,9 @@ def rank(p: Path) -> tuple[int, str]:
 def main() -> None:
     parts = [INTRO]
     for p in sorted(RESULTS.glob("*.md"), key=rank):
-        parts.append(f"\n## {p.stem}\n\n_Script: `benchmarks/{p.stem}.py`; data: `benchmarks/results/{p.stem}.json`._\n")
+        parts.append(
+            f"\n## {p.stem}\n\n_Script: `benchmarks/{p.stem}.py`; data: `benchmarks/results/{p.stem}.json`._\n"
+        )
         parts.append(p.read_text().strip() + "\n")
     DOCS.parent.mkdir(parents=True, exist_ok=True)
     DOCS.write_text("\n".join(parts))
