@@ -24,7 +24,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser("demo", help="a short tour: chain, DP, Q-learning, DQN", description=__doc__)
     p.add_argument("--out", default=None, metavar="DIR", help="keep the tour's files here")
     p.add_argument(
-        "--dqn-steps", type=int, default=20_000, help="steps of the DQN run (0 skips it)"
+        "--dqn-steps", type=int, default=50_000, help="steps of the DQN run (0 skips it)"
     )
     p.set_defaults(func=run)
 
