@@ -217,8 +217,13 @@ def test_solve_run_plots_residuals_beside_v_star(tmp_path):
     assert left.get_yscale() == "log"
     positive = res.residuals[res.residuals > 0]
     np.testing.assert_allclose(left.lines[0].get_ydata(), positive)
-    # in the deterministic maze the news of the goal travels one cell per sweep
-    np.testing.assert_allclose(positive, 1000 * 0.9 ** np.arange(positive.size))
+    # with Jacobi sweeps the news of the goal travels one cell per sweep in the deterministic
+    # maze; the default Gauss-Seidel sweeps carry it further each time, so they need fewer
+    jac = value_iteration(make_env(MAZE).unwrapped.model(0.9), tol=1e-6, sweep="jacobi")
+    jac_pos = jac.residuals[jac.residuals > 0]
+    np.testing.assert_allclose(jac_pos, 1000 * 0.9 ** np.arange(jac_pos.size))
+    assert positive.size < jac_pos.size
+    np.testing.assert_allclose(res.V, jac.V, atol=1e-6)
     np.testing.assert_allclose(right.images[0].get_array(), res.V.reshape(5, 5))
     texts = {
         (round(t.get_position()[1]), round(t.get_position()[0])): t.get_text() for t in right.texts
