@@ -46,7 +46,12 @@ from markovrl.planning._common import (
 )
 from markovrl.planning.evaluation import solve_linear
 from markovrl.planning.results import PlanningResult
-from markovrl.planning.value_iteration import Callback, greedy_from_v, value_iteration
+from markovrl.planning.value_iteration import (
+    Callback,
+    greedy_from_v,
+    greedy_result,
+    value_iteration,
+)
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
 
@@ -250,18 +255,6 @@ def modified_policy_iteration(
                 v = np.where(mdp.terminal, 0.0, bellman.bellman_target(r_pi, g, P_pi @ v))
     if not converged and max_iter is None:
         raise ConvergenceError(f"modified policy iteration did not converge in {cap} steps")
-    q, pi, actions = greedy_from_v(mdp, v, be)
-    return PlanningResult(
-        V=v,
-        Q=q,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="modified-policy-iteration",
-        gamma=g,
-        tol=tol,
-        extra={"m": float(m)},
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "modified-policy-iteration", g, tol, extra={"m": float(m)}
     )

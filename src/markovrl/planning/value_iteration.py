@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 
@@ -84,6 +84,36 @@ def greedy_from_v(
     pi = np.zeros_like(q)
     pi[np.arange(q.shape[0]), actions] = 1.0
     return q, pi, actions
+
+
+def greedy_result(
+    mdp: TabularMDP,
+    v: np.ndarray,
+    backend: Backend,
+    residuals: list[float],
+    converged: bool,
+    t0: float,
+    method: str,
+    gamma: float,
+    tol: float,
+    **fields: Any,
+) -> PlanningResult:
+    """The :class:`PlanningResult` of a planner that ends on ``V``: ``Q`` and its greedy policy."""
+    q, pi, actions = greedy_from_v(mdp, v, backend)
+    return PlanningResult(
+        V=v,
+        Q=q,
+        policy=pi,
+        actions=actions,
+        iterations=len(residuals),
+        residuals=np.asarray(residuals),
+        converged=converged,
+        seconds=time.perf_counter() - t0,
+        method=method,
+        gamma=gamma,
+        tol=tol,
+        **fields,
+    )
 
 
 def _initial_v(mdp: TabularMDP, v0: np.ndarray | None) -> np.ndarray:
@@ -267,21 +297,8 @@ def value_iteration(
     res, kinds, converged = iterate_certified(
         "value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
     )
-    v = state["v"]
-    q, pi, actions = greedy_from_v(mdp, v, be)
-    return PlanningResult(
-        V=v,
-        Q=q,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="value-iteration",
-        gamma=g,
-        tol=tol,
-        sweeps=tuple(kinds),
+    return greedy_result(
+        mdp, state["v"], be, res, converged, t0, "value-iteration", g, tol, sweeps=tuple(kinds)
     )
 
 
@@ -366,18 +383,6 @@ def q_value_iteration(
     )
     q = state["q"]
     v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
-    q_final, pi, actions = greedy_from_v(mdp, v, be)
-    return PlanningResult(
-        V=v,
-        Q=q_final,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="q-value-iteration",
-        gamma=g,
-        tol=tol,
-        sweeps=tuple(kinds),
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "q-value-iteration", g, tol, sweeps=tuple(kinds)
     )
