@@ -306,40 +306,24 @@ def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
     """``argmax_a Q(s, a)`` of an MLP :class:`QNetwork` in numpy, or None for other networks.
 
     One observation through a small MLP costs a few microseconds in numpy but a device
-    round trip through a jitted call; acting runs on the host, learning on the device.
+    round trip through a jitted call; acting runs on the host
+    (:mod:`markovrl.deep.host`), learning on the device.
     """
     import jax
 
+    from markovrl.deep.host import dense_layers, mlp_forward
     from markovrl.deep.networks import QNetwork
 
     if type(net) is not QNetwork or net.torso != "mlp":
         return None
     p = jax.device_get(params)["params"]
-    hidden = [
-        (
-            np.asarray(p["MLP_0"][f"dense_{i}"]["kernel"]),
-            np.asarray(p["MLP_0"][f"dense_{i}"]["bias"]),
-        )
-        for i in range(len(net.features))
-    ]
-    if net.dueling:
-        head = [
-            (np.asarray(p[k]["kernel"]), np.asarray(p[k]["bias"])) for k in ("value", "advantage")
-        ]
-    else:
-        head = [(np.asarray(p["q"]["kernel"]), np.asarray(p["q"]["bias"]))]
-    (w0, b0), rest = hidden[0], hidden[1:]
+    hidden = dense_layers(p["MLP_0"], len(net.features))
+    names = ("value", "advantage") if net.dueling else ("q",)
+    head = [(np.asarray(p[k]["kernel"]), np.asarray(p[k]["bias"])) for k in names]
     dueling = net.dueling
 
     def greedy(obs: np.ndarray) -> np.ndarray:
-        if one_hot:
-            h = w0[obs.astype(np.int64)] + b0
-        else:
-            h = obs.reshape(obs.shape[0], -1).astype(np.float32) @ w0 + b0
-        np.maximum(h, 0.0, out=h)
-        for w, b in rest:
-            h = h @ w + b
-            np.maximum(h, 0.0, out=h)
+        h = mlp_forward(hidden, obs if one_hot else obs.astype(np.float32), "relu")
         if dueling:
             v = h @ head[0][0] + head[0][1]
             a = h @ head[1][0] + head[1][1]

@@ -1,0 +1,128 @@
+"""Acting on the host: the networks' forward pass in numpy, for one step of a rollout.
+
+Section 5's agents act one step at a time, a few observations at once, and learn in
+batches. Learning runs in XLA (:mod:`markovrl.deep.dqn`, :mod:`markovrl.deep.ppo`);
+acting through a jitted call costs a dispatch and a device round trip per step, tens of
+microseconds, while a small MLP's forward pass on a handful of observations costs a few
+in numpy. This module holds that forward pass once: :func:`dense_layers` reads a flax
+``Dense`` stack out of a parameter tree, :func:`mlp_forward` runs it, and
+:class:`HostActorCritic` gives an actor-critic's ``pi(. | s)`` and ``V(s)``, samples
+actions with a numpy generator and returns their log-probabilities. Networks that are
+not MLPs (the Nature CNN) stay on the device.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["HostActorCritic", "dense_layers", "mlp_forward"]
+
+Layers = list[tuple[np.ndarray, np.ndarray]]
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def dense_layers(tree: Any, n: int, prefix: str = "dense_") -> Layers:
+    """``[(kernel, bias), ...]`` of the flax Dense layers ``prefix0 .. prefix{n-1}`` in ``tree``."""
+    return [
+        (np.asarray(tree[f"{prefix}{i}"]["kernel"]), np.asarray(tree[f"{prefix}{i}"]["bias"]))
+        for i in range(n)
+    ]
+
+
+def _relu(h: np.ndarray, out: np.ndarray) -> np.ndarray:
+    return np.maximum(h, 0.0, out=out)
+
+
+def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.ndarray:
+    """``x`` through ``layers``, the activation after each (float32, batch first).
+
+    An integer ``x`` of shape ``(batch,)`` is a batch of one-hot indices: the first
+    layer's rows are gathered instead of multiplying by a one-hot matrix.
+    """
+    (w0, b0), rest = layers[0], layers[1:]
+    if x.ndim == 1 and np.issubdtype(x.dtype, np.integer):
+        h = w0[x.astype(np.int64)] + b0
+    else:
+        h = x.reshape(x.shape[0], -1).astype(np.float32) @ w0 + b0
+    act = np.tanh if activation == "tanh" else _relu
+    act(h, out=h)
+    for w, b in rest:
+        h = h @ w + b
+        act(h, out=h)
+    return h
+
+
+def _affine(layer: tuple[np.ndarray, np.ndarray], h: np.ndarray) -> np.ndarray:
+    return h @ layer[0] + layer[1]
+
+
+class HostActorCritic:
+    """An MLP :class:`~markovrl.deep.actor_critic.ActorCritic` evaluated in numpy.
+
+    Built from the network and its parameters (``{"actor_torso": ..., "pi_head": ...}``);
+    rebuild it after each update. :meth:`step` samples ``a ~ pi(. | s)`` with a numpy
+    generator, so acting never touches the device.
+    """
+
+    def __init__(self, net: Any, params: Any) -> None:
+        import jax
+
+        p = jax.device_get(params)
+        n = len(net.features)
+        self.discrete = bool(net.discrete)
+        self.activation = str(net.activation)
+        self.actor = dense_layers(p["actor_torso"], n)
+        self.critic = None if net.shared else dense_layers(p["critic_torso"], n)
+        self.pi_head = (np.asarray(p["pi_head"]["kernel"]), np.asarray(p["pi_head"]["bias"]))
+        self.v_head = (np.asarray(p["v_head"]["kernel"]), np.asarray(p["v_head"]["bias"]))
+        self.log_std = None if self.discrete else np.asarray(p["log_std"], np.float32)
+
+    @staticmethod
+    def supports(net: Any) -> bool:
+        """Whether ``net`` is an MLP actor-critic this class can evaluate."""
+        return getattr(net, "torso", None) == "mlp" and hasattr(net, "shared")
+
+    def forward(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(logits or Gaussian mean, V(s))`` for a batch of observations."""
+        h = mlp_forward(self.actor, obs, self.activation)
+        hv = h if self.critic is None else mlp_forward(self.critic, obs, self.activation)
+        return _affine(self.pi_head, h), _affine(self.v_head, hv)[:, 0]
+
+    def step(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Sample actions: ``[action..., log pi(a | s), V(s)]`` per row, float32.
+
+        Discrete actions are drawn by inverting the softmax's CDF with one uniform per
+        row; Gaussian ones as ``mean + std * z``.
+        """
+        out, value = self.forward(obs)
+        if self.discrete:
+            z = out - out.max(axis=1, keepdims=True)
+            log_p = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+            cdf = np.cumsum(np.exp(log_p), axis=1)
+            u = rng.random(out.shape[0]) * cdf[:, -1]
+            a = np.minimum((u[:, None] >= cdf).sum(axis=1), out.shape[1] - 1)
+            logp = log_p[np.arange(out.shape[0]), a]
+            cols = [a[:, None].astype(np.float32)]
+        else:
+            assert self.log_std is not None
+            std = np.exp(self.log_std)
+            eps = rng.standard_normal(out.shape).astype(np.float32)
+            act = out + std * eps
+            logp = (-0.5 * eps * eps - self.log_std - _HALF_LOG_2PI).sum(axis=1)
+            cols = [act]
+        return np.concatenate(
+            [*cols, logp[:, None].astype(np.float32), value[:, None].astype(np.float32)], axis=1
+        ).astype(np.float32)
+
+    def value(self, obs: np.ndarray) -> np.ndarray:
+        """``V(s)`` for a batch."""
+        hv = mlp_forward(self.actor if self.critic is None else self.critic, obs, self.activation)
+        return _affine(self.v_head, hv)[:, 0]
+
+    def mode(self, obs: np.ndarray) -> np.ndarray:
+        """The greedy action: argmax of the logits, or the Gaussian's mean."""
+        out, _ = self.forward(obs)
+        return np.argmax(out, axis=1) if self.discrete else out

@@ -1,0 +1,95 @@
+"""Host-side acting (markovrl.deep.host) computes the same pi(.|s), V(s) and log pi(a|s) as the device."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from markovrl.deep.actor_critic import (
+    ActorCritic,
+    categorical_log_prob,
+    gaussian_log_prob,
+)
+from markovrl.deep.host import HostActorCritic, dense_layers, mlp_forward
+
+
+def _net(discrete: bool, shared: bool, activation: str, action_dim: int = 3) -> tuple[Any, Any]:
+    net = ActorCritic(
+        action_dim=action_dim,
+        discrete=discrete,
+        features=(16, 8),
+        activation=activation,
+        shared=shared,
+        log_std_init=-0.3,
+    )
+    params = net.init(jax.random.PRNGKey(1), jnp.zeros((1, 5)))["params"]
+    # non-trivial heads (the orthogonal 0.01 init makes logits nearly uniform)
+    params = jax.tree.map(lambda x: x * 7.0 if x.ndim == 2 else x + 0.1, params)
+    return net, params
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+@pytest.mark.parametrize("shared", [True, False])
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_forward_matches_flax(discrete: bool, shared: bool, activation: str) -> None:
+    net, params = _net(discrete, shared, activation)
+    obs = np.random.default_rng(0).normal(size=(11, 5)).astype(np.float32)
+    out, value = net.apply({"params": params}, obs)
+    host = HostActorCritic(net, params)
+    h_out, h_value = host.forward(obs)
+    np.testing.assert_allclose(h_out, np.asarray(out), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(h_value, np.asarray(value), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(host.value(obs), np.asarray(value), rtol=1e-5, atol=1e-5)
+
+
+def test_categorical_samples_follow_pi_and_log_probs_match() -> None:
+    net, params = _net(True, False, "tanh")
+    obs = np.random.default_rng(1).normal(size=(1, 5)).astype(np.float32)
+    host = HostActorCritic(net, params)
+    logits = np.asarray(net.apply({"params": params}, obs)[0])[0]
+    pi = np.exp(logits - logits.max())
+    pi /= pi.sum()
+    rng = np.random.default_rng(2)
+    n = 40_000
+    packed = host.step(np.repeat(obs, n, axis=0), rng)
+    a = packed[:, 0].astype(np.int64)
+    counts = np.bincount(a, minlength=3)
+    # chi-square goodness of fit, 2 degrees of freedom: 13.8 is the 0.999 quantile
+    chi2 = float((((counts - n * pi) ** 2) / (n * pi)).sum())
+    assert chi2 < 13.8, (counts / n, pi)
+    want = np.asarray(categorical_log_prob(jnp.asarray(logits)[None].repeat(8, 0), a[:8]))
+    np.testing.assert_allclose(packed[:8, 1], want, rtol=1e-5, atol=1e-6)
+    assert host.mode(obs)[0] == int(np.argmax(logits))
+
+
+def test_gaussian_samples_have_the_policy_moments_and_log_probs() -> None:
+    net, params = _net(False, True, "tanh", action_dim=2)
+    obs = np.random.default_rng(3).normal(size=(1, 5)).astype(np.float32)
+    host = HostActorCritic(net, params)
+    mean = np.asarray(net.apply({"params": params}, obs)[0])[0]
+    std = np.exp(np.asarray(params["log_std"]))
+    packed = host.step(np.repeat(obs, 20_000, axis=0), np.random.default_rng(4))
+    acts = packed[:, :2]
+    np.testing.assert_allclose(acts.mean(axis=0), mean, atol=4 * std.max() / np.sqrt(20_000))
+    np.testing.assert_allclose(acts.std(axis=0), std, rtol=0.03)
+    want = np.asarray(gaussian_log_prob(jnp.asarray(mean)[None], params["log_std"], acts[:8]))
+    np.testing.assert_allclose(packed[:8, 2], want, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(host.mode(obs)[0], mean, rtol=1e-5, atol=1e-6)
+
+
+def test_integer_observations_are_one_hot_rows() -> None:
+    rng = np.random.default_rng(5)
+    layers = [(rng.normal(size=(6, 4)).astype(np.float32), rng.normal(size=4).astype(np.float32))]
+    idx = np.array([0, 3, 5])
+    np.testing.assert_allclose(
+        mlp_forward(layers, idx), mlp_forward(layers, np.eye(6, dtype=np.float32)[idx]), atol=1e-6
+    )
+
+
+def test_dense_layers_reads_a_flax_tree_in_order() -> None:
+    tree = {f"dense_{i}": {"kernel": np.full((2, 2), i), "bias": np.zeros(2)} for i in range(3)}
+    assert [int(k[0, 0]) for k, _ in dense_layers(tree, 3)] == [0, 1, 2]
