@@ -107,3 +107,67 @@ def test_run_logs_returns_losses_rate_and_periodic_eval(tmp_path: Any) -> None:
     # the greedy policy is deterministic and the env too: three equal episodes
     assert all(r["eval_std_return"] == 0.0 for r in eval_rows)
     assert eval_rows[-1]["eval_mean_return"] == out["last_eval"]["mean_return"] == 10.0
+
+
+# --------------------------------------------------------------------------- exact resume
+def _same_arrays(a: Any, b: Any) -> bool:
+    import jax
+
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
+    )
+
+
+def _cartpole_a2c(**over: Any) -> A2C:
+    from markovrl.envs.make import make_env
+
+    cfg = A2CConfig(seed=4, n_envs=4, n_steps=5, net_arch=(32,), ent_coef=0.01, **over)
+    return A2C(make_env("CartPole-v1"), cfg)
+
+
+@pytest.mark.parametrize("over", [{}, {"optimizer": "adam", "lr_schedule": "linear"}])
+def test_resume_is_identical_to_an_uninterrupted_run(tmp_path: Any, over: dict[str, Any]) -> None:
+    """N steps, save, load, N more: bit for bit the weights of 2N steps in one go."""
+    total, half = 800, 400  # 20 steps a rollout; CartPole episodes end all along
+    whole = _cartpole_a2c(**over)
+    whole.learn(total)
+    first = _cartpole_a2c(**over)
+    first.learn(total, callbacks=[lambda step, m: step < half])
+    assert first.steps == half
+    first.save(tmp_path / "ckpt")
+    second = A2C.load(tmp_path / "ckpt")
+    assert second._restore is not None
+    second.learn(total)
+    assert second.steps == whole.steps == total and second.updates == whole.updates
+    assert _same_arrays(second.params, whole.params)
+    assert _same_arrays(second.opt_state, whole.opt_state)
+    assert second._episodes_done == whole._episodes_done and second._recent == whole._recent
+
+
+def test_sigterm_stops_between_rollouts_and_the_checkpoint_resumes_exactly(
+    tmp_path: Any,
+) -> None:
+    import os
+    import signal
+
+    from markovrl.runs import Run
+
+    whole = _cartpole_a2c()
+    whole.learn(600)
+    agent = _cartpole_a2c()
+    run = Run(tmp_path / "run", tensorboard=False)
+
+    def kill(step: int, _m: object) -> bool:
+        if step == 300:
+            os.kill(os.getpid(), signal.SIGTERM)  # mid-learn: the loop stops after this update
+        return True
+
+    with pytest.raises(KeyboardInterrupt):
+        agent.learn(600, run=run, callbacks=[kill])
+    run.close()
+    again = A2C.load(tmp_path / "run" / "checkpoint")
+    assert again.steps == 300
+    again.learn(600)
+    assert _same_arrays(again.params, whole.params)
+    assert signal.getsignal(signal.SIGTERM) is not None

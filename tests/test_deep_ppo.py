@@ -215,3 +215,95 @@ def test_run_logs_episodes_losses_kl_rate_and_periodic_eval(
         got = [(e.step, e.value) for e in acc.Scalars(tag)]
         assert [s for s, _ in got] == [s for s, _ in want], tag
         np.testing.assert_allclose([v for _, v in got], [v for _, v in want], rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- exact resume
+def _same_arrays(a: Any, b: Any) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
+    )
+
+
+@pytest.mark.parametrize(
+    ("env_id", "over"),
+    [
+        # CartPole: many autoresets, so episodes under way began from a generator state;
+        # observation statistics and both linear schedules ride along
+        (
+            "CartPole-v1",
+            {"normalize_obs": True, "lr_schedule": "linear", "clip_schedule": "linear"},
+        ),
+        # Pendulum: 200-step episodes, each under way from its seeded reset at the save
+        ("Pendulum-v1", {"normalize_obs": True}),
+    ],
+)
+def test_resume_is_identical_to_an_uninterrupted_run(
+    tmp_path: Path, env_id: str, over: dict[str, Any]
+) -> None:
+    """N steps, save, load, N more: bit for bit the weights of 2N steps in one go."""
+    total, half = 1024, 512  # 4 envs x 32 steps = 128 a rollout
+    whole = PPO(make_env(env_id), small(seed=5, **over))
+    whole.learn(total)
+    first = PPO(make_env(env_id), small(seed=5, **over))
+    first.learn(total, callbacks=[lambda step, m: step < half])  # the same schedules' target
+    assert first.steps == half
+    first.save(tmp_path / "ckpt")
+    from markovrl.checkpoint import load_checkpoint
+
+    arrays, _ = load_checkpoint(tmp_path / "ckpt")
+    lengths = [len(arrays[f"env/{i}/actions"]) for i in range(4)]
+    assert any(n > 0 for n in lengths)  # episodes were under way: the replay matters
+    second = PPO.load(tmp_path / "ckpt")
+    second.learn(total)
+    assert second.steps == whole.steps == total and second.updates == whole.updates
+    assert _same_arrays(second.params, whole.params)
+    assert _same_arrays(second.opt_state, whole.opt_state)
+    np.testing.assert_array_equal(np.asarray(second._key), np.asarray(whole._key))
+    assert second.obs_rms is not None and whole.obs_rms is not None
+    np.testing.assert_array_equal(second.obs_rms.mean, whole.obs_rms.mean)
+    np.testing.assert_array_equal(second.obs_rms.var, whole.obs_rms.var)
+    assert second._episodes_done == whole._episodes_done
+    assert second._recent == whole._recent
+    # and the episodes under way at the end are the same ones, at the same step
+    a, b = whole._collector, second._collector
+    assert a is not None and b is not None
+    np.testing.assert_array_equal(a.obs, b.obs)  # type: ignore[arg-type]
+
+
+def test_a_replay_that_misses_the_saved_observation_warns_and_starts_afresh(
+    tmp_path: Path,
+) -> None:
+    agent = PPO(make_env("CartPole-v1"), small(seed=2))
+    agent.learn(256)
+    agent.save(tmp_path / "ckpt")
+    loaded = PPO.load(tmp_path / "ckpt")
+    assert loaded._restore is not None
+    _, arrays = loaded._restore
+    arrays["env/obs"] = arrays["env/obs"] + 1.0  # not where env 0..3 replay to
+    with pytest.warns(RuntimeWarning, match="did not replay to its saved observation"):
+        loaded.learn(384)
+    assert loaded.steps == 384
+
+
+def test_cli_resume_gives_the_weights_of_one_uninterrupted_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from markovrl.checkpoint import load_checkpoint
+
+    flags = ["--env", "CartPole-v1", "--quiet", "--json", "--eval-episodes", "1",
+             "--n-envs", "4", "--n-steps", "32", "--batch-size", "64", "--n-epochs", "2",
+             "--seed", "3"]  # fmt: skip
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert _train([*flags, "--steps", "512", "--out", str(one)], capsys)[0] == 0
+    assert _train([*flags, "--steps", "256", "--out", str(two)], capsys)[0] == 0
+    code, text = _train(["--resume", str(two), "--steps", "512", "--quiet", "--json"], capsys)
+    assert code == 0, text
+    assert json.loads(text.strip().splitlines()[-1])["steps"] == 512
+    a, sa = load_checkpoint(one / "checkpoint")
+    b, sb = load_checkpoint(two / "checkpoint")
+    assert sa["steps"] == sb["steps"] == 512
+    weights = [k for k in a if k.startswith(("params/", "opt/"))]
+    assert weights and sorted(weights) == sorted(k for k in b if k.startswith(("params/", "opt/")))
+    for k in weights:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -12,6 +12,9 @@ with RMSprop (decay 0.99, epsilon outside the square root, as PyTorch and
 Stable-Baselines3 have it) or Adam, and gradients clipped to a global norm. The update
 is one jitted function. Defaults are Stable-Baselines3's A2C; the ``cartpole`` preset
 holds the RL Zoo settings.
+Save, load and ``learn`` resume exactly: the resumed run's weights are bit for bit those
+of an uninterrupted one on the same machine
+(:meth:`markovrl.deep.actor_critic.OnPolicyAgent.save` says what a checkpoint holds).
 """
 
 from __future__ import annotations

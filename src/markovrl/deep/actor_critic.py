@@ -15,10 +15,17 @@ holds what the two algorithms share:
   autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
   observation each action actually led to, so truncated episodes bootstrap correctly in
   :func:`markovrl.deep.advantages.gae`;
-- :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate,
-  checkpoints with RNG state and optional observation statistics) that
+- :class:`EpisodeRecorder`, around each copy of the environment, which remembers how its
+  current episode began (reset seed, or generator state) and the actions since;
+- :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
   :class:`~markovrl.deep.a2c.A2C` and :class:`~markovrl.deep.ppo.PPO` fill in with their
   own losses.
+
+Resume is exact: a checkpoint, taken between rollouts, holds the parameters, optimiser
+state, JAX key, observation statistics, counters and the episodes under way; loading it
+replays each episode's actions to rebuild the environments (checked against the saved
+observations), so on one machine N steps, save, load and N more steps give the weights
+of 2N steps in one go, bit for bit (:meth:`OnPolicyAgent.save` says when).
 """
 
 from __future__ import annotations
@@ -50,6 +57,7 @@ from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, T
 
 __all__ = [
     "ActorCritic",
+    "EpisodeRecorder",
     "OnPolicyAgent",
     "OnPolicyConfig",
     "RolloutCollector",
@@ -62,6 +70,7 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+CHECKPOINT = "checkpoint"  # a run's checkpoint directory (as markovrl.training has it)
 
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
 
@@ -194,11 +203,67 @@ def _encoder(space: spaces.Space[Any]) -> tuple[Callable[[Any], np.ndarray], tup
 
 
 # --------------------------------------------------------------------------- vector envs
+class EpisodeRecorder(gymnasium.Wrapper[Any, Any, Any, Any]):
+    """Remembers how the current episode began and every action since, to rebuild it.
+
+    ``start`` is ``{"seed": s}`` after ``reset(seed=s)``, or ``{"rng": state}``, the bit
+    generator state of ``env.unwrapped.np_random`` just before a ``reset()`` without a
+    seed (the vector env's autoreset); ``actions`` are the actions the episode has taken.
+    :meth:`replay` starts the same episode again in this env and steps the same actions,
+    which rebuilds the env exactly when its randomness all comes from that generator
+    (Gymnasium's convention; true of every markovrl and Gymnasium classic-control env).
+    """
+
+    def __init__(self, env: Any) -> None:
+        super().__init__(env)
+        self.start: dict[str, Any] | None = None
+        self.actions: list[Any] = []
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[Any, Any]:
+        if seed is not None:
+            self.start = {"seed": int(seed)}
+        else:
+            self.start = {"rng": self.env.unwrapped.np_random.bit_generator.state}
+        if options is not None:
+            self.start["options"] = options
+        self.actions = []
+        return self.env.reset(seed=seed, options=options)  # type: ignore[no-any-return]
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        # (a Box action is a row of the batch array: copied; a Discrete one is a scalar)
+        self.actions.append(action.copy() if isinstance(action, np.ndarray) else action)
+        return self.env.step(action)  # type: ignore[no-any-return]
+
+    def action_array(self) -> np.ndarray:
+        """The episode's actions stacked, shaped ``(steps, ...)``."""
+        if not self.actions:
+            shape = self.action_space.shape or ()
+            return np.zeros((0, *shape), self.action_space.dtype)
+        return np.stack(self.actions)
+
+    def replay(self, start: dict[str, Any], actions: np.ndarray) -> tuple[Any, float]:
+        """Begin the episode ``start`` again and take ``actions``: ``(last obs, summed reward)``."""
+        options = start.get("options")
+        if "seed" in start:
+            obs, _ = self.reset(seed=int(start["seed"]), options=options)
+        else:
+            self.env.reset(seed=0)  # (an env must be reset once before its state is set)
+            self.env.unwrapped.np_random.bit_generator.state = start["rng"]
+            obs, _ = self.reset(options=options)
+        ret = 0.0
+        for a in actions:
+            obs, r, _, _, _ = self.step(a)
+            ret += float(r)
+        return obs, ret
+
+
 def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
     """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
 
     Autoreset is same-step: when an episode ends, ``step`` returns the first observation
-    of the next one and puts the last one in ``info["final_obs"]``.
+    of the next one and puts the last one in ``info["final_obs"]``. Each copy is wrapped
+    in an :class:`EpisodeRecorder` (``venv.envs[i]``), so a checkpoint can hold the
+    episodes under way and a resumed agent can rebuild them.
     """
     from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
@@ -206,12 +271,12 @@ def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, An
 
     fns: list[Callable[[], Any]]
     if isinstance(env, str):
-        fns = [lambda: make_env(env) for _ in range(n_envs)]
+        fns = [lambda: EpisodeRecorder(make_env(env)) for _ in range(n_envs)]
     elif getattr(env, "spec", None) is not None:
         spec = env.spec
-        fns = [lambda: gymnasium.make(spec) for _ in range(n_envs)]
+        fns = [lambda: EpisodeRecorder(gymnasium.make(spec)) for _ in range(n_envs)]
     else:
-        fns = [lambda: copy.deepcopy(env) for _ in range(n_envs)]
+        fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
     return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 
 
@@ -261,6 +326,64 @@ class RolloutCollector:
         self.obs = self.encode(obs)
         self._ep_ret[:] = 0.0
         self._ep_len[:] = 0
+
+    def _recorders(self) -> list[EpisodeRecorder] | None:
+        envs = getattr(self.venv, "envs", None)
+        if envs is None or not all(isinstance(e, EpisodeRecorder) for e in envs):
+            return None
+        return list(envs)
+
+    def episode_state(self) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None:
+        """The episodes under way: each env's start (JSON) and arrays (actions, obs, sums).
+
+        ``None`` when the vector env's copies are not :class:`EpisodeRecorder` s (a vector
+        env not built by :func:`make_vector_env`) or the collector was never reset.
+        """
+        recs = self._recorders()
+        if recs is None or self.obs is None or any(r.start is None for r in recs):
+            return None
+        starts = [dict(r.start or {}) for r in recs]
+        arrays = {f"env/{i}/actions": r.action_array() for i, r in enumerate(recs)}
+        arrays["env/obs"] = np.asarray(self.obs)
+        arrays["env/episode_return"] = self._ep_ret.copy()
+        arrays["env/episode_length"] = self._ep_len.copy()
+        return starts, arrays
+
+    def restore(self, starts: list[dict[str, Any]], arrays: dict[str, np.ndarray]) -> None:
+        """Rebuild the episodes :meth:`episode_state` saved by replaying their actions.
+
+        Each env is checked against the saved observation; one that does not replay to it
+        (its randomness is not all in ``np_random``, or the env differs) warns and starts a
+        new episode instead, as a fresh reset would.
+        """
+        import warnings
+
+        recs = self._recorders()
+        if recs is None or len(starts) != self.n_envs:
+            raise CheckpointError(
+                f"the checkpoint holds {len(starts)} episodes under way; this agent steps "
+                f"{self.n_envs} environments"
+            )
+        saved = np.asarray(arrays["env/obs"])
+        obs = np.empty_like(saved)
+        self._ep_ret[:] = np.asarray(arrays["env/episode_return"], np.float64)
+        self._ep_len[:] = np.asarray(arrays["env/episode_length"], np.int64)
+        for i, rec in enumerate(recs):
+            actions = np.asarray(arrays[f"env/{i}/actions"])
+            o, _ = rec.replay(starts[i], actions)
+            x = self.encode(np.asarray(o)[None])[0]
+            if x.shape != saved[i].shape or not np.array_equal(x, saved[i]):
+                warnings.warn(
+                    f"environment {i} did not replay to its saved observation; "
+                    "it starts a new episode (the resumed run is no longer an exact replay)",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                o, _ = rec.reset()
+                x = self.encode(np.asarray(o)[None])[0]
+                self._ep_ret[i], self._ep_len[i] = 0.0, 0
+            obs[i] = x
+        self.obs = obs
 
     def _prep(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
         if self.obs_rms is None:
@@ -528,6 +651,9 @@ class OnPolicyAgent:
         self.last_eval: dict[str, Any] | None = None
         self._venv: Any = None
         self._collector: RolloutCollector | None = None
+        self._restore: tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None = None
+        self._recent: list[float] = []  # returns of the last 100 episodes
+        self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
         self._build_functions()
 
     # -- hooks for subclasses
@@ -646,8 +772,11 @@ class OnPolicyAgent:
                 self.obs_rms,
                 continuous=not self.discrete,
             )
-            # a fresh agent and a resumed one both start new episodes, seeded by the step count
-            self._collector.reset(self.config.seed * 1_000_003 + self.steps)
+            restore, self._restore = self._restore, None
+            if restore is not None:  # a loaded checkpoint's episodes, rebuilt by replay
+                self._collector.restore(*restore)
+            else:  # a fresh agent (or an old checkpoint): new episodes, seeded by the steps
+                self._collector.reset(self.config.seed * 1_000_003 + self.steps)
         return self._collector
 
     def _to_env(self, action: np.ndarray) -> np.ndarray:
@@ -684,7 +813,11 @@ class OnPolicyAgent:
         ``periodic_eval_episodes`` episodes (seeds from 10000) at the first update past
         each multiple, logged as ``eval_mean_return`` and ``eval_std_return``. Every
         callback is called after each update with ``(step, metrics)`` (returning ``False``
-        stops).
+        stops). SIGINT or SIGTERM (Ctrl-C) stops after the update under way: with ``run``
+        the agent is saved to ``run.path / "checkpoint"``, then ``KeyboardInterrupt`` is
+        raised. Training so stops only between rollouts, where :meth:`save` can take
+        everything a resumed run needs to go on exactly (see :meth:`save`); a second
+        signal stops at once, mid-rollout, and what is saved then resumes only roughly.
         """
         if total_steps is None:
             if episodes is not None:
@@ -694,6 +827,16 @@ class OnPolicyAgent:
             raise ConfigError("give a budget: total_steps")
         if total_steps < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
+        with _StopOnSignal(self):
+            return self._learn(total_steps, run, callbacks, show_progress)
+
+    def _learn(
+        self,
+        total_steps: int,
+        run: Any,
+        callbacks: list[Callback] | None,
+        show_progress: bool,
+    ) -> dict[str, Any]:
         from markovrl.runs import progress
 
         cfg = self.config
@@ -702,7 +845,7 @@ class OnPolicyAgent:
         log_every = max(1, cfg.log_interval // per_rollout)
         eval_every = cfg.eval_every
         next_eval = (self.steps // eval_every + 1) * eval_every if eval_every else math.inf
-        recent: list[float] = []
+        recent = self._recent
         ep_returns: list[float] = []  # episodes ended since the last log row
         ep_lengths: list[int] = []
         metrics: dict[str, Any] = {}
@@ -714,7 +857,7 @@ class OnPolicyAgent:
                 rollout, self._key = collector.collect(cfg.n_steps, self._key)
                 self.steps += per_rollout
                 self._episodes_done += len(rollout.episode_returns)
-                recent = (recent + rollout.episode_returns)[-100:]
+                recent[:] = (recent + rollout.episode_returns)[-100:]
                 ep_returns += rollout.episode_returns
                 ep_lengths += rollout.episode_lengths
                 remaining = self._progress_remaining(total_steps)
@@ -784,6 +927,13 @@ class OnPolicyAgent:
                     }
                     if cb(self.steps, info) is False:
                         stopped = True
+                if self._stop:
+                    break
+        if self._stop:
+            self._stop = False
+            if run is not None:
+                self.save(Path(run.path) / CHECKPOINT)
+            raise KeyboardInterrupt
         out: dict[str, Any] = {
             "steps": self.steps,
             "updates": self.updates,
@@ -824,7 +974,19 @@ class OnPolicyAgent:
 
     # -- checkpoints
     def save(self, directory: str | Path) -> Path:
-        """Parameters, optimiser state, RNG key and observation statistics; safetensors + JSON."""
+        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
+
+        It holds the parameters, the optimiser state, the JAX key, the observation
+        statistics, the counters (the step count is the schedules' progress), the last
+        100 episode returns and, once training has started, the episodes under way in
+        each environment: how each began (its reset seed, or its env's generator state
+        before an autoreset) and the actions taken since. :meth:`load` followed by
+        ``learn`` rebuilds those episodes by replaying the actions and goes on from there,
+        so on one machine (CPU, same versions) N steps, save, load and N more steps give
+        bit for bit the weights of 2N steps in one go, when the learn target (and so the
+        linear schedules) is the same and the env's randomness is all in its
+        ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
+        """
         arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
         leaves = jax.tree_util.tree_leaves(self.opt_state)
         for i, leaf in enumerate(leaves):
@@ -833,6 +995,15 @@ class OnPolicyAgent:
         if self.obs_rms is not None:
             arrays["obs_rms/mean"] = self.obs_rms.mean
             arrays["obs_rms/var"] = self.obs_rms.var
+        episodes = None
+        if self._collector is not None:
+            episodes = self._collector.episode_state()
+        elif self._restore is not None:  # loaded, not yet trained: keep what was loaded
+            episodes = self._restore
+        starts: list[dict[str, Any]] | None = None
+        if episodes is not None:
+            starts, env_arrays = episodes
+            arrays.update(env_arrays)
         spec = getattr(self.env, "spec", None)
         state = {
             "algo": self.algo,
@@ -842,6 +1013,9 @@ class OnPolicyAgent:
             "episodes": self._episodes_done,
             "obs_rms_count": self.obs_rms.count if self.obs_rms is not None else None,
             "env_id": spec.id if spec is not None else None,
+            "envs": starts,
+            "recent_returns": list(self._recent),
+            "last_eval": self.last_eval,
         }
         return save_checkpoint(directory, arrays, state)
 
@@ -865,9 +1039,19 @@ class OnPolicyAgent:
             raise CheckpointError(f"{directory}: its parameters do not fit this environment")
         agent.params = params
         leaves, treedef = jax.tree_util.tree_flatten(agent.opt_state)
-        agent.opt_state = jax.tree_util.tree_unflatten(
-            treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(len(leaves))]
-        )
+        try:
+            # (0-d leaves, Adam's step count, come back as shape (1,): the template's shape)
+            agent.opt_state = jax.tree_util.tree_unflatten(
+                treedef,
+                [
+                    jnp.asarray(arrays[f"opt/{i}"], leaf.dtype).reshape(leaf.shape)
+                    for i, leaf in enumerate(leaves)
+                ],
+            )
+        except (KeyError, ValueError, TypeError) as exc:
+            raise CheckpointError(
+                f"{directory}: its optimiser state does not fit this agent ({exc})"
+            ) from None
         agent._key = jnp.asarray(arrays["rng/key"], jnp.uint32)
         if agent.obs_rms is not None and "obs_rms/mean" in arrays:
             agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
@@ -876,6 +1060,16 @@ class OnPolicyAgent:
         agent.steps = int(state["steps"])
         agent.updates = int(state["updates"])
         agent._episodes_done = int(state.get("episodes", 0))
+        agent._recent = [float(x) for x in state.get("recent_returns", [])]
+        agent.last_eval = state.get("last_eval")
+        if state.get("envs"):
+            starts = list(state["envs"])
+            names = [f"env/{i}/actions" for i in range(len(starts))]
+            names += ["env/obs", "env/episode_return", "env/episode_length"]
+            missing = [k for k in names if k not in arrays]
+            if missing:
+                raise CheckpointError(f"{directory} is missing {', '.join(missing)}")
+            agent._restore = (starts, {k: arrays[k] for k in names})
         return agent
 
     def close(self) -> None:
@@ -883,6 +1077,35 @@ class OnPolicyAgent:
             self._venv.close()
             self._venv = None
             self._collector = None
+
+
+class _StopOnSignal:
+    """During ``learn``: SIGINT/SIGTERM ask the loop to stop after its update (twice: at once)."""
+
+    def __init__(self, agent: OnPolicyAgent) -> None:
+        self.agent = agent
+        self.old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.agent._stop:
+            raise KeyboardInterrupt
+        self.agent._stop = True
+
+    def __enter__(self) -> _StopOnSignal:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        self.agent._stop = False
 
 
 def replace_config(cfg: Any, **changes: Any) -> Any:

@@ -17,6 +17,9 @@ the budget; gradients are clipped to a global norm; a target KL stops the epochs
 does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``.
 Defaults are Stable-Baselines3's; the ``cartpole`` and ``pendulum`` presets hold the
 RL Zoo settings.
+Save, load and ``learn`` resume exactly: the resumed run's weights are bit for bit those
+of an uninterrupted one on the same machine
+(:meth:`markovrl.deep.actor_critic.OnPolicyAgent.save` says what a checkpoint holds).
 """
 
 from __future__ import annotations
