@@ -1,4 +1,4 @@
-"""PPO: the DP-optimal policy on a grid, the Gaussian policy, determinism, save/load, resume, CLI."""
+"""PPO: the DP-optimal policy on the text's maze, the Gaussian policy, determinism, save/load, resume, CLI."""
 
 from __future__ import annotations
 
@@ -13,13 +13,10 @@ pytest.importorskip("jax")
 
 import jax
 
-from markovrl.bellman import bellman_optimality_q
 from markovrl.cli import main
 from markovrl.deep.actor_critic import gaussian_entropy, gaussian_log_prob
 from markovrl.deep.ppo import PPO, PPOConfig
 from markovrl.envs.make import make_env
-
-LAYOUT = ["S..B", ".B..", "...B", "B..G"]  # a 4x4 grid with the text's rewards (+1000 goal)
 
 
 def small(**kw: object) -> PPOConfig:
@@ -28,35 +25,39 @@ def small(**kw: object) -> PPOConfig:
     return PPOConfig(**base)  # type: ignore[arg-type]
 
 
-def optimal_q(env: object) -> np.ndarray:
-    mdp = env.unwrapped.mdp  # type: ignore[attr-defined]
-    q = np.zeros(mdp.r.shape)
-    for _ in range(2000):
-        q = bellman_optimality_q(mdp.r, mdp.gamma, mdp.P, q, mdp.terminal)
-    return q
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_greedy_policy_on_the_text_maze_is_dp_optimal_with_the_preset(seed: int) -> None:
+    """GridMaze-v0 (bombs end the episode at -100, the goal pays +1000, gamma 0.99):
+    from the start, PPO's greedy action is optimal by Q* at every state it visits, and
+    its discounted return is V*(start), the value iteration optimum."""
+    from markovrl.planning.truth import GroundTruth
+    from markovrl.training import resolve
 
-
-def test_greedy_policy_is_dp_optimal_along_the_path_from_the_start() -> None:
-    def mk() -> object:
-        return make_env("markovrl/Grid-v0", layout=LAYOUT, max_steps=50)
-
-    env = mk()
-    q = optimal_q(env)
-    cfg = PPOConfig(
-        n_envs=8, n_steps=64, batch_size=128, n_epochs=4, gamma=0.99, learning_rate=1e-3,
-        ent_coef=0.01, net_arch=(64,), max_grad_norm=0.0,
-    )  # fmt: skip
-    agent = PPO(env, cfg)
-    agent.learn(12_288)
-    e = mk()
-    s, _ = e.reset(seed=0)  # type: ignore[attr-defined]
-    for _ in range(20):
+    spec = resolve("ppo", preset="gridmaze", seed=seed)
+    assert spec.env_id == "markovrl/GridMaze-v0"
+    env = make_env(spec.env_id)
+    truth = GroundTruth(env.unwrapped.mdp)  # type: ignore[attr-defined]
+    gamma = truth.mdp.gamma
+    assert spec.config.gamma == gamma  # PPO learns for the discount DP solves for
+    agent = PPO(env, spec.config)
+    agent.learn(spec.steps)
+    q = truth.q_star
+    e = make_env(spec.env_id)
+    s, info = e.reset(seed=0)
+    start, ret, discount, path = int(s), 0.0, 1.0, [int(s)]
+    for _ in range(100):
         a = agent.act(s)
-        assert q[s, a] >= q[s].max() - 1e-6, f"state {s}: PPO picks {a}, Q* = {q[s]}"
-        s, _, terminated, truncated, info = e.step(a)  # type: ignore[attr-defined]
+        assert q[s, a] >= q[s].max() - 1e-6, (
+            f"seed {seed}: state {s} ({path}): PPO picks {a}, Q* = {q[s]}"
+        )
+        s, r, terminated, truncated, info = e.step(a)
+        ret += discount * float(r)
+        discount *= gamma
+        path.append(int(s))
         if terminated or truncated:
             break
-    assert info["is_success"]
+    assert info["is_success"], f"seed {seed}: the greedy path {path} does not reach the goal"
+    assert ret == pytest.approx(truth.v_star[start], rel=1e-9)
 
 
 def test_same_seed_same_weights_and_actions() -> None:
@@ -122,6 +123,7 @@ def _train(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, st
         (["--batch-size", "100"], "does not divide the rollout"),
         (["--clip-range", "0"], "clip_range"),
         (["--gae-lambda", "1.5"], "gae_lambda"),
+        (["--reward-scale", "0"], "reward_scale"),
         (["--torso", "nature_cnn"], "nature_cnn needs image observations"),
     ],
 )

@@ -470,6 +470,10 @@ class OnPolicyConfig:
     n_steps: int = field(default=5, metadata=_help("steps per environment per rollout"))
     gamma: float = field(default=0.99, metadata=_help("discount factor, in [0, 1]"))
     gae_lambda: float = field(default=1.0, metadata=_help("GAE trace parameter, in [0, 1]"))
+    reward_scale: float = field(
+        default=1.0,
+        metadata=_help("multiply rewards by this for the update (the critic learns scaled values)"),
+    )
     learning_rate: float = field(default=7e-4, metadata=_help("optimiser step size"))
     lr_schedule: Literal["constant", "linear"] = field(
         default="constant", metadata=_help("constant, or linear decay to 0 over the budget")
@@ -512,6 +516,8 @@ class OnPolicyConfig:
             raise ConfigError(f"gae_lambda must be in [0, 1]; got {self.gae_lambda}")
         if not (self.learning_rate > 0.0 and math.isfinite(self.learning_rate)):
             raise ConfigError(f"learning_rate must be positive; got {self.learning_rate}")
+        if not (self.reward_scale > 0.0 and math.isfinite(self.reward_scale)):
+            raise ConfigError(f"reward_scale must be positive; got {self.reward_scale}")
         for name in ("ent_coef", "vf_coef", "max_grad_norm"):
             v = getattr(self, name)
             if not (v >= 0.0 and math.isfinite(v)):
@@ -730,6 +736,7 @@ class OnPolicyAgent:
         update = self._make_update()
         flat = self._flat
         gamma, lam = float(self.config.gamma), float(self.config.gae_lambda)
+        scale = float(self.config.reward_scale)
 
         @jax.jit
         def train_step(
@@ -737,7 +744,7 @@ class OnPolicyAgent:
         ) -> tuple[Any, Any, Any, Any]:
             """GAE over the rollout, then the algorithm's update: one compiled function."""
             adv, ret = gae(
-                ro["rewards"],
+                ro["rewards"] * scale if scale != 1.0 else ro["rewards"],
                 ro["values"],
                 ro["next_values"],
                 ro["terminated"],

@@ -16,7 +16,8 @@ the budget; gradients are clipped to a global norm; a target KL stops the epochs
 (when the approximate KL of a minibatch exceeds 1.5 times it, as Stable-Baselines3
 does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``.
 Defaults are Stable-Baselines3's; the ``cartpole`` and ``pendulum`` presets hold the
-RL Zoo settings.
+RL Zoo settings, and ``gridmaze`` settings that reach the DP-optimal policy of the text's
+maze (``reward_scale`` 0.01 brings its -100 and +1000 within the critic's reach).
 Save, load and ``learn`` resume exactly: the resumed run's weights are bit for bit those
 of an uninterrupted one on the same machine
 (:meth:`markovrl.deep.actor_critic.OnPolicyAgent.save` says what a checkpoint holds).
