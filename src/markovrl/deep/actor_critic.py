@@ -1028,7 +1028,12 @@ class OnPolicyAgent:
 
     @classmethod
     def load(cls, directory: str | Path, env: Any = None) -> Any:
-        """Rebuild an agent from :meth:`save`'s directory (``env`` defaults to the saved id)."""
+        """Rebuild an agent from :meth:`save`'s directory (``env`` defaults to the saved id).
+
+        The saved episodes under way are rebuilt, by replaying their actions, when the
+        agent next trains; a checkpoint without them (saved before training began, or by
+        an older markovrl) starts new episodes, seeded by the step count.
+        """
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.algo:
             raise CheckpointError(
