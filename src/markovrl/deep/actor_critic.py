@@ -14,7 +14,9 @@ holds what the two algorithms share:
 - :class:`RolloutCollector`, which steps a Gymnasium vector environment (same-step
   autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
   observation each action actually led to, so truncated episodes bootstrap correctly in
-  :func:`markovrl.deep.advantages.gae`;
+  :func:`markovrl.deep.advantages.gae`. MLP policies act on the host
+  (:class:`markovrl.deep.host.HostActorCritic`, sampling from a numpy generator kept in
+  the checkpoint); the update runs as one jitted function;
 - :class:`EpisodeRecorder`, around each copy of the environment, which remembers how its
   current episode began (reset seed, or generator state) and the actions since;
 - :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
@@ -22,7 +24,8 @@ holds what the two algorithms share:
   own losses.
 
 Resume is exact: a checkpoint, taken between rollouts, holds the parameters, optimiser
-state, JAX key, observation statistics, counters and the episodes under way; loading it
+state, JAX key, acting generator, observation statistics, counters and the episodes
+under way; loading it
 replays each episode's actions to rebuild the environments (checked against the saved
 observations), so on one machine N steps, save, load and N more steps give the weights
 of 2N steps in one go, bit for bit (:meth:`OnPolicyAgent.save` says when).
@@ -52,6 +55,7 @@ from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, 
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
+from markovrl.deep.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 
@@ -642,6 +646,10 @@ class OnPolicyAgent:
         key = jax.random.PRNGKey(cfg.seed)
         self._key, init_key = jax.random.split(key)
         self._value_key = jax.random.PRNGKey(0)  # the sampled action is discarded there
+        # MLP policies act on the host (markovrl.deep.host), sampling from this generator
+        self._act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xAC7]))
+        self._host: HostActorCritic | None = None
+        self._host_params: Any = None
         dummy = np.zeros((1, *obs_shape), np.float32)
         self.params: Any = _init_params(self.net, init_key, dummy, cfg.seed)
         self.tx = self._make_optimizer(cfg)
@@ -770,11 +778,22 @@ class OnPolicyAgent:
     def _ensure_collector(self) -> RolloutCollector:
         if self._collector is None:
             self._venv = make_vector_env(self.env, self.config.n_envs)
+            if HostActorCritic.supports(self.net):
+                policy_step: Callable[[Any, Any], tuple[Any, Any]] = lambda o, k: (  # noqa: E731
+                    self._host_net().step(o, self._act_rng),
+                    k,
+                )
+                value_fn: Callable[[Any], Any] = lambda o: self._host_net().value(o)  # noqa: E731
+            else:
+                policy_step = lambda o, k: self._packed_step(self.params, o, k)  # noqa: E731
+                value_fn = lambda o: self._packed_step(  # noqa: E731
+                    self.params, o, self._value_key
+                )[0][:, -1]
             self._collector = RolloutCollector(
                 self._venv,
                 self._encode,
-                lambda o, k: self._packed_step(self.params, o, k),
-                lambda o: self._packed_step(self.params, o, self._value_key)[0][:, -1],
+                policy_step,
+                value_fn,
                 self._to_env,
                 self.obs_rms,
                 continuous=not self.discrete,
@@ -785,6 +804,13 @@ class OnPolicyAgent:
             else:  # a fresh agent (or an old checkpoint): new episodes, seeded by the steps
                 self._collector.reset(self.config.seed * 1_000_003 + self.steps)
         return self._collector
+
+    def _host_net(self) -> HostActorCritic:
+        """The numpy copy of the current parameters, rebuilt after each update."""
+        if self._host is None or self._host_params is not self.params:
+            self._host = HostActorCritic(self.net, self.params)
+            self._host_params = self.params
+        return self._host
 
     def _to_env(self, action: np.ndarray) -> np.ndarray:
         if self.discrete:
@@ -965,6 +991,8 @@ class OnPolicyAgent:
         if explore:
             self._key, sub = jax.random.split(self._key)
             a = np.asarray(self._policy_step(self.params, x, sub)[0])[0]
+        elif HostActorCritic.supports(self.net):
+            a = self._host_net().mode(x)[0]
         else:
             a = np.asarray(self._mode_fn(self.params, x))[0]
         if self.discrete:
@@ -1022,6 +1050,7 @@ class OnPolicyAgent:
             "env_id": spec.id if spec is not None else None,
             "envs": starts,
             "recent_returns": list(self._recent),
+            "act_rng": self._act_rng.bit_generator.state,
             "last_eval": self.last_eval,
         }
         return save_checkpoint(directory, arrays, state)
@@ -1065,6 +1094,8 @@ class OnPolicyAgent:
                 f"{directory}: its optimiser state does not fit this agent ({exc})"
             ) from None
         agent._key = jnp.asarray(arrays["rng/key"], jnp.uint32)
+        if state.get("act_rng") is not None:
+            agent._act_rng.bit_generator.state = state["act_rng"]
         if agent.obs_rms is not None and "obs_rms/mean" in arrays:
             agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
             agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
