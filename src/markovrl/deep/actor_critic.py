@@ -25,10 +25,10 @@ holds what the two algorithms share:
 
 Resume is exact: a checkpoint, taken between rollouts, holds the parameters, optimiser
 state, JAX key, acting generator, observation statistics, counters and the episodes
-under way; loading it
-replays each episode's actions to rebuild the environments (checked against the saved
-observations), so on one machine N steps, save, load and N more steps give the weights
-of 2N steps in one go, bit for bit (:meth:`OnPolicyAgent.save` says when).
+under way; loading it replays each episode's actions to rebuild the environments
+(checked against the saved observations), so on one machine N steps, save, load and N
+more steps give the weights of 2N steps in one go, bit for bit
+(:meth:`OnPolicyAgent.save` says when).
 """
 
 from __future__ import annotations
