@@ -1011,8 +1011,8 @@ class OnPolicyAgent:
     def save(self, directory: str | Path) -> Path:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
 
-        It holds the parameters, the optimiser state, the JAX key, the observation
-        statistics, the counters (the step count is the schedules' progress), the last
+        It holds the parameters, the optimiser state, the JAX key, the acting generator,
+        the observation statistics, the counters (the step count is the schedules' progress), the last
         100 episode returns and, once training has started, the episodes under way in
         each environment: how each began (its reset seed, or its env's generator state
         before an autoreset) and the actions taken since. :meth:`load` followed by
