@@ -43,9 +43,10 @@ def test_second_process_loads_the_compiled_update_from_the_cache(tmp_path: Path)
     first = _child({"MARKOVRL_JAX_CACHE": str(cache)})
     assert first["dir"] == str(cache) and first["hits"] == 0
     stored = sorted(p.name.split("-")[0] for p in cache.iterdir())
-    assert "jit_train_step" in stored and "jit_packed_step" in stored
+    assert "jit_train_step" in stored
+    assert "jit_packed_step" not in stored  # an MLP policy acts on the host: nothing to compile
     second = _child({"MARKOVRL_JAX_CACHE": str(cache)})
-    assert second["hits"] >= 2  # at least the rollout step and the update
+    assert second["hits"] >= 1  # at least the update
     assert sorted(p.name.split("-")[0] for p in cache.iterdir()) == stored  # nothing recompiled
 
 
