@@ -558,11 +558,11 @@ def _init_params(net: ActorCritic, key: Any, dummy: Any, seed: int) -> Any:
     def fill(path: tuple[Any, ...], leaf: Any) -> Any:
         names = [str(getattr(p, "key", p)) for p in path]
         if names[-1] == "log_std":
-            return jnp.asarray(np.full(leaf.shape, net.log_std_init, leaf.dtype))
+            return jax.device_put(np.full(leaf.shape, net.log_std_init, leaf.dtype))
         if names[-1] == "bias":
-            return jnp.asarray(np.zeros(leaf.shape, leaf.dtype))
+            return jax.device_put(np.zeros(leaf.shape, leaf.dtype))
         gain = {"pi_head": 0.01, "v_head": 1.0}.get(names[0], math.sqrt(2.0))
-        return jnp.asarray(_orthogonal(rng, tuple(leaf.shape), gain))
+        return jax.device_put(_orthogonal(rng, tuple(leaf.shape), gain))
 
     return jax.tree_util.tree_map_with_path(fill, shapes)
 
@@ -643,9 +643,12 @@ class OnPolicyAgent:
             cfg.shared,
             cfg.log_std_init,
         )
-        key = jax.random.PRNGKey(cfg.seed)
-        self._key, init_key = jax.random.split(key)
-        self._value_key = jax.random.PRNGKey(0)  # the sampled action is discarded there
+        # two threefry keys (raw uint32 pairs) drawn from the seed on the host: building
+        # them with jax.random would compile its hash before the first update
+        raw = np.random.SeedSequence([cfg.seed, 0x3E7]).generate_state(4, np.uint32)
+        self._key, init_key = jax.device_put(raw[:2]), jax.device_put(raw[2:])
+        # the device rollout step's key where the sampled action is discarded (values only)
+        self._value_key = jax.device_put(np.zeros(2, np.uint32))
         # MLP policies act on the host (markovrl.deep.host), sampling from this generator
         self._act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xAC7]))
         self._host: HostActorCritic | None = None
@@ -657,7 +660,7 @@ class OnPolicyAgent:
         # the optimisers' initial states are zeros (moments, step count): built without a compile
         shapes = jax.eval_shape(self.tx.init, jax.ShapeDtypeStruct((self._flat.size,), jnp.float32))
         self.opt_state: Any = jax.tree_util.tree_map(
-            lambda x: jnp.asarray(np.zeros(x.shape, x.dtype)), shapes
+            lambda x: jax.device_put(np.zeros(x.shape, x.dtype)), shapes
         )
         self.steps = 0
         self.updates = 0
