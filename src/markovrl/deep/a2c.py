@@ -63,6 +63,9 @@ class A2C(OnPolicyAgent):
             return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), inner)
         return inner
 
+    def _update_uses_key(self) -> bool:
+        return False  # one full-batch gradient step: nothing to shuffle
+
     def _make_update(self) -> Any:
         cfg = self.config
         tx = self.tx

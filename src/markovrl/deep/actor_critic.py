@@ -691,6 +691,10 @@ class OnPolicyAgent:
     def _update_extras(self, progress_remaining: float) -> dict[str, float]:
         return {}
 
+    def _update_uses_key(self) -> bool:
+        """Whether the update draws random numbers (else the key is passed through as is)."""
+        return True
+
     # -- shared machinery
     def _dist_terms(self, params: Any, obs: Any, actions: Any) -> tuple[Any, Any, Any]:
         """``(log pi(a|s), entropy, V(s))`` for a batch (traced inside the losses)."""
@@ -745,6 +749,7 @@ class OnPolicyAgent:
             return jnp.concatenate([a, logp[:, None], v[:, None]], axis=1), key
 
         update = self._make_update()
+        uses_key = self._update_uses_key()
         flat = self._flat
         gamma, lam = float(self.config.gamma), float(self.config.gae_lambda)
         scale = float(self.config.reward_scale)
@@ -772,7 +777,10 @@ class OnPolicyAgent:
                 "advantages": adv.reshape(-1),
                 "returns": ret.reshape(-1),
             }
-            key, sub = jax.random.split(key)
+            if uses_key:
+                key, sub = jax.random.split(key)
+            else:
+                sub = key
             theta, opt_state, metrics = update(flat.ravel(params), opt_state, batch, sub, lr, extra)
             return flat.unravel(theta), opt_state, key, metrics
 

@@ -108,6 +108,10 @@ class PPO(OnPolicyAgent):
         c = cfg.clip_range * (progress_remaining if cfg.clip_schedule == "linear" else 1.0)
         return {"clip_range": c}
 
+    def _update_uses_key(self) -> bool:
+        cfg = self.config
+        return cfg.n_envs * cfg.n_steps > cfg.batch_size  # minibatches are shuffled
+
     def _make_update(self) -> Any:
         cfg = self.config
         tx = self.tx
