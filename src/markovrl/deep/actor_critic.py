@@ -58,6 +58,7 @@ from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
+from markovrl.runs import StopOnSignal
 
 __all__ = [
     "ActorCritic",
@@ -871,7 +872,7 @@ class OnPolicyAgent:
             raise ConfigError("give a budget: total_steps")
         if total_steps < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
-        with _StopOnSignal(self):
+        with StopOnSignal(self):
             return self._learn(total_steps, run, callbacks, show_progress)
 
     def _learn(
@@ -1131,35 +1132,6 @@ class OnPolicyAgent:
             self._venv.close()
             self._venv = None
             self._collector = None
-
-
-class _StopOnSignal:
-    """During ``learn``: SIGINT/SIGTERM ask the loop to stop after its update (twice: at once)."""
-
-    def __init__(self, agent: OnPolicyAgent) -> None:
-        self.agent = agent
-        self.old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.agent._stop:
-            raise KeyboardInterrupt
-        self.agent._stop = True
-
-    def __enter__(self) -> _StopOnSignal:
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        import signal
-
-        for sig, h in self.old.items():
-            signal.signal(sig, h)
-        self.agent._stop = False
 
 
 def replace_config(cfg: Any, **changes: Any) -> Any:

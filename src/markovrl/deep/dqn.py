@@ -22,8 +22,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import signal
-import threading
 import time
 import warnings
 from collections import deque
@@ -44,6 +42,7 @@ from markovrl.errors import (
     MarkovRLError,
     TrainingDiverged,
 )
+from markovrl.runs import StopOnSignal
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
@@ -721,7 +720,7 @@ class DQN:
             raise ConfigError(
                 f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
             )
-        with _StopOnSignal(self):
+        with StopOnSignal(self):
             return self._learn(total, episodes, run, callbacks or [], show_progress)
 
     def _learn(
@@ -1109,27 +1108,3 @@ class DQN:
         except KeyError as exc:
             raise CheckpointError(f"checkpoint {directory} is missing {exc}") from None
         return agent
-
-
-class _StopOnSignal:
-    """During ``learn``: SIGINT/SIGTERM ask the loop to stop at a consistent point (twice: at once)."""
-
-    def __init__(self, agent: DQN) -> None:
-        self.agent = agent
-        self.old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.agent._stop:
-            raise KeyboardInterrupt
-        self.agent._stop = True
-
-    def __enter__(self) -> _StopOnSignal:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, h in self.old.items():
-            signal.signal(sig, h)
-        self.agent._stop = False
