@@ -100,8 +100,8 @@ starts whose greedy episode reaches the goal):
 The last two are this module's settings with bombs; their greedy tables reached the goal
 from 0.5-92.8% (0.5% bombs) and 85.8-97.6% (0.2% bombs) of cells between 600k and 950k steps.
 """
-# --quick: 30k steps, so epsilon decays over 30% of them (9k) rather than 9% (2.7k)
-QUICK_SETTINGS: dict[str, Any] = {"exploration_fraction": 0.3}
+# --quick: 100k steps, epsilon decaying over 10k of them
+QUICK_SETTINGS: dict[str, Any] = {"exploration_fraction": 0.1}
 
 
 def random_start_env(env: Any) -> Any:
@@ -169,7 +169,7 @@ def greedy_episode(env: Any, policy: Any, start: int, gamma: float) -> tuple[boo
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="a 20x20 grid, 30k steps (CI)")
+    ap.add_argument("--quick", action="store_true", help="a 20x20 grid, 100k steps (CI)")
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
@@ -188,7 +188,7 @@ def main() -> None:
     steps = args.steps
     if args.quick:
         env_kwargs["size"] = 20
-        steps = min(steps, 30_000)
+        steps = min(steps, 100_000)
     env = make_env("markovrl/Grid-v0", **env_kwargs)
     base = env.unwrapped
     settings = {**DQN_SETTINGS, **(QUICK_SETTINGS if args.quick else {})}
