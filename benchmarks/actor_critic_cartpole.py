@@ -419,10 +419,13 @@ def render(
             )
     table += (
         "\nWhere the time goes: markovrl's steady-state rate is several times SB3's (last "
-        "column); cold, compiling the jitted rollout step and update takes most of the "
-        "seconds before the first evaluation, and CartPole is solved within 10k-25k steps, "
-        "so start-up decides the time to 475. Warm, the compiled code is read from "
-        "~/.cache/markovrl/jax (MARKOVRL_JAX_CACHE) in a fraction of a second.\n"
+        "column; MLP policies act in numpy on the host, so only the update is compiled). "
+        "Cold, compiling that update (about 0.9 s for A2C and 1.2 s for PPO on a quiet "
+        "machine) takes most of the seconds before the first evaluation, and CartPole is "
+        "solved within 5k-55k steps, so start-up and each seed's luck decide the time to "
+        "475: A2C's cold compile alone is about 40% of SB3's median time to 475. Warm, the "
+        "compiled update is read from ~/.cache/markovrl/jax (MARKOVRL_JAX_CACHE) in a "
+        "fraction of a second.\n"
     )
     data = {
         "machine": machine(
