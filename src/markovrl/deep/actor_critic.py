@@ -1024,9 +1024,9 @@ class OnPolicyAgent:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
 
         It holds the parameters, the optimiser state, the JAX key, the acting generator,
-        the observation statistics, the counters (the step count is the schedules' progress), the last
-        100 episode returns and, once training has started, the episodes under way in
-        each environment: how each began (its reset seed, or its env's generator state
+        the observation statistics, the counters (the step count is the schedules'
+        progress), the last 100 episode returns and, once training has started, the
+        episodes under way in each environment: how each began (its reset seed, or its env's generator state
         before an autoreset) and the actions taken since. :meth:`load` followed by
         ``learn`` rebuilds those episodes by replaying the actions and goes on from there,
         so on one machine (CPU, same versions) N steps, save, load and N more steps give
