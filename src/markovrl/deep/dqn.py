@@ -322,7 +322,7 @@ def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
     dueling = net.dueling
 
     def greedy(obs: np.ndarray) -> np.ndarray:
-        h = mlp_forward(hidden, obs if one_hot else obs.astype(np.float32), "relu")
+        h = mlp_forward(hidden, obs, "relu")
         if dueling:
             v = h @ head[0][0] + head[0][1]
             a = h @ head[1][0] + head[1][1]

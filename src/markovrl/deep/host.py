@@ -46,7 +46,7 @@ def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.n
     if x.ndim == 1 and np.issubdtype(x.dtype, np.integer):
         h = w0[x.astype(np.int64)] + b0
     else:
-        h = x.reshape(x.shape[0], -1).astype(np.float32) @ w0 + b0
+        h = x.reshape(x.shape[0], -1).astype(np.float32, copy=False) @ w0 + b0
     act = np.tanh if activation == "tanh" else _relu
     act(h, out=h)
     for w, b in rest:
