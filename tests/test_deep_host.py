@@ -93,3 +93,22 @@ def test_integer_observations_are_one_hot_rows() -> None:
 def test_dense_layers_reads_a_flax_tree_in_order() -> None:
     tree = {f"dense_{i}": {"kernel": np.full((2, 2), i), "bias": np.zeros(2)} for i in range(3)}
     assert [int(k[0, 0]) for k, _ in dense_layers(tree, 3)] == [0, 1, 2]
+
+
+def test_agent_host_copy_after_updates_equals_the_device_parameters() -> None:
+    # after each update the host network is rebuilt from the flat theta the update returns;
+    # it must act with exactly the weights the device holds
+    from markovrl.deep.a2c import A2C, A2CConfig
+    from markovrl.envs.make import make_env
+
+    agent = A2C(make_env("CartPole-v1"), A2CConfig(seed=3, n_envs=4))
+    agent.learn(200)
+    assert agent.updates > 0
+    obs = np.random.default_rng(6).normal(size=(9, 4)).astype(np.float32)
+    out, value = agent._host_net().forward(obs)
+    ref_out, ref_value = HostActorCritic(agent.net, jax.device_get(agent.params)).forward(obs)
+    np.testing.assert_array_equal(out, ref_out)
+    np.testing.assert_array_equal(value, ref_value)
+    dev_out, dev_value = agent.net.apply({"params": agent.params}, obs)
+    np.testing.assert_allclose(out, np.asarray(dev_out), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(value, np.asarray(dev_value), rtol=1e-5, atol=1e-5)

@@ -83,13 +83,22 @@ enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
 # --------------------------------------------------------------------------- distributions
 def categorical_log_prob(logits: Any, actions: Any) -> Any:
     """``log pi(a | s)`` of a categorical policy given its logits (last axis)."""
-    logp = jax.nn.log_softmax(logits)
-    return jnp.take_along_axis(logp, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
+    return _pick(jax.nn.log_softmax(logits), actions)
+
+
+def _pick(logp: Any, actions: Any) -> Any:
+    # logp[..., a] as a masked sum: the same value as a gather (every other term is an
+    # exact 0), and XLA:CPU compiles it (and its gradient) much faster than gather/scatter
+    mask = actions[..., None].astype(jnp.int32) == jnp.arange(logp.shape[-1], dtype=jnp.int32)
+    return jnp.where(mask, logp, 0.0).sum(-1)
 
 
 def categorical_entropy(logits: Any) -> Any:
     """``H(pi(. | s)) = -sum_a pi(a|s) log pi(a|s)``."""
-    logp = jax.nn.log_softmax(logits)
+    return _entropy(jax.nn.log_softmax(logits))
+
+
+def _entropy(logp: Any) -> Any:
     return -(jnp.exp(logp) * logp).sum(-1)
 
 
@@ -163,7 +172,8 @@ def dist_terms(
     """``(log pi(a|s), entropy H(pi(.|s)), V(s))`` of a batch under ``net``'s policy."""
     out, value = net.apply({"params": params}, obs)
     if discrete:
-        return categorical_log_prob(out, actions), categorical_entropy(out), value
+        logp_all = jax.nn.log_softmax(out)  # one log-softmax for log pi(a|s) and H
+        return _pick(logp_all, actions), _entropy(logp_all), value
     log_std = params["log_std"]
     logp = gaussian_log_prob(out, log_std, actions)
     ent = jnp.broadcast_to(gaussian_entropy(log_std), logp.shape)
@@ -654,6 +664,7 @@ class OnPolicyAgent:
         self._act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xAC7]))
         self._host: HostActorCritic | None = None
         self._host_params: Any = None
+        self._theta: tuple[Any, Any] = (None, None)  # (flat theta, the params it equals)
         dummy = np.zeros((1, *obs_shape), np.float32)
         self.params: Any = _init_params(self.net, init_key, dummy, cfg.seed)
         self.tx = self._make_optimizer(cfg)
@@ -758,7 +769,7 @@ class OnPolicyAgent:
         @jax.jit
         def train_step(
             params: Any, opt_state: Any, key: Any, ro: dict[str, Any], lr: Any, extra: Any
-        ) -> tuple[Any, Any, Any, Any]:
+        ) -> tuple[Any, Any, Any, Any, Any]:
             """GAE over the rollout, then the algorithm's update: one compiled function."""
             adv, ret = gae(
                 ro["rewards"] * scale if scale != 1.0 else ro["rewards"],
@@ -783,7 +794,8 @@ class OnPolicyAgent:
             else:
                 sub = key
             theta, opt_state, metrics = update(flat.ravel(params), opt_state, batch, sub, lr, extra)
-            return flat.unravel(theta), opt_state, key, metrics
+            # theta too: acting on the host reads the new weights in one transfer
+            return flat.unravel(theta), opt_state, key, metrics, theta
 
         return policy_step, packed_step, value_fn, mode_fn, train_step
 
@@ -820,7 +832,10 @@ class OnPolicyAgent:
     def _host_net(self) -> HostActorCritic:
         """The numpy copy of the current parameters, rebuilt after each update."""
         if self._host is None or self._host_params is not self.params:
-            self._host = HostActorCritic(self.net, self.params)
+            theta, of = self._theta
+            # after an update, the flat vector in one transfer (numpy views of it per layer)
+            params = self._flat.unravel(np.asarray(theta)) if of is self.params else self.params
+            self._host = HostActorCritic(self.net, params)
             self._host_params = self.params
         return self._host
 
@@ -917,7 +932,7 @@ class OnPolicyAgent:
                     "terminated": rollout.terminated,
                     "truncated": rollout.truncated,
                 }
-                self.params, self.opt_state, self._key, m = self._train_step(
+                self.params, self.opt_state, self._key, m, theta = self._train_step(
                     self.params,
                     self.opt_state,
                     self._key,
@@ -925,6 +940,7 @@ class OnPolicyAgent:
                     np.float32(lr),
                     {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
                 )
+                self._theta = (theta, self.params)
                 self.updates += 1
                 bar.advance(per_rollout)
                 evaluated: dict[str, float] = {}

@@ -62,9 +62,11 @@ def _affine(layer: tuple[np.ndarray, np.ndarray], h: np.ndarray) -> np.ndarray:
 class HostActorCritic:
     """An MLP :class:`~markovrl.deep.actor_critic.ActorCritic` evaluated in numpy.
 
-    Built from the network and its parameters (``{"actor_torso": ..., "pi_head": ...}``);
-    rebuild it after each update. :meth:`step` samples ``a ~ pi(. | s)`` with a numpy
-    generator, so acting never touches the device.
+    Built from the network and its parameters (``{"actor_torso": ..., "pi_head": ...}``,
+    device or numpy arrays); rebuild it after each update. :meth:`step` samples
+    ``a ~ pi(. | s)`` with a numpy generator, so acting never touches the device. With
+    separate torsos, the actor's and the critic's first layers run as one matrix product
+    (their kernels side by side): the same numbers, one call fewer per step.
     """
 
     def __init__(self, net: Any, params: Any) -> None:
@@ -79,16 +81,37 @@ class HostActorCritic:
         self.pi_head = (np.asarray(p["pi_head"]["kernel"]), np.asarray(p["pi_head"]["bias"]))
         self.v_head = (np.asarray(p["v_head"]["kernel"]), np.asarray(p["v_head"]["bias"]))
         self.log_std = None if self.discrete else np.asarray(p["log_std"], np.float32)
+        self._joint: Layers | None = None  # [(actor | critic) first layer]
+        self._split = 0
+        if self.critic is not None:
+            (wa, ba), (wc, bc) = self.actor[0], self.critic[0]
+            self._joint = [(np.concatenate([wa, wc], axis=1), np.concatenate([ba, bc]))]
+            self._split = wa.shape[1]
 
     @staticmethod
     def supports(net: Any) -> bool:
         """Whether ``net`` is an MLP actor-critic this class can evaluate."""
         return getattr(net, "torso", None) == "mlp" and hasattr(net, "shared")
 
+    def _torsos(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The actor's and the critic's last hidden layers (the same array when shared)."""
+        if self._joint is None or self.critic is None:
+            h = mlp_forward(self.actor, obs, self.activation)
+            return h, h
+        both = mlp_forward(self._joint, obs, self.activation)
+        h, hv = both[:, : self._split], both[:, self._split :]
+        act = np.tanh if self.activation == "tanh" else _relu
+        for w, b in self.actor[1:]:
+            h = h @ w + b
+            act(h, out=h)
+        for w, b in self.critic[1:]:
+            hv = hv @ w + b
+            act(hv, out=hv)
+        return h, hv
+
     def forward(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(logits or Gaussian mean, V(s))`` for a batch of observations."""
-        h = mlp_forward(self.actor, obs, self.activation)
-        hv = h if self.critic is None else mlp_forward(self.critic, obs, self.activation)
+        h, hv = self._torsos(obs)
         return _affine(self.pi_head, h), _affine(self.v_head, hv)[:, 0]
 
     def step(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -98,24 +121,25 @@ class HostActorCritic:
         row; Gaussian ones as ``mean + std * z``.
         """
         out, value = self.forward(obs)
+        n = out.shape[0]
         if self.discrete:
             z = out - out.max(axis=1, keepdims=True)
-            log_p = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
-            cdf = np.cumsum(np.exp(log_p), axis=1)
-            u = rng.random(out.shape[0]) * cdf[:, -1]
+            cdf = np.cumsum(np.exp(z), axis=1)  # unnormalised: its last column is the sum
+            total = cdf[:, -1]
+            u = rng.random(n) * total
             a = np.minimum((u[:, None] >= cdf).sum(axis=1), out.shape[1] - 1)
-            logp = log_p[np.arange(out.shape[0]), a]
-            cols = [a[:, None].astype(np.float32)]
+            packed = np.empty((n, 3), np.float32)
+            packed[:, 0] = a
+            packed[:, 1] = z[np.arange(n), a] - np.log(total)
         else:
             assert self.log_std is not None
-            std = np.exp(self.log_std)
+            d = out.shape[1]
             eps = rng.standard_normal(out.shape).astype(np.float32)
-            act = out + std * eps
-            logp = (-0.5 * eps * eps - self.log_std - _HALF_LOG_2PI).sum(axis=1)
-            cols = [act]
-        return np.concatenate(
-            [*cols, logp[:, None].astype(np.float32), value[:, None].astype(np.float32)], axis=1
-        ).astype(np.float32)
+            packed = np.empty((n, d + 2), np.float32)
+            packed[:, :d] = out + np.exp(self.log_std) * eps
+            packed[:, d] = (-0.5 * eps * eps - self.log_std - _HALF_LOG_2PI).sum(axis=1)
+        packed[:, -1] = value
+        return packed
 
     def value(self, obs: np.ndarray) -> np.ndarray:
         """``V(s)`` for a batch."""
