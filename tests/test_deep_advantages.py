@@ -132,3 +132,13 @@ def test_collector_bootstraps_the_final_observation_at_truncation_only(end: int 
     _, ret = gae(ro.rewards, ro.values, ro.next_values, ro.terminated, ro.truncated, gamma, 1.0)
     tail = gamma**3 * 30.0 if end is None else 0.0
     assert float(np.asarray(ret)[0, 0]) == pytest.approx(1 + gamma + gamma**2 + tail)
+
+
+def test_explained_variance_is_one_for_a_perfect_critic_and_zero_for_a_constant_one() -> None:
+    from markovrl.deep.actor_critic import explained_variance
+
+    g = np.random.default_rng(0).normal(size=200).astype(np.float32)
+    assert explained_variance(g, g) == pytest.approx(1.0)
+    assert explained_variance(np.full_like(g, g.mean()), g) == pytest.approx(0.0, abs=1e-5)
+    # a critic off by noise as large as the returns' own spread explains nothing or worse
+    assert explained_variance(g + np.random.default_rng(1).normal(size=200), g) < 0.2

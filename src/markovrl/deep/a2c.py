@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 import jax
-import jax.numpy as jnp
 import optax
 
 from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
@@ -92,8 +91,6 @@ class A2C(OnPolicyAgent):
             (loss, aux), grads = grad_fn(theta, batch)
             updates, opt_state = tx.update(grads, opt_state, theta)
             theta = theta - lr * updates
-            y, v = batch["returns"], batch["values"]
-            ev = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
-            return theta, opt_state, {**aux, "loss": loss, "explained_variance": ev}
+            return theta, opt_state, {**aux, "loss": loss}
 
         return update

@@ -16,7 +16,8 @@ holds what the two algorithms share:
   observation each action actually led to, so truncated episodes bootstrap correctly in
   :func:`markovrl.deep.advantages.gae`. MLP policies act on the host
   (:class:`markovrl.deep.host.HostActorCritic`, sampling from a numpy generator kept in
-  the checkpoint); the update runs as one jitted function;
+  the checkpoint); GAE runs in numpy on the host, and the update (loss, gradient,
+  optimiser) as one jitted function of the flat parameter vector ``theta``;
 - :class:`EpisodeRecorder`, around each copy of the environment, which remembers how its
   current episode began (reset seed, or generator state) and the actions since;
 - :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
@@ -111,6 +112,12 @@ def gaussian_log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
 def gaussian_entropy(log_std: Any) -> Any:
     """Entropy of the diagonal Gaussian, ``sum_i (log_std_i + (1 + log 2 pi) / 2)``."""
     return (log_std + 0.5 * (1.0 + _LOG_2PI)).sum(-1)
+
+
+def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
+    """``1 - Var(G - V) / Var(G)``: how much of the returns' variance the critic explains."""
+    var = float(np.var(returns))
+    return float(1.0 - np.var(returns - values) / (var + 1e-8))
 
 
 # --------------------------------------------------------------------------- networks
@@ -593,11 +600,13 @@ class FlatParams:
         self.sizes = [int(np.prod(sh)) for sh in self.shapes]
         self.size = int(sum(self.sizes))
 
-    def ravel(self, params: Any) -> Any:
-        leaves = jax.tree_util.tree_leaves(params)
-        return jnp.concatenate([jnp.reshape(x, (-1,)).astype(jnp.float32) for x in leaves])
+    def ravel(self, params: Any) -> np.ndarray:
+        """The tree as one float32 numpy vector (on the host: nothing is compiled)."""
+        leaves = jax.tree_util.tree_leaves(jax.device_get(params))
+        return np.concatenate([np.asarray(x, np.float32).reshape(-1) for x in leaves])
 
     def unravel(self, theta: Any) -> Any:
+        """The tree back from ``theta``: slices of it (views, for a numpy ``theta``)."""
         out, i = [], 0
         for sh, n in zip(self.shapes, self.sizes, strict=True):
             out.append(theta[i : i + n].reshape(sh))
@@ -663,12 +672,14 @@ class OnPolicyAgent:
         # MLP policies act on the host (markovrl.deep.host), sampling from this generator
         self._act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xAC7]))
         self._host: HostActorCritic | None = None
-        self._host_params: Any = None
-        self._theta: tuple[Any, Any] = (None, None)  # (flat theta, the params it equals)
+        self._host_theta: Any = None  # the theta self._host was built from
         dummy = np.zeros((1, *obs_shape), np.float32)
-        self.params: Any = _init_params(self.net, init_key, dummy, cfg.seed)
+        init = _init_params(self.net, init_key, dummy, cfg.seed)
+        self._flat = FlatParams(init)
+        self._tree: tuple[Any, Any] = (None, None)  # (theta, its parameter tree), cached
+        self._theta: Any = None
+        self.params = init
         self.tx = self._make_optimizer(cfg)
-        self._flat = FlatParams(self.params)
         # the optimisers' initial states are zeros (moments, step count): built without a compile
         shapes = jax.eval_shape(self.tx.init, jax.ShapeDtypeStruct((self._flat.size,), jnp.float32))
         self.opt_state: Any = jax.tree_util.tree_map(
@@ -684,6 +695,24 @@ class OnPolicyAgent:
         self._recent: list[float] = []  # returns of the last 100 episodes
         self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
         self._build_functions()
+
+    @property
+    def params(self) -> Any:
+        """The network's parameter tree (numpy views of the flat ``theta`` the agent keeps).
+
+        The agent's state is one float32 vector ``theta`` on the device
+        (:class:`FlatParams`): the update takes and returns it, so the compiled program
+        does not split it into layers and join them again at every call.
+        """
+        theta, tree = self._tree
+        if theta is not self._theta:
+            tree = self._flat.unravel(np.asarray(self._theta))
+            self._tree = (self._theta, tree)
+        return tree
+
+    @params.setter
+    def params(self, tree: Any) -> None:
+        self._theta = jax.device_put(self._flat.ravel(tree))
 
     # -- hooks for subclasses
     def _check_config(self, cfg: Any) -> None:
@@ -733,9 +762,11 @@ class OnPolicyAgent:
 
     def _compile(self) -> tuple[Any, ...]:
         net, discrete = self.net, self.discrete
+        flat = self._flat
 
         @jax.jit
-        def policy_step(params: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
+        def policy_step(theta: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
+            params = flat.unravel(theta)
             out, value = net.apply({"params": params}, obs)
             if discrete:
                 a = jax.random.categorical(key, out)
@@ -745,59 +776,62 @@ class OnPolicyAgent:
             return a, gaussian_log_prob(out, params["log_std"], a), value
 
         @jax.jit
-        def value_fn(params: Any, obs: Any) -> Any:
-            return net.apply({"params": params}, obs)[1]
+        def value_fn(theta: Any, obs: Any) -> Any:
+            return net.apply({"params": flat.unravel(theta)}, obs)[1]
 
         @jax.jit
-        def mode_fn(params: Any, obs: Any) -> Any:
-            out, _ = net.apply({"params": params}, obs)
+        def mode_fn(theta: Any, obs: Any) -> Any:
+            out, _ = net.apply({"params": flat.unravel(theta)}, obs)
             return jnp.argmax(out, -1) if discrete else out
 
         @jax.jit
-        def packed_step(params: Any, obs: Any, key: Any) -> tuple[Any, Any]:
+        def packed_step(theta: Any, obs: Any, key: Any) -> tuple[Any, Any]:
             key, sub = jax.random.split(key)
-            a, logp, v = policy_step(params, obs, sub)
+            a, logp, v = policy_step(theta, obs, sub)
             a = a[:, None].astype(jnp.float32) if discrete else a
             return jnp.concatenate([a, logp[:, None], v[:, None]], axis=1), key
 
         update = self._make_update()
         uses_key = self._update_uses_key()
-        flat = self._flat
-        gamma, lam = float(self.config.gamma), float(self.config.gae_lambda)
-        scale = float(self.config.reward_scale)
 
         @jax.jit
         def train_step(
-            params: Any, opt_state: Any, key: Any, ro: dict[str, Any], lr: Any, extra: Any
-        ) -> tuple[Any, Any, Any, Any, Any]:
-            """GAE over the rollout, then the algorithm's update: one compiled function."""
-            adv, ret = gae(
-                ro["rewards"] * scale if scale != 1.0 else ro["rewards"],
-                ro["values"],
-                ro["next_values"],
-                ro["terminated"],
-                ro["truncated"],
-                gamma,
-                lam,
-            )
-            obs, actions = ro["obs"], ro["actions"]
-            batch = {
-                "obs": obs.reshape(-1, *obs.shape[2:]),
-                "actions": actions.reshape(-1, *actions.shape[2:]),
-                "log_probs": ro["log_probs"].reshape(-1),
-                "values": ro["values"].reshape(-1),
-                "advantages": adv.reshape(-1),
-                "returns": ret.reshape(-1),
-            }
+            theta: Any, opt_state: Any, key: Any, batch: dict[str, Any], lr: Any, extra: Any
+        ) -> tuple[Any, Any, Any, Any]:
+            """The algorithm's update of ``theta`` on one rollout (see :meth:`_batch`)."""
             if uses_key:
                 key, sub = jax.random.split(key)
             else:
                 sub = key
-            theta, opt_state, metrics = update(flat.ravel(params), opt_state, batch, sub, lr, extra)
-            # theta too: acting on the host reads the new weights in one transfer
-            return flat.unravel(theta), opt_state, key, metrics, theta
+            theta, opt_state, metrics = update(theta, opt_state, batch, sub, lr, extra)
+            return theta, opt_state, key, metrics
 
         return policy_step, packed_step, value_fn, mode_fn, train_step
+
+    def _batch(self, rollout: Rollout) -> dict[str, np.ndarray]:
+        """A rollout as the update's flat batch, with GAE's advantages and returns (host)."""
+        cfg = self.config
+        rewards = rollout.rewards
+        if cfg.reward_scale != 1.0:
+            rewards = rewards * np.float32(cfg.reward_scale)
+        adv, ret = gae(
+            rewards,
+            rollout.values,
+            rollout.next_values,
+            rollout.terminated,
+            rollout.truncated,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        obs, actions = rollout.obs, rollout.actions
+        return {
+            "obs": obs.reshape(-1, *obs.shape[2:]),
+            "actions": actions.reshape(-1, *actions.shape[2:]),
+            "log_probs": rollout.log_probs.reshape(-1),
+            "values": rollout.values.reshape(-1),
+            "advantages": adv.reshape(-1),
+            "returns": ret.reshape(-1),
+        }
 
     def _ensure_collector(self) -> RolloutCollector:
         if self._collector is None:
@@ -809,9 +843,9 @@ class OnPolicyAgent:
                 )
                 value_fn: Callable[[Any], Any] = lambda o: self._host_net().value(o)  # noqa: E731
             else:
-                policy_step = lambda o, k: self._packed_step(self.params, o, k)  # noqa: E731
+                policy_step = lambda o, k: self._packed_step(self._theta, o, k)  # noqa: E731
                 value_fn = lambda o: self._packed_step(  # noqa: E731
-                    self.params, o, self._value_key
+                    self._theta, o, self._value_key
                 )[0][:, -1]
             self._collector = RolloutCollector(
                 self._venv,
@@ -831,12 +865,10 @@ class OnPolicyAgent:
 
     def _host_net(self) -> HostActorCritic:
         """The numpy copy of the current parameters, rebuilt after each update."""
-        if self._host is None or self._host_params is not self.params:
-            theta, of = self._theta
-            # after an update, the flat vector in one transfer (numpy views of it per layer)
-            params = self._flat.unravel(np.asarray(theta)) if of is self.params else self.params
-            self._host = HostActorCritic(self.net, params)
-            self._host_params = self.params
+        if self._host is None or self._host_theta is not self._theta:
+            # theta in one transfer; the layers are numpy views of it
+            self._host = HostActorCritic(self.net, self.params)
+            self._host_theta = self._theta
         return self._host
 
     def _to_env(self, action: np.ndarray) -> np.ndarray:
@@ -922,25 +954,15 @@ class OnPolicyAgent:
                 ep_lengths += rollout.episode_lengths
                 remaining = self._progress_remaining(total_steps)
                 lr = self._lr(remaining)
-                ro = {
-                    "obs": rollout.obs,
-                    "actions": rollout.actions,
-                    "log_probs": rollout.log_probs,
-                    "values": rollout.values,
-                    "rewards": rollout.rewards,
-                    "next_values": rollout.next_values,
-                    "terminated": rollout.terminated,
-                    "truncated": rollout.truncated,
-                }
-                self.params, self.opt_state, self._key, m, theta = self._train_step(
-                    self.params,
+                batch = self._batch(rollout)
+                self._theta, self.opt_state, self._key, m = self._train_step(
+                    self._theta,
                     self.opt_state,
                     self._key,
-                    ro,
+                    batch,
                     np.float32(lr),
                     {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
                 )
-                self._theta = (theta, self.params)
                 self.updates += 1
                 bar.advance(per_rollout)
                 evaluated: dict[str, float] = {}
@@ -959,6 +981,9 @@ class OnPolicyAgent:
                         run.log(self.steps, **evaluated)
                 if self.updates % log_every == 0 or self.steps >= total_steps:
                     metrics = {k: float(v) for k, v in m.items()}
+                    metrics["explained_variance"] = explained_variance(
+                        batch["values"], batch["returns"]
+                    )
                     if not all(math.isfinite(v) for v in metrics.values()):
                         bad = [k for k, v in metrics.items() if not math.isfinite(v)]
                         raise TrainingDiverged(
@@ -1018,11 +1043,11 @@ class OnPolicyAgent:
         x = self._obs_batch(obs)
         if explore:
             self._key, sub = jax.random.split(self._key)
-            a = np.asarray(self._policy_step(self.params, x, sub)[0])[0]
+            a = np.asarray(self._policy_step(self._theta, x, sub)[0])[0]
         elif HostActorCritic.supports(self.net):
             a = self._host_net().mode(x)[0]
         else:
-            a = np.asarray(self._mode_fn(self.params, x))[0]
+            a = np.asarray(self._mode_fn(self._theta, x))[0]
         if self.discrete:
             return int(a) + self._action_start
         assert self._clip is not None

@@ -9,23 +9,23 @@ episode, and the critic's regression target is ``A_t + V(s_t)``. The two ways an
 ends are told apart, as in rlax: at a *termination* the next state is absorbing and its
 value is 0 (``discount_t = gamma (1 - terminated_t)``); at a *time-limit truncation* the
 episode is cut short, so the value of the final observation is bootstrapped, and only
-the lambda-trace stops there. :func:`gae` is the single place this is computed; it is
-jitted and runs as a reverse :func:`jax.lax.scan` over time.
+the lambda-trace stops there. :func:`gae` is the single place this is computed. It runs
+in numpy on the host, where the rollout already is: a few vector operations per time
+step, microseconds for a rollout of CartPole's size, and the compiled update is left with
+the loss, its gradient and the optimiser (less to compile before the first update).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import jax
-import jax.numpy as jnp
+import numpy as np
 
 from markovrl.bellman import bellman_error, bellman_target
 
 __all__ = ["gae"]
 
 
-@jax.jit
 def gae(
     rewards: Any,
     values: Any,
@@ -34,7 +34,7 @@ def gae(
     truncated: Any,
     gamma: Any,
     gae_lambda: Any,
-) -> tuple[Any, Any]:
+) -> tuple[np.ndarray, np.ndarray]:
     """``(advantages, returns)`` of a rollout by GAE(lambda); arrays shaped ``(T, ...)``.
 
     Args:
@@ -52,19 +52,18 @@ def gae(
         return is the discounted sum of rewards to the episode's end, plus the
         bootstrapped value where it was truncated or the rollout ended.
     """
-    rewards = jnp.asarray(rewards, jnp.float32)
-    values = jnp.asarray(values, jnp.float32)
-    next_values = jnp.asarray(next_values, jnp.float32)
-    term = jnp.asarray(terminated, jnp.float32)
-    done = jnp.maximum(term, jnp.asarray(truncated, jnp.float32))
-    discount = gamma * (1.0 - term)
+    rewards = np.asarray(rewards, np.float32)
+    values = np.asarray(values, np.float32)
+    next_values = np.asarray(next_values, np.float32)
+    term = np.asarray(terminated, np.float32)
+    done = np.maximum(term, np.asarray(truncated, np.float32))
+    g, lam = np.float32(gamma), np.float32(gae_lambda)
+    discount = g * (np.float32(1.0) - term)
     deltas = bellman_error(bellman_target(rewards, discount, next_values), values)
-    carry_on = gamma * gae_lambda * (1.0 - done)
-
-    def step(a_next: Any, x: tuple[Any, Any]) -> tuple[Any, Any]:
-        delta_t, c_t = x
-        a_t = delta_t + c_t * a_next
-        return a_t, a_t
-
-    _, adv = jax.lax.scan(step, jnp.zeros_like(values[0]), (deltas, carry_on), reverse=True)
+    carry_on = g * lam * (np.float32(1.0) - done)
+    adv = np.empty_like(deltas)
+    a_next = np.zeros_like(values[0])
+    for t in range(len(deltas) - 1, -1, -1):  # backwards: A_t = delta_t + c_t A_{t+1}
+        a_next = deltas[t] + carry_on[t] * a_next
+        adv[t] = a_next
     return adv, adv + values

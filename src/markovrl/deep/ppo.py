@@ -186,8 +186,6 @@ class PPO(OnPolicyAgent):
             metrics = {k: (v * w).sum() for k, v in aux.items()}
             metrics["gradient_steps"] = stepped.sum()
             metrics["clip_range"] = clip
-            y, v = batch["returns"], batch["values"]
-            metrics["explained_variance"] = 1.0 - jnp.var(y - v) / (jnp.var(y) + 1e-8)
             return theta, opt_state, metrics
 
         return update
