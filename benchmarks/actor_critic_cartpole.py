@@ -106,6 +106,7 @@ def run_markovrl(algo: str, seed: int, budget: int, every: int) -> dict[str, Any
     # imports JAX; the preset's own periodic evaluation is off: the clock evaluates here
     spec = resolve(algo, preset="cartpole", seed=seed, steps=budget, overrides={"eval_every": 0})
     import_seconds = time.perf_counter() - t0
+    jit = _jit_clock()
     clock = _Clock(every)
     agent = spec.agent_cls(make_env("CartPole-v1"), spec.config)
 
@@ -114,7 +115,30 @@ def run_markovrl(algo: str, seed: int, budget: int, every: int) -> dict[str, Any
 
     # PPO anneals over the RL Zoo budget whatever the cap, like the peers below
     agent.learn(PPO_BUDGET if algo == "ppo" else budget, callbacks=[cb])
-    return _result(clock, agent.steps, import_seconds)
+    return {**_result(clock, agent.steps, import_seconds), **jit}
+
+
+def _jit_clock() -> dict[str, float]:
+    """Seconds JAX spends tracing/lowering and in XLA's compiler, summed as they happen.
+
+    Read from JAX's own duration events (``jax.monitoring``); a program loaded from the
+    persistent cache records no compile time.
+    """
+    from jax import monitoring
+
+    out = {"jit_trace_seconds": 0.0, "xla_compile_seconds": 0.0}
+    names = {
+        "/jax/core/compile/jaxpr_trace_duration": "jit_trace_seconds",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": "jit_trace_seconds",
+        "/jax/core/compile/backend_compile_duration": "xla_compile_seconds",
+    }
+
+    def listen(event: str, duration_secs: float, **_: str | int) -> None:
+        if event in names:
+            out[names[event]] += duration_secs
+
+    monitoring.register_event_duration_secs_listener(listen)
+    return out
 
 
 def run_sb3(lib: str, algo: str, seed: int, budget: int, every: int) -> dict[str, Any]:
@@ -333,6 +357,32 @@ def _secs(run: dict[str, Any], key: str) -> float:
     return t + float(run.get("import_seconds", 0.0)) if key == "with_import" else t
 
 
+def _where_the_time_goes(results: dict[str, Any], figures: dict[str, Any]) -> str:
+    """The closing paragraph, from the cold runs' measured trace and compile seconds."""
+    parts = []
+    for algo, per_row in results.items():
+        cold = [r for r in per_row.get(COLD, []) if "xla_compile_seconds" in r]
+        sb3 = figures.get(f"{algo}/sb3", {}).get("median_seconds_to_475")
+        if not cold or not sb3:
+            continue
+        comp = statistics.median(r["xla_compile_seconds"] for r in cold)
+        trace = statistics.median(r["jit_trace_seconds"] for r in cold)
+        parts.append(
+            f"{algo.upper()} {trace:.2f} s tracing and {comp:.2f} s in XLA's compiler "
+            f"(together {100 * (trace + comp) / sb3:.0f}% of SB3's median time to 475)"
+        )
+    measured = "; ".join(parts) if parts else "not measured in these runs"
+    return (
+        "\nWhere the time goes: markovrl's steady-state rate is several times SB3's (last "
+        "column; MLP policies act in numpy on the host, GAE runs in numpy, and only the "
+        "update is compiled). Cold, building that update takes most of the seconds before "
+        f"the first evaluation (medians of the cold runs: {measured}; measured from JAX's "
+        "compile events). CartPole is solved within 5k-55k steps, so start-up and each "
+        "seed's luck decide the time to 475. Warm, the compiled update is read from "
+        "~/.cache/markovrl/jax (MARKOVRL_JAX_CACHE) in a fraction of a second.\n"
+    )
+
+
 def render(
     results: dict[str, Any], args: Any, seeds: list[int], threads: Any, load: Any = None
 ) -> None:
@@ -417,16 +467,7 @@ def render(
                 f"- {algo.upper()} {ours} {goal} {peer}: {'met' if ok else 'NOT met'} "
                 f"(ratio {rs} [{ris}])\n"
             )
-    table += (
-        "\nWhere the time goes: markovrl's steady-state rate is several times SB3's (last "
-        "column; MLP policies act in numpy on the host, so only the update is compiled). "
-        "Cold, compiling that update (about 0.9 s for A2C and 1.2 s for PPO on a quiet "
-        "machine) takes most of the seconds before the first evaluation, and CartPole is "
-        "solved within 5k-55k steps, so start-up and each seed's luck decide the time to "
-        "475: A2C's cold compile alone is about 40% of SB3's median time to 475. Warm, the "
-        "compiled update is read from ~/.cache/markovrl/jax (MARKOVRL_JAX_CACHE) in a "
-        "fraction of a second.\n"
-    )
+    table += _where_the_time_goes(results, figures)
     data = {
         "machine": machine(
             ["jax", "flax", "optax", "gymnasium", "stable_baselines3", "sbx-rl", "torch"]
