@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -342,6 +343,21 @@ def _rate(run: dict[str, Any]) -> float | None:
     return float((ev[-1][0] - ev[0][0]) / (ev[-1][1] - ev[0][1]))
 
 
+def _ratio_of_medians(
+    num: list[dict[str, Any]], den: list[dict[str, Any]], key: str
+) -> float | None:
+    """``median(num) / median(den)``, the issue's "at most 1/2 of SB3's median".
+
+    An unsolved run counts as infinitely slow, so it can only raise its side's median.
+    """
+
+    def med(runs: list[dict[str, Any]]) -> float:
+        return statistics.median(_secs(r, key) if r["solved"] else math.inf for r in runs)
+
+    a, b = med(num), med(den)
+    return a / b if math.isfinite(a) and math.isfinite(b) else None
+
+
 def _ratio(num: list[dict[str, Any]], den: list[dict[str, Any]], key: str) -> float | None:
     """Median over seeds of ``num / den`` where both solved (the pairs share a seed)."""
     r = [
@@ -448,7 +464,11 @@ def render(
             f"{', '.join(f'{x:.1f}' for x in load['after'])} after.\n"
         )
     ratios: dict[str, Any] = {}
-    table += "\nTargets (median over seeds of the per-seed ratio, clock as in the table; with imports in brackets):\n\n"
+    table += (
+        "\nTargets (the issue's: markovrl's median time over the peer's median, clock as in "
+        "the table; with imports in brackets; then the median over seeds of the per-seed "
+        "ratio, whose pairs share only a seed number, not a trajectory):\n\n"
+    )
     for algo, per_row in results.items():
         checks = [(COLD, "sb3", 0.5, "<="), (WARM, "sb3", 0.5, "<=")]
         if algo == "ppo":
@@ -456,16 +476,24 @@ def render(
         for ours, peer, bound, op in checks:
             if ours not in per_row or peer not in per_row:
                 continue
-            r = _ratio(per_row[ours], per_row[peer], "clock")
-            ri = _ratio(per_row[ours], per_row[peer], "with_import")
+            r = _ratio_of_medians(per_row[ours], per_row[peer], "clock")
+            ri = _ratio_of_medians(per_row[ours], per_row[peer], "with_import")
+            rp = _ratio(per_row[ours], per_row[peer], "clock")
             ok = r is not None and (r <= bound if op == "<=" else r < bound)
-            ratios[f"{algo}/{ours} over {peer}"] = {"ratio": r, "ratio_with_import": ri, "met": ok}
+            ratios[f"{algo}/{ours} over {peer}"] = {
+                "ratio_of_medians": r,
+                "ratio_of_medians_with_import": ri,
+                "median_per_seed_ratio": rp,
+                "met": ok,
+            }
             goal = "at most 1/2 of" if bound == 0.5 else "ahead of"
-            rs = f"{r:.2f}" if r is not None else "n/a"
-            ris = f"{ri:.2f}" if ri is not None else "n/a"
+
+            def fmt(x: float | None) -> str:
+                return f"{x:.2f}" if x is not None else "n/a"
+
             table += (
-                f"- {algo.upper()} {ours} {goal} {peer}: {'met' if ok else 'NOT met'} "
-                f"(ratio {rs} [{ris}])\n"
+                f"- {algo.upper()} {ours} {goal} {peer} (medians): {'met' if ok else 'NOT met'} "
+                f"(ratio {fmt(r)} [{fmt(ri)}]; per-seed ratios' median {fmt(rp)})\n"
             )
     table += _where_the_time_goes(results, figures)
     data = {
