@@ -96,3 +96,47 @@ def test_bad_settings_are_refused():
 
     with pytest.raises(ConfigError, match="frame_skip"):
         make_atari("ALE/Breakout-v5", frame_skip=0)
+
+
+def test_the_env_spec_rebuilds_the_whole_preprocessing_chain():
+    # vector envs (A2C, PPO) build their copies from env.spec: every wrapper must come back
+    import gymnasium
+
+    env = make_atari("ALE/Breakout-v5", repeat_action_probability=0.0)
+    again = gymnasium.make(env.spec)
+    assert str(again) == str(env)
+    assert again.observation_space == env.observation_space
+    a, _ = env.reset(seed=3)
+    b, _ = again.reset(seed=3)
+    np.testing.assert_array_equal(a, b)
+    for _ in range(20):  # same game, same frames, same life-loss ends
+        sa, sb = env.step(3), again.step(3)
+        np.testing.assert_array_equal(sa[0], sb[0])
+        assert sa[1:4] == sb[1:4]
+
+
+def test_ppo_with_the_nature_cnn_trains_on_frames_and_records_the_policy_it_acts_with(tmp_path):
+    import jax
+
+    from markovrl.deep.actor_critic import dist_terms
+    from markovrl.deep.ppo import PPO, PPOConfig
+
+    env = make_atari("ALE/Breakout-v5", repeat_action_probability=0.0)
+    cfg = PPOConfig(seed=0, torso="nature_cnn", n_envs=2, n_steps=8, batch_size=16, n_epochs=1)
+    agent = PPO(env, cfg)
+    before = [np.asarray(x).copy() for x in jax.tree_util.tree_leaves(agent.params)]
+    agent.learn(16)
+    after = jax.tree_util.tree_leaves(agent.params)
+    assert agent.updates == 1
+    assert any(not np.array_equal(x, y) for x, y in zip(before, after, strict=True))
+    # the device policy (CNNs act on the device) records log pi(a|s) and V(s) of the
+    # very parameters the update then starts from
+    ro, _ = agent._ensure_collector().collect(4, agent._key)
+    obs, acts = ro.obs.reshape(-1, 84, 84, 4), ro.actions.reshape(-1)
+    logp, _, v = dist_terms(agent.net, True, agent.params, obs, acts)
+    np.testing.assert_allclose(np.asarray(logp), ro.log_probs.reshape(-1), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(v), ro.values.reshape(-1), atol=1e-5)
+    agent.save(tmp_path / "ckpt")
+    loaded = PPO.load(tmp_path / "ckpt", env=env)
+    frames = [env.reset(seed=s)[0] for s in range(3)]
+    assert [agent.act(f) for f in frames] == [loaded.act(f) for f in frames]

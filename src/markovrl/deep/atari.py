@@ -81,7 +81,7 @@ def atari_kwargs(env: Any) -> tuple[str, dict[str, Any]]:
     return spec.id, kwargs
 
 
-class EpisodicLife(gym.Wrapper[Any, Any, Any, Any]):
+class EpisodicLife(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
     """End the episode when a life is lost, restart the game only when it is over.
 
     Training only (Mnih et al. 2015). After a lost life, :meth:`reset` takes one no-op
@@ -90,7 +90,8 @@ class EpisodicLife(gym.Wrapper[Any, Any, Any, Any]):
     """
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)  # gymnasium.make(env.spec) rebuilds it
+        gym.Wrapper.__init__(self, env)
         self._lives = 0
         self._game_over = True
 
@@ -121,11 +122,12 @@ class EpisodicLife(gym.Wrapper[Any, Any, Any, Any]):
         return obs, info
 
 
-class FireReset(gym.Wrapper[Any, Any, Any, Any]):
+class FireReset(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
     """Press FIRE after each reset (Breakout and others wait for it to launch the ball)."""
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
         meanings = env.unwrapped.get_action_meanings()  # type: ignore[attr-defined]
         if len(meanings) < 2 or meanings[1] != "FIRE":
             raise ConfigError(f"FireReset needs action 1 to be FIRE; actions are {meanings}")
@@ -140,11 +142,12 @@ class FireReset(gym.Wrapper[Any, Any, Any, Any]):
         return obs, info
 
 
-class ChannelsLast(gym.ObservationWrapper[Any, Any, Any]):
+class ChannelsLast(gym.ObservationWrapper[Any, Any, Any], gym.utils.RecordConstructorArgs):
     """``(frames, H, W)`` stacks from ``FrameStackObservation`` as ``(H, W, frames)``."""
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ObservationWrapper.__init__(self, env)
         space = env.observation_space
         assert isinstance(space, gym.spaces.Box)
         shape = space.shape
