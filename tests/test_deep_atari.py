@@ -140,3 +140,26 @@ def test_ppo_with_the_nature_cnn_trains_on_frames_and_records_the_policy_it_acts
     loaded = PPO.load(tmp_path / "ckpt", env=env)
     frames = [env.reset(seed=s)[0] for s in range(3)]
     assert [agent.act(f) for f in frames] == [loaded.act(f) for f in frames]
+
+
+def test_a2c_and_ppo_given_a_raw_ale_id_train_on_the_nature_preprocessing():
+    from markovrl.deep.a2c import A2C, A2CConfig
+    from markovrl.deep.ppo import PPO, PPOConfig
+    from markovrl.errors import ConfigError
+
+    agent = A2C("ALE/Breakout-v5", A2CConfig(seed=0, torso="nature_cnn", n_envs=2))
+    assert agent.env.observation_space.shape == (84, 84, 4)
+    assert "EpisodicLife" in str(agent.env) and "ClipReward" in str(agent.env)
+    agent.learn(10)  # the vector env's copies are the same chain
+    assert "EpisodicLife" in str(agent._venv.envs[0])
+    assert agent._atari is not None
+    whole = agent._atari.make_eval()  # evaluation: whole games, raw scores
+    assert "EpisodicLife" not in str(whole) and "ClipReward" not in str(whole)
+    # whole games with the Nature protocol's epsilon: an untrained mode never presses FIRE
+    # after a lost life, and a deterministic evaluation would run to the 27k-step limit
+    res = agent.evaluate(episodes=1, seed=5)
+    assert res.mean_length < 5_000 and np.isfinite(res.mean_return)
+    with pytest.raises(ConfigError, match="nature_cnn"):
+        PPO("ALE/Breakout-v5", PPOConfig(seed=0))
+    off = PPO("ALE/Breakout-v5", PPOConfig(seed=0, torso="nature_cnn", atari="off"))
+    assert off.env.observation_space.shape == (210, 160, 3)

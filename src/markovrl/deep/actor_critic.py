@@ -518,6 +518,10 @@ class OnPolicyConfig:
     normalize_obs: bool = field(
         default=False, metadata=_help("standardise observations with running statistics")
     )
+    atari: Literal["auto", "on", "off"] = field(
+        default="auto",
+        metadata=_help("Nature preprocessing of raw ALE screens: auto (when given one), on, off"),
+    )
     log_interval: int = field(default=2048, metadata=_help("log metrics every ~N env steps"))
     eval_every: int = field(
         default=0, metadata=_help("greedy evaluation every N env steps (0: off)")
@@ -532,6 +536,8 @@ class OnPolicyConfig:
                 raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
         if self.eval_every < 0:
             raise ConfigError(f"eval_every must be >= 0 (0: off); got {self.eval_every}")
+        if self.atari not in ("auto", "on", "off"):
+            raise ConfigError(f"atari must be auto, on or off; got {self.atari!r}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError(f"gamma must be in [0, 1]; got {self.gamma}")
         if not 0.0 <= self.gae_lambda <= 1.0:
@@ -631,8 +637,20 @@ class OnPolicyAgent:
         self.config = config if config is not None else self.Config()
         if not isinstance(self.config, self.Config):
             raise ConfigError(f"{type(self).__name__} needs a {self.Config.__name__}")
-        self.env = env
         cfg: Any = self.config
+        from markovrl.deep.atari import atari_setup
+
+        # raw ALE screens: train on the Nature preprocessing, evaluate on whole games
+        self._atari = atari_setup(env, cfg.atari)
+        self._eval_env: Any = None
+        if self._atari is not None:
+            env = self._atari.envs[0]
+            if cfg.torso != "nature_cnn":
+                raise ConfigError(
+                    f"{self.algo.upper()} on Atari frames needs torso='nature_cnn' "
+                    "(--set torso=nature_cnn)"
+                )
+        self.env = env
         self._check_config(cfg)
         space = env.action_space
         if isinstance(space, spaces.Discrete):
@@ -1054,11 +1072,26 @@ class OnPolicyAgent:
         return np.clip(a, *self._clip)
 
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
-        """Greedy (mode) evaluation in a copy of the environment."""
-        env = self.env
-        if getattr(env, "spec", None) is not None:
-            env = gymnasium.make(env.spec)
-        return evaluate_policy_in_env(env, lambda o: self.act(o), episodes=episodes, seed=seed)
+        """Greedy (mode) evaluation in a copy of the environment (Atari: whole games)."""
+        if self._eval_env is None:
+            if self._atari is not None:
+                self._eval_env = self._atari.make_eval()
+            elif getattr(self.env, "spec", None) is not None:
+                self._eval_env = gymnasium.make(self.env.spec)
+        env = self._eval_env if self._eval_env is not None else self.env
+        if self._atari is None:
+            return evaluate_policy_in_env(env, self.act, episodes=episodes, seed=seed)
+        from markovrl.deep.atari import EVAL_EPSILON
+
+        # the Nature protocol's epsilon: a mode that never presses FIRE would stall a game
+        return evaluate_policy_in_env(
+            env,
+            self.act,
+            episodes=episodes,
+            seed=seed,
+            epsilon=EVAL_EPSILON,
+            rng=np.random.default_rng(seed),
+        )
 
     # -- checkpoints
     def save(self, directory: str | Path) -> Path:
