@@ -309,3 +309,30 @@ def test_cli_resume_gives_the_weights_of_one_uninterrupted_run(
     assert weights and sorted(weights) == sorted(k for k in b if k.startswith(("params/", "opt/")))
     for k in weights:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("target_kl", [None, 1e-6])
+def test_the_host_loop_update_equals_the_scanned_one(target_kl: float | None) -> None:
+    """Pixel policies loop over epochs and minibatches in Python (a convolution's gradient
+    is slow inside an XLA loop); the loop must make the same update as the scan: the same
+    shuffles from the same key, the same steps, the same early stop, the same metrics."""
+    agent = PPO(make_env("CartPole-v1"), small(seed=4, target_kl=target_kl, n_epochs=3))
+    agent.learn(128)  # trained a little: the policy moves, the KL stop can bite
+    rollout, _ = agent._ensure_collector().collect(agent.config.n_steps, agent._key)
+    batch = agent._batch(rollout)
+    args = (agent._theta, agent.opt_state, agent._key, batch, np.float32(1e-3))
+    extra = {"clip_range": np.float32(0.2)}
+    theta_s, opt_s, key_s, m_s = agent._train_step(*args, extra)
+    theta_l, opt_l, key_l, m_l = agent._looped_train_step()(*args, extra)
+    np.testing.assert_array_equal(np.asarray(key_s), np.asarray(key_l))
+    np.testing.assert_allclose(np.asarray(theta_l), np.asarray(theta_s), rtol=1e-5, atol=1e-6)
+    for a, b in zip(
+        jax.tree_util.tree_leaves(opt_l), jax.tree_util.tree_leaves(opt_s), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    assert float(m_l["gradient_steps"]) == float(m_s["gradient_steps"])
+    if target_kl is not None:
+        assert float(m_s["gradient_steps"]) < 3 * 2  # the early stop cut this update short
+    for k in m_s:
+        np.testing.assert_allclose(float(m_l[k]), float(m_s[k]), rtol=1e-4, atol=1e-6)
+    assert not np.array_equal(np.asarray(theta_s), np.asarray(agent._theta))

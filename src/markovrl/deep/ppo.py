@@ -151,41 +151,106 @@ class PPO(OnPolicyAgent):
 
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
+        def minibatch_step(
+            carry: Any, batch: dict[str, Any], idx: Any, clip: Any, lr: Any
+        ) -> tuple[Any, dict[str, Any]]:
+            """One gradient step on the minibatch ``idx`` of ``batch`` (None: all of it)."""
+            theta, opt_state, go = carry
+            mb = batch if idx is None else jax.tree_util.tree_map(lambda x: x[idx], batch)
+            (loss, aux), grads = grad_fn(theta, mb, clip)
+            if target_kl is None:
+                updates, opt_state = tx.update(grads, opt_state, theta)
+                theta = theta - lr * updates
+            else:
+                go = go & (aux["approx_kl"] <= 1.5 * target_kl)
+                updates, new_opt = tx.update(grads, opt_state, theta)
+                theta = jnp.where(go, theta - lr * updates, theta)
+                opt_state = _where_tree(go, new_opt, opt_state)
+            return (theta, opt_state, go), {**aux, "loss": loss, "stepped": go}
+
+        self._minibatch_step = minibatch_step  # (the host loop below jits it on its own)
+
         def update(
             theta: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
         ) -> tuple[Any, Any, dict[str, Any]]:
             clip = extra["clip_range"]
 
-            def minibatch(carry: Any, idx: Any) -> tuple[Any, dict[str, Any]]:
-                theta, opt_state, go = carry
-                mb = batch if idx is None else jax.tree_util.tree_map(lambda x: x[idx], batch)
-                (loss, aux), grads = grad_fn(theta, mb, clip)
-                if target_kl is None:
-                    updates, opt_state = tx.update(grads, opt_state, theta)
-                    theta = theta - lr * updates
-                else:
-                    go = go & (aux["approx_kl"] <= 1.5 * target_kl)
-                    updates, new_opt = tx.update(grads, opt_state, theta)
-                    theta = jnp.where(go, theta - lr * updates, theta)
-                    opt_state = _where_tree(go, new_opt, opt_state)
-                return (theta, opt_state, go), {**aux, "loss": loss, "stepped": go}
-
             def epoch(carry: Any, k: Any) -> tuple[Any, dict[str, Any]]:
                 if n_mb == 1:  # one minibatch is the whole rollout: its order cannot matter
-                    carry, aux = minibatch(carry, None)
+                    carry, aux = minibatch_step(carry, batch, None, clip, lr)
                     return carry, jax.tree_util.tree_map(lambda x: x[None], aux)
                 perm = jax.random.permutation(k, n).reshape(n_mb, cfg.batch_size)
-                return jax.lax.scan(minibatch, carry, perm)
+                return jax.lax.scan(
+                    lambda c, idx: minibatch_step(c, batch, idx, clip, lr), carry, perm
+                )
 
             keys = jax.random.split(key, cfg.n_epochs)
             (theta, opt_state, _), aux = jax.lax.scan(
                 epoch, (theta, opt_state, jnp.bool_(True)), keys
             )
-            stepped = aux.pop("stepped").astype(jnp.float32)
-            w = stepped / jnp.maximum(stepped.sum(), 1.0)
-            metrics = {k: (v * w).sum() for k, v in aux.items()}
-            metrics["gradient_steps"] = stepped.sum()
-            metrics["clip_range"] = clip
-            return theta, opt_state, metrics
+            return theta, opt_state, _epoch_metrics(aux, clip)
 
         return update
+
+    def _host_loop(self) -> bool:
+        # XLA:CPU runs a convolution's gradient inside a loop many times slower than
+        # outside one (the DQN module has the same note): with the Nature CNN the epochs
+        # and minibatches loop in Python over one jitted minibatch step
+        return self.config.torso == "nature_cnn"
+
+    def _compile(self) -> tuple[Any, ...]:
+        fns = super()._compile()
+        if not self._host_loop():
+            return fns
+        return (*fns[:4], self._looped_train_step())
+
+    def _looped_train_step(self) -> Any:
+        """``train_step`` with the same key use and metrics as the scanned one, looped here."""
+        cfg = self.config
+        n = cfg.n_envs * cfg.n_steps
+        n_mb = n // cfg.batch_size
+        uses_key = self._update_uses_key()
+        step = jax.jit(self._minibatch_step)
+
+        @jax.jit
+        def permutations(key: Any) -> tuple[Any, Any]:
+            if uses_key:
+                key, sub = jax.random.split(key)
+            else:
+                sub = key
+            keys = jax.random.split(sub, cfg.n_epochs)
+            perm = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)
+            return key, perm.reshape(cfg.n_epochs, n_mb, cfg.batch_size)
+
+        @jax.jit
+        def metrics(aux: dict[str, Any], clip: Any) -> dict[str, Any]:
+            return _epoch_metrics(aux, clip)
+
+        def train_step(
+            theta: Any, opt_state: Any, key: Any, batch: dict[str, Any], lr: Any, extra: Any
+        ) -> tuple[Any, Any, Any, Any]:
+            clip = extra["clip_range"]
+            batch = jax.device_put(batch)
+            key, perms = permutations(key)
+            carry = (theta, opt_state, jnp.bool_(True))
+            auxs = []
+            for e in range(cfg.n_epochs):
+                for j in range(n_mb):
+                    idx = None if n_mb == 1 else perms[e, j]
+                    carry, aux = step(carry, batch, idx, clip, lr)
+                    auxs.append(aux)
+            stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *auxs)
+            return carry[0], carry[1], key, metrics(stacked, clip)
+
+        return train_step
+
+
+def _epoch_metrics(aux: dict[str, Any], clip: Any) -> dict[str, Any]:
+    """The update's metrics: each minibatch step's, averaged over the steps taken."""
+    aux = dict(aux)
+    stepped = aux.pop("stepped").astype(jnp.float32)
+    w = stepped / jnp.maximum(stepped.sum(), 1.0)
+    metrics = {k: (v * w).sum() for k, v in aux.items()}
+    metrics["gradient_steps"] = stepped.sum()
+    metrics["clip_range"] = clip
+    return metrics
