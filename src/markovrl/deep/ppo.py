@@ -14,7 +14,9 @@ around the old values) minus ``ent_coef`` times the policy's entropy. Advantages
 standardised per minibatch; the step size and clip range can decay linearly to 0 over
 the budget; gradients are clipped to a global norm; a target KL stops the epochs early
 (when the approximate KL of a minibatch exceeds 1.5 times it, as Stable-Baselines3
-does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``.
+does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``;
+with the Nature CNN they loop in Python around one jitted minibatch step instead, since
+XLA:CPU runs a convolution's gradient inside a loop many times slower (same update).
 Defaults are Stable-Baselines3's; the ``cartpole`` and ``pendulum`` presets hold the
 RL Zoo settings, and ``gridmaze`` settings that reach the DP-optimal policy of the text's
 maze (``reward_scale`` 0.01 brings its -100 and +1000 within the critic's reach).
