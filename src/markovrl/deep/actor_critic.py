@@ -1072,7 +1072,11 @@ class OnPolicyAgent:
         return np.clip(a, *self._clip)
 
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
-        """Greedy (mode) evaluation in a copy of the environment (Atari: whole games)."""
+        """Greedy (mode) evaluation in a copy of the environment.
+
+        An Atari agent plays whole games with raw scores and the Nature protocol's
+        epsilon 0.05 (:data:`markovrl.deep.atari.EVAL_EPSILON`).
+        """
         if self._eval_env is None:
             if self._atari is not None:
                 self._eval_env = self._atari.make_eval()
