@@ -100,13 +100,9 @@ class HostActorCritic:
             return h, h
         both = mlp_forward(self._joint, obs, self.activation)
         h, hv = both[:, : self._split], both[:, self._split :]
-        act = np.tanh if self.activation == "tanh" else _relu
-        for w, b in self.actor[1:]:
-            h = h @ w + b
-            act(h, out=h)
-        for w, b in self.critic[1:]:
-            hv = hv @ w + b
-            act(hv, out=hv)
+        if len(self.actor) > 1:  # the remaining layers, each torso on its own
+            h = mlp_forward(self.actor[1:], h, self.activation)
+            hv = mlp_forward(self.critic[1:], hv, self.activation)
         return h, hv
 
     def forward(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
