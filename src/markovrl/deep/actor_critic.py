@@ -755,10 +755,6 @@ class OnPolicyAgent:
         return True
 
     # -- shared machinery
-    def _dist_terms(self, params: Any, obs: Any, actions: Any) -> tuple[Any, Any, Any]:
-        """``(log pi(a|s), entropy, V(s))`` for a batch (traced inside the losses)."""
-        return dist_terms(self.net, self.discrete, params, obs, actions)
-
     def _build_functions(self) -> None:
         # agents with the same settings (seed aside) and spaces share compiled functions
         cache_key = (
@@ -774,9 +770,7 @@ class OnPolicyAgent:
         if found is None:
             found = self._compile()
             _COMPILED[cache_key] = found
-        self._policy_step, self._packed_step, self._value_fn, self._mode_fn, self._train_step = (
-            found
-        )
+        self._policy_step, self._packed_step, self._mode_fn, self._train_step = found
 
     def _compile(self) -> tuple[Any, ...]:
         net, discrete = self.net, self.discrete
@@ -792,10 +786,6 @@ class OnPolicyAgent:
             std = jnp.exp(params["log_std"])
             a = out + std * jax.random.normal(key, out.shape)
             return a, gaussian_log_prob(out, params["log_std"], a), value
-
-        @jax.jit
-        def value_fn(theta: Any, obs: Any) -> Any:
-            return net.apply({"params": flat.unravel(theta)}, obs)[1]
 
         @jax.jit
         def mode_fn(theta: Any, obs: Any) -> Any:
@@ -824,7 +814,7 @@ class OnPolicyAgent:
             theta, opt_state, metrics = update(theta, opt_state, batch, sub, lr, extra)
             return theta, opt_state, key, metrics
 
-        return policy_step, packed_step, value_fn, mode_fn, train_step
+        return policy_step, packed_step, mode_fn, train_step
 
     def _batch(self, rollout: Rollout) -> dict[str, np.ndarray]:
         """A rollout as the update's flat batch, with GAE's advantages and returns (host)."""
@@ -1164,7 +1154,7 @@ class OnPolicyAgent:
                 raise CheckpointError(f"{directory} does not name its environment; pass env=")
             env = state["env_id"]
         agent = cls(env, cfg)
-        params = jax.tree_util.tree_map(jnp.asarray, unflatten_tree(arrays, "params"))
+        params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
         ref: Any = jax.tree_util.tree_structure(agent.params)
         if jax.tree_util.tree_structure(params) != ref:
             raise CheckpointError(f"{directory}: its parameters do not fit this environment")

@@ -204,7 +204,7 @@ class PPO(OnPolicyAgent):
         fns = super()._compile()
         if not self._host_loop():
             return fns
-        return (*fns[:4], self._looped_train_step())
+        return (*fns[:-1], self._looped_train_step())  # the train step is last
 
     def _looped_train_step(self) -> Any:
         """``train_step`` with the same key use and metrics as the scanned one, looped here."""
