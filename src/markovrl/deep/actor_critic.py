@@ -9,7 +9,8 @@ holds what the two algorithms share:
   distribution for a ``Discrete`` action space; the mean of a diagonal Gaussian with a
   state-independent, learned log standard deviation for a ``Box``) and a value head, on
   one shared torso or two separate ones (an MLP, or the Nature CNN of
-  :mod:`markovrl.deep.networks` for pixels);
+  :mod:`markovrl.deep.networks` for pixels), and :func:`forward`, which evaluates it
+  inside the jitted functions (MLPs without flax's module machinery);
 - the two distributions as pure functions (log-probability, entropy, sample, mode);
 - :class:`RolloutCollector`, which steps a Gymnasium vector environment (same-step
   autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
@@ -173,11 +174,66 @@ class ActorCritic(nn.Module):
         return self.pi_head(h), self.v_head(hv)[..., 0]
 
 
+def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, Any]:
+    """The parameter tree flax builds for an MLP ``net``, as shapes, without tracing ``init``.
+
+    ``{"actor_torso": {"dense_i": {"bias", "kernel"}}, "critic_torso": ...,
+    "pi_head": ..., "v_head": ..., "log_std"}`` (no critic torso when shared, no
+    ``log_std`` for a categorical policy); tested against ``jax.eval_shape(net.init)``.
+    """
+    f32 = np.dtype(np.float32)
+
+    def dense(n_in: int, n_out: int) -> dict[str, Any]:
+        return {
+            "bias": jax.ShapeDtypeStruct((n_out,), f32),
+            "kernel": jax.ShapeDtypeStruct((n_in, n_out), f32),
+        }
+
+    widths = [math.prod(obs_shape), *net.features]
+    torso = {f"dense_{i}": dense(widths[i], widths[i + 1]) for i in range(len(net.features))}
+    tree: dict[str, Any] = {
+        "actor_torso": torso,
+        "pi_head": dense(widths[-1], net.action_dim),
+        "v_head": dense(widths[-1], 1),
+    }
+    if not net.shared:
+        tree["critic_torso"] = copy.deepcopy(torso)
+    if not net.discrete:
+        tree["log_std"] = jax.ShapeDtypeStruct((net.action_dim,), f32)
+    return tree
+
+
+def forward(net: ActorCritic, params: Any, obs: Any) -> tuple[Any, Any]:
+    """``(logits or Gaussian mean, V(s))`` of a batch: what ``net.apply`` computes.
+
+    MLP torsos are evaluated here directly, layer by layer from the parameter tree, with
+    the same operations as the flax module (:class:`ActorCritic`, the reference the tests
+    hold this to), but without flax's module machinery, which costs tens of milliseconds
+    each time an update is traced for compilation. The Nature CNN goes through
+    ``net.apply``.
+    """
+    if net.torso != "mlp":
+        return net.apply({"params": params}, obs)
+    act = jax.nn.relu if net.activation == "relu" else jnp.tanh
+    x = obs.reshape((obs.shape[0], -1)).astype(jnp.float32)
+
+    def torso(layers: dict[str, Any]) -> Any:
+        h = x
+        for i in range(len(net.features)):
+            h = act(h @ layers[f"dense_{i}"]["kernel"] + layers[f"dense_{i}"]["bias"])
+        return h
+
+    h = torso(params["actor_torso"])
+    hv = h if net.shared else torso(params["critic_torso"])
+    pi, v = params["pi_head"], params["v_head"]
+    return h @ pi["kernel"] + pi["bias"], (hv @ v["kernel"] + v["bias"])[:, 0]
+
+
 def dist_terms(
     net: ActorCritic, discrete: bool, params: Any, obs: Any, actions: Any
 ) -> tuple[Any, Any, Any]:
     """``(log pi(a|s), entropy H(pi(.|s)), V(s))`` of a batch under ``net``'s policy."""
-    out, value = net.apply({"params": params}, obs)
+    out, value = forward(net, params, obs)
     if discrete:
         logp_all = jax.nn.log_softmax(out)  # one log-softmax for log pi(a|s) and H
         return _pick(logp_all, actions), _entropy(logp_all), value
@@ -572,11 +628,13 @@ def _init_params(net: ActorCritic, key: Any, dummy: Any, seed: int) -> Any:
     MLP torsos are initialised in numpy (orthogonal, gain sqrt 2 for hidden layers, 0.01
     for the policy head, 1 for the value head; zero biases), from a generator seeded by
     ``seed``: the same values flax's orthogonal initialiser would draw in distribution,
-    without compiling a QR decomposition per layer. The Nature CNN uses flax's own init.
+    without compiling a QR decomposition per layer, over the tree
+    :func:`mlp_param_shapes` describes (no trace of ``init``). The Nature CNN uses
+    flax's own init.
     """
     if net.torso != "mlp":
         return jax.jit(lambda k, x: net.init(k, x)["params"])(key, dummy)
-    shapes = jax.eval_shape(lambda k, x: net.init(k, x)["params"], key, dummy)
+    shapes = mlp_param_shapes(net, dummy.shape[1:])
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0xAC]))
 
     def fill(path: tuple[Any, ...], leaf: Any) -> Any:
@@ -779,7 +837,7 @@ class OnPolicyAgent:
         @jax.jit
         def policy_step(theta: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
             params = flat.unravel(theta)
-            out, value = net.apply({"params": params}, obs)
+            out, value = forward(net, params, obs)
             if discrete:
                 a = jax.random.categorical(key, out)
                 return a, categorical_log_prob(out, a), value
@@ -789,7 +847,7 @@ class OnPolicyAgent:
 
         @jax.jit
         def mode_fn(theta: Any, obs: Any) -> Any:
-            out, _ = net.apply({"params": flat.unravel(theta)}, obs)
+            out, _ = forward(net, flat.unravel(theta), obs)
             return jnp.argmax(out, -1) if discrete else out
 
         @jax.jit
