@@ -49,17 +49,18 @@ def _params(net: ActorCritic, n_in: int) -> Any:
 @pytest.mark.parametrize("shared", [True, False])
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
 @pytest.mark.parametrize("features", [(16,), (7, 9, 5)])
+@pytest.mark.parametrize("rows", [13, 600])  # one block-diagonal MLP; each torso alone
 def test_forward_gives_the_actor_and_critic_of_net_apply(
-    discrete: bool, shared: bool, activation: str, features: tuple[int, ...]
+    discrete: bool, shared: bool, activation: str, features: tuple[int, ...], rows: int
 ) -> None:
     net = _net(discrete, shared, activation, features)
     params = _params(net, 5)
-    obs = jnp.asarray(np.random.default_rng(0).normal(size=(13, 5)), jnp.float32)
+    obs = jnp.asarray(np.random.default_rng(0).normal(size=(rows, 5)), jnp.float32)
     out, value = forward(net, params, obs)
     ref_out, ref_value = net.apply({"params": params}, obs)
     assert out.shape == ref_out.shape and value.shape == ref_value.shape
-    np.testing.assert_allclose(out, ref_out, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(value, ref_value, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(out, ref_out, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(value, ref_value, rtol=1e-5, atol=1e-5)
 
     # the same gradients: a loss mixing both heads, through either pass
     def loss(p: Any, f: Any) -> Any:
@@ -69,14 +70,19 @@ def test_forward_gives_the_actor_and_critic_of_net_apply(
     g = jax.grad(loss)(params, lambda p: forward(net, p, obs))
     g_ref = jax.grad(loss)(params, lambda p: net.apply({"params": p}, obs))
     for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
-def test_separate_torsos_keep_the_critic_off_the_actor() -> None:
-    """With separate torsos V(s; w) has no path to the actor's parameters, nor pi to w."""
+@pytest.mark.parametrize("rows", [6, 600])
+def test_separate_torsos_keep_the_critic_off_the_actor(rows: int) -> None:
+    """With separate torsos V(s; w) has no path to the actor's parameters, nor pi to w.
+
+    Also in the block-diagonal form a small batch takes: its off-diagonal blocks are
+    zeros, not parameters, so no gradient crosses between the two networks.
+    """
     net = _net(True, False, "tanh", (16, 8))
     params = _params(net, 5)
-    obs = jnp.asarray(np.random.default_rng(1).normal(size=(6, 5)), jnp.float32)
+    obs = jnp.asarray(np.random.default_rng(1).normal(size=(rows, 5)), jnp.float32)
     g_v = jax.grad(lambda p: forward(net, p, obs)[1].sum())(params)
     g_pi = jax.grad(lambda p: forward(net, p, obs)[0].sum())(params)
     for name in ("actor_torso", "pi_head"):

@@ -203,29 +203,54 @@ def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, An
     return tree
 
 
+# Below this many (rows x widest layer), separate torsos run as one block-diagonal MLP.
+_JOINT_MAX_ROWS_X_WIDTH = 4096
+
+
 def forward(net: ActorCritic, params: Any, obs: Any) -> tuple[Any, Any]:
     """``(logits or Gaussian mean, V(s))`` of a batch: what ``net.apply`` computes.
 
-    MLP torsos are evaluated here directly, layer by layer from the parameter tree, with
-    the same operations as the flax module (:class:`ActorCritic`, the reference the tests
-    hold this to), but without flax's module machinery, which costs tens of milliseconds
-    each time an update is traced for compilation. The Nature CNN goes through
-    ``net.apply``.
+    MLP torsos are evaluated here directly from the parameter tree, with the operations
+    of the flax module (:class:`ActorCritic`, the reference the tests hold this to) but
+    without flax's module machinery, which costs tens of milliseconds each time an
+    update is traced for compilation. For a small batch (A2C's 8 envs x 5 steps),
+    separate actor and critic torsos run as one MLP: the first layers side by side,
+    the later ones and the two heads block-diagonal. The extra terms are exact zeros;
+    what it saves is half the matrix products and their gradients, which at a few dozen
+    rows cost more to compile and dispatch than to compute (measured: about a sixth
+    less XLA compile time for A2C's update). On larger batches (PPO's minibatches) the
+    zero blocks' arithmetic would cost more than it saves, so each torso runs alone.
+    The Nature CNN goes through ``net.apply``.
     """
     if net.torso != "mlp":
         return net.apply({"params": params}, obs)
     act = jax.nn.relu if net.activation == "relu" else jnp.tanh
     x = obs.reshape((obs.shape[0], -1)).astype(jnp.float32)
+    actor, pi, v = params["actor_torso"], params["pi_head"], params["v_head"]
+    layers = [f"dense_{i}" for i in range(len(net.features))]
+    if not net.shared and x.shape[0] * max(net.features) <= _JOINT_MAX_ROWS_X_WIDTH:
+        from jax.scipy.linalg import block_diag
 
-    def torso(layers: dict[str, Any]) -> Any:
+        critic = params["critic_torso"]
         h = x
-        for i in range(len(net.features)):
-            h = act(h @ layers[f"dense_{i}"]["kernel"] + layers[f"dense_{i}"]["bias"])
+        for i, name in enumerate(layers):
+            a, c = actor[name], critic[name]
+            if i == 0:
+                w = jnp.concatenate([a["kernel"], c["kernel"]], axis=1)
+            else:
+                w = block_diag(a["kernel"], c["kernel"])
+            h = act(h @ w + jnp.concatenate([a["bias"], c["bias"]]))
+        out = h @ block_diag(pi["kernel"], v["kernel"]) + jnp.concatenate([pi["bias"], v["bias"]])
+        return out[:, :-1], out[:, -1]
+
+    def torso(tree: dict[str, Any]) -> Any:
+        h = x
+        for name in layers:
+            h = act(h @ tree[name]["kernel"] + tree[name]["bias"])
         return h
 
-    h = torso(params["actor_torso"])
+    h = torso(actor)
     hv = h if net.shared else torso(params["critic_torso"])
-    pi, v = params["pi_head"], params["v_head"]
     return h @ pi["kernel"] + pi["bias"], (hv @ v["kernel"] + v["bias"])[:, 0]
 
 
