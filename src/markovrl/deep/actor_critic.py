@@ -197,7 +197,7 @@ def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, An
         "v_head": dense(widths[-1], 1),
     }
     if not net.shared:
-        tree["critic_torso"] = copy.deepcopy(torso)
+        tree["critic_torso"] = torso  # the same shapes (the structs are immutable)
     if not net.discrete:
         tree["log_std"] = jax.ShapeDtypeStruct((net.action_dim,), f32)
     return tree
