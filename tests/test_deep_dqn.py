@@ -188,6 +188,34 @@ def cartpole_agent(**over) -> DQN:
     return DQN(make_env("CartPole-v1"), cfg)
 
 
+@pytest.mark.parametrize("double_q", [False, True])
+def test_a_phase_with_its_targets_computed_at_once_makes_the_same_updates(double_q: bool) -> None:
+    """theta- is fixed within a phase (copied at env steps): Q(s', . ; theta-) for all of the
+    phase's minibatches at once gives the updates of computing it minibatch by minibatch."""
+    from markovrl.deep.dqn import _functions
+
+    agent = cartpole_agent(
+        target_update_unit="env_steps", gradient_steps=24, batch_size=48, double_q=double_q
+    )
+    agent.learn(300)
+    cfg = agent.config
+    args = (agent.net, agent.one_hot, cfg.loss, double_q, True)
+    rest = (float(cfg.tau), cfg.optimizer, float(cfg.learning_rate), float(cfg.max_grad_norm))
+    at_once = _functions(*args, False, cfg.target_update_interval, *rest)["train_phase"]
+    one_by_one = _functions(*args, True, 10**9, *rest)["train_phase"]  # never copied
+    batch = agent.buffer.sample(np.random.default_rng(0), 48, n_batches=24)
+    agent.target_params = jax.tree.map(lambda x: x * 0.9, agent.params)  # theta- != theta
+    state = agent._device_state()
+    (p1, t1, _, _), (l1, d1) = at_once(state, batch)
+    (p2, t2, _, _), (l2, d2) = one_by_one(state, batch)
+    assert leaves_equal(t1, state[1]) and leaves_equal(t2, state[1])
+    np.testing.assert_allclose(np.asarray(l1), np.asarray(l2), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d1), np.asarray(d2), rtol=1e-4, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p2), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    assert not leaves_equal(p1, state[0])  # it did learn
+
+
 def test_same_seed_same_actions_and_weights() -> None:
     a, b = cartpole_agent(), cartpole_agent()
     a.learn(600)

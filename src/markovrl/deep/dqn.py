@@ -209,6 +209,18 @@ def linear_epsilon(t: int, total: int, initial: float, final: float, fraction: f
 
 
 # --------------------------------------------------------------------------- jitted parts
+#: rows of Q(s', . ; theta-) computed in one product when a phase's targets are had at
+#: once (1024: 8192 rows at once ran slower on XLA:CPU, 256-2048 alike; measured).
+TARGET_SLICE_ROWS = 1024
+
+
+def _batches_per_slice(g: int, rows: int) -> int:
+    """The most minibatches (a divisor of ``g``) whose rows fit in one target slice."""
+    return max(
+        d for d in range(1, g + 1) if g % d == 0 and d * rows <= max(rows, TARGET_SLICE_ROWS)
+    )
+
+
 @functools.lru_cache(maxsize=64)
 def _functions(
     net: Any,
@@ -229,10 +241,18 @@ def _functions(
     import optax
 
     from markovrl.bellman import bellman_error, double_q_learning_target, q_learning_target
+    from markovrl.deep.networks import QNetwork, q_forward
+
+    own = type(net) is QNetwork  # markovrl's own network: evaluated by q_forward
 
     def q_values(params: Any, obs: Any) -> Any:
         x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
-        return net.apply(params, x)
+        return q_forward(net, params, x) if own else net.apply(params, x)
+
+    # theta- changes only between phases (copied at env steps, or never without a target
+    # network's schedule inside the update), so a phase's Q(s', . ; theta-) can be had at
+    # once: in slices of ~1k rows, which XLA:CPU multiplies faster than 64 at a time.
+    fixed_target = target_network and not per_update_target and own and net.torso == "mlp"
 
     chain = []
     if max_grad_norm > 0:
@@ -243,10 +263,11 @@ def _functions(
         chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True))
     opt = optax.chain(*chain)
 
-    def loss_fn(params: Any, target: Any, b: ReplaySample) -> Any:
+    def loss_fn(params: Any, target: Any, b: ReplaySample, q_next: Any) -> Any:
         q = q_values(params, b.obs)
         q_sa = jnp.take_along_axis(q, b.actions[:, None].astype(jnp.int32), axis=-1)[:, 0]
-        q_next = q_values(target, b.next_obs)
+        if q_next is None:
+            q_next = q_values(target, b.next_obs)
         if double_q:
             q_sel = jax.lax.stop_gradient(q_values(params, b.next_obs))
             y = double_q_learning_target(b.rewards, b.discounts, q_next, q_sel)
@@ -266,9 +287,10 @@ def _functions(
             return params
         return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
 
-    def one_update(state: Any, b: ReplaySample) -> Any:
+    def one_update(state: Any, xs: tuple[ReplaySample, Any]) -> Any:
+        b, q_next = xs
         params, target, opt_state, n = state
-        (loss, delta), grads = grad_fn(params, target if target_network else params, b)
+        (loss, delta), grads = grad_fn(params, target if target_network else params, b, q_next)
         updates, opt_state = opt.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         n = n + 1
@@ -282,11 +304,17 @@ def _functions(
     def train_phase(state: Any, batches: ReplaySample) -> Any:
         # XLA:CPU runs a convolution's gradient inside a loop ~10x slower: one update of
         # a phase (Atari's train every 4 steps) is called directly, short phases unrolled
-        g = jax.tree.leaves(batches)[0].shape[0]
+        g, rows = batches.rewards.shape
         if g == 1:
-            state, out = one_update(state, jax.tree.map(lambda x: x[0], batches))
+            b = jax.tree.map(lambda x: x[0], batches)
+            state, out = one_update(state, (b, None))
             return state, jax.tree.map(lambda x: x[None], out)
-        return jax.lax.scan(one_update, state, batches, unroll=True if g <= 8 else 1)
+        q_next = None
+        if fixed_target:
+            per = _batches_per_slice(g, rows)
+            nxt = batches.next_obs.reshape((g // per, per * rows, *batches.next_obs.shape[2:]))
+            q_next = jax.lax.map(lambda x: q_values(state[1], x), nxt).reshape(g, rows, -1)
+        return jax.lax.scan(one_update, state, (batches, q_next), unroll=True if g <= 8 else 1)
 
     @jax.jit
     def greedy(params: Any, obs: Any) -> Any:

@@ -6,7 +6,9 @@
 with ``n_actions`` outputs, or the dueling head ``V(s) + A(s, a) - mean_a A(s, a)``
 (Wang et al. 2016). Actor-critic agents reuse the torsos with policy and value heads.
 Pixel inputs arrive as uint8 and are scaled to [0, 1] inside the network, so replay
-buffers can keep bytes.
+buffers can keep bytes. :func:`q_forward` evaluates an MLP :class:`QNetwork` straight from
+its parameter tree with :func:`dense`, an affine layer whose kernel gradient is written in
+the form XLA:CPU runs fastest; the flax module stays the definition the tests hold it to.
 """
 
 from __future__ import annotations
@@ -15,9 +17,16 @@ from collections.abc import Sequence
 from typing import Any
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
-__all__ = ["MLP", "NatureCNN", "QNetwork", "make_torso"]
+__all__ = ["MLP", "NatureCNN", "QNetwork", "dense", "kernel_grad", "make_torso", "q_forward"]
+
+#: a layer with at most this many outputs (or inputs) gets its kernel gradient as one
+#: vector-matrix product per output (input). XLA:CPU computes ``x.T @ g`` for a
+#: 64x256 ``x`` and a 64x2 ``g`` in about 26 us and the two products in about 3 us;
+#: at 16 columns the two forms cost the same (measured, one thread).
+FEW_COLUMNS = 8
 
 
 class MLP(nn.Module):
@@ -66,6 +75,39 @@ def make_torso(
     raise ConfigError(f"network must be 'mlp' or 'nature_cnn'; got {kind!r}")
 
 
+def kernel_grad(x: Any, g: Any) -> Any:
+    """``x.T @ g``: the gradient of ``x @ kernel`` with respect to ``kernel`` for the cotangent ``g``.
+
+    A head with a few outputs (DQN's ``n_actions``, a value head) or a first layer with a
+    few inputs (CartPole's 4) has a thin kernel, and XLA:CPU's general matrix product
+    runs such a product an order of magnitude below its speed; one vector-matrix
+    product per thin column is the same sum, computed quickly.
+    """
+    if g.shape[1] <= FEW_COLUMNS:
+        return jnp.stack([g[:, j] @ x for j in range(g.shape[1])], axis=1)
+    if x.shape[1] <= FEW_COLUMNS:
+        return jnp.stack([x[:, i] @ g for i in range(x.shape[1])], axis=0)
+    return x.T @ g
+
+
+@jax.custom_vjp
+def dense(x: Any, kernel: Any, bias: Any) -> Any:
+    """``x @ kernel + bias`` (flax's ``Dense``), differentiated through :func:`kernel_grad`."""
+    return x @ kernel + bias
+
+
+def _dense_fwd(x: Any, kernel: Any, bias: Any) -> tuple[Any, tuple[Any, Any]]:
+    return x @ kernel + bias, (x, kernel)
+
+
+def _dense_bwd(res: tuple[Any, Any], g: Any) -> tuple[Any, Any, Any]:
+    x, kernel = res
+    return g @ kernel.T, kernel_grad(x, g), jnp.sum(g, axis=0)
+
+
+dense.defvjp(_dense_fwd, _dense_bwd)
+
+
 class QNetwork(nn.Module):
     """``Q(s, . ; theta)``: a torso, then one output per action (optionally dueling)."""
 
@@ -82,3 +124,26 @@ class QNetwork(nn.Module):
         v = nn.Dense(1, name="value")(h)
         a = nn.Dense(self.n_actions, name="advantage")(h)
         return v + a - a.mean(axis=-1, keepdims=True)
+
+
+def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
+    """``Q(s, . ; theta)`` of a batch: what ``net.apply(params, x)`` computes.
+
+    An MLP torso is evaluated here from the parameter tree, layer by layer through
+    :func:`dense`, so that its gradient avoids XLA:CPU's slow thin products (measured on
+    DQN's CartPole update, batch 64, 256x256: about an eighth of each training phase).
+    The Nature CNN goes through ``net.apply``.
+    """
+    if net.torso != "mlp":
+        return net.apply(params, x)
+    p = params["params"]
+    h = x.reshape((x.shape[0], -1)).astype(jnp.float32)
+    torso = p["MLP_0"]
+    for i in range(len(net.features)):
+        layer = torso[f"dense_{i}"]
+        h = jax.nn.relu(dense(h, layer["kernel"], layer["bias"]))
+    if not net.dueling:
+        return dense(h, p["q"]["kernel"], p["q"]["bias"])
+    v = dense(h, p["value"]["kernel"], p["value"]["bias"])
+    a = dense(h, p["advantage"]["kernel"], p["advantage"]["bias"])
+    return v + a - a.mean(axis=-1, keepdims=True)
