@@ -799,19 +799,23 @@ class DQN:
                 if episodes is not None and self.episodes >= episodes:
                     break
                 t = self.num_timesteps
-                u = rng.random(n)
-                ra = rng.integers(0, A, size=n)
+                # one draw per env for "explore?", one for the random action: uniform on
+                # 0..A-1 as floor(A * U); a fifth of the cost of Generator.integers per step
+                draws = rng.random(2 * n)
+                ra = np.minimum((draws[n:] * A).astype(np.int64), A - 1)  # A * U rounds to A?
                 if t < ls:
                     actions = ra
                 else:
                     eps = eps0 + (eps1 - eps0) * min(1.0, t / eps_span)
-                    explore = u < eps
+                    explore = draws[:n] < eps
                     if explore.all():
                         actions = ra
                     else:
                         if host is None:
                             host = self._greedy_fn(state[0])
-                        actions = np.where(explore, ra, host(obs))
+                        actions = host(obs)
+                        if explore.any():
+                            actions = np.where(explore, ra, actions)
                 next_obs = np.empty_like(obs)
                 rewards = np.empty(n, dtype=np.float32)
                 terms = np.empty(n, dtype=bool)
