@@ -58,7 +58,7 @@ from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
-from markovrl.deep.networks import NatureCNN
+from markovrl.deep.networks import NatureCNN, dense
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 from markovrl.runs import StopOnSignal
 
@@ -246,12 +246,12 @@ def forward(net: ActorCritic, params: Any, obs: Any) -> tuple[Any, Any]:
     def torso(tree: dict[str, Any]) -> Any:
         h = x
         for name in layers:
-            h = act(h @ tree[name]["kernel"] + tree[name]["bias"])
+            h = act(dense(h, tree[name]["kernel"], tree[name]["bias"]))
         return h
 
     h = torso(actor)
     hv = h if net.shared else torso(params["critic_torso"])
-    return h @ pi["kernel"] + pi["bias"], (hv @ v["kernel"] + v["bias"])[:, 0]
+    return dense(h, pi["kernel"], pi["bias"]), dense(hv, v["kernel"], v["bias"])[:, 0]
 
 
 def dist_terms(
