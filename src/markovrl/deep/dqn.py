@@ -249,9 +249,9 @@ def _functions(
         x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
         return q_forward(net, params, x) if own else net.apply(params, x)
 
-    # theta- changes only between phases (copied at env steps, or never without a target
-    # network's schedule inside the update), so a phase's Q(s', . ; theta-) can be had at
-    # once: in slices of ~1k rows, which XLA:CPU multiplies faster than 64 at a time.
+    # When theta- is copied at env steps (SB3's unit) it is fixed within a phase, so the
+    # phase's Q(s', . ; theta-) can be computed before its updates: in slices of ~1k rows,
+    # which XLA:CPU multiplies faster than a minibatch at a time.
     fixed_target = target_network and not per_update_target and own and net.torso == "mlp"
 
     chain = []
@@ -802,7 +802,7 @@ class DQN:
                 # one draw per env for "explore?", one for the random action: uniform on
                 # 0..A-1 as floor(A * U); a fifth of the cost of Generator.integers per step
                 draws = rng.random(2 * n)
-                ra = np.minimum((draws[n:] * A).astype(np.int64), A - 1)  # A * U rounds to A?
+                ra = np.minimum((draws[n:] * A).astype(np.int64), A - 1)  # A * U may round to A
                 if t < ls:
                     actions = ra
                 else:

@@ -92,7 +92,10 @@ def kernel_grad(x: Any, g: Any) -> Any:
 
 @jax.custom_vjp
 def dense(x: Any, kernel: Any, bias: Any) -> Any:
-    """``x @ kernel + bias`` (flax's ``Dense``), differentiated through :func:`kernel_grad`."""
+    """``x @ kernel + bias`` for ``x`` of shape ``(batch, in)`` (flax's ``Dense``).
+
+    Its gradient with respect to the kernel is taken through :func:`kernel_grad`.
+    """
     return x @ kernel + bias
 
 
