@@ -153,12 +153,12 @@ def run_sbx(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
 
 
 def phase_costs(pairs: int) -> dict[str, Any]:
-    """CPU seconds of one training phase (128 updates of batch 64) in markovrl and in SBX.
+    """Wall and CPU seconds of one training phase (128 updates of batch 64), markovrl and SBX.
 
     Both buffers are filled by a short ``learn``; then one phase of each library runs in
-    turn, ``pairs`` times (after one untimed phase each, which compiles). CPU time
-    (``time.process_time``, all threads) rather than wall time: on a shared machine it is
-    the work done, not the waiting.
+    turn, ``pairs`` times (after one untimed phase each, which compiles). Wall time is
+    what a run waits for; CPU time (``time.process_time``, all threads) is the work done,
+    the second core's share included.
     """
     import gymnasium
     import jax
@@ -212,6 +212,7 @@ def phase_costs(pairs: int) -> dict[str, Any]:
         "wall_seconds": wall,
         "cpu_ms_per_update_median": {k: 1e3 * statistics.median(v) / G for k, v in cpu.items()},
         "cpu_ms_per_update_min": {k: 1e3 * min(v) / G for k, v in cpu.items()},
+        "wall_ms_per_update_median": {k: 1e3 * statistics.median(v) / G for k, v in wall.items()},
     }
 
 
@@ -297,26 +298,27 @@ def main() -> None:
     )
     n_phases = (steps - int(ZOO["learning_starts"])) // int(ZOO["train_freq"])
     per = phases["cpu_ms_per_update_median"]
-    floor = {k: n_phases * int(ZOO["gradient_steps"]) * v / 1e3 for k, v in per.items()}
+    wall = phases["wall_ms_per_update_median"]
+    floor = {k: n_phases * int(ZOO["gradient_steps"]) * v / 1e3 for k, v in wall.items()}
     share = None
     if "sbx" in runs:
-        share = floor["sbx"] / statistics.median(r["train_cpu_seconds"] for r in runs["sbx"])
+        share = floor["markovrl"] / statistics.median(r["train_seconds"] for r in runs["sbx"])
     table += (
         f"\nOne training phase ({phases['gradient_steps']} updates of batch {phases['batch_size']}, "
-        f"256x256 MLP, Adam), CPU time, {phases['pairs']} alternating pairs: markovrl "
-        f"{per['markovrl']:.3f} ms per update, SBX {per['sbx']:.3f} ms (min "
-        f"{phases['cpu_ms_per_update_min']['markovrl']:.3f} / "
-        f"{phases['cpu_ms_per_update_min']['sbx']:.3f}); both run the same XLA:CPU program "
-        f"(forward on s and s', backward, Adam) near the matmul floor (four 64x256x256 "
-        f"matmuls, ~0.09 ms each here). The run's {n_phases} phases cost "
-        f"{floor['markovrl']:.1f} s (markovrl) and {floor['sbx']:.1f} s (SBX) of CPU"
+        f"256x256 MLP, Adam), {phases['pairs']} alternating pairs, median per update: "
+        f"markovrl {wall['markovrl']:.3f} ms wall ({per['markovrl']:.3f} ms CPU, all threads), "
+        f"SBX {wall['sbx']:.3f} ms wall ({per['sbx']:.3f} ms CPU). SBX runs the forward pass on s and "
+        f"s', the backward pass and Adam minibatch by minibatch; markovrl computes the "
+        f"phase's Q(s', . ; theta-) at once (theta- is fixed within a phase) and takes the "
+        f"thin kernels' gradients (the 2-action head, the 4-input first layer) as "
+        f"vector-matrix products, which XLA:CPU runs far faster than its thin matrix "
+        f"products. What is left is three 64x256x256 products per update, each near a "
+        f"core's peak (~0.085 ms; CPU exceeds wall because XLA runs some products on the "
+        f"second core). The run's {n_phases} phases cost "
+        f"{floor['markovrl']:.1f} s (markovrl) and {floor['sbx']:.1f} s (SBX) of wall time"
     )
     if share is not None:
-        table += (
-            f", which is {100 * share:.0f}% of SBX's median training CPU time: markovrl cannot "
-            f"take less than that share of SBX's time without a cheaper update, so the "
-            f"target of 1/2 is {'out of reach' if share > 0.5 else 'within reach'} on this CPU"
-        )
+        table += f"; markovrl's phases alone take {100 * share:.0f}% of SBX's median training time"
     table += ".\n"
     data = {
         "phase_costs": phases,
