@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from markovrl.bellman import bellman_optimality_q
-from markovrl.deep.dqn import DQN, DQNConfig
+from markovrl.deep.dqn import DQN, DQNConfig, _batches_per_slice
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 from markovrl.runs import Run
@@ -214,6 +214,14 @@ def test_a_phase_with_its_targets_computed_at_once_makes_the_same_updates(double
     for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p2), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
     assert not leaves_equal(p1, state[0])  # it did learn
+
+
+@pytest.mark.parametrize(
+    ("g", "rows", "want"), [(128, 64, 16), (1, 64, 1), (3, 64, 3), (7, 300, 1), (6, 2000, 1)]
+)
+def test_target_slices_divide_the_phase(g: int, rows: int, want: int) -> None:
+    per = _batches_per_slice(g, rows)
+    assert per == want and g % per == 0
 
 
 def test_same_seed_same_actions_and_weights() -> None:

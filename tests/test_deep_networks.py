@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from markovrl.deep.dqn import _batches_per_slice
 from markovrl.deep.networks import FEW_COLUMNS, QNetwork, dense, kernel_grad, q_forward
 
 
@@ -73,11 +72,3 @@ def test_nature_cnn_goes_through_flax() -> None:
     np.testing.assert_array_equal(
         np.asarray(q_forward(net, params, obs)), np.asarray(net.apply(params, obs))
     )
-
-
-@pytest.mark.parametrize(
-    ("g", "rows", "want"), [(128, 64, 16), (1, 64, 1), (3, 64, 3), (7, 300, 1), (6, 2000, 1)]
-)
-def test_target_slices_divide_the_phase(g: int, rows: int, want: int) -> None:
-    per = _batches_per_slice(g, rows)
-    assert per == want and g % per == 0

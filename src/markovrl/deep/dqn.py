@@ -10,9 +10,11 @@ environment steps as Stable-Baselines3 does). Behaviour is epsilon-greedy with a
 schedule; transitions go to :class:`~markovrl.deep.replay.ReplayBuffer`.
 
 Speed: the ``gradient_steps`` updates of one training phase run as one jitted
-``lax.scan`` (their minibatches are drawn on the host at once), exploration is drawn
-with numpy on the host and the network is only called when some environment exploits,
-and nothing waits on the device except the greedy action itself. Checkpoints hold the
+``lax.scan`` (their minibatches are drawn on the host at once; when theta-minus is fixed
+for the phase, ``Q(s', . ; theta^-)`` is computed for all of them before the scan), MLPs
+are evaluated by :func:`markovrl.deep.networks.q_forward`, exploration is drawn with
+numpy on the host and the network is only called when some environment exploits, and
+nothing waits on the device except the greedy action itself. Checkpoints hold the
 parameters, optimiser state, replay buffer, counters, every RNG state and what is needed
 to rebuild the environments' current episodes, so a resumed run continues bit for bit.
 """
