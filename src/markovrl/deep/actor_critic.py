@@ -58,7 +58,7 @@ from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
-from markovrl.deep.networks import NatureCNN, dense
+from markovrl.deep.networks import NatureCNN, dense, mlp_layers
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 from markovrl.runs import StopOnSignal
 
@@ -243,14 +243,9 @@ def forward(net: ActorCritic, params: Any, obs: Any) -> tuple[Any, Any]:
         out = h @ block_diag(pi["kernel"], v["kernel"]) + jnp.concatenate([pi["bias"], v["bias"]])
         return out[:, :-1], out[:, -1]
 
-    def torso(tree: dict[str, Any]) -> Any:
-        h = x
-        for name in layers:
-            h = act(dense(h, tree[name]["kernel"], tree[name]["bias"]))
-        return h
-
-    h = torso(actor)
-    hv = h if net.shared else torso(params["critic_torso"])
+    n = len(net.features)
+    h = mlp_layers(actor, x, n, act)
+    hv = h if net.shared else mlp_layers(params["critic_torso"], x, n, act)
     return dense(h, pi["kernel"], pi["bias"]), dense(hv, v["kernel"], v["bias"])[:, 0]
 
 

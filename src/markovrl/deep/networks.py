@@ -20,7 +20,16 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MLP", "NatureCNN", "QNetwork", "dense", "kernel_grad", "make_torso", "q_forward"]
+__all__ = [
+    "MLP",
+    "NatureCNN",
+    "QNetwork",
+    "dense",
+    "kernel_grad",
+    "make_torso",
+    "mlp_layers",
+    "q_forward",
+]
 
 #: a layer with at most this many outputs (or inputs) gets its kernel gradient as one
 #: vector-matrix product per output (input). XLA:CPU computes ``x.T @ g`` for a
@@ -100,7 +109,7 @@ def dense(x: Any, kernel: Any, bias: Any) -> Any:
 
 
 def _dense_fwd(x: Any, kernel: Any, bias: Any) -> tuple[Any, tuple[Any, Any]]:
-    return x @ kernel + bias, (x, kernel)
+    return dense(x, kernel, bias), (x, kernel)
 
 
 def _dense_bwd(res: tuple[Any, Any], g: Any) -> tuple[Any, Any, Any]:
@@ -109,6 +118,14 @@ def _dense_bwd(res: tuple[Any, Any], g: Any) -> tuple[Any, Any, Any]:
 
 
 dense.defvjp(_dense_fwd, _dense_bwd)
+
+
+def mlp_layers(tree: Any, x: Any, n: int, act: Any = jax.nn.relu) -> Any:
+    """``x`` through the flax ``Dense`` layers ``dense_0 .. dense_{n-1}`` of ``tree``, ``act`` after each."""
+    for i in range(n):
+        layer = tree[f"dense_{i}"]
+        x = act(dense(x, layer["kernel"], layer["bias"]))
+    return x
 
 
 class QNetwork(nn.Module):
@@ -140,11 +157,7 @@ def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     if net.torso != "mlp":
         return net.apply(params, x)
     p = params["params"]
-    h = x.reshape((x.shape[0], -1)).astype(jnp.float32)
-    torso = p["MLP_0"]
-    for i in range(len(net.features)):
-        layer = torso[f"dense_{i}"]
-        h = jax.nn.relu(dense(h, layer["kernel"], layer["bias"]))
+    h = mlp_layers(p["MLP_0"], x.reshape((x.shape[0], -1)).astype(jnp.float32), len(net.features))
     if not net.dueling:
         return dense(h, p["q"]["kernel"], p["q"]["bias"])
     v = dense(h, p["value"]["kernel"], p["value"]["bias"])
