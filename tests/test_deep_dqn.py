@@ -235,6 +235,18 @@ def test_same_seed_same_actions_and_weights() -> None:
     assert not np.array_equal(a.buffer.actions, c.buffer.actions)
 
 
+@pytest.mark.parametrize("dueling", [False, True])
+def test_the_greedy_action_taken_on_the_host_is_argmax_of_the_network(dueling: bool) -> None:
+    """Acting reads theta on the host (compiled for a few rows); Q(s, .; theta) is the device's."""
+    a = cartpole_agent(dueling=dueling)
+    a.learn(600)
+    obs = np.random.default_rng(1).normal(size=(40, 4)).astype(np.float32)
+    want = a.q_values(obs).argmax(axis=1)
+    np.testing.assert_array_equal(a.act(obs), want)
+    assert [a.act(o) for o in obs] == want.tolist()  # one observation at a time
+    assert len(set(want.tolist())) == 2  # both actions occur: the check can tell them apart
+
+
 def test_save_load_same_greedy_actions_and_training_continues(tmp_path: Path) -> None:
     a = cartpole_agent()
     a.learn(600)

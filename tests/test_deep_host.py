@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import jax
@@ -112,3 +113,70 @@ def test_agent_host_copy_after_updates_equals_the_device_parameters() -> None:
     dev_out, dev_value = agent.net.apply({"params": agent.params}, obs)
     np.testing.assert_allclose(out, np.asarray(dev_out), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(value, np.asarray(dev_value), rtol=1e-5, atol=1e-5)
+
+
+def _mlp(rng: np.random.Generator, widths: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [
+        (
+            rng.normal(size=(a, b)).astype(np.float32) / np.sqrt(a),
+            rng.normal(size=b).astype(np.float32) * 0.3,
+        )
+        for a, b in itertools.pairwise(widths)
+    ]
+
+
+@pytest.mark.parametrize("widths", [[4, 2], [4, 32, 3], [5, 64, 64, 2], [3, 16, 8, 16, 5]])
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+@pytest.mark.parametrize("rows", [1, 3, 4, 5, 40])
+def test_greedy_action_is_the_argmax_of_the_mlp(widths, activation, rows) -> None:
+    """argmax_a Q(s, a): the compiled path (up to COMPILED_ROWS rows) and numpy's agree."""
+    from markovrl.deep.host import mlp_argmax, pack_layers
+
+    rng = np.random.default_rng(len(widths) * 100 + rows)
+    layers = _mlp(rng, widths)
+    x = rng.normal(size=(rows, widths[0])).astype(np.float32)
+    h = mlp_forward(layers[:-1], x, activation) if len(layers) > 1 else x
+    want = (h @ layers[-1][0] + layers[-1][1]).argmax(axis=1)
+    got = mlp_argmax(layers, x, pack_layers(layers), activation)
+    assert got.tolist() == want.tolist()
+    assert mlp_argmax(layers, x, None, activation).tolist() == want.tolist()
+
+
+def test_greedy_action_takes_float64_and_image_shaped_rows() -> None:
+    from markovrl.deep.host import mlp_argmax, pack_layers
+
+    rng = np.random.default_rng(3)
+    layers = _mlp(rng, [6, 16, 4])
+    x = rng.normal(size=(2, 2, 3))  # float64, (batch, 2, 3)
+    want = mlp_argmax(layers, x.reshape(2, 6).astype(np.float32))
+    assert mlp_argmax(layers, x, pack_layers(layers)).tolist() == want.tolist()
+
+
+def test_greedy_ties_go_to_the_first_action_as_in_numpy() -> None:
+    from markovrl.deep.host import mlp_argmax, pack_layers
+
+    layers = [
+        (np.ones((3, 8), np.float32), np.zeros(8, np.float32)),
+        (np.zeros((8, 4), np.float32), np.full(4, 0.5, np.float32)),
+    ]
+    x = np.ones((2, 3), np.float32)
+    assert mlp_argmax(layers, x, pack_layers(layers)).tolist() == [0, 0]
+
+
+def test_greedy_action_of_one_hot_indices_without_hidden_layers() -> None:
+    from markovrl.deep.host import mlp_argmax, pack_layers
+
+    rng = np.random.default_rng(4)
+    layers = _mlp(rng, [6, 3])
+    idx = np.array([0, 5, 2])
+    want = (layers[0][0][idx] + layers[0][1]).argmax(axis=1)
+    assert mlp_argmax(layers, idx, pack_layers(layers)).tolist() == want.tolist()
+
+
+def test_pack_layers_keeps_each_kernel_row_major_then_its_bias() -> None:
+    from markovrl.deep.host import pack_layers
+
+    layers = [(np.arange(6, dtype=np.float32).reshape(2, 3), np.array([7, 8, 9], np.float32))]
+    flat, dims = pack_layers(layers)
+    assert flat.tolist() == [0, 1, 2, 3, 4, 5, 7, 8, 9]
+    assert dims.tolist() == [2, 3]

@@ -340,28 +340,31 @@ def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
     """
     import jax
 
-    from markovrl.deep.host import dense_layers, mlp_forward
+    from markovrl.deep.host import dense_layers, mlp_argmax, mlp_forward, pack_layers
     from markovrl.deep.networks import QNetwork
 
     if type(net) is not QNetwork or net.torso != "mlp":
         return None
-    p = jax.device_get(params)["params"]
+    p = jax.tree.map(np.asarray, params)["params"]  # CPU arrays: views, not copies
     hidden = dense_layers(p["MLP_0"], len(net.features))
     names = ("value", "advantage") if net.dueling else ("q",)
     head = [(np.asarray(p[k]["kernel"]), np.asarray(p[k]["bias"])) for k in names]
-    dueling = net.dueling
+    if not net.dueling:
+        layers = hidden + head
+        packed = pack_layers(layers)
 
-    def greedy(obs: np.ndarray) -> np.ndarray:
-        h = mlp_forward(hidden, obs, "relu")
-        if dueling:
-            v = h @ head[0][0] + head[0][1]
-            a = h @ head[1][0] + head[1][1]
-            q = v + a - a.mean(axis=-1, keepdims=True)
-        else:
-            q = h @ head[0][0] + head[0][1]
-        return np.argmax(q, axis=-1)
+        def greedy(obs: np.ndarray) -> np.ndarray:
+            return mlp_argmax(layers, obs, packed)
 
-    return greedy
+        return greedy
+
+    def dueling(obs: np.ndarray) -> np.ndarray:
+        h = mlp_forward(hidden, obs, "relu") if hidden else obs
+        v = h @ head[0][0] + head[0][1]
+        a = h @ head[1][0] + head[1][1]
+        return np.argmax(v + a - a.mean(axis=-1, keepdims=True), axis=-1)
+
+    return dueling
 
 
 # --------------------------------------------------------------------------- spaces
@@ -786,6 +789,10 @@ class DQN:
         assert obs is not None
         ep_actions = self._ep_actions
         ep_return, ep_len = self._ep_return, self._ep_len
+        # one step's rewards and episode ends, reused: the replay buffer copies them
+        rewards = np.empty(n, dtype=np.float32)
+        terms = np.empty(n, dtype=bool)
+        truncs = np.empty(n, dtype=bool)
         state = self._device_state()
         host: Any = None
         t_start = time.perf_counter()
@@ -802,29 +809,26 @@ class DQN:
                     break
                 t = self.num_timesteps
                 # one draw per env for "explore?", one for the random action: uniform on
-                # 0..A-1 as floor(A * U); a fifth of the cost of Generator.integers per step
-                draws = rng.random(2 * n)
-                ra = np.minimum((draws[n:] * A).astype(np.int64), A - 1)  # A * U may round to A
+                # 0..A-1 as floor(A * U) (A * U may round to A). Python floats: a handful
+                # of numpy calls on one-element arrays would cost more than the env step.
+                draws = rng.random(2 * n).tolist()
                 if t < ls:
-                    actions = ra
+                    actions = [min(int(draws[n + i] * A), A - 1) for i in range(n)]
                 else:
                     eps = eps0 + (eps1 - eps0) * min(1.0, t / eps_span)
-                    explore = draws[:n] < eps
-                    if explore.all():
-                        actions = ra
-                    else:
+                    actions = [
+                        min(int(draws[n + i] * A), A - 1) if draws[i] < eps else -1
+                        for i in range(n)
+                    ]
+                    if -1 in actions:  # some env acts greedily
                         if host is None:
                             host = self._greedy_fn(state[0])
-                        actions = host(obs)
-                        if explore.any():
-                            actions = np.where(explore, ra, actions)
+                        best = host(obs).tolist()
+                        actions = [a if a >= 0 else best[i] for i, a in enumerate(actions)]
                 next_obs = np.empty_like(obs)
-                rewards = np.empty(n, dtype=np.float32)
-                terms = np.empty(n, dtype=bool)
-                truncs = np.empty(n, dtype=bool)
                 done_any = False
                 for i in range(n):
-                    a = int(actions[i])
+                    a = actions[i]
                     o2, r, te, tr, _ = envs[i].step(a)
                     next_obs[i] = o2
                     rewards[i] = r

@@ -5,7 +5,9 @@ batches. Learning runs in XLA (:mod:`markovrl.deep.dqn`, :mod:`markovrl.deep.ppo
 acting through a jitted call costs a dispatch and a device round trip per step, tens of
 microseconds, while a small MLP's forward pass on a handful of observations costs a few
 in numpy. This module holds that forward pass once: :func:`dense_layers` reads a flax
-``Dense`` stack out of a parameter tree, :func:`mlp_forward` runs it, and
+``Dense`` stack out of a parameter tree, :func:`mlp_forward` runs it, :func:`mlp_argmax`
+gives DQN's greedy action ``argmax_a Q(s, a)`` (for a few rows through one compiled call,
+:mod:`markovrl.deep._host_kernels`, as numpy's per-call cost exceeds the arithmetic), and
 :class:`HostActorCritic` gives an actor-critic's ``pi(. | s)`` and ``V(s)``, samples
 actions with a numpy generator and returns their log-probabilities. Networks that are
 not MLPs (the Nature CNN) stay on the device.
@@ -18,7 +20,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["HostActorCritic", "dense_layers", "mlp_forward"]
+__all__ = [
+    "COMPILED_ROWS",
+    "HostActorCritic",
+    "dense_layers",
+    "mlp_argmax",
+    "mlp_forward",
+    "pack_layers",
+]
+
+#: batches of at most this many rows take their greedy action from the compiled kernel
+#: (:mod:`markovrl.deep._host_kernels`): measured on CartPole's 4-256-256-2 network, one
+#: row costs about 3 us there against 11 us in numpy; at 8 rows the two cost the same,
+#: and beyond that numpy's matrix products are faster.
+COMPILED_ROWS = 4
 
 Layers = list[tuple[np.ndarray, np.ndarray]]
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -33,7 +48,7 @@ def dense_layers(tree: Any, n: int, prefix: str = "dense_") -> Layers:
 
 
 def _relu(h: np.ndarray, out: np.ndarray) -> np.ndarray:
-    return np.maximum(h, 0.0, out=out)
+    return np.maximum(h, np.float32(0.0), out=out)
 
 
 def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.ndarray:
@@ -46,13 +61,57 @@ def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.n
     if x.ndim == 1 and np.issubdtype(x.dtype, np.integer):
         h = w0[x.astype(np.int64)] + b0
     else:
-        h = x.reshape(x.shape[0], -1).astype(np.float32, copy=False) @ w0 + b0
+        if x.ndim != 2:
+            x = x.reshape(x.shape[0], -1)
+        if x.dtype != np.float32:
+            x = x.astype(np.float32)
+        h = x @ w0
+        h += b0
     act = np.tanh if activation == "tanh" else _relu
     act(h, out=h)
-    for w, b in rest:
-        h = h @ w + b
+    for w, b in rest:  # in place after each product: one array per layer, no temporaries
+        h = h @ w
+        h += b
         act(h, out=h)
     return h
+
+
+def pack_layers(layers: Layers) -> tuple[np.ndarray, np.ndarray]:
+    """``layers`` as one float32 vector (each kernel row-major, then its bias) and the widths."""
+    flat = np.concatenate([part for w, b in layers for part in (np.ravel(w), np.ravel(b))]).astype(
+        np.float32, copy=False
+    )
+    dims = np.array([layers[0][0].shape[0], *(w.shape[1] for w, _ in layers)], dtype=np.int64)
+    return flat, dims
+
+
+def mlp_argmax(
+    layers: Layers,
+    x: np.ndarray,
+    packed: tuple[np.ndarray, np.ndarray] | None = None,
+    activation: str = "relu",
+) -> np.ndarray:
+    """``argmax`` of the last layer's outputs (DQN's greedy action, one per row of ``x``).
+
+    The activation follows every layer but the last. ``packed`` is :func:`pack_layers`'s
+    result for ``layers``, made once per set of weights; with it, a batch of at most
+    :data:`COMPILED_ROWS` float rows goes through the compiled kernel, anything else
+    (integer one-hot indices, larger batches) through :func:`mlp_forward`.
+    """
+    if packed is not None and x.shape[0] <= COMPILED_ROWS and x.dtype.kind == "f":
+        from markovrl.deep._host_kernels import mlp_argmax as kernel
+
+        x2 = x.reshape(x.shape[0], -1) if x.ndim != 2 else x
+        return kernel(x2.astype(np.float32, copy=False), packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
+    if len(layers) > 1:
+        q = _affine(layers[-1], mlp_forward(layers[:-1], x, activation))
+    else:  # no hidden layer: the first layer's own rule for one-hot indices
+        w, b = layers[0]
+        if x.ndim == 1 and np.issubdtype(x.dtype, np.integer):
+            q = w[x.astype(np.int64)] + b
+        else:
+            q = x.reshape(x.shape[0], -1).astype(np.float32, copy=False) @ w + b
+    return q.argmax(axis=-1)  # type: ignore[no-any-return]
 
 
 def _affine(layer: tuple[np.ndarray, np.ndarray], h: np.ndarray) -> np.ndarray:

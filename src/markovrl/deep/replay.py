@@ -217,13 +217,17 @@ class ReplayBuffer:
 
     def gather(self, flat: np.ndarray, beta: float | None = None) -> ReplaySample:
         """The transitions (with n-step returns and discounts) at flat positions ``flat``."""
-        row = flat // self.n_envs
-        env = flat % self.n_envs
+        row = env = None
         if self.n_step == 1:
-            rewards = self.rewards[row, env]
-            discounts = (self.gamma * ~self.terminated[row, env]).astype(np.float32)
-            next_obs = self.next_obs[row, env]
+            # ``flat`` is the C-order position in the (rows, n_envs) storage, so each
+            # array is read as one flat take: a third of the cost of (row, env) indexing
+            rewards = self._take(self.rewards, flat)
+            discounts = np.where(
+                self._take(self.terminated, flat), np.float32(0.0), np.float32(self.gamma)
+            )
+            next_obs = self._take(self.next_obs, flat)
         else:
+            row, env = flat // self.n_envs, flat % self.n_envs
             rewards, discounts, last = self._n_step(row, env)
             next_obs = self.next_obs[last, env]
         if self.tree is None:
@@ -234,14 +238,20 @@ class ReplayBuffer:
             w = (len(self) * prob) ** (-b)
             weights = (w / w.max(axis=-1, keepdims=True)).astype(np.float32)
         return ReplaySample(
-            self.obs[row, env],
-            self.actions[row, env],
+            self._take(self.obs, flat) if row is None else self.obs[row, env],
+            self._take(self.actions, flat) if row is None else self.actions[row, env],
             rewards,
             discounts,
             next_obs,
             weights,
             flat,
         )
+
+    @staticmethod
+    def _take(a: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """``a[flat // n_envs, flat % n_envs]`` for ``a`` of shape ``(rows, n_envs, ...)``."""
+        item = a.shape[2:]
+        return a.reshape((-1, *item)).take(flat.ravel(), axis=0).reshape(flat.shape + item)
 
     def _n_step(
         self, row: np.ndarray, env: np.ndarray
