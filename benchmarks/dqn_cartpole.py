@@ -296,7 +296,10 @@ def main() -> None:
         f"{' (reduced from 5)' if seeds < 5 else ''}, greedy eval of {episodes} episodes every {every} "
         f"steps (time reported apart), {THREADS} thread each, runs alternating.\n"
     )
-    n_phases = (steps - int(ZOO["learning_starts"])) // int(ZOO["train_freq"])
+    # a phase after every train_freq-th step once more than learning_starts steps are in
+    n_phases = steps // int(ZOO["train_freq"]) - int(ZOO["learning_starts"]) // int(
+        ZOO["train_freq"]
+    )
     per = phases["cpu_ms_per_update_median"]
     wall = phases["wall_ms_per_update_median"]
     floor = {k: n_phases * int(ZOO["gradient_steps"]) * v / 1e3 for k, v in wall.items()}

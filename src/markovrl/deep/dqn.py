@@ -13,8 +13,9 @@ Speed: the ``gradient_steps`` updates of one training phase run as one jitted
 ``lax.scan`` (their minibatches are drawn on the host at once; when theta-minus is fixed
 for the phase, ``Q(s', . ; theta^-)`` is computed for all of them before the scan), MLPs
 are evaluated by :func:`markovrl.deep.networks.q_forward`, exploration is drawn with
-numpy on the host and the network is only called when some environment exploits, and
-nothing waits on the device except the greedy action itself. Checkpoints hold the
+numpy on the host and the network is only called when some environment exploits (an
+MLP's greedy action on the host, :func:`markovrl.deep.host.mlp_argmax`), and nothing
+waits on the device except the greedy action itself. Checkpoints hold the
 parameters, optimiser state, replay buffer, counters, every RNG state and what is needed
 to rebuild the environments' current episodes, so a resumed run continues bit for bit.
 """
@@ -332,11 +333,12 @@ def _functions(
 
 
 def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
-    """``argmax_a Q(s, a)`` of an MLP :class:`QNetwork` in numpy, or None for other networks.
+    """``argmax_a Q(s, a)`` of an MLP :class:`QNetwork` on the host, or None for other networks.
 
-    One observation through a small MLP costs a few microseconds in numpy but a device
-    round trip through a jitted call; acting runs on the host
-    (:mod:`markovrl.deep.host`), learning on the device.
+    One observation through a small MLP costs a few microseconds on the host (one
+    compiled call, :func:`markovrl.deep.host.mlp_argmax`; the dueling head in numpy) but
+    a device round trip through a jitted call; acting runs on the host, learning on the
+    device. The parameters are read as numpy views of the device's CPU buffers.
     """
     import jax
 
