@@ -51,9 +51,12 @@ def _relu(h: np.ndarray, out: np.ndarray) -> np.ndarray:
     return np.maximum(h, np.float32(0.0), out=out)
 
 
-def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.ndarray:
+def mlp_forward(
+    layers: Layers, x: np.ndarray, activation: str = "relu", last_activation: bool = True
+) -> np.ndarray:
     """``x`` through ``layers``, the activation after each (float32, batch first).
 
+    With ``last_activation=False`` the last layer's outputs are left affine (a head).
     An integer ``x`` of shape ``(batch,)`` is a batch of one-hot indices: the first
     layer's rows are gathered instead of multiplying by a one-hot matrix.
     """
@@ -68,11 +71,13 @@ def mlp_forward(layers: Layers, x: np.ndarray, activation: str = "relu") -> np.n
         h = x @ w0
         h += b0
     act = np.tanh if activation == "tanh" else _relu
-    act(h, out=h)
-    for w, b in rest:  # in place after each product: one array per layer, no temporaries
+    if rest or last_activation:
+        act(h, out=h)
+    for k, (w, b) in enumerate(rest, start=1):  # in place: one array per layer
         h = h @ w
         h += b
-        act(h, out=h)
+        if k < len(rest) or last_activation:
+            act(h, out=h)
     return h
 
 
@@ -103,15 +108,7 @@ def mlp_argmax(
 
         x2 = x.reshape(x.shape[0], -1) if x.ndim != 2 else x
         return kernel(x2.astype(np.float32, copy=False), packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
-    if len(layers) > 1:
-        q = _affine(layers[-1], mlp_forward(layers[:-1], x, activation))
-    else:  # no hidden layer: the first layer's own rule for one-hot indices
-        w, b = layers[0]
-        if x.ndim == 1 and np.issubdtype(x.dtype, np.integer):
-            q = w[x.astype(np.int64)] + b
-        else:
-            q = x.reshape(x.shape[0], -1).astype(np.float32, copy=False) @ w + b
-    return q.argmax(axis=-1)  # type: ignore[no-any-return]
+    return mlp_forward(layers, x, activation, last_activation=False).argmax(axis=-1)  # type: ignore[no-any-return]
 
 
 def _affine(layer: tuple[np.ndarray, np.ndarray], h: np.ndarray) -> np.ndarray:
