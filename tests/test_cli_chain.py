@@ -100,6 +100,7 @@ def test_classify_absorbing_chain(tmp_path: Path, capsys: pytest.CaptureFixture[
         "states": [1, 2],
         "recurrent": False,
         "period": 2,
+        "cyclic_classes": [[1], [2]],
     }
 
 

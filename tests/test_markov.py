@@ -242,8 +242,8 @@ def test_several_recurrent_classes() -> None:
     np.testing.assert_allclose(pis[1], [0, 0, 0.5, 0.5])
     with pytest.raises(ValidationError, match="2 recurrent classes"):
         chain.stationary_distribution()
-    with pytest.raises(ValidationError, match="own period"):
-        _ = chain.period
+    # the period of a reducible chain is the lcm of its recurrent classes' (1 and 2)
+    assert chain.period == 2 and not chain.is_aperiodic
     ab = chain.absorption_probabilities()
     # from b: stay w.p. 0.3 each step, then a w.p. 0.2/0.7, {c, d} w.p. 0.5/0.7
     assert ab.probability("b", "a") == pytest.approx(2 / 7)

@@ -23,6 +23,11 @@ class InvalidTransitionMatrix(ValidationError):
     """A transition matrix is not square, finite, non-negative, or row-stochastic."""
 
 
+class ChainFileError(InvalidTransitionMatrix):
+    """A chain file cannot be read: not a regular UTF-8 file, too large, or a cell, row or
+    key that does not hold what a chain file holds."""
+
+
 class InvalidMDP(ValidationError):
     """An MDP's P, R, gamma or terminal states do not fit together."""
 
@@ -45,6 +50,10 @@ class NoModelError(MarkovRLError, TypeError):
 
 class ConvergenceError(MarkovRLError, RuntimeError):
     """An iterative method cannot converge (for example gamma = 1 with a non-terminating policy)."""
+
+
+class IllConditioned(ConvergenceError):
+    """A numerical result failed its accuracy check (a residual) on an ill-conditioned problem."""
 
 
 class CheckpointError(MarkovRLError, ValueError):

@@ -34,9 +34,8 @@ import itertools
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +44,14 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from markovrl.errors import InvalidTransitionMatrix, ValidationError
+from markovrl.chainfile import read_chain_file
+from markovrl.errors import ChainFileError, IllConditioned, InvalidTransitionMatrix, ValidationError
+from markovrl.gth import gth_solve, gth_solve_banded, to_band
 
 __all__ = [
+    "DENSE_RESULT_LIMIT",
+    "MAX_WALK_STATES",
+    "STATIONARY_TOL",
     "Absorption",
     "CommunicatingClass",
     "MarkovChain",
@@ -58,6 +62,10 @@ __all__ = [
 
 # Below this many states a class is analysed with dense linear algebra.
 _DENSE_LIMIT = 500
+DENSE_RESULT_LIMIT = 5000
+"""The most states for which a dense n x n result (N, Z, mean first passage times) is formed."""
+MAX_WALK_STATES = 2**28
+"""The most states one call of :meth:`MarkovChain.sample_indices` returns (2 GiB as int64)."""
 
 
 def row_sum_tolerance(dtype: np.dtype | type, n: int) -> float:
@@ -77,11 +85,28 @@ def row_sum_tolerance(dtype: np.dtype | type, n: int) -> float:
     return max(1e-10, 16.0 * eps * (1.0 + math.log2(max(n, 1))))
 
 
+def _distinct_from_one(x: float) -> str:
+    """``x`` with the fewest significant digits (6 to 17) that do not read as 1."""
+    for digits in range(6, 18):
+        text = f"{x:.{digits}g}"
+        if float(text) != 1.0:
+            return text
+    return repr(x)
+
+
 def describe_bad_rows(
     sums: np.ndarray, bad: np.ndarray, label: Callable[[int], str], what: str, limit: int = 10
 ) -> str:
-    """One message listing the rows ``bad`` (indices), each with its label and sum."""
-    parts = [f"{label(int(i))} sums to {sums[i]:.6g}, not 1" for i in bad[:limit]]
+    """One message listing the rows ``bad`` (indices), each with its label and sum.
+
+    A sum is shown with as many digits as it takes to tell it from 1 (at least 6):
+
+    >>> describe_bad_rows(np.array([1.0000001, 0.75]), np.array([0, 1]), str, "P")
+    'P: 0 sums to 1.0000001, not 1; 1 sums to 0.75, not 1'
+    """
+    parts = [
+        f"{label(int(i))} sums to {_distinct_from_one(float(sums[i]))}, not 1" for i in bad[:limit]
+    ]
     more = f" (and {len(bad) - limit} more rows)" if len(bad) > limit else ""
     return f"{what}: " + "; ".join(parts) + more
 
@@ -154,37 +179,6 @@ class Absorption:
 
 
 # --------------------------------------------------------------------------- helpers
-def _parse_number(cell: Any, where: str) -> float:
-    if isinstance(cell, bool):
-        raise InvalidTransitionMatrix(f"{where}: {cell!r} is not a number")
-    if isinstance(cell, int | float):
-        return float(cell)
-    text = str(cell).strip()
-    try:
-        return float(Fraction(text))
-    except (ValueError, ZeroDivisionError):
-        try:
-            return float(text)  # 'nan', 'inf', '1e-3'
-        except ValueError:
-            raise InvalidTransitionMatrix(f"{where}: {text!r} is not a number") from None
-
-
-def _is_number(text: str) -> bool:
-    try:
-        _parse_number(text, "")
-    except InvalidTransitionMatrix:
-        return False
-    return True
-
-
-def _label_from_text(text: str) -> Any:
-    t = text.strip()
-    try:
-        return int(t)
-    except ValueError:
-        return t
-
-
 def _krylov(op: Any, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray | None:
     """BiCGSTAB, then restarted GMRES; the solution, or None when neither converged."""
     scale = float(np.abs(b).max()) or 1.0
@@ -201,12 +195,10 @@ def _krylov(op: Any, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray 
     return None
 
 
-def _lu_is_cheap(M: Any) -> bool:
-    """Whether ``M`` can be permuted (reverse Cuthill-McKee) into a narrow band.
+def _band(M: Any) -> tuple[np.ndarray, int]:
+    """A reverse Cuthill-McKee ordering of ``M``'s graph and the band width it leaves.
 
-    A band of width ``w`` bounds LU's fill by ``m * w`` entries and its work by ``m * w^2``,
-    so narrow-banded systems (paths, birth-death chains, small grids) go straight to LU,
-    where Krylov methods would crawl; random graphs, whose band stays wide, do not.
+    After ``perm``, every non-zero ``M[i, j]`` lies within ``width`` of the diagonal.
     """
     G = sp.csr_matrix(M)
     G = sp.csr_matrix(G + G.T)
@@ -215,8 +207,26 @@ def _lu_is_cheap(M: Any) -> bool:
     inv[perm] = np.arange(perm.size)
     coo = G.tocoo()
     width = int(np.abs(inv[coo.row] - inv[coo.col]).max()) if coo.nnz else 0
-    m = G.shape[0]
+    return np.asarray(perm, dtype=np.int64), width
+
+
+def _lu_is_cheap(M: Any) -> bool:
+    """Whether ``M`` can be permuted (reverse Cuthill-McKee) into a narrow band.
+
+    A band of width ``w`` bounds LU's fill by ``m * w`` entries and its work by ``m * w^2``,
+    so narrow-banded systems (paths, birth-death chains, small grids) go straight to LU,
+    where Krylov methods would crawl; random graphs, whose band stays wide, do not.
+    """
+    m = M.shape[0]
+    width = _band(M)[1]
     return m * (width + 1) <= 20_000_000 and m * (width + 1) ** 2 <= 200_000_000
+
+
+def _singular(exc: Exception, m: int) -> IllConditioned:
+    return IllConditioned(
+        f"a linear system of {m} unknowns from this chain is numerically singular ({exc}): "
+        "the chain is too ill-conditioned for a floating-point solve"
+    )
 
 
 def _solve(M: Any, b: np.ndarray) -> np.ndarray:
@@ -225,15 +235,27 @@ def _solve(M: Any, b: np.ndarray) -> np.ndarray:
     Random sparse chains make a direct LU fill in catastrophically (measured: 41 s at 10^4
     states) while Krylov methods converge in a few dozen products; slowly mixing chains
     (long paths, birth-death chains) are the other way round, and banded, where LU is
-    cheap. So BiCGSTAB and GMRES go first and LU catches what they do not finish.
+    cheap. So BiCGSTAB and GMRES go first and LU catches what they do not finish. A
+    singular factorisation is an :class:`IllConditioned` error, never a raw LinAlgError.
     """
     m = M.shape[0]
     if m == 0:
         return np.zeros_like(b, dtype=np.float64)
-    if m <= _DENSE_LIMIT:
-        dense = M.toarray() if sp.issparse(M) else np.asarray(M)
-        return np.asarray(np.linalg.solve(dense, b), dtype=np.float64)
-    Ms = sp.csr_matrix(M)
+    try:
+        if m <= _DENSE_LIMIT:
+            dense = M.toarray() if sp.issparse(M) else np.asarray(M)
+            x = np.asarray(np.linalg.solve(dense, b), dtype=np.float64)
+        else:
+            x = _solve_sparse(sp.csr_matrix(M), b)
+    except (np.linalg.LinAlgError, RuntimeError) as exc:
+        raise _singular(exc, m) from None
+    if not np.all(np.isfinite(x)):
+        raise _singular(ValueError("the solution is not finite"), m)
+    return x
+
+
+def _solve_sparse(Ms: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    m = Ms.shape[0]
     cols = b.reshape(m, -1)
     out = np.empty(cols.shape, dtype=np.float64)
     lu = spla.splu(sp.csc_matrix(Ms)) if _lu_is_cheap(Ms) else None
@@ -248,31 +270,99 @@ def _solve(M: Any, b: np.ndarray) -> np.ndarray:
     return out.reshape(b.shape)
 
 
-def _stationary_of_class(Pc: sp.csr_matrix) -> np.ndarray:
+# GTH on the dense class when it has at most this many states (n^3/3 work: about 1.5 s
+# at 2000) and a banded GTH is no cheaper; banded GTH while its n w^2 work and n w memory
+# stay below these; the rest (large classes of wide band: random graphs) by Krylov.
+_GTH_DENSE_LIMIT = 2000
+_GTH_BAND_WORK = 2_000_000_000
+_GTH_BAND_CELLS = 50_000_000
+STATIONARY_TOL = 1e-9
+"""The largest ``||pi P - pi||_1`` a stationary distribution is returned with."""
+
+
+def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.ndarray:
     """The stationary distribution of an irreducible (sub)chain ``Pc``, normalised.
 
-    Large classes first try ``(I - P + 1 v^T)^T pi = v`` with ``v`` uniform: the rank-one
-    term replaces the eigenvalue 0 of ``I - P`` by 1 and leaves the rest, so Krylov
-    methods converge at the speed of the chain's spectral gap. Otherwise (and for small
-    classes) fix ``pi_0 = 1`` and solve ``(I - P)^T[1:, 1:] x = P[0, 1:]``, a non-singular
-    system because removing a state from an irreducible chain leaves it substochastic.
+    By GTH (:mod:`markovrl.gth`, exact to rounding whatever the conditioning) when the
+    class is small or can be permuted into a narrow band; otherwise by a Krylov method on
+    ``(I - P + 1 v^T)^T pi = v`` (``v`` uniform: the rank-one term moves the eigenvalue 0
+    of ``I - P`` to 1), then sparse LU of the system with ``pi_0`` fixed. Whatever ran,
+    the answer is returned only if it is non-negative and ``||pi P - pi||_1 <= tol``;
+    otherwise :class:`IllConditioned` says how far off it is and why.
     """
     m = Pc.shape[0]
-    if m > _DENSE_LIMIT and not _lu_is_cheap(Pc):
-        PT = Pc.T.tocsr()
-        v = np.full(m, 1.0 / m)
-        op = spla.LinearOperator(
-            (m, m), matvec=lambda x: x - PT @ x + v * x.sum(), dtype=np.float64
-        )
-        x = _krylov(op, v, x0=v.copy())
-        if x is not None and x.min() > -1e-12:
-            x = np.clip(x, 0.0, None)
-            return x / x.sum()
+    if m == 1:
+        return np.ones(1)
+    perm, width = _band(Pc) if m > 64 else (np.arange(m), m - 1)
+    band_work = m * (width + 1) ** 2
+    tried: list[str] = []
+    if m <= _GTH_DENSE_LIMIT and m**3 / 3 <= band_work:
+        pi = gth_solve(Pc.toarray())
+        return _verified(Pc, pi, "GTH elimination", tol)
+    if band_work <= _GTH_BAND_WORK and m * (2 * width + 1) <= _GTH_BAND_CELLS:
+        pi = np.empty(m)
+        pi[perm] = gth_solve_banded(to_band(Pc[perm][:, perm], width), width)
+        return _verified(Pc, pi, f"banded GTH elimination (band width {width})", tol)
+    PT = Pc.T.tocsr()
+    v = np.full(m, 1.0 / m)
+    op = spla.LinearOperator((m, m), matvec=lambda x: x - PT @ x + v * x.sum(), dtype=np.float64)
+    x = _krylov(op, v, x0=v.copy())
+    if x is not None and x.min() > -1e-12:
+        x = np.clip(x, 0.0, None)
+        pi = x / x.sum()
+        if _residual(Pc, pi) <= tol:
+            return pi
+        tried.append(f"Krylov (residual {_residual(Pc, pi):.2g})")
+    else:
+        tried.append("Krylov (did not converge)")
     A = (sp.identity(m, format="csr") - Pc).T.tocsr()
     b = np.asarray(Pc[0, 1:].toarray()).ravel()
-    sol = np.concatenate(([1.0], _solve(A[1:, 1:], b)))
+    try:
+        sol = np.concatenate(([1.0], _solve(A[1:, 1:], b)))
+    except IllConditioned as exc:
+        tried.append(f"sparse LU ({exc})")
+        raise _inaccurate(m, width, tried, None, tol) from None
     sol = np.clip(sol, 0.0, None)
-    return sol / sol.sum()
+    pi = sol / sol.sum() if np.isfinite(sol.sum()) and sol.sum() > 0 else sol
+    return _verified(Pc, pi, "; ".join([*tried, "sparse LU"]), tol, width)
+
+
+def _residual(Pc: sp.csr_matrix, pi: np.ndarray) -> float:
+    with np.errstate(all="ignore"):
+        return float(np.abs(Pc.T @ pi - pi).sum())
+
+
+def _verified(
+    Pc: sp.csr_matrix, pi: np.ndarray, method: str, tol: float, width: int | None = None
+) -> np.ndarray:
+    ok = bool(np.all(np.isfinite(pi))) and float(pi.min()) >= 0.0
+    ok = ok and abs(float(pi.sum()) - 1.0) <= 1e-12 * Pc.shape[0] + 1e-14
+    if ok and _residual(Pc, pi) <= tol:
+        return pi
+    raise _inaccurate(Pc.shape[0], width, [method], pi, tol, Pc)
+
+
+def _inaccurate(
+    m: int,
+    width: int | None,
+    tried: list[str],
+    pi: np.ndarray | None,
+    tol: float,
+    Pc: sp.csr_matrix | None = None,
+) -> IllConditioned:
+    facts = [f"{m} states"]
+    if width is not None:
+        facts.append(f"band width {width} after reordering")
+    if pi is not None and np.all(np.isfinite(pi)) and pi.max() > 0:
+        pos = pi[pi > 0]
+        facts.append(f"stationary masses from {pos.min():.2g} to {pos.max():.2g}")
+        if Pc is not None:
+            facts.append(f"residual ||pi P - pi||_1 = {_residual(Pc, pi):.2g}")
+    return IllConditioned(
+        "the stationary distribution of a recurrent class could not be found to "
+        f"||pi P - pi||_1 <= {tol:g} by {'; '.join(tried)}: the class is too ill-conditioned "
+        f"for it ({', '.join(facts)})"
+    )
 
 
 def _reachable(adj: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
@@ -419,11 +509,9 @@ class MarkovChain:
     ) -> MarkovChain:
         """Read a chain from CSV or JSON (chosen by the suffix; ``.json`` is JSON).
 
-        CSV: one row of ``P`` per line, numbers or fractions such as ``1/3``; lines
-        starting with ``#`` are comments, except ``# states: 1, 2, 3``, which labels the
-        states (a first line of non-numeric cells, such as ``sun,rain``, does too). JSON: ``{"P": [[...]], "states": [...]}`` or a bare list
-        of lists; entries may be numbers or fraction strings. ``states`` overrides the
-        file's labels.
+        The formats and the limits on what a file may hold are those of
+        :mod:`markovrl.chainfile`; ``states`` overrides the file's labels. Every refusal,
+        of the file or of the matrix in it, is a :class:`ChainFileError` naming the file.
 
         >>> import tempfile, pathlib
         >>> f = pathlib.Path(tempfile.mkdtemp()) / "c.csv"
@@ -431,69 +519,11 @@ class MarkovChain:
         >>> MarkovChain.from_file(f).P.tolist()
         [[0.5, 0.5], [0.0, 1.0]]
         """
-        p = Path(path)
-        text = p.read_text()
-        if p.suffix.lower() == ".json":
-            matrix, labels = cls._parse_json(text, p.name)
-        else:
-            matrix, labels = cls._parse_csv(text, p.name)
-        return cls(matrix, states=states if states is not None else labels)
-
-    @staticmethod
-    def _parse_json(text: str, name: str) -> tuple[list[list[float]], list[Any] | None]:
+        matrix, labels = read_chain_file(path)
         try:
-            obj = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InvalidTransitionMatrix(f"{name} is not valid JSON: {exc}") from None
-        labels = None
-        if isinstance(obj, dict):
-            if "P" not in obj:
-                raise InvalidTransitionMatrix(f"{name}: a JSON chain needs a key 'P'")
-            labels = obj.get("states")
-            obj = obj["P"]
-        if not isinstance(obj, list) or not all(isinstance(r, list) for r in obj):
-            raise InvalidTransitionMatrix(f"{name}: P must be a list of rows (lists)")
-        rows = [
-            [_parse_number(c, f"{name}: row {i + 1}, column {j + 1}") for j, c in enumerate(r)]
-            for i, r in enumerate(obj)
-        ]
-        MarkovChain._check_ragged(rows, name)
-        return rows, labels
-
-    @staticmethod
-    def _parse_csv(text: str, name: str) -> tuple[list[list[float]], list[Any] | None]:
-        labels = None
-        lines = []
-        for ln in text.splitlines():
-            stripped = ln.strip()
-            if stripped.startswith("#"):
-                body = stripped.lstrip("#").strip()
-                if body.lower().startswith("states:"):
-                    labels = _labels_arg([body.split(":", 1)[1]])
-                continue
-            if stripped:
-                lines.append(ln)
-        cells = [[c.strip() for c in r] for r in csv.reader(lines)]
-        if cells and not any(_is_number(c) for c in cells[0]):
-            labels = [_label_from_text(c) for c in cells[0]]
-            cells = cells[1:]
-        rows = [
-            [_parse_number(c, f"{name}: row {i + 1}, column {j + 1}") for j, c in enumerate(r)]
-            for i, r in enumerate(cells)
-        ]
-        MarkovChain._check_ragged(rows, name)
-        return rows, labels
-
-    @staticmethod
-    def _check_ragged(rows: list[list[float]], name: str) -> None:
-        if not rows:
-            raise InvalidTransitionMatrix(f"{name} holds no matrix rows")
-        n = len(rows[0])
-        for i, r in enumerate(rows):
-            if len(r) != n:
-                raise InvalidTransitionMatrix(
-                    f"{name}: row {i + 1} has {len(r)} entries, row 1 has {n}"
-                )
+            return cls(matrix, states=states if states is not None else labels)
+        except InvalidTransitionMatrix as exc:
+            raise ChainFileError(f"{path}: {exc}") from None
 
     def _default_labels(self) -> bool:
         return self.states == tuple(range(self.n_states))
@@ -545,6 +575,11 @@ class MarkovChain:
         """
         if steps < 0 or n < 0:
             raise ValidationError(f"steps and n must be >= 0; got steps={steps}, n={n}")
+        if n * (steps + 1) > MAX_WALK_STATES:
+            raise ValidationError(
+                f"{n} walks of {steps} steps would hold {n * (steps + 1)} states, more than "
+                f"the {MAX_WALK_STATES} a sample may hold ({8 * MAX_WALK_STATES // 2**30} GiB)"
+            )
         keys, cols, indptr = self._cumulative()
         out = np.empty((n, steps + 1), dtype=np.int64)
         out[:, 0] = np.broadcast_to(np.asarray(start, dtype=np.int64), (n,))
@@ -726,7 +761,8 @@ class MarkovChain:
             ),
             shape=(n + 1, n + 1),
         )
-        level = csgraph.shortest_path(g, method="D", unweighted=True, indices=n)[:n]
+        level = csgraph.shortest_path(g, method="D", unweighted=True, indices=n)[:n] - 1
+        self._levels = level  # distance from the class's root: cyclic classes by level mod d
         periods = np.zeros(k, dtype=np.int64)
         if rows.size:
             diff = np.abs(level[rows] + 1 - level[cols]).astype(np.int64)
@@ -767,26 +803,69 @@ class MarkovChain:
 
     @property
     def period(self) -> int:
-        """The period of an irreducible chain (for others, see each class's ``period``)."""
+        """The period of the chain: the lcm of its recurrent classes' periods.
+
+        For an irreducible chain, the period of its one class; for a reducible one, the
+        smallest ``d`` with ``P^(n + d) = P^n`` on the recurrent classes eventually, as
+        QuantEcon and PyDTMC define it.
+
+        >>> MarkovChain([[0, 1, 0], [1, 0, 0], [0, 0, 1]]).period  # periods 2 and 1
+        2
+        """
+        rec = [c.period for c in self.communicating_classes() if c.recurrent]
+        return math.lcm(*rec)
+
+    @property
+    def is_aperiodic(self) -> bool:
+        """Period 1."""
+        return self.period == 1
+
+    def cyclic_classes(self, state: Any = None) -> tuple[tuple[Any, ...], ...]:
+        """The cyclic classes ``D_0, ..., D_{d-1}`` of a communicating class of period ``d``.
+
+        Every transition from ``D_r`` goes to ``D_{r+1 mod d}``; ``D_0`` holds the class's
+        first state. ``state`` picks the class (any of its states); without it the chain
+        must be irreducible.
+
+        >>> MarkovChain(np.roll(np.eye(3), 1, axis=1)).cyclic_classes()
+        ((0,), (1,), (2,))
+        >>> MarkovChain([[0, 0.5, 0.5], [1, 0, 0], [1, 0, 0]]).cyclic_classes()
+        ((0,), (1, 2))
+        """
         classes = self.communicating_classes()
-        if len(classes) != 1:
-            raise ValidationError(
-                f"the chain has {len(classes)} communicating classes; each has its own period "
-                "(see communicating_classes())"
-            )
-        return classes[0].period
+        if state is None:
+            if len(classes) != 1:
+                raise ValidationError(
+                    f"the chain has {len(classes)} communicating classes; name a state of the "
+                    "class whose cyclic classes you want"
+                )
+            cls = classes[0]
+        else:
+            i = self.index(state)
+            cls = next(c for c in classes if i in c.indices)
+        d = cls.period
+        if d == 0:
+            return (cls.states,)
+        idx = np.asarray(cls.indices)
+        phase = self._levels[idx].astype(np.int64) % d
+        return tuple(tuple(self.states[i] for i in idx[phase == r]) for r in range(d))
 
     # ----------------------------------------------------------------- stationary
-    def stationary_distributions(self) -> list[np.ndarray]:
+    def stationary_distributions(self, tol: float = STATIONARY_TOL) -> list[np.ndarray]:
         """One stationary distribution per recurrent class: ``pi P = pi``, ``sum pi = 1``.
 
         Each ``pi`` has ``n_states`` entries and is zero outside its class; every
-        stationary distribution of the chain is a mixture of these. For an irreducible
-        class ``C`` it solves ``pi_C (I - P_CC) = 0`` with one entry fixed, a non-singular
-        system (dense when small; Krylov, then sparse LU, when large), then normalises.
+        stationary distribution of the chain is a mixture of these. A class is solved by
+        GTH elimination (:mod:`markovrl.gth`: no subtractions, so even masses of 1e-300
+        come out to rounding) when it is small or narrow-banded, otherwise by Krylov and
+        sparse LU; whatever ran, each ``pi`` is checked (``pi >= 0``,
+        ``||pi P - pi||_1 <= tol``) and a failed check is an :class:`IllConditioned`
+        error naming the class's size, band and masses.
 
         >>> [p.tolist() for p in MarkovChain([[1, 0, 0], [0.5, 0, 0.5], [0, 0, 1]]).stationary_distributions()]
         [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+        >>> MarkovChain([[0, 1], [1e-20, 1]]).stationary_distributions()[0].tolist()
+        [1e-20, 1.0]
         """
         P = self._csr()
         out = []
@@ -795,11 +874,7 @@ class MarkovChain:
                 continue
             idx = np.asarray(c.indices)
             pi = np.zeros(self.n_states)
-            if idx.size == 1:
-                pi[idx[0]] = 1.0
-                out.append(pi)
-                continue
-            pi[idx] = _stationary_of_class(sp.csr_matrix(P[idx][:, idx]))
+            pi[idx] = _stationary_of_class(sp.csr_matrix(P[idx][:, idx]), tol)
             out.append(pi)
         return out
 
@@ -868,12 +943,7 @@ class MarkovChain:
         >>> MarkovChain([[0.5, 0.5], [0, 1]]).expected_hitting_times(1).tolist()
         [2.0, 0.0]
         """
-        if isinstance(target, list | tuple | set | frozenset | np.ndarray):
-            tgt = np.unique(np.asarray([self.index(t) for t in target], dtype=np.int64))
-        else:
-            tgt = np.asarray([self.index(target)], dtype=np.int64)
-        if tgt.size == 0:
-            raise ValidationError("target must name at least one state")
+        tgt = self._target(target)
         n = self.n_states
         P = self._csr()
         is_t = np.zeros(n, dtype=bool)
@@ -894,6 +964,168 @@ class MarkovChain:
             h[idx] = _solve(M, np.ones(idx.size))
         return h
 
+    # ----------------------------------------------------------------- fundamental matrices
+    def _transient_indices(self) -> np.ndarray:
+        rec = np.asarray(self._recurrent_indices(), dtype=np.int64)
+        return np.setdiff1d(np.arange(self.n_states), rec)
+
+    def _dense_limit(self, m: int, what: str) -> None:
+        if m > DENSE_RESULT_LIMIT:
+            raise ValidationError(
+                f"{what} is a dense {m} x {m} matrix; it is computed for at most "
+                f"{DENSE_RESULT_LIMIT} states (use expected_hitting_times or "
+                "hitting_probabilities for one target at a time)"
+            )
+
+    def fundamental_matrix(self) -> np.ndarray:
+        """``N = (I - Q)^{-1}``, ``Q`` the transient-to-transient block (an absorbing chain).
+
+        ``N[i, j]`` is the expected number of visits to transient state ``j`` (counting
+        time 0) from transient state ``i``, rows and columns in the order of
+        :attr:`transient_states` (Grinstead & Snell, Theorem 11.4). The drunkard's walk
+        on 0..4, absorbing at 0 and 4:
+
+        >>> P = [[1, 0, 0, 0, 0], [.5, 0, .5, 0, 0], [0, .5, 0, .5, 0], [0, 0, .5, 0, .5], [0, 0, 0, 0, 1]]
+        >>> (MarkovChain(P).fundamental_matrix() * 2).round(12).tolist()
+        [[3.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 3.0]]
+        """
+        trans = self._transient_indices()
+        if trans.size == 0:
+            raise ValidationError("the chain has no transient states, so no fundamental matrix N")
+        self._dense_limit(trans.size, "the fundamental matrix N")
+        Q = self._csr()[trans][:, trans]
+        M = sp.identity(trans.size, format="csr") - Q
+        return _solve(M, np.eye(trans.size))
+
+    def expected_time_to_absorption(self) -> np.ndarray:
+        """``t = N 1``: the expected number of steps from each transient state until the
+        chain enters a recurrent class (Grinstead & Snell, Theorem 11.5), in the order of
+        :attr:`transient_states`.
+
+        >>> P = [[1, 0, 0, 0, 0], [.5, 0, .5, 0, 0], [0, .5, 0, .5, 0], [0, 0, .5, 0, .5], [0, 0, 0, 0, 1]]
+        >>> MarkovChain(P).expected_time_to_absorption().round(12).tolist()
+        [3.0, 4.0, 3.0]
+        """
+        trans = self._transient_indices()
+        if trans.size == 0:
+            return np.zeros(0)
+        Q = self._csr()[trans][:, trans]
+        return _solve(sp.identity(trans.size, format="csr") - Q, np.ones(trans.size))
+
+    def ergodic_fundamental_matrix(self) -> np.ndarray:
+        """``Z = (I - P + 1 pi)^{-1}`` of an irreducible chain (Kemeny & Snell; Grinstead &
+        Snell, section 11.5), ``pi`` its stationary distribution as a row.
+
+        >>> oz = MarkovChain([[.5, .25, .25], [.5, 0, .5], [.25, .25, .5]], states=list("RNS"))
+        >>> (oz.ergodic_fundamental_matrix() * 75).round(9).tolist()
+        [[86.0, 3.0, -14.0], [6.0, 63.0, 6.0], [-14.0, 3.0, 86.0]]
+        """
+        if not self.is_irreducible:
+            raise ValidationError(
+                f"Z needs an irreducible chain; this one has {len(self.communicating_classes())} "
+                "communicating classes"
+            )
+        n = self.n_states
+        self._dense_limit(n, "the fundamental matrix Z")
+        pi = self.stationary_distribution()
+        A = np.eye(n) - self.dense() + np.outer(np.ones(n), pi)
+        return _solve(A, np.eye(n))
+
+    def mean_first_passage_times(self) -> np.ndarray:
+        """``M[i, j] = E[min{t >= 0 : S_t = j} | S_0 = i]``, ``0`` on the diagonal.
+
+        For an irreducible chain ``m_ij = (z_jj - z_ij) / pi_j`` from :meth:`ergodic_fundamental_matrix`
+        (Grinstead & Snell, Theorem 11.16); otherwise column ``j`` is
+        :meth:`expected_hitting_times` of ``j``, ``inf`` where ``j`` may never be reached.
+        The Land of Oz (Grinstead & Snell, Example 11.24):
+
+        >>> oz = MarkovChain([[.5, .25, .25], [.5, 0, .5], [.25, .25, .5]], states=list("RNS"))
+        >>> (oz.mean_first_passage_times() * 3).round(9).tolist()
+        [[0.0, 12.0, 10.0], [8.0, 0.0, 8.0], [10.0, 12.0, 0.0]]
+        """
+        n = self.n_states
+        self._dense_limit(n, "the mean first passage matrix")
+        if self.is_irreducible:
+            Z = self.ergodic_fundamental_matrix()
+            pi = self.stationary_distribution()
+            M = (np.diag(Z)[None, :] - Z) / pi[None, :]
+            np.fill_diagonal(M, 0.0)
+            return np.asarray(M)
+        return np.column_stack([self.expected_hitting_times(s) for s in self.states])
+
+    def mean_recurrence_times(self) -> np.ndarray:
+        """``r_i = E[min{t >= 1 : S_t = i} | S_0 = i]``: ``1 / pi_i`` on a recurrent class
+        (Kac), ``inf`` for a transient state (it may never return).
+
+        >>> oz = MarkovChain([[.5, .25, .25], [.5, 0, .5], [.25, .25, .5]], states=list("RNS"))
+        >>> oz.mean_recurrence_times().round(12).tolist()
+        [2.5, 5.0, 2.5]
+        """
+        r = np.full(self.n_states, np.inf)
+        for pi in self.stationary_distributions():
+            on = pi > 0
+            r[on] = 1.0 / pi[on]
+        return r
+
+    def _target(self, target: Any) -> np.ndarray:
+        if isinstance(target, list | tuple | set | frozenset | np.ndarray):
+            tgt = np.unique(np.asarray([self.index(t) for t in target], dtype=np.int64))
+        else:
+            tgt = np.asarray([self.index(target)], dtype=np.int64)
+        if tgt.size == 0:
+            raise ValidationError("target must name at least one state")
+        return tgt
+
+    def hitting_probabilities(self, target: Any) -> np.ndarray:
+        """``h[i] = P(S_t in target for some t >= 0 | S_0 = i)`` for every state.
+
+        ``h`` is 1 on the target and 0 where no path leads there; elsewhere it solves
+        ``h = P h`` with those boundary values (the minimal non-negative solution, as in
+        Norris, Theorem 1.3.2). The drunkard's walk, from 1, reaches 4 with probability 1/4:
+
+        >>> P = [[1, 0, 0, 0, 0], [.5, 0, .5, 0, 0], [0, .5, 0, .5, 0], [0, 0, .5, 0, .5], [0, 0, 0, 0, 1]]
+        >>> MarkovChain(P).hitting_probabilities(4).round(12).tolist()
+        [0.0, 0.25, 0.5, 0.75, 1.0]
+        """
+        tgt = self._target(target)
+        n = self.n_states
+        P = self._csr()
+        is_t = np.zeros(n, dtype=bool)
+        is_t[tgt] = True
+        reaches = _reachable(P.T.tocsr(), tgt)
+        h = np.zeros(n)
+        h[is_t] = 1.0
+        idx = np.flatnonzero(reaches & ~is_t)
+        if idx.size:
+            # every state of idx leaks towards the target, so I - Q is non-singular
+            Q = P[idx][:, idx]
+            b = np.asarray(P[idx][:, tgt].sum(axis=1)).ravel()
+            h[idx] = np.clip(_solve(sp.identity(idx.size, format="csr") - Q, b), 0.0, 1.0)
+        return h
+
+    def expected_visits(self) -> np.ndarray:
+        """``V[i, j] = E[number of t >= 0 with S_t = j | S_0 = i]``.
+
+        ``N[i, j]`` (:meth:`fundamental_matrix`) for transient ``j`` from transient ``i``;
+        ``inf`` for a recurrent ``j`` that ``i`` can reach (a recurrent state, once hit, is
+        visited infinitely often); 0 where ``j`` cannot be reached.
+
+        >>> MarkovChain([[0.5, 0.5], [0, 1]]).expected_visits().tolist()
+        [[2.0, inf], [0.0, inf]]
+        """
+        n = self.n_states
+        self._dense_limit(n, "the expected-visits matrix")
+        V = np.zeros((n, n))
+        trans = self._transient_indices()
+        if trans.size:
+            V[np.ix_(trans, trans)] = self.fundamental_matrix()
+        PT = self._csr().T.tocsr()
+        for c in self.communicating_classes():
+            if c.recurrent:
+                reach = _reachable(PT, np.asarray(c.indices))
+                V[np.ix_(np.flatnonzero(reach), np.asarray(c.indices))] = np.inf
+        return V
+
     def classification(self) -> dict[str, Any]:
         """A plain summary (JSON-ready) of classes, recurrence, absorption and periods."""
         return {
@@ -906,9 +1138,3 @@ class MarkovChain:
             "absorbing_states": list(self.absorbing_states),
             "irreducible": self.is_irreducible,
         }
-
-
-def _labels_arg(values: Iterable[str]) -> list[Any]:
-    """Split ``["1,2", "3"]`` into labels ``[1, 2, 3]`` (ints where every one is an int)."""
-    parts = [p.strip() for v in values for p in str(v).split(",") if p.strip()]
-    return [_label_from_text(p) for p in parts]

@@ -1,0 +1,358 @@
+"""Chain files (CSV and JSON) read as untrusted data, in bounded time and memory.
+
+A chain file holds a transition matrix ``P`` (text section 1.2: rows are "from",
+columns are "to") or, for a continuous-time chain, a generator ``Q``. Users pass such
+files around, so reading one never does more work than its size warrants: the file is
+refused above :data:`MAX_FILE_BYTES` and the matrix above :data:`MAX_CELLS` entries
+before either is built; every number is checked against a small grammar (decimal,
+``a/b`` with integers of at most :data:`MAX_NUMBER_CHARS` characters) before it is
+converted, so ``1e999999999`` is refused at once instead of building a billion-digit
+``Fraction``; a number that does not fit a float64 (``1e400``, or ``1e-400``, which would
+silently become an impossible transition) is refused naming its row and column; and the
+CSV matrix is accumulated as 8-byte floats row by row, so memory is proportional to the
+matrix. Every refusal is a :class:`~markovrl.errors.ChainFileError` naming the file and
+the row, column or key.
+
+CSV: one row per line, numbers or fractions such as ``1/3``; lines starting with ``#``
+are comments, except ``# states: 1, 2, 3``, which labels the states (a first line of
+non-numeric cells, such as ``sun,rain``, does too). JSON: ``{"P": [[...]], "states":
+[...]}`` (``"Q"`` for a generator) or a bare list of rows; entries are numbers or
+fraction strings, labels are strings or integers.
+"""
+
+from __future__ import annotations
+
+import codecs
+import csv
+import io
+import json
+import math
+import os
+import re
+import stat
+from array import array
+from collections.abc import Iterable, Iterator
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from markovrl.errors import ChainFileError
+
+__all__ = [
+    "JSON_KEYS",
+    "MAX_CELLS",
+    "MAX_FILE_BYTES",
+    "MAX_NUMBER_CHARS",
+    "label_from_text",
+    "parse_labels",
+    "parse_number",
+    "read_chain_file",
+]
+
+MAX_FILE_BYTES = 64 * 2**20
+"""The largest chain file read (64 MiB)."""
+MAX_CELLS = 2**24
+"""The most matrix entries a chain file may hold (a 4096 x 4096 matrix: 128 MiB as floats)."""
+MAX_NUMBER_CHARS = 64
+"""The longest number accepted in one cell."""
+JSON_KEYS = ("P", "Q", "states", "comment", "description", "name")
+"""The keys a JSON chain object may have."""
+
+_DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_INTEGER = re.compile(r"[+-]?\d+")
+_NONZERO_DIGIT = re.compile(r"[1-9]")
+
+
+def _number(text: str) -> float | str:
+    """``text`` as a float, or the reason it is not one (a string)."""
+    t = text.strip()
+    if len(t) > MAX_NUMBER_CHARS:
+        return f"a number of {len(t)} characters (at most {MAX_NUMBER_CHARS} are read)"
+    if "/" in t:
+        num, _, den = t.partition("/")
+        num, den = num.strip(), den.strip()
+        if not (_INTEGER.fullmatch(num) and _INTEGER.fullmatch(den)):
+            return "not a number (a fraction is two integers, such as 1/3)"
+        if int(den) == 0:
+            return "a fraction with denominator 0"
+        return float(Fraction(int(num), int(den)))  # both under 65 digits: exact, bounded
+    if not _DECIMAL.fullmatch(t):
+        if t.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            return "not a finite number"
+        return "not a number"
+    value = float(t)  # correctly rounded, linear in the (bounded) length
+    if not math.isfinite(value):
+        return "too large for a float64 (at most about 1.8e308)"
+    mantissa = t.lower().partition("e")[0]
+    if value == 0.0 and _NONZERO_DIGIT.search(mantissa):
+        return "too small for a float64 (it would be read as 0, about 5e-324 is the least)"
+    return value
+
+
+def parse_number(cell: Any, where: str) -> float:
+    """One matrix entry: a JSON/Python number or text (decimal or ``a/b``), as a float.
+
+    Raises :class:`ChainFileError` naming ``where`` and the value when the cell is not a
+    finite number that fits a float64.
+
+    >>> parse_number("1/3", "row 1, column 2") == 1 / 3
+    True
+    >>> parse_number("1e999999999", "row 1, column 2")
+    Traceback (most recent call last):
+    ...
+    markovrl.errors.ChainFileError: row 1, column 2: '1e999999999' is too large for a float64 (at most about 1.8e308)
+    """
+    if isinstance(cell, _BadJsonNumber):
+        raise ChainFileError(f"{where}: {cell.text[:40]!r} is {cell.reason}")
+    if isinstance(cell, bool) or cell is None:
+        raise ChainFileError(f"{where}: expected a number, got {json.dumps(cell)}")
+    if isinstance(cell, int | float):
+        value = float(cell)
+        if not math.isfinite(value):
+            raise ChainFileError(f"{where}: {cell!r} is not a finite number")
+        return value
+    if isinstance(cell, list | dict):
+        kind = "a list" if isinstance(cell, list) else "an object"
+        raise ChainFileError(f"{where}: expected a number, got {kind}")
+    if not isinstance(cell, str):
+        raise ChainFileError(f"{where}: expected a number, got {type(cell).__name__}")
+    got = _number(cell)
+    if isinstance(got, str):
+        shown = cell.strip()
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise ChainFileError(f"{where}: {shown!r} is {got}")
+    return got
+
+
+def _is_number(text: str) -> bool:
+    return not isinstance(_number(text), str)
+
+
+def label_from_text(text: str) -> Any:
+    """A state label from its text: an ``int`` where it reads as one, else the stripped text."""
+    t = text.strip()
+    if _INTEGER.fullmatch(t) and len(t) <= MAX_NUMBER_CHARS:
+        return int(t)
+    return t
+
+
+def parse_labels(values: Iterable[str]) -> list[Any]:
+    """Split ``["1,2", "3"]`` into labels ``[1, 2, 3]`` (ints where they read as ints).
+
+    >>> parse_labels(["sun,rain", "snow"])
+    ['sun', 'rain', 'snow']
+    """
+    parts = [p.strip() for v in values for p in str(v).split(",") if p.strip()]
+    return [label_from_text(p) for p in parts]
+
+
+# --------------------------------------------------------------------------- reading
+def _read_bytes(path: Path, max_bytes: int) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            info = os.fstat(fh.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise ChainFileError(f"{path} is not a regular file")
+            data = fh.read(max_bytes + 1)
+    except ChainFileError:
+        raise
+    except FileNotFoundError:
+        raise ChainFileError(f"no such file: {path}") from None
+    except IsADirectoryError:
+        raise ChainFileError(f"{path} is a directory, not a chain file") from None
+    except OSError as exc:
+        raise ChainFileError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if len(data) > max_bytes:
+        raise ChainFileError(f"{path} is larger than {max_bytes} bytes, the limit for a chain file")
+    return data
+
+
+def _decode(data: bytes, path: Path) -> str:
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8) :]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ChainFileError(
+            f"{path} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})"
+        ) from None
+
+
+def read_chain_file(
+    path: str | os.PathLike[str],
+    max_bytes: int = MAX_FILE_BYTES,
+    max_cells: int = MAX_CELLS,
+    key: str = "P",
+) -> tuple[np.ndarray, list[Any] | None]:
+    """The matrix (a float64 array) and the state labels (or None) of a chain file.
+
+    CSV unless the suffix is ``.json``. ``key`` is the JSON key of the matrix (``"P"``
+    for a transition matrix, ``"Q"`` for a generator). Raises :class:`ChainFileError`
+    naming the file and the offending row, column, key or value.
+    """
+    p = Path(path)
+    text = _decode(_read_bytes(p, max_bytes), p)
+    if p.suffix.lower() == ".json":
+        return _parse_json(text, str(p), max_cells, key)
+    return _parse_csv(text, str(p), max_cells)
+
+
+def _square_limit(name: str, n: int, max_cells: int) -> None:
+    if n * n > max_cells:
+        raise ChainFileError(
+            f"{name}: a {n} x {n} matrix has {n * n} entries, more than the limit of "
+            f"{max_cells} for a chain file"
+        )
+
+
+def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[Any] | None]:
+    labels: list[Any] | None = None
+
+    def lines() -> Iterator[str]:
+        nonlocal labels
+        for ln in io.StringIO(text):
+            stripped = ln.strip()
+            if stripped.startswith("#"):
+                body = stripped.lstrip("#").strip()
+                if body.lower().startswith("states:"):
+                    labels = parse_labels([body.split(":", 1)[1]])
+                continue
+            if stripped:
+                yield ln
+
+    values = array("d")
+    n_cols = 0
+    n_rows = 0
+    reader = csv.reader(lines())
+    first = True
+    try:
+        for raw in reader:
+            cells = [c.strip() for c in raw]
+            if first:
+                first = False
+                if not any(_is_number(c) for c in cells):
+                    labels = [label_from_text(c) for c in cells]
+                    continue
+            if n_rows == 0:
+                n_cols = len(cells)
+                _square_limit(name, n_cols, max_cells)
+            elif len(cells) != n_cols:
+                raise ChainFileError(
+                    f"{name}: row {n_rows + 1} has {len(cells)} entries, row 1 has {n_cols}"
+                )
+            if n_rows == n_cols:
+                raise ChainFileError(
+                    f"{name}: row {n_rows + 1}: more rows than the {n_cols} columns "
+                    "(P must be square)"
+                )
+            n_rows += 1
+            values.extend(
+                parse_number(c, f"{name}: row {n_rows}, column {j + 1}")
+                for j, c in enumerate(cells)
+            )
+    except csv.Error as exc:
+        raise ChainFileError(f"{name}: line {reader.line_num} is not CSV: {exc}") from None
+    if n_rows == 0:
+        raise ChainFileError(f"{name} holds no matrix rows")
+    matrix = np.frombuffer(values, dtype=np.float64).reshape(n_rows, n_cols)
+    return matrix, labels
+
+
+class _BadJsonNumber:
+    """A JSON number that does not fit a float64 (kept to be reported with its row)."""
+
+    __slots__ = ("reason", "text")
+
+    def __init__(self, text: str, reason: str) -> None:
+        self.text = text
+        self.reason = reason
+
+
+def _json_number(text: str) -> float | _BadJsonNumber:
+    got = _number(text)
+    return _BadJsonNumber(text, got) if isinstance(got, str) else got
+
+
+def _json_int(text: str) -> int | _BadJsonNumber:
+    if len(text) > MAX_NUMBER_CHARS:
+        return _BadJsonNumber(text, f"a number of {len(text)} digits")
+    return int(text)
+
+
+def _json_constant(text: str) -> _BadJsonNumber:
+    return _BadJsonNumber(text, "not a finite number")
+
+
+def _parse_json(
+    text: str, name: str, max_cells: int, key: str
+) -> tuple[np.ndarray, list[Any] | None]:
+    try:
+        obj = json.loads(
+            text,
+            parse_float=_json_number,
+            parse_int=_json_int,
+            parse_constant=_json_constant,
+        )
+    except json.JSONDecodeError as exc:
+        raise ChainFileError(f"{name} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ChainFileError(f"{name}: JSON nested too deeply for a chain file") from None
+    labels: list[Any] | None = None
+    where = name
+    if isinstance(obj, dict):
+        unknown = [k for k in obj if k not in JSON_KEYS]
+        if unknown:
+            raise ChainFileError(
+                f"{name}: unknown key {unknown[0]!r} (a JSON chain has keys "
+                + ", ".join(repr(k) for k in JSON_KEYS)
+                + ")"
+            )
+        if key not in obj:
+            raise ChainFileError(f"{name}: a JSON chain needs a key {key!r}")
+        if "states" in obj:
+            labels = _json_labels(obj["states"], name)
+        where = f"{name}: key {key!r}"
+        obj = obj[key]
+    if not isinstance(obj, list) or not obj:
+        raise ChainFileError(f"{where}: the matrix must be a non-empty list of rows (lists)")
+    n = len(obj)
+    _square_limit(name, n, max_cells)
+    out = np.empty((n, n))
+    for i, row in enumerate(obj):
+        if not isinstance(row, list):
+            raise ChainFileError(f"{where}: row {i + 1} must be a list of numbers")
+        if len(row) != n:
+            raise ChainFileError(
+                f"{where}: row {i + 1} has {len(row)} entries; a {n}-row matrix needs {n} "
+                "(P must be square)"
+            )
+        for j, cell in enumerate(row):
+            out[i, j] = parse_number(cell, f"{where}: row {i + 1}, column {j + 1}")
+    return out, labels
+
+
+def _json_labels(value: Any, name: str) -> list[Any]:
+    if not isinstance(value, list):
+        kind = type(value).__name__ if not isinstance(value, str) else "a string"
+        raise ChainFileError(
+            f"{name}: key 'states' must be a list of labels (strings or integers); got {kind}"
+        )
+    for i, lab in enumerate(value):
+        if isinstance(lab, bool) or not isinstance(lab, int | str):
+            raise ChainFileError(
+                f"{name}: key 'states', item {i + 1}: {_show(lab)} is not a label "
+                "(a string or an integer)"
+            )
+    return list(value)
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, _BadJsonNumber):
+        return value.text[:40]
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "an object"
+    return json.dumps(value)[:40]
