@@ -14,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from markovrl.errors import InvalidTransitionMatrix, ValidationError
+from markovrl.errors import IllConditioned, InvalidTransitionMatrix, ValidationError
+from markovrl.gth import gth_solve, gth_solve_banded, gth_solve_reference, to_band
 from markovrl.markov import MarkovChain, row_sum_tolerance
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -407,3 +408,232 @@ def test_analysis_leaves_the_matrix_untouched() -> None:
     chain.stationary_distributions()
     np.testing.assert_array_equal(chain.dense(), before)
     assert chain.sequence_probability([1, 2, 3, 3, 1]) == pytest.approx(1 / 12)
+
+
+# ----------------------------------------------------------------- GTH and conditioning
+def test_tiny_stationary_mass_is_exact() -> None:
+    # pi_0 = 1e-20 pi_1: fixing pi_0 and solving for the rest made this singular
+    (pi,) = MarkovChain([[0, 1], [1e-20, 1]]).stationary_distributions()
+    assert pi[0] == pytest.approx(1e-20, rel=1e-14)
+    assert pi[1] == pytest.approx(1.0, rel=1e-15)
+
+
+def _birth_death(n: int, p: float, sparse: bool) -> tuple[object, np.ndarray]:
+    """Reflecting birth-death chain: up p, down q = 1 - p; pi_k = r^k / sum r^j, r = p / q."""
+    q = 1 - p
+    diag = np.zeros(n)
+    diag[0], diag[-1] = q, p
+    P = sp.diags([diag, np.full(n - 1, p), np.full(n - 1, q)], [0, 1, -1], format="csr")
+    logr = np.log(p / q)
+    logw = np.arange(n) * logr
+    log_pi = logw - (logw.max() + np.log(np.exp(logw - logw.max()).sum()))
+    return (P if sparse else P.toarray()), log_pi
+
+
+@pytest.mark.parametrize(
+    ("n", "p", "sparse"),
+    [(200, 0.9, False), (200, 0.1, False), (300, 0.05, True), (100_000, 0.9, True)],
+)
+def test_birth_death_with_strong_drift_to_relative_accuracy(n: int, p: float, sparse: bool) -> None:
+    # pi_k geometric with ratio 9, 1/9 or 1/19: masses down to 1e-300 and below
+    P, log_pi = _birth_death(n, p, sparse)
+    (pi,) = MarkovChain(P).stationary_distributions()
+    assert pi.min() >= 0 and pi.sum() == pytest.approx(1.0)
+    seen = log_pi > np.log(1e-290)  # the representable entries, each to relative accuracy
+    np.testing.assert_allclose(np.log(pi[seen]), log_pi[seen], rtol=0, atol=1e-9)
+    assert np.all(pi[log_pi < -760] == 0)  # below 1e-330: underflows, as it must
+
+
+def _kmr(N: int, p: float, eps: float) -> np.ndarray:
+    """QuantEcon's KMR test matrix (sequential move): a second eigenvalue close to 1."""
+    P = np.zeros((N + 1, N + 1))
+    P[0, 0], P[0, 1] = 1 - eps / 2, eps / 2
+    for n in range(1, N):
+        P[n, n - 1] = (n / N) * (
+            eps / 2 + (1 - eps) * (((n - 1) / (N - 1) < p) + ((n - 1) / (N - 1) == p) / 2)
+        )
+        P[n, n + 1] = ((N - n) / N) * (
+            eps / 2 + (1 - eps) * ((n / (N - 1) > p) + (n / (N - 1) == p) / 2)
+        )
+        P[n, n] = 1 - P[n, n - 1] - P[n, n + 1]
+    P[N, N - 1], P[N, N] = eps / 2, 1 - eps / 2
+    return P
+
+
+@pytest.mark.parametrize(("N", "eps"), [(27, 1e-2), (3, 1e-14)])
+def test_quantecon_kmr_matrices(N: int, eps: float) -> None:
+    P = _kmr(N, 1 / 3, eps)
+    (pi,) = MarkovChain(P).stationary_distributions()
+    assert pi.sum() == pytest.approx(1.0, abs=1e-15) and pi.min() >= 0
+    np.testing.assert_allclose(pi @ P, pi, atol=1e-15)
+    # the compiled elimination agrees with the numpy statement of the algorithm
+    np.testing.assert_allclose(gth_solve(P), gth_solve_reference(P), rtol=1e-13)
+
+
+def test_compiled_gth_agrees_with_the_reference() -> None:
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 40, 300):
+        A = rng.random((n, n)) * (rng.random((n, n)) < 0.3)
+        A += np.roll(np.eye(n), 1, axis=1)  # a cycle: irreducible
+        A /= A.sum(axis=1, keepdims=True)
+        ref = gth_solve_reference(A)
+        np.testing.assert_allclose(gth_solve(A), ref, rtol=1e-12)
+        np.testing.assert_allclose(ref @ A, ref, atol=1e-15)
+        # banded storage of the same matrix (its full width) gives the same answer
+        np.testing.assert_allclose(gth_solve_banded(to_band(A, n - 1), n - 1), ref, rtol=1e-12)
+    # QuantEcon's generator case: only the off-diagonal rates are read
+    np.testing.assert_allclose(gth_solve(np.array([[-3.0, 3.0], [4.0, -4.0]])), [4 / 7, 3 / 7])
+    with pytest.raises(InvalidTransitionMatrix, match="irreducible"):
+        gth_solve(np.eye(2))
+
+
+def test_unverified_answer_is_an_error_naming_the_conditioning() -> None:
+    # whatever method runs, ||pi P - pi|| is checked: with an impossible tolerance the
+    # dense, banded and Krylov paths all refuse, saying how far off and how conditioned
+    dense = MarkovChain(_kmr(27, 1 / 3, 1e-2))
+    band, _ = _birth_death(300, 0.9, True)
+    wide = MarkovChain(_random_sparse_chain(2100, 3, seed=4))
+    for chain in (dense, MarkovChain(band), wide):
+        with pytest.raises(IllConditioned, match=r"\|\|pi P - pi\|\|_1 <= 1e-30 by .*states"):
+            chain.stationary_distributions(tol=1e-30)
+    with pytest.raises(IllConditioned, match="stationary masses from"):
+        MarkovChain(band).stationary_distributions(tol=1e-30)
+    (pi,) = wide.stationary_distributions()  # the default tolerance is met
+    assert float(np.abs(wide.P.T @ pi - pi).sum()) <= 1e-9
+
+
+# ----------------------------------------------------------------- QuantEcon's chains
+def _qe_reducible() -> np.ndarray:
+    Q = np.zeros((6, 6))
+    Q[0, 1], Q[1, 0] = 1, 1
+    Q[2, [0, 3]] = 1 / 2
+    Q[3, 4], Q[4, 5], Q[5, 3] = 1, 1, 1
+    return Q
+
+
+@pytest.mark.parametrize(
+    ("P", "dists", "classes", "period", "cyclic"),
+    [
+        ([[0.4, 0.6], [0.2, 0.8]], [[0.25, 0.75]], [(0, 1)], 1, ((0, 1),)),
+        ([[0, 1], [1, 0]], [[0.5, 0.5]], [(0, 1)], 2, ((0,), (1,))),
+        (np.eye(2), [[1, 0], [0, 1]], [(0,), (1,)], 1, None),
+        ([[1, 0], [1, 0]], [[1, 0]], [(0,), (1,)], 1, None),
+        (
+            _qe_reducible(),
+            [[1 / 2, 1 / 2, 0, 0, 0, 0], [0, 0, 0, 1 / 3, 1 / 3, 1 / 3]],
+            [(0, 1), (2,), (3, 4, 5)],
+            6,
+            None,
+        ),
+    ],
+)
+@pytest.mark.parametrize("sparse", [False, True])
+def test_quantecon_markovchain_cases(
+    P: object,
+    dists: list[list[float]],
+    classes: list[tuple[int, ...]],
+    period: int,
+    cyclic: tuple[tuple[int, ...], ...] | None,
+    sparse: bool,
+) -> None:
+    chain = MarkovChain(sp.csr_matrix(np.asarray(P, dtype=float)) if sparse else P)
+    np.testing.assert_allclose(chain.stationary_distributions(), dists, atol=1e-15)
+    assert [c.indices for c in chain.communicating_classes()] == classes
+    assert chain.period == period and chain.is_aperiodic == (period == 1)
+    if cyclic is not None:
+        assert chain.cyclic_classes() == cyclic
+    else:
+        with pytest.raises(ValidationError, match="communicating classes; name a state"):
+            chain.cyclic_classes()
+
+
+def test_cyclic_classes_follow_the_transitions() -> None:
+    chain = MarkovChain(_qe_reducible())
+    assert chain.cyclic_classes(4) == ((3,), (4,), (5,))
+    assert chain.cyclic_classes(0) == ((0,), (1,))
+    # a period-2 class of four states: {0, 2} -> {1, 3} -> {0, 2}
+    P = np.array([[0, 0.5, 0, 0.5], [0.5, 0, 0.5, 0], [0, 0.5, 0, 0.5], [0.5, 0, 0.5, 0]])
+    cyc = MarkovChain(P).cyclic_classes()
+    assert cyc == ((0, 2), (1, 3))
+    P2 = MarkovChain(P).n_step(2)
+    # P^d restricted to a cyclic class is stochastic (d = 2)
+    np.testing.assert_allclose(P2[np.ix_([0, 2], [0, 2])].sum(axis=1), 1.0)
+
+
+# ----------------------------------------------------------------- Grinstead & Snell
+DRUNKARD = [
+    [1, 0, 0, 0, 0],
+    [1 / 2, 0, 1 / 2, 0, 0],
+    [0, 1 / 2, 0, 1 / 2, 0],
+    [0, 0, 1 / 2, 0, 1 / 2],
+    [0, 0, 0, 0, 1],
+]
+OZ = [[1 / 2, 1 / 4, 1 / 4], [1 / 2, 0, 1 / 2], [1 / 4, 1 / 4, 1 / 2]]
+
+
+def test_drunkards_walk_fundamental_matrix() -> None:
+    # Grinstead & Snell, Examples 11.13, 11.15-11.16
+    chain = MarkovChain(DRUNKARD)
+    assert chain.transient_states == (1, 2, 3)
+    N = chain.fundamental_matrix()
+    np.testing.assert_allclose(N, [[3 / 2, 1, 1 / 2], [1, 2, 1], [1 / 2, 1, 3 / 2]], atol=1e-14)
+    np.testing.assert_allclose(chain.expected_time_to_absorption(), [3, 4, 3], atol=1e-14)
+    B = chain.absorption_probabilities().probabilities
+    np.testing.assert_allclose(B, [[3 / 4, 1 / 4], [1 / 2, 1 / 2], [1 / 4, 3 / 4]], atol=1e-14)
+    np.testing.assert_allclose(chain.hitting_probabilities(0), [1, 3 / 4, 1 / 2, 1 / 4, 0])
+    V = chain.expected_visits()
+    np.testing.assert_allclose(V[1:4, 1:4], N)
+    assert np.all(np.isinf(V[1:4][:, [0, 4]])) and V[0, 4] == 0 and V[0, 0] == np.inf
+    assert np.all(V[[0, 4]][:, 1:4] == 0)
+
+
+def test_land_of_oz_z_first_passage_and_recurrence() -> None:
+    # Grinstead & Snell, Examples 11.24 and 11.27: pi = (2/5, 1/5, 2/5)
+    oz = MarkovChain(OZ, states=["R", "N", "S"])
+    Z = oz.ergodic_fundamental_matrix()
+    np.testing.assert_allclose(Z * 75, [[86, 3, -14], [6, 63, 6], [-14, 3, 86]], atol=1e-12)
+    M = oz.mean_first_passage_times()
+    np.testing.assert_allclose(M, [[0, 4, 10 / 3], [8 / 3, 0, 8 / 3], [10 / 3, 4, 0]], atol=1e-12)
+    np.testing.assert_allclose(oz.mean_recurrence_times(), [5 / 2, 5, 5 / 2])
+    # the same matrix by one hitting-time solve per column
+    cols = np.column_stack([oz.expected_hitting_times(s) for s in oz.states])
+    np.testing.assert_allclose(M, cols, atol=1e-12)
+
+
+def test_first_passage_of_a_reducible_chain_is_inf_where_unreachable() -> None:
+    chain = MarkovChain([[0.5, 0.5, 0], [0, 0, 1], [0, 1, 0]])
+    M = chain.mean_first_passage_times()
+    assert M[0, 1] == pytest.approx(2.0) and M[1, 2] == 1.0 and M[2, 1] == 1.0
+    assert np.all(np.isinf(M[1:, 0]))
+    r = chain.mean_recurrence_times()
+    assert r[0] == np.inf and r[1] == pytest.approx(2.0) and r[2] == pytest.approx(2.0)
+    with pytest.raises(ValidationError, match="irreducible"):
+        chain.ergodic_fundamental_matrix()
+    with pytest.raises(ValidationError, match="no transient states"):
+        MarkovChain(np.eye(2)).fundamental_matrix()
+
+
+@pytest.mark.parametrize(("N", "p"), [(6, 0.3), (9, 0.6)])
+def test_hitting_probabilities_are_gamblers_ruin(N: int, p: float) -> None:
+    P = np.zeros((N + 1, N + 1))
+    P[0, 0] = P[N, N] = 1.0
+    for i in range(1, N):
+        P[i, i + 1], P[i, i - 1] = p, 1 - p
+    r = (1 - p) / p
+    i = np.arange(N + 1)
+    np.testing.assert_allclose(
+        MarkovChain(P).hitting_probabilities(N), (1 - r**i) / (1 - r**N), atol=1e-13
+    )
+
+
+def test_bad_row_sum_shows_the_digits_that_differ() -> None:
+    with pytest.raises(
+        InvalidTransitionMatrix, match=r"row 1 \(state 0\) sums to 1\.0000001, not 1"
+    ):
+        MarkovChain([[0.5, 0.5000001], [0, 1]])
+
+
+def test_walk_too_long_is_refused_before_allocating() -> None:
+    chain = MarkovChain([[0.5, 0.5], [0, 1]])
+    with pytest.raises(ValidationError, match="100000000000 steps would hold"):
+        chain.sample(0, 100_000_000_000, np.random.default_rng(0))

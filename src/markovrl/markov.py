@@ -293,16 +293,38 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
     m = Pc.shape[0]
     if m == 1:
         return np.ones(1)
-    perm, width = _band(Pc) if m > 64 else (np.arange(m), m - 1)
-    band_work = m * (width + 1) ** 2
+    coo = Pc.tocoo()
+    natural = int(np.abs(coo.row - coo.col).max()) if coo.nnz else 0
+    orders = [(np.arange(m), natural)]
+    if m > 64 and natural > 1:
+        perm, width = _band(Pc)
+        if width < natural:
+            orders.append((perm, width))
+            orders.sort(key=lambda o: o[1])
     tried: list[str] = []
-    if m <= _GTH_DENSE_LIMIT and m**3 / 3 <= band_work:
-        pi = gth_solve(Pc.toarray())
-        return _verified(Pc, pi, "GTH elimination", tol)
-    if band_work <= _GTH_BAND_WORK and m * (2 * width + 1) <= _GTH_BAND_CELLS:
+    best: tuple[float, np.ndarray | None] = (np.inf, None)
+    width = orders[0][1]
+    if m <= _GTH_DENSE_LIMIT and m**3 / 3 <= m * (width + 1) ** 2:
+        orders = [(np.arange(m), m - 1)]
+    for perm, width in orders:
+        if m * (width + 1) ** 2 > _GTH_BAND_WORK or m * (2 * width + 1) > _GTH_BAND_CELLS:
+            continue
+        dense = width == m - 1
+        method = "GTH elimination" if dense else f"banded GTH elimination (band width {width})"
         pi = np.empty(m)
-        pi[perm] = gth_solve_banded(to_band(Pc[perm][:, perm], width), width)
-        return _verified(Pc, pi, f"banded GTH elimination (band width {width})", tol)
+        try:
+            if dense:
+                pi[perm] = gth_solve(Pc[perm][:, perm].toarray())
+            else:
+                pi[perm] = gth_solve_banded(to_band(Pc[perm][:, perm], width), width)
+        except InvalidTransitionMatrix:  # a censored rate underflowed to 0 in this order
+            tried.append(f"{method} (a censored rate underflowed)")
+            continue
+        r = _accuracy(Pc, pi)
+        if r <= tol:
+            return pi
+        tried.append(f"{method} (residual {r:.2g})")
+        best = min(best, (r, pi), key=lambda b: b[0])
     PT = Pc.T.tocsr()
     v = np.full(m, 1.0 / m)
     op = spla.LinearOperator((m, m), matvec=lambda x: x - PT @ x + v * x.sum(), dtype=np.float64)
@@ -310,54 +332,49 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
     if x is not None and x.min() > -1e-12:
         x = np.clip(x, 0.0, None)
         pi = x / x.sum()
-        if _residual(Pc, pi) <= tol:
+        r = _accuracy(Pc, pi)
+        if r <= tol:
             return pi
-        tried.append(f"Krylov (residual {_residual(Pc, pi):.2g})")
+        tried.append(f"Krylov (residual {r:.2g})")
+        best = min(best, (r, pi), key=lambda b: b[0])
     else:
         tried.append("Krylov (did not converge)")
     A = (sp.identity(m, format="csr") - Pc).T.tocsr()
     b = np.asarray(Pc[0, 1:].toarray()).ravel()
     try:
         sol = np.concatenate(([1.0], _solve(A[1:, 1:], b)))
-    except IllConditioned as exc:
-        tried.append(f"sparse LU ({exc})")
-        raise _inaccurate(m, width, tried, None, tol) from None
-    sol = np.clip(sol, 0.0, None)
-    pi = sol / sol.sum() if np.isfinite(sol.sum()) and sol.sum() > 0 else sol
-    return _verified(Pc, pi, "; ".join([*tried, "sparse LU"]), tol, width)
+        sol = np.clip(sol, 0.0, None)
+        with np.errstate(all="ignore"):
+            pi = sol / sol.sum()
+        r = _accuracy(Pc, pi)
+        if r <= tol:
+            return pi
+        tried.append(f"sparse LU (residual {r:.2g})")
+        best = min(best, (r, pi), key=lambda b: b[0])
+    except IllConditioned:
+        tried.append("sparse LU (numerically singular)")
+    raise _inaccurate(m, width, tried, best, tol)
 
 
-def _residual(Pc: sp.csr_matrix, pi: np.ndarray) -> float:
+def _accuracy(Pc: sp.csr_matrix, pi: np.ndarray) -> float:
+    """``||pi P - pi||_1`` of a distribution ``pi`` (``inf`` if it is not one)."""
+    if not (np.all(np.isfinite(pi)) and float(pi.min()) >= 0.0):
+        return float("inf")
+    if abs(float(pi.sum()) - 1.0) > 1e-12 * Pc.shape[0] + 1e-14:
+        return float("inf")
     with np.errstate(all="ignore"):
         return float(np.abs(Pc.T @ pi - pi).sum())
 
 
-def _verified(
-    Pc: sp.csr_matrix, pi: np.ndarray, method: str, tol: float, width: int | None = None
-) -> np.ndarray:
-    ok = bool(np.all(np.isfinite(pi))) and float(pi.min()) >= 0.0
-    ok = ok and abs(float(pi.sum()) - 1.0) <= 1e-12 * Pc.shape[0] + 1e-14
-    if ok and _residual(Pc, pi) <= tol:
-        return pi
-    raise _inaccurate(Pc.shape[0], width, [method], pi, tol, Pc)
-
-
 def _inaccurate(
-    m: int,
-    width: int | None,
-    tried: list[str],
-    pi: np.ndarray | None,
-    tol: float,
-    Pc: sp.csr_matrix | None = None,
+    m: int, width: int, tried: list[str], best: tuple[float, np.ndarray | None], tol: float
 ) -> IllConditioned:
-    facts = [f"{m} states"]
-    if width is not None:
-        facts.append(f"band width {width} after reordering")
-    if pi is not None and np.all(np.isfinite(pi)) and pi.max() > 0:
+    facts = [f"{m} states", f"band width {width}"]
+    r, pi = best
+    if pi is not None:
         pos = pi[pi > 0]
         facts.append(f"stationary masses from {pos.min():.2g} to {pos.max():.2g}")
-        if Pc is not None:
-            facts.append(f"residual ||pi P - pi||_1 = {_residual(Pc, pi):.2g}")
+        facts.append(f"best residual {r:.2g}")
     return IllConditioned(
         "the stationary distribution of a recurrent class could not be found to "
         f"||pi P - pi||_1 <= {tol:g} by {'; '.join(tried)}: the class is too ill-conditioned "
