@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import codecs
 import csv
-import io
 import json
 import math
 import os
@@ -155,7 +154,11 @@ def _read_bytes(path: Path, max_bytes: int) -> bytes:
             info = os.fstat(fh.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise ChainFileError(f"{path} is not a regular file")
-            data = fh.read(max_bytes + 1)
+            if info.st_size > max_bytes:
+                raise ChainFileError(
+                    f"{path} is larger than {max_bytes} bytes, the limit for a chain file"
+                )
+            data = _read_at_most(fh, info.st_size, max_bytes)
     except ChainFileError:
         raise
     except FileNotFoundError:
@@ -167,6 +170,22 @@ def _read_bytes(path: Path, max_bytes: int) -> bytes:
     if len(data) > max_bytes:
         raise ChainFileError(f"{path} is larger than {max_bytes} bytes, the limit for a chain file")
     return data
+
+
+def _read_at_most(fh: Any, size: int, max_bytes: int) -> bytes:
+    """The file's bytes, one more than ``max_bytes`` at most, in one buffer of their size."""
+    data = fh.read(size + 1) if size > 0 else b""
+    if len(data) <= size and size > 0:
+        return bytes(data)
+    chunks = [data]  # a file that grows, or one whose size stat does not know (/proc)
+    total = len(data)
+    while total <= max_bytes:
+        chunk = fh.read(min(2**20, max_bytes + 1 - total))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        total += len(chunk)
+    return b"".join(chunks)
 
 
 def _decode(data: bytes, path: Path) -> str:
@@ -207,12 +226,23 @@ def _square_limit(name: str, n: int, max_cells: int) -> None:
         )
 
 
+def _lines(text: str) -> Iterator[str]:
+    """The lines of ``text`` one at a time (``io.StringIO`` would hold a 4-byte-a-char copy)."""
+    start = 0
+    size = len(text)
+    while start < size:
+        end = text.find("\n", start)
+        end = size if end < 0 else end + 1
+        yield text[start:end]
+        start = end
+
+
 def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[Any] | None]:
     labels: list[Any] | None = None
 
     def lines() -> Iterator[str]:
         nonlocal labels
-        for ln in io.StringIO(text):
+        for ln in _lines(text):
             stripped = ln.strip()
             if stripped.startswith("#"):
                 body = stripped.lstrip("#").strip()

@@ -1,0 +1,186 @@
+"""Tests of markovrl.chainfile: chain files are untrusted data, read in bounded time and memory."""
+
+from __future__ import annotations
+
+import json
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from markovrl.chainfile import MAX_CELLS, parse_number, read_chain_file
+from markovrl.errors import ChainFileError
+from markovrl.markov import MarkovChain
+
+
+def _write(tmp_path: Path, name: str, data: str | bytes) -> Path:
+    f = tmp_path / name
+    if isinstance(data, bytes):
+        f.write_bytes(data)
+    else:
+        f.write_text(data)
+    return f
+
+
+@pytest.mark.parametrize(
+    ("cell", "needle"),
+    [
+        ("1e999999999", "'1e999999999' is too large for a float64"),
+        ("1e-999999999", "'1e-999999999' is too small for a float64"),
+        ("1e400", "'1e400' is too large for a float64"),
+        ("-1e-400", "too small for a float64"),
+        ("1" + "0" * 100_000, "a number of 100001 characters"),
+        ("1/" + "3" * 10_000, "a number of 10002 characters"),
+        ("1/0", "a fraction with denominator 0"),
+        ("1/2/3", "a fraction is two integers"),
+        ("nan", "'nan' is not a finite number"),
+        ("-Infinity", "not a finite number"),
+        ("1_0", "'1_0' is not a number"),
+        ("0x10", "'0x10' is not a number"),
+    ],
+)
+def test_hostile_numbers_are_refused_at_once_naming_the_cell(
+    tmp_path: Path, cell: str, needle: str
+) -> None:
+    f = _write(tmp_path, "c.csv", f"0.5,{cell}\n0,1\n")
+    t0 = time.perf_counter()
+    with pytest.raises(ChainFileError) as exc:
+        read_chain_file(f)
+    assert time.perf_counter() - t0 < 1.0
+    msg = str(exc.value)
+    assert msg.startswith(f"{f}: row 1, column 2: ") and needle in msg
+    assert len(msg) < 300  # a long cell is shown cut short
+
+
+def test_json_numbers_are_bounded_too(tmp_path: Path) -> None:
+    for text, needle in (
+        ("1e999999999", "'1e999999999' is too large"),
+        ("1e400", "'1e400' is too large"),
+        ("1e-400", "too small"),
+        ("1" * 5000, "a number of 5000 digits"),
+        ("NaN", "'NaN' is not a finite number"),
+    ):
+        f = _write(tmp_path, "c.json", '{"P": [[0.5, ' + text + "], [0, 1]]}")
+        t0 = time.perf_counter()
+        with pytest.raises(ChainFileError, match=r"c.json: key 'P': row 1, column 2: ") as exc:
+            read_chain_file(f)
+        assert needle in str(exc.value) and time.perf_counter() - t0 < 1.0
+
+
+def test_numbers_that_fit_are_read_exactly() -> None:
+    assert parse_number("1/3", "x") == 1 / 3
+    assert parse_number(" 2.5e-3 ", "x") == 0.0025
+    assert parse_number("5e-324", "x") == 5e-324  # the least subnormal is a real number
+    assert parse_number("0e999999999", "x") == 0.0  # zero is zero at any exponent
+    assert parse_number("-0.0", "x") == 0.0
+    assert parse_number(3, "x") == 3.0
+    with pytest.raises(ChainFileError, match="x: expected a number, got a list"):
+        parse_number([1], "x")
+    with pytest.raises(ChainFileError, match="x: expected a number, got true"):
+        parse_number(True, "x")
+
+
+def test_size_limits_are_clear(tmp_path: Path) -> None:
+    f = _write(tmp_path, "big.csv", "0.5,0.5\n0.5,0.5\n" * 10)
+    with pytest.raises(ChainFileError, match=r"big.csv is larger than 100 bytes, the limit"):
+        read_chain_file(f, max_bytes=100)
+    # the default cell limit: one row of 5000 columns is refused before any other row
+    f = _write(tmp_path, "wide.csv", ",".join(["0"] * 5000) + "\n")
+    with pytest.raises(
+        ChainFileError,
+        match=rf"a 5000 x 5000 matrix has 25000000 entries, more than the limit of {MAX_CELLS}",
+    ):
+        read_chain_file(f)
+    f = _write(tmp_path, "wide.json", json.dumps([[0] * 3] * 3))
+    with pytest.raises(
+        ChainFileError, match="a 3 x 3 matrix has 9 entries, more than the limit of 4"
+    ):
+        read_chain_file(f, max_cells=4)
+    f = _write(tmp_path, "tall.csv", "1\n1\n")
+    with pytest.raises(ChainFileError, match="row 2: more rows than the 1 columns"):
+        read_chain_file(f)
+
+
+def test_memory_is_proportional_to_the_matrix(tmp_path: Path) -> None:
+    n = 200
+    rng = np.random.default_rng(0)
+    P = rng.random((n, n))
+    P /= P.sum(axis=1, keepdims=True)
+    f = tmp_path / "m.csv"
+    f.write_text("\n".join(",".join(repr(float(x)) for x in row) for row in P) + "\n")
+    text_bytes = f.stat().st_size  # about 20 bytes a cell
+    tracemalloc.start()
+    try:
+        matrix, _ = read_chain_file(f)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(matrix, P)
+    # the bytes and the text (about 2x the file), the matrix and its buffer (16 bytes a
+    # cell), one row of cells at a time; never the ~49x the file of a list of lists
+    assert peak < 2.5 * text_bytes + 20 * n * n, (peak, text_bytes)
+
+
+def test_encoding_bom_and_file_kinds(tmp_path: Path) -> None:
+    f = _write(tmp_path, "bom.csv", b"\xef\xbb\xbf0.5,0.5\n0,1\n")
+    np.testing.assert_array_equal(read_chain_file(f)[0], [[0.5, 0.5], [0, 1]])
+    f = _write(tmp_path, "bomstates.csv", b"\xef\xbb\xbfsun,rain\n0.5,0.5\n0,1\n")
+    assert read_chain_file(f)[1] == ["sun", "rain"]
+    f = _write(tmp_path, "latin.csv", "0.5,0.5\n0,1 # café\n".encode("latin-1"))
+    with pytest.raises(ChainFileError, match=rf"{f} is not UTF-8 text \(byte 0xe9 at offset 17\)"):
+        read_chain_file(f)
+    with pytest.raises(ChainFileError, match=rf"{tmp_path} is a directory"):
+        read_chain_file(tmp_path)
+    with pytest.raises(ChainFileError, match="no such file: .*nothing.csv"):
+        read_chain_file(tmp_path / "nothing.csv")
+    with pytest.raises(ChainFileError, match="/proc/self/mem: cannot be read"):
+        read_chain_file("/proc/self/mem")
+    f = _write(tmp_path, "nul.csv", "0.5,0.5\x00\n0,1\n")
+    with pytest.raises(ChainFileError, match="nul.csv: "):
+        read_chain_file(f)
+
+
+@pytest.mark.parametrize(
+    ("obj", "needle"),
+    [
+        ({"P": [[1]], "states": "a"}, "key 'states' must be a list of labels .*got a string"),
+        ({"P": [[1]], "states": [[1]]}, r"key 'states', item 1: a list is not a label"),
+        ({"P": [[1]], "states": [1.5]}, r"key 'states', item 1: 1.5 is not a label"),
+        ({"P": [[1]], "states": [True]}, r"key 'states', item 1: true is not a label"),
+        ({"P": [[0.5, [0.5]], [0, 1]]}, r"key 'P': row 1, column 2: expected a number, got a list"),
+        ({"P": [[0.5, None], [0, 1]]}, r"row 1, column 2: expected a number, got null"),
+        ({"P": [[0.5, {}], [0, 1]]}, r"row 1, column 2: expected a number, got an object"),
+        ({"P": [1, 2]}, r"key 'P': row 1 must be a list of numbers"),
+        ({"P": [[1, 0]]}, r"row 1 has 2 entries; a 1-row matrix needs 1"),
+        ({"P": "ab"}, r"key 'P': the matrix must be a non-empty list of rows"),
+        ({"P": [[1]], "p": 1}, r"unknown key 'p'"),
+        ({"states": [1]}, r"a JSON chain needs a key 'P'"),
+        (7, r"the matrix must be a non-empty list of rows"),
+    ],
+)
+def test_json_shapes_are_named(tmp_path: Path, obj: object, needle: str) -> None:
+    f = _write(tmp_path, "c.json", json.dumps(obj))
+    with pytest.raises(ChainFileError, match=rf"c.json: .*{needle}"):
+        read_chain_file(f)
+
+
+def test_deeply_nested_json_is_one_error(tmp_path: Path) -> None:
+    f = _write(tmp_path, "deep.json", "[" * 200_000 + "]" * 200_000)
+    with pytest.raises(ChainFileError, match="deep.json: JSON nested too deeply"):
+        read_chain_file(f)
+    f = _write(tmp_path, "bad.json", '{"P": [[1]')
+    with pytest.raises(ChainFileError, match="bad.json is not valid JSON"):
+        read_chain_file(f)
+
+
+def test_matrix_errors_from_a_file_name_the_file(tmp_path: Path) -> None:
+    f = _write(tmp_path, "sum.csv", "0.5,0.5000001\n0,1\n")
+    with pytest.raises(
+        ChainFileError, match=rf"{f}: every row .* row 1 \(state 0\) sums to 1.0000001, not 1"
+    ):
+        MarkovChain.from_file(f)
+    f = _write(tmp_path, "labels.json", json.dumps({"P": [[1]], "states": ["a", "b"]}))
+    with pytest.raises(ChainFileError, match="labels.json: 2 state labels for a 1x1 matrix"):
+        MarkovChain.from_file(f)

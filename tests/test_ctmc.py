@@ -1,0 +1,86 @@
+"""Tests of markovrl.ctmc: generators, P(t) = expm(Qt), stationary and jump chains."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from markovrl.ctmc import ContinuousTimeMarkovChain
+from markovrl.errors import ChainFileError, InvalidTransitionMatrix, ValidationError
+
+
+@pytest.mark.parametrize(
+    ("Q", "needle"),
+    [
+        ([[-1, 1, 0]], "square"),
+        ([[-1, 1], [-2, 2]], r"off-diagonal rates must be >= 0: row 2 \(state 1\), column 1 is -2"),
+        ([[-1, 1], [2, -1]], r"must sum to 0: row 2 \(state 1\) sums to 1"),
+        ([[-1, 1], [np.nan, 0]], "NaN or infinite"),
+        ([["a"]], "numbers"),
+    ],
+)
+def test_bad_generators_are_refused(Q: object, needle: str) -> None:
+    with pytest.raises(InvalidTransitionMatrix, match=needle):
+        ContinuousTimeMarkovChain(Q)
+
+
+def test_two_state_transition_matrix_closed_form() -> None:
+    a, b = 1.5, 0.5  # rates 0 -> 1 and 1 -> 0
+    c = ContinuousTimeMarkovChain([[-a, a], [b, -b]])
+    for t in (0.0, 0.3, 2.0, 50.0):
+        e = np.exp(-(a + b) * t)
+        expected = np.array([[b + a * e, a - a * e], [b - b * e, a + b * e]]) / (a + b)
+        np.testing.assert_allclose(c.transition_matrix(t), expected, atol=1e-14)
+    # Chapman-Kolmogorov: P(s + t) = P(s) P(t)
+    np.testing.assert_allclose(
+        c.transition_matrix(0.7), c.transition_matrix(0.3) @ c.transition_matrix(0.4), atol=1e-14
+    )
+    np.testing.assert_allclose(c.stationary_distribution(), [b / (a + b), a / (a + b)])
+    with pytest.raises(ValidationError, match="t must be a finite time"):
+        c.transition_matrix(-1)
+
+
+def test_queue_stationary_is_geometric() -> None:
+    # M/M/1/K: arrivals lam, service mu, capacity K: pi_k proportional to (lam / mu)^k
+    lam, mu, K = 2.0, 3.0, 30
+    Q = np.zeros((K + 1, K + 1))
+    for k in range(K):
+        Q[k, k + 1] = lam
+        Q[k + 1, k] = mu
+    np.fill_diagonal(Q, -Q.sum(axis=1))
+    pi = ContinuousTimeMarkovChain(Q).stationary_distribution()
+    rho = (lam / mu) ** np.arange(K + 1)
+    np.testing.assert_allclose(pi, rho / rho.sum(), rtol=1e-12)
+    np.testing.assert_allclose(pi @ Q, 0, atol=1e-14)
+    # and P(t) tends to it
+    np.testing.assert_allclose(
+        ContinuousTimeMarkovChain(Q).transition_matrix(200)[0], pi, atol=1e-10
+    )
+
+
+def test_embedded_jump_chain_and_absorbing_states() -> None:
+    Q = [[-3, 1, 2], [4, -4, 0], [0, 0, 0]]
+    c = ContinuousTimeMarkovChain(Q, states=["a", "b", "dead"])
+    J = c.embedded_chain()
+    np.testing.assert_allclose(J.dense(), [[0, 1 / 3, 2 / 3], [1, 0, 0], [0, 0, 1]])
+    assert J.absorbing_states == ("dead",)
+    (pi,) = c.stationary_distributions()
+    np.testing.assert_array_equal(pi, [0, 0, 1])
+    assert [cl.states for cl in c.communicating_classes()] == [("a", "b"), ("dead",)]
+    # QuantEcon's generator case: (4/7, 3/7)
+    np.testing.assert_allclose(
+        ContinuousTimeMarkovChain([[-3, 3], [4, -4]]).stationary_distribution(), [4 / 7, 3 / 7]
+    )
+
+
+def test_generator_from_json_and_csv(tmp_path: Path) -> None:
+    (tmp_path / "q.json").write_text(json.dumps({"Q": [[-1, 1], [2, -2]], "states": ["on", "off"]}))
+    c = ContinuousTimeMarkovChain.from_file(tmp_path / "q.json")
+    assert c.states == ("on", "off")
+    np.testing.assert_allclose(c.stationary_distribution(), [2 / 3, 1 / 3])
+    (tmp_path / "q.csv").write_text("-1,1\n2,-1\n")
+    with pytest.raises(ChainFileError, match=r"q.csv: every row of a generator Q must sum to 0"):
+        ContinuousTimeMarkovChain.from_file(tmp_path / "q.csv")
