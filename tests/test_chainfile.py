@@ -133,12 +133,12 @@ def test_encoding_bom_and_file_kinds(tmp_path: Path) -> None:
         read_chain_file(f)
     with pytest.raises(ChainFileError, match=rf"{tmp_path} is a directory"):
         read_chain_file(tmp_path)
-    with pytest.raises(ChainFileError, match="no such file: .*nothing.csv"):
+    with pytest.raises(ChainFileError, match=r"no such file: .*nothing.csv"):
         read_chain_file(tmp_path / "nothing.csv")
     with pytest.raises(ChainFileError, match="/proc/self/mem: cannot be read"):
         read_chain_file("/proc/self/mem")
     f = _write(tmp_path, "nul.csv", "0.5,0.5\x00\n0,1\n")
-    with pytest.raises(ChainFileError, match="nul.csv: "):
+    with pytest.raises(ChainFileError, match=r"nul.csv: "):
         read_chain_file(f)
 
 
@@ -168,10 +168,10 @@ def test_json_shapes_are_named(tmp_path: Path, obj: object, needle: str) -> None
 
 def test_deeply_nested_json_is_one_error(tmp_path: Path) -> None:
     f = _write(tmp_path, "deep.json", "[" * 200_000 + "]" * 200_000)
-    with pytest.raises(ChainFileError, match="deep.json: JSON nested too deeply"):
+    with pytest.raises(ChainFileError, match=r"deep.json: JSON nested too deeply"):
         read_chain_file(f)
     f = _write(tmp_path, "bad.json", '{"P": [[1]')
-    with pytest.raises(ChainFileError, match="bad.json is not valid JSON"):
+    with pytest.raises(ChainFileError, match=r"bad.json is not valid JSON"):
         read_chain_file(f)
 
 
@@ -182,5 +182,5 @@ def test_matrix_errors_from_a_file_name_the_file(tmp_path: Path) -> None:
     ):
         MarkovChain.from_file(f)
     f = _write(tmp_path, "labels.json", json.dumps({"P": [[1]], "states": ["a", "b"]}))
-    with pytest.raises(ChainFileError, match="labels.json: 2 state labels for a 1x1 matrix"):
+    with pytest.raises(ChainFileError, match=r"labels.json: 2 state labels for a 1x1 matrix"):
         MarkovChain.from_file(f)

@@ -84,3 +84,10 @@ def test_generator_from_json_and_csv(tmp_path: Path) -> None:
     (tmp_path / "q.csv").write_text("-1,1\n2,-1\n")
     with pytest.raises(ChainFileError, match=r"q.csv: every row of a generator Q must sum to 0"):
         ContinuousTimeMarkovChain.from_file(tmp_path / "q.csv")
+
+
+def test_shipped_queue_example() -> None:
+    path = Path(__file__).resolve().parents[1] / "examples" / "queue_generator_chain.json"
+    pi = ContinuousTimeMarkovChain.from_file(path).stationary_distribution()
+    rho = (2 / 3) ** np.arange(4)
+    np.testing.assert_allclose(pi, rho / rho.sum(), rtol=1e-13)

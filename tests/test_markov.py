@@ -346,6 +346,12 @@ def test_shipped_examples() -> None:
     assert a.states == b.states == (1, 2, 3)
     np.testing.assert_allclose(a.dense(), CORRECTED_P)
     np.testing.assert_array_equal(a.dense(), b.dense())
+    oz = MarkovChain.from_file(EXAMPLES / "land_of_oz_chain.csv")
+    assert oz.states == ("R", "N", "S")
+    np.testing.assert_allclose(oz.dense(), OZ)
+    np.testing.assert_allclose(
+        MarkovChain.from_file(EXAMPLES / "drunkards_walk_chain.csv").dense(), DRUNKARD
+    )
 
 
 # ----------------------------------------------------------------- scale

@@ -117,7 +117,8 @@ def gth_solve(A: np.ndarray) -> np.ndarray:
     bad = _gth_dense(M, x)
     if bad >= 0:
         raise _reducible(bad)
-    return x / x.sum()
+    with np.errstate(all="ignore"):  # a rate below 1e-308 overflows: the caller's check sees it
+        return x / x.sum()
 
 
 def to_band(A: object, width: int) -> np.ndarray:
@@ -180,4 +181,5 @@ def gth_solve_banded(B: np.ndarray, width: int) -> np.ndarray:
     bad = _gth_band(M, int(width), x)
     if bad >= 0:
         raise _reducible(bad)
-    return x / x.sum()
+    with np.errstate(all="ignore"):  # a rate below 1e-308 overflows: the caller's check sees it
+        return x / x.sum()

@@ -1062,13 +1062,18 @@ class MarkovChain:
         """
         n = self.n_states
         self._dense_limit(n, "the mean first passage matrix")
-        if self.is_irreducible:
-            Z = self.ergodic_fundamental_matrix()
-            pi = self.stationary_distribution()
-            M = (np.diag(Z)[None, :] - Z) / pi[None, :]
-            np.fill_diagonal(M, 0.0)
-            return np.asarray(M)
-        return np.column_stack([self.expected_hitting_times(s) for s in self.states])
+        if not self.is_irreducible:
+            return np.column_stack([self.expected_hitting_times(s) for s in self.states])
+        Z = self.ergodic_fundamental_matrix()
+        pi = self.stationary_distribution()
+        # a tiny pi_j would amplify the rounding of z_jj - z_ij: solve for that column
+        tiny = pi < 1e-100
+        with np.errstate(all="ignore"):
+            M = (np.diag(Z)[None, :] - Z) / np.where(tiny, 1.0, pi)[None, :]
+        for j in np.flatnonzero(tiny):
+            M[:, j] = self.expected_hitting_times(self.states[j])
+        np.fill_diagonal(M, 0.0)
+        return np.asarray(M)
 
     def mean_recurrence_times(self) -> np.ndarray:
         """``r_i = E[min{t >= 1 : S_t = i} | S_0 = i]``: ``1 / pi_i`` on a recurrent class
