@@ -497,7 +497,7 @@ def test_unverified_answer_is_an_error_naming_the_conditioning() -> None:
     # whatever method runs, ||pi P - pi|| is checked: with an impossible tolerance the
     # dense, banded and Krylov paths all refuse, saying how far off and how conditioned
     dense = MarkovChain(_kmr(27, 1 / 3, 1e-2))
-    band, _ = _birth_death(300, 0.9, True)
+    band, _ = _birth_death(100, 0.9, True)
     wide = MarkovChain(_random_sparse_chain(2100, 3, seed=4))
     for chain in (dense, MarkovChain(band), wide):
         with pytest.raises(IllConditioned, match=r"\|\|pi P - pi\|\|_1 <= 1e-30 by .*states"):

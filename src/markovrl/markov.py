@@ -378,7 +378,7 @@ def _inaccurate(
     return IllConditioned(
         "the stationary distribution of a recurrent class could not be found to "
         f"||pi P - pi||_1 <= {tol:g} by {'; '.join(tried)}: the class is too ill-conditioned "
-        f"for it ({', '.join(facts)})"
+        f"for that accuracy ({', '.join(facts)})"
     )
 
 
