@@ -643,3 +643,57 @@ def test_walk_too_long_is_refused_before_allocating() -> None:
     chain = MarkovChain([[0.5, 0.5], [0, 1]])
     with pytest.raises(ValidationError, match="100000000000 steps would hold"):
         chain.sample(0, 100_000_000_000, np.random.default_rng(0))
+
+
+# ----------------------------------------------------------------- PyDTMC's fixtures
+INF = np.inf
+PYDTMC_4 = [[0.6, 0.3, 0.1], [0.2, 0.3, 0.5], [0.4, 0.1, 0.5]]
+PYDTMC_9 = [
+    [1.0, 0, 0, 0, 0, 0],
+    [0, 1.0, 0, 0, 0, 0],
+    [0.6, 0, 0, 0.4, 0, 0],
+    [0, 0, 0.6, 0, 0.4, 0],
+    [0, 0, 0, 0.6, 0, 0.4],
+    [0, 0.4, 0, 0, 0.6, 0],
+]
+
+
+def test_pydtmc_ergodic_chain_values() -> None:
+    # PyDTMC tests/fixtures/fixtures_measures.json, chain #4
+    chain = MarkovChain(PYDTMC_4)
+    M = [[0.0, 3.75, 4.54545455], [3.33333333, 0.0, 2.72727273], [2.66666667, 5.0, 0.0]]
+    np.testing.assert_allclose(chain.mean_first_passage_times(), M, rtol=1e-8)
+    np.testing.assert_allclose(chain.mean_recurrence_times(), [2.26666667, 4.25, 3.09090909])
+    np.testing.assert_allclose(chain.expected_hitting_times([0, 2]), [0.0, 1.42857143, 0.0])
+    np.testing.assert_allclose(chain.expected_hitting_times([0, 1]), [0.0, 0.0, 2.0])
+    np.testing.assert_array_equal(chain.hitting_probabilities([1, 2]), [1.0, 1.0, 1.0])
+    assert np.all(np.isinf(chain.expected_visits()))
+
+
+def test_pydtmc_absorbing_chain_values() -> None:
+    # PyDTMC chain #9: absorbing 0 and 1, transient 2..5
+    chain = MarkovChain(PYDTMC_9)
+    np.testing.assert_allclose(
+        chain.hitting_probabilities(1),
+        [0.0, 1.0, 0.07582938, 0.18957346, 0.36018957, 0.61611374],
+        rtol=1e-7,
+    )
+    np.testing.assert_allclose(
+        chain.hitting_probabilities(3), [0.0, 0.0, 0.4, 1.0, 0.78947368, 0.47368421], rtol=1e-7
+    )
+    assert chain.expected_hitting_times(1).tolist() == [INF, 0.0, INF, INF, INF, INF]
+    np.testing.assert_allclose(
+        chain.expected_time_to_absorption(), [3.1042654, 5.26066351, 5.99526066, 4.5971564]
+    )
+    # PyDTMC counts the visits after time 0; markovrl counts time 0 too: V = PyDTMC's + I
+    visits = np.array(
+        [
+            [INF, 0, 0, 0, 0, 0],
+            [0, INF, 0, 0, 0, 0],
+            [INF, INF, 0.5402844, 0.9004739, 0.4739336, 0.1895735],
+            [INF, INF, 1.3507109, 1.25118483, 1.18483412, 0.47393365],
+            [INF, INF, 1.06635071, 1.77725118, 1.25118483, 0.90047393],
+            [INF, INF, 0.63981043, 1.06635071, 1.3507109, 0.54028436],
+        ]
+    )
+    np.testing.assert_allclose(chain.expected_visits(), visits + np.eye(6), rtol=1e-6)
