@@ -4,7 +4,12 @@ A Markov chain is a transition matrix ``P`` whose entry ``P[i, j]`` is
 ``P(S_{t+1} = j | S_t = i)``: rows are "from", columns are "to", and every row sums to 1
 (the text's property ``sum_k p_ik = 1``). This module validates such matrices with
 errors that name each offending row and its sum, samples random walks, and analyses the
-chain (n-step matrices, stationary distributions, classes, absorption, hitting times).
+chain: n-step matrices, stationary distributions (by GTH elimination, :mod:`markovrl.gth`,
+every answer checked against ``pi P = pi``), communicating and cyclic classes and periods,
+and, as calls named after the maths, the fundamental matrices ``N`` and ``Z``, mean first
+passage and recurrence times, absorption and hitting probabilities, hitting times and
+expected visits (Grinstead & Snell, chapter 11). Chain files are read by
+:mod:`markovrl.chainfile`; continuous-time chains live in :mod:`markovrl.ctmc`.
 The row check here is shared with :mod:`markovrl.mdp`, whose ``P(s' | s, a)`` rows obey
 the same law.
 
@@ -304,8 +309,9 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
     tried: list[str] = []
     best: tuple[float, np.ndarray | None] = (np.inf, None)
     width = orders[0][1]
-    if m <= _GTH_DENSE_LIMIT and m**3 / 3 <= m * (width + 1) ** 2:
-        orders = [(np.arange(m), m - 1)]
+    if m <= _GTH_DENSE_LIMIT and width < m - 1:  # dense GTH first if cheaper, else last
+        dense_first = m**3 / 3 <= m * (width + 1) ** 2
+        orders = [(np.arange(m), m - 1)] if dense_first else [*orders, (np.arange(m), m - 1)]
     for perm, width in orders:
         if m * (width + 1) ** 2 > _GTH_BAND_WORK or m * (2 * width + 1) > _GTH_BAND_CELLS:
             continue

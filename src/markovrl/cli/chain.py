@@ -1,9 +1,13 @@
 """``markovrl chain``: load, check and analyse a Markov chain (text sections 1.1-1.2).
 
-Reads a transition matrix from CSV or JSON, refuses it with one line naming every row
-that does not sum to 1 (the text's own matrix among them), and prints the matrix, a
-random walk written as the text writes one (``1 -> 2 -> 3``), ``P^n``, the stationary
-distribution of each recurrent class and the classification of the states.
+Reads a transition matrix from CSV or JSON (untrusted data: :mod:`markovrl.chainfile`
+bounds what a file may hold), refuses it with one line naming every row that does not
+sum to 1 (the text's own matrix among them), and prints the matrix, a random walk written
+as the text writes one (``1 -> 2 -> 3``), ``P^n``, the stationary distribution of each
+recurrent class, the classification of the states (periods, cyclic classes), the
+fundamental matrices, first passage and hitting. With ``--generator`` the file is a
+continuous-time chain's generator ``Q`` (:mod:`markovrl.ctmc`). Flag values that cannot
+work (a walk too long to print, a directory as ``--plot``) are refused before any work.
 """
 
 from __future__ import annotations
