@@ -121,6 +121,17 @@ def test_memory_is_proportional_to_the_matrix(tmp_path: Path) -> None:
     # the bytes and the text (about 2x the file), the matrix and its buffer (16 bytes a
     # cell), one row of cells at a time; never the ~49x the file of a list of lists
     assert peak < 2.5 * text_bytes + 20 * n * n, (peak, text_bytes)
+    # JSON is parsed whole, one float object a cell: still a few times the text
+    g = tmp_path / "m.json"
+    g.write_text(json.dumps({"P": P.tolist()}))
+    tracemalloc.start()
+    try:
+        matrix, _ = read_chain_file(g)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(matrix, P)
+    assert peak < 4 * g.stat().st_size + 20 * n * n, (peak, g.stat().st_size)
 
 
 def test_encoding_bom_and_file_kinds(tmp_path: Path) -> None:
