@@ -141,7 +141,9 @@ def _json_text(draw: st.DrawFn) -> str:
 
 
 _flags = st.lists(
-    st.sampled_from(["--classify", "--fundamental", "--first-passage", "--json", "--stationary"]),
+    st.sampled_from(
+        ["--classify", "--fundamental", "--first-passage", "--json", "--stationary", "--generator"]
+    ),
     max_size=2,
     unique=True,
 )

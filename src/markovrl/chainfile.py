@@ -340,7 +340,12 @@ def _parse_json(
                 + ")"
             )
         if key not in obj:
-            raise ChainFileError(f"{name}: a JSON chain needs a key {key!r}")
+            hint = ""
+            if key == "P" and "Q" in obj:
+                hint = " ('Q' holds a generator: read it as one, markovrl chain --generator)"
+            elif key == "Q" and "P" in obj:
+                hint = " ('P' holds a transition matrix: read it without --generator)"
+            raise ChainFileError(f"{name}: a JSON chain needs a key {key!r}{hint}")
         if "states" in obj:
             labels = _json_labels(obj["states"], name)
         where = f"{name}: key {key!r}"

@@ -93,7 +93,11 @@ def register(subparsers: Any) -> None:
         metavar="T",
         help="with --generator: the transition matrix P(T) = expm(Q T) (default: none)",
     )
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the result as one JSON object (an infinite time or count is null)",
+    )
     p.add_argument(
         "--plot", metavar="PNG", help="draw the state diagram to this file (default: no plot)"
     )
