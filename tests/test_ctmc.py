@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from markovrl.ctmc import ContinuousTimeMarkovChain
 from markovrl.errors import ChainFileError, InvalidTransitionMatrix, ValidationError
@@ -91,3 +92,25 @@ def test_shipped_queue_example() -> None:
     pi = ContinuousTimeMarkovChain.from_file(path).stationary_distribution()
     rho = (2 / 3) ** np.arange(4)
     np.testing.assert_allclose(pi, rho / rho.sum(), rtol=1e-13)
+
+
+def test_large_sparse_queue_stays_sparse() -> None:
+    # M/M/1/K with K = 10^5 and load 0.9 given sparse: pi_k proportional to 0.9^k
+    K, lam, mu = 100_000, 0.9, 1.0
+    up, down = np.full(K, lam), np.full(K, mu)
+    out = np.r_[up, 0.0] + np.r_[0.0, down]
+    Q = sp.diags([-out, up, down], [0, 1, -1], format="csr")
+    c = ContinuousTimeMarkovChain(Q)
+    assert c.is_sparse and c.uniformized().is_sparse and c.embedded_chain().is_sparse
+    pi = c.stationary_distribution()
+    k = np.arange(K + 1)
+    log_pi = k * np.log(lam / mu) + np.log(1 - lam / mu) - np.log1p(-((lam / mu) ** (K + 1)))
+    seen = log_pi > np.log(1e-290)
+    np.testing.assert_allclose(np.log(pi[seen]), log_pi[seen], atol=1e-9)
+    with pytest.raises(ValidationError, match="use distribution_at"):
+        c.transition_matrix(1.0)
+    # a short time from the empty queue: at most a few customers, as the dense P(t) says
+    small = ContinuousTimeMarkovChain(Q[:6, :6] - sp.diags([0, 0, 0, 0, 0, -lam]))
+    np.testing.assert_allclose(
+        small.distribution_at(0, 0.7), small.transition_matrix(0.7)[0], atol=1e-12
+    )

@@ -10,6 +10,9 @@ A stationary distribution solves ``pi Q = 0``: it is that of the *uniformised* c
 ``I + Q / lambda`` for any ``lambda >= max_i -Q[i, i]``, which is how it is computed here
 (by :meth:`MarkovChain.stationary_distributions`, so by GTH where the class allows, which
 reads only the off-diagonal rates). Communicating classes are those of the same chain.
+A sparse ``Q`` stays sparse throughout; for it, :meth:`ContinuousTimeMarkovChain.distribution_at`
+moves one distribution (``p0 expm(Q t)`` by ``scipy.sparse.linalg.expm_multiply``) where
+the dense ``P(t)`` would not fit.
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from markovrl.chainfile import read_chain_file
 from markovrl.errors import ChainFileError, InvalidTransitionMatrix, ValidationError
-from markovrl.markov import CommunicatingClass, MarkovChain, row_sum_tolerance
+from markovrl.markov import DENSE_RESULT_LIMIT, CommunicatingClass, MarkovChain, row_sum_tolerance
 
 __all__ = ["ContinuousTimeMarkovChain"]
 
@@ -32,7 +36,7 @@ class ContinuousTimeMarkovChain:
     """A finite continuous-time Markov chain with generator ``Q``.
 
     Args:
-        Q: the generator (nested list, numpy array or scipy sparse matrix): square,
+        Q: the generator (nested list, numpy array or scipy sparse matrix, kept sparse): square,
             finite, off-diagonal entries ``>= 0``, every row summing to 0 within a
             tolerance relative to the row's largest rate.
         states: labels of the states (default ``0 .. n-1``).
@@ -48,51 +52,68 @@ class ContinuousTimeMarkovChain:
     """
 
     def __init__(self, Q: Any, states: Sequence[Any] | None = None):
-        Qd = Q.toarray() if sp.issparse(Q) else Q
-        try:
-            raw = np.asarray(Qd)
-        except ValueError as exc:
-            raise InvalidTransitionMatrix(f"Q is not a rectangular matrix: {exc}") from None
-        if raw.dtype == object or not (np.issubdtype(raw.dtype, np.number) or raw.dtype == bool):
-            raise InvalidTransitionMatrix(f"Q must hold numbers; got dtype {raw.dtype}")
-        G = np.array(raw, dtype=np.float64)
-        if G.ndim != 2 or G.shape[0] != G.shape[1] or G.shape[0] == 0:
-            raise InvalidTransitionMatrix(f"Q must be a non-empty square matrix; got {G.shape}")
-        n = G.shape[0]
+        if sp.issparse(Q):
+            G: Any = sp.csr_matrix(Q, dtype=np.float64)
+            G.sum_duplicates()
+            shape = G.shape
+        else:
+            try:
+                raw = np.asarray(Q)
+            except ValueError as exc:
+                raise InvalidTransitionMatrix(f"Q is not a rectangular matrix: {exc}") from None
+            if raw.dtype == object or not (
+                np.issubdtype(raw.dtype, np.number) or raw.dtype == bool
+            ):
+                raise InvalidTransitionMatrix(f"Q must hold numbers; got dtype {raw.dtype}")
+            G = np.array(raw, dtype=np.float64)
+            shape = G.shape
+        if len(shape) != 2 or shape[0] != shape[1] or shape[0] == 0:
+            raise InvalidTransitionMatrix(f"Q must be a non-empty square matrix; got {shape}")
+        n = int(shape[0])
         labels = tuple(range(n)) if states is None else tuple(states)
         if len(labels) != n:
             raise InvalidTransitionMatrix(f"{len(labels)} state labels for a {n}x{n} generator")
         if len(set(labels)) != n:
             raise InvalidTransitionMatrix(f"state labels must be distinct; got {list(labels)}")
         self.states = labels
-        if not np.all(np.isfinite(G)):
-            r, c = np.argwhere(~np.isfinite(G))[0]
+        C = sp.coo_matrix(G)
+        bad_cell = ~np.isfinite(C.data)
+        if bad_cell.any():
+            k = int(np.flatnonzero(bad_cell)[0])
             raise InvalidTransitionMatrix(
-                f"Q has NaN or infinite rates: {self._row(int(r))}, column {int(c) + 1}"
+                f"Q has NaN or infinite rates: {self._row(int(C.row[k]))}, column {C.col[k] + 1}"
             )
-        off = G.copy()
-        np.fill_diagonal(off, 0.0)
-        neg = np.argwhere(off < 0)
+        off_diag = C.row != C.col
+        neg = np.flatnonzero(off_diag & (C.data < 0))
         if neg.size:
-            r, c = neg[0]
+            k = int(neg[0])
             raise InvalidTransitionMatrix(
-                f"Q's off-diagonal rates must be >= 0: {self._row(int(r))}, column {int(c) + 1} "
-                f"is {G[r, c]:.6g}" + (f" (and {len(neg) - 1} more)" if len(neg) > 1 else "")
+                f"Q's off-diagonal rates must be >= 0: {self._row(int(C.row[k]))}, column "
+                f"{C.col[k] + 1} is {C.data[k]:.6g}"
+                + (f" (and {neg.size - 1} more)" if neg.size > 1 else "")
             )
-        out_rate = off.sum(axis=1)
-        sums = G.sum(axis=1)
-        scale = np.maximum(np.maximum(out_rate, np.abs(np.diag(G))), 1.0)
-        tol = row_sum_tolerance(np.float64, n)
-        bad = np.flatnonzero(np.abs(sums) > tol * scale)
+        out_rate = np.bincount(C.row[off_diag], weights=C.data[off_diag], minlength=n)
+        diag = np.bincount(C.row[~off_diag], weights=C.data[~off_diag], minlength=n)
+        sums = out_rate + diag
+        scale = np.maximum(out_rate, np.abs(diag))
+        scale = np.where(scale > 0, scale, 1.0)
+        bad = np.flatnonzero(np.abs(sums) > row_sum_tolerance(np.float64, n) * scale)
         if bad.size:
             parts = [f"{self._row(int(i))} sums to {sums[i]:.6g}" for i in bad[:10]]
             more = f" (and {bad.size - 10} more rows)" if bad.size > 10 else ""
             raise InvalidTransitionMatrix(
                 "every row of a generator Q must sum to 0: " + "; ".join(parts) + more
             )
-        self.Q = G
+        self.Q: Any = G
         self.n_states = n
         self._out_rate = out_rate
+        off = sp.csr_matrix((C.data[off_diag], (C.row[off_diag], C.col[off_diag])), shape=(n, n))
+        off.eliminate_zeros()
+        self._off = off
+
+    @property
+    def is_sparse(self) -> bool:
+        return sp.issparse(self.Q)
 
     @classmethod
     def from_file(cls, path: Any, states: Sequence[Any] | None = None) -> ContinuousTimeMarkovChain:
@@ -115,44 +136,71 @@ class ContinuousTimeMarkovChain:
     def transition_matrix(self, t: float) -> np.ndarray:
         """``P(t) = expm(Q t)``: ``P(t)[i, j] = P(S_t = j | S_0 = i)`` (rows sum to 1).
 
+        Dense (for at most :data:`~markovrl.markov.DENSE_RESULT_LIMIT` states; for a
+        large sparse chain, :meth:`distribution_at` moves one distribution instead).
+
         >>> c = ContinuousTimeMarkovChain([[-1, 1], [2, -2]])
         >>> P = c.transition_matrix(0.5)  # a two-state chain: exp(-3 t) mixing
         >>> bool(np.isclose(P[0, 1], (1 - np.exp(-1.5)) / 3))
         True
         """
+        t = self._time(t)
+        if self.n_states > DENSE_RESULT_LIMIT:
+            raise ValidationError(
+                f"P(t) is a dense {self.n_states} x {self.n_states} matrix; it is formed for at "
+                f"most {DENSE_RESULT_LIMIT} states (use distribution_at)"
+            )
+        Qd = self.Q.toarray() if self.is_sparse else self.Q
+        P = np.clip(scipy.linalg.expm(Qd * t), 0.0, None)
+        return np.asarray(P / P.sum(axis=1, keepdims=True))
+
+    def distribution_at(self, p0: Any, t: float) -> np.ndarray:
+        """The distribution of ``S_t`` given that of ``S_0`` (a distribution or a label):
+        ``p0 expm(Q t)``, computed without forming ``expm(Q t)`` (sparse-friendly).
+
+        >>> c = ContinuousTimeMarkovChain([[-1, 1], [2, -2]])
+        >>> bool(np.allclose(c.distribution_at(0, 0.5), c.transition_matrix(0.5)[0]))
+        True
+        """
+        t = self._time(t)
+        uni = self.uniformized()
+        d = uni.distribution_after(p0, 0)  # validated, as a vector
+        QT = sp.csr_matrix(self.Q).T.tocsr()
+        out = np.clip(spla.expm_multiply(QT * t, d), 0.0, None)
+        return np.asarray(out / out.sum())
+
+    @staticmethod
+    def _time(t: float) -> float:
         t = float(t)
         if not np.isfinite(t) or t < 0:
             raise ValidationError(f"t must be a finite time >= 0; got {t}")
-        P = scipy.linalg.expm(self.Q * t)
-        P = np.clip(P, 0.0, None)
-        return np.asarray(P / P.sum(axis=1, keepdims=True))
+        return t
 
     def embedded_chain(self) -> MarkovChain:
         """The jump chain ``J[i, j] = Q[i, j] / -Q[i, i]``; an absorbing state stays put."""
-        J = self.Q.copy()
-        np.fill_diagonal(J, 0.0)
         rate = self._out_rate
-        moving = rate > 0
-        J[moving] /= rate[moving, None]
-        J[~moving] = 0.0
-        J[np.flatnonzero(~moving), np.flatnonzero(~moving)] = 1.0
-        return MarkovChain(J, states=self.states)
+        still = np.flatnonzero(rate == 0)
+        inv = np.where(rate > 0, 1.0 / np.where(rate > 0, rate, 1.0), 0.0)
+        J = sp.diags(inv) @ self._off + sp.csr_matrix(
+            (np.ones(still.size), (still, still)), shape=self._off.shape
+        )
+        return MarkovChain(J if self.is_sparse else J.toarray(), states=self.states)
 
     def uniformized(self, rate: float | None = None) -> MarkovChain:
         """``I + Q / lambda``: the chain observed at the events of a Poisson clock of rate
         ``lambda`` (default twice the largest exit rate, so every state keeps a self-loop
         and the chain is aperiodic); same stationary distributions and classes as ``Q``."""
-        lam = 2.0 * float(self._out_rate.max()) if rate is None else float(rate)
-        if rate is not None and lam < float(self._out_rate.max()):
+        top = float(self._out_rate.max())
+        lam = 2.0 * top if rate is None else float(rate)
+        if rate is not None and not lam >= top:
             raise ValidationError(
-                f"a uniformisation rate must be >= the largest exit rate {self._out_rate.max():.6g}"
+                f"a uniformisation rate must be >= the largest exit rate {top:.6g}"
             )
         if lam <= 0:
             return MarkovChain(np.eye(self.n_states), states=self.states)
-        U = self.Q / lam
-        np.fill_diagonal(U, 0.0)
-        np.fill_diagonal(U, np.clip(1.0 - U.sum(axis=1), 0.0, None))
-        return MarkovChain(U, states=self.states)
+        stay = np.clip(1.0 - self._out_rate / lam, 0.0, None)
+        U = self._off / lam + sp.diags(stay)
+        return MarkovChain(U if self.is_sparse else U.toarray(), states=self.states)
 
     def communicating_classes(self) -> tuple[CommunicatingClass, ...]:
         """The communicating classes (periods are those of the uniformised chain: 1)."""
