@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from markovrl.chainfile import MAX_CELLS, parse_number, read_chain_file
 from markovrl.errors import ChainFileError
@@ -195,3 +198,23 @@ def test_matrix_errors_from_a_file_name_the_file(tmp_path: Path) -> None:
     f = _write(tmp_path, "labels.json", json.dumps({"P": [[1]], "states": ["a", "b"]}))
     with pytest.raises(ChainFileError, match=r"labels.json: 2 state labels for a 1x1 matrix"):
         MarkovChain.from_file(f)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.text("0123456789.eE+-", min_size=1, max_size=12))
+def test_a_row_read_at_once_agrees_with_the_cell_grammar(cell: str) -> None:
+    # whole rows of plain decimals are read in one pass; the result must be the one
+    # parse_number gives the cell alone (or the same refusal)
+    try:
+        expected: float | None = parse_number(cell, "x")
+    except ChainFileError:
+        expected = None
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "c.csv"
+        f.write_text(f"{cell},0\n0,1\n")
+        try:
+            got: float | None = float(read_chain_file(f)[0][0, 0])
+        except ChainFileError as exc:
+            assert "row 1, column 1" in str(exc)
+            got = None
+    assert got == expected

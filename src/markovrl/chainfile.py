@@ -226,6 +226,34 @@ def _square_limit(name: str, n: int, max_cells: int) -> None:
         )
 
 
+_PLAIN_CHARS = re.compile(r"[0-9.eE+-]*")
+
+
+def _plain_decimals(cells: list[str]) -> list[float] | None:
+    """A row of plain decimals, read in one pass; None where any cell needs a closer look.
+
+    On the characters ``0-9 . e E + -`` Python's ``float`` reads exactly the decimal
+    grammar of :func:`parse_number`, in time linear in the (bounded) length; a result
+    that is infinite, or 0 from a cell with a non-zero digit, sends the row to
+    :func:`parse_number`, which names the cell.
+    """
+    if not _PLAIN_CHARS.fullmatch("".join(cells)):
+        return None
+    if any(len(c) > MAX_NUMBER_CHARS for c in cells):
+        return None
+    try:
+        row = [float(c) for c in cells]
+    except ValueError:
+        return None
+    for c, x in zip(cells, row, strict=True):
+        if x == 0.0:
+            if c != "0" and _NONZERO_DIGIT.search(c.lower().partition("e")[0]):
+                return None
+        elif not math.isfinite(x):
+            return None
+    return row
+
+
 def _lines(text: str) -> Iterator[str]:
     """The lines of ``text`` one at a time (``io.StringIO`` would hold a 4-byte-a-char copy)."""
     start = 0
@@ -278,10 +306,13 @@ def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[A
                     "(P must be square)"
                 )
             n_rows += 1
-            values.extend(
-                parse_number(c, f"{name}: row {n_rows}, column {j + 1}")
-                for j, c in enumerate(cells)
-            )
+            row = _plain_decimals(cells)
+            if row is None:  # fractions, or a cell to refuse: cell by cell, with its place
+                row = [
+                    parse_number(c, f"{name}: row {n_rows}, column {j + 1}")
+                    for j, c in enumerate(cells)
+                ]
+            values.extend(row)
     except csv.Error as exc:
         raise ChainFileError(f"{name}: line {reader.line_num} is not CSV: {exc}") from None
     if n_rows == 0:
