@@ -6,9 +6,15 @@ The package follows the reference text's ladder, bottom up: Markov chains
 tabular control (:mod:`markovrl.tabular`) and function approximation
 (:mod:`markovrl.deep`, which needs the ``deep`` extra). Importing the package registers
 markovrl's Gymnasium environments (``markovrl/GridMaze-v0``, ``markovrl/Grid-v0``).
+
+The agents are importable from here (``from markovrl import DQN, QLearning, load``, see
+:mod:`markovrl.api`); each is imported on first use, so ``import markovrl`` stays light
+and needs no JAX.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 __version__ = "0.1.0"
 
@@ -16,4 +22,33 @@ from markovrl import envs as _envs
 
 _envs.register_envs()
 
-__all__ = ["__version__"]
+_LAZY = (
+    "QLearning",
+    "SARSA",
+    "ExpectedSARSA",
+    "DoubleQLearning",
+    "MonteCarlo",
+    "DQN",
+    "A2C",
+    "PPO",
+    "load",
+    "presets",
+)
+
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("load", "presets"):
+        from markovrl import api
+
+        return getattr(api, name)
+    if name in _LAZY:
+        from markovrl.api import agent_class
+
+        return agent_class(name)
+    raise AttributeError(f"module 'markovrl' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

@@ -7,6 +7,9 @@ greedy policy ``pi*(s) = argmax_a Q(s, a)`` of text section 4, or the policy's m
 and saves to and loads from a checkpoint directory (``save(dir)``,
 ``Agent.load(dir, env=...)``; safetensors + JSON, see :mod:`markovrl.checkpoint`).
 ``markovrl train`` and ``markovrl eval`` drive any class that follows it.
+:class:`Predictor` gives every agent Stable-Baselines3's ``predict(obs, deterministic=...)``
+on top of ``act``, and :func:`preset_settings` is how an agent's ``preset=`` argument
+fills its config from a preset shipped in ``markovrl/presets/``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,14 @@ import numpy as np
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
-__all__ = ["Agent", "Callback", "EvalResult", "evaluate_policy_in_env"]
+__all__ = [
+    "Agent",
+    "Callback",
+    "EvalResult",
+    "Predictor",
+    "evaluate_policy_in_env",
+    "preset_settings",
+]
 
 Callback = Callable[[int, dict[str, Any]], bool | None]
 """``callback(step, metrics)``; returning ``False`` stops training early."""
@@ -47,12 +57,85 @@ class Agent(Protocol):
 
     def act(self, obs: Any, explore: bool = False) -> Any: ...
 
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[Any, Any]: ...
+
     def save(self, directory: str | Path) -> Path: ...
 
     @classmethod
     def load(cls, directory: str | Path, env: Any = None) -> Agent: ...
 
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult: ...
+
+
+class Predictor:
+    """Stable-Baselines3's ``predict`` for any agent that has ``act(obs, explore)``.
+
+    ``predict(obs, deterministic=True)`` is ``act(obs, explore=False)``, the greedy
+    ``argmax_a Q(s, a)`` (or the policy's mode); ``deterministic=False`` explores as the
+    agent does in training. It returns ``(action, state)`` like SB3, ``state`` being
+    ``None`` (no agent here is recurrent). A batch of observations (one more leading axis
+    than the observation space) gives an array of actions.
+    """
+
+    env: Any
+
+    def act(self, obs: Any, explore: bool = False) -> Any:  # pragma: no cover - agents override
+        raise NotImplementedError
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[Any, Any]:
+        """``(action, None)``: the agent's action for ``observation`` (or a batch of them)."""
+        shape = getattr(getattr(self, "env", None), "observation_space", None)
+        shape = getattr(shape, "shape", None)
+        arr = np.asarray(observation)
+        if shape is not None and arr.ndim == len(shape) + 1:
+            actions = [self.act(o, explore=not deterministic) for o in arr]
+            return np.asarray(actions), None
+        return self.act(observation, explore=not deterministic), None
+
+
+def preset_settings(
+    cls: Any, algo: str, env: Any, config: Any, preset: str | None
+) -> tuple[Any, Any]:
+    """``(env, config)`` for an agent built as ``cls(env, config, preset=NAME)``.
+
+    Without a preset both pass through (``env`` must be given). With one, the config is
+    the preset's ``[algo]`` table over ``cls.Config``'s defaults, and ``env`` (an id or an
+    env) wins over the preset's ``[env]`` table; with ``env=None`` the preset's
+    environment is made. Passing a ``config`` as well is refused: it would silently
+    discard the preset.
+    """
+    from markovrl.errors import ConfigError
+
+    if preset is None:
+        if env is None:
+            raise ConfigError(f"{cls.__name__} needs an environment (an id or an env), or preset=")
+        return env, config
+    from markovrl.config import config_from_mapping, load_preset
+
+    if config is not None:
+        raise ConfigError(f"give either config= or preset={preset!r}, not both")
+    table = load_preset(algo, preset)
+    penv = table.pop("__env__", {})
+    table.pop("__run__", None)
+    if env is None:
+        if not penv.get("id"):
+            raise ConfigError(f"preset {preset!r} names no environment; pass env=")
+        from markovrl.envs.make import make_env
+
+        env = make_env(penv["id"], **dict(penv.get("kwargs", {})))
+    return env, config_from_mapping(cls.Config, table, where=f"preset {preset!r} [{algo}]")
 
 
 @dataclass(frozen=True)

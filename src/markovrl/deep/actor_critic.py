@@ -52,7 +52,7 @@ import numpy as np
 import optax
 from gymnasium import spaces
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
 from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
@@ -701,13 +701,14 @@ class FlatParams:
 _COMPILED: dict[Any, tuple[Any, ...]] = {}
 
 
-class OnPolicyAgent:
+class OnPolicyAgent(Predictor):
     """The agent contract for on-policy actor-critic learners; subclasses add the loss."""
 
     Config: ClassVar[type] = OnPolicyConfig
     algo: ClassVar[str] = "on-policy"
 
-    def __init__(self, env: Any, config: Any = None) -> None:
+    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
+        env, config = preset_settings(type(self), self.algo, env, config, preset)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
 from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
@@ -415,7 +415,7 @@ def _np_random(env: Any) -> np.random.Generator:
 
 
 # --------------------------------------------------------------------------- the agent
-class DQN:
+class DQN(Predictor):
     """Deep Q-Network agent (Mnih et al. 2015) on any Box/Discrete-observation, Discrete-action env.
 
     Example:
@@ -428,7 +428,14 @@ class DQN:
 
     Config: ClassVar[type[DQNConfig]] = DQNConfig
 
-    def __init__(self, env: Any, config: DQNConfig | None = None, network: Any = None) -> None:
+    def __init__(
+        self,
+        env: Any = None,
+        config: DQNConfig | None = None,
+        network: Any = None,
+        *,
+        preset: str | None = None,
+    ) -> None:
         import jax
 
         from markovrl.deep._jax import enable_compilation_cache
@@ -436,6 +443,7 @@ class DQN:
 
         enable_compilation_cache()  # persistent XLA cache, before the first compile
 
+        env, config = preset_settings(type(self), "dqn", env, config, preset)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 

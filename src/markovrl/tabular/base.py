@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
 from markovrl.checkpoint import load_checkpoint, save_checkpoint
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
@@ -131,7 +131,7 @@ def _closed() -> float:
     raise RuntimeError("the uniform stream of a finished run of generic episodes was used")
 
 
-class TabularLearner:
+class TabularLearner(Predictor):
     """Base of the tabular control methods; see the module docstring.
 
     Args:
@@ -148,7 +148,8 @@ class TabularLearner:
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
 
-    def __init__(self, env: Any, config: Any = None) -> None:
+    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
+        env, config = preset_settings(type(self), self.name, env, config, preset)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 
@@ -482,6 +483,7 @@ class TabularLearner:
             "rng": self.rng.bit_generator.state,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
+            "env_id": getattr(getattr(self.env, "spec", None), "id", None),
         }
         return save_checkpoint(directory, self._arrays(), state)
 

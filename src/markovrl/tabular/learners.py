@@ -431,10 +431,10 @@ class DoubleQLearning(_TDLearner):
     name = "double-q-learning"
     method = K.DOUBLE_Q
 
-    def __init__(self, env: Any, config: Any = None) -> None:
+    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
         self.q_a = np.zeros((1, 1))
         self.q_b = np.zeros((1, 1))
-        super().__init__(env, config)
+        super().__init__(env, config, preset=preset)
         self.counts_b = np.zeros_like(self.counts)
 
     @property  # type: ignore[override]
@@ -563,8 +563,8 @@ class MonteCarloControl(TabularLearner):
     Config: ClassVar[type] = MonteCarloConfig
     name = "monte-carlo"
 
-    def __init__(self, env: Any, config: Any = None) -> None:
-        super().__init__(env, config)
+    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
+        super().__init__(env, config, preset=preset)
         self._first_t = np.full(self.n_states * self.n_actions, -1, dtype=np.int64)
         cap = self.time_limit if self.time_limit > 0 else 1024
         self._buf = (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap))

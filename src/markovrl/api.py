@@ -1,0 +1,186 @@
+"""The Python surface: agents by name, ``load`` for any run or checkpoint, the shipped presets.
+
+What ``from markovrl import DQN, QLearning, load`` gives. The agent classes are the
+library's own (:mod:`markovrl.tabular`, :mod:`markovrl.deep`), found through the
+algorithm registry (:mod:`markovrl.algorithms`) so that importing markovrl imports
+neither JAX nor numba until a deep agent is asked for. :func:`load` opens a run
+directory (``runs/dqn-CartPole-v1-.../``, whose ``checkpoint/`` it finds) or a checkpoint
+directory written by ``agent.save(dir)``, and rebuilds the agent with its environment.
+:func:`presets` lists the presets shipped in ``markovrl/presets/`` with the algorithms
+and environment each is for.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from markovrl.algorithms import get_algorithm
+from markovrl.errors import CheckpointError, ConfigError
+
+__all__ = ["AGENT_NAMES", "PresetInfo", "agent_class", "find_checkpoint", "load", "presets"]
+
+AGENT_NAMES: dict[str, str] = {
+    "QLearning": "q-learning",
+    "SARSA": "sarsa",
+    "ExpectedSARSA": "expected-sarsa",
+    "DoubleQLearning": "double-q-learning",
+    "MonteCarlo": "monte-carlo",
+    "DQN": "dqn",
+    "A2C": "a2c",
+    "PPO": "ppo",
+}
+"""Python name of each agent class -> its algorithm name (``markovrl train NAME``)."""
+
+CHECKPOINT_DIR = "checkpoint"  # the run directory's checkpoint, as markovrl.training writes it
+STATE_FILE = "state.json"  # what marks a checkpoint directory (markovrl.checkpoint)
+
+
+def agent_class(name: str) -> Any:
+    """The agent class called ``name`` (``"DQN"``) or registered as ``name`` (``"dqn"``)."""
+    algo = AGENT_NAMES.get(name, name)
+    return get_algorithm(algo).load()
+
+
+def find_checkpoint(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
+    """``(checkpoint_dir, run_dir or None)`` for a run directory or a checkpoint directory.
+
+    A folder that is neither is refused with a :class:`~markovrl.errors.CheckpointError`
+    that says what it lacks.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise CheckpointError(f"no such run or checkpoint directory: {p}")
+    if not p.is_dir():
+        raise CheckpointError(
+            f"{p} is a file; load takes a run directory or a checkpoint directory"
+        )
+    if (p / STATE_FILE).is_file():
+        parent = p.parent
+        return p, (parent if (parent / "config.toml").is_file() else None)
+    if (p / CHECKPOINT_DIR / STATE_FILE).is_file():
+        return p / CHECKPOINT_DIR, p
+    if (p / "config.toml").is_file():
+        raise CheckpointError(
+            f"{p} is a run directory without a checkpoint ({CHECKPOINT_DIR}/{STATE_FILE} is "
+            "missing: the run stopped before it saved)"
+        )
+    raise CheckpointError(
+        f"{p} is neither a markovrl run directory (config.toml and {CHECKPOINT_DIR}/) nor a "
+        f"checkpoint directory ({STATE_FILE})"
+    )
+
+
+def _saved_state(checkpoint: Path) -> dict[str, Any]:
+    """The ``state`` table of a checkpoint's JSON, read without loading its arrays."""
+    try:
+        meta = json.loads((checkpoint / STATE_FILE).read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{checkpoint / STATE_FILE} is corrupted: {exc}") from None
+    state = meta.get("state") if isinstance(meta, dict) else None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{checkpoint} is not a markovrl checkpoint (no state table)")
+    return state
+
+
+def load(path: str | os.PathLike[str], env: Any = None) -> Any:
+    """The agent saved in ``path``: a run directory (its ``checkpoint/``) or a checkpoint.
+
+    The environment is, in order: ``env`` (an id or an env), the run's ``config.toml``
+    (id and keyword arguments), or the id the checkpoint recorded. The agent acts as the
+    saved one did; ``learn`` goes on training it.
+    """
+    from markovrl.envs.make import make_env
+
+    checkpoint, run_dir = find_checkpoint(path)
+    state = _saved_state(checkpoint)
+    algo = state.get("algo")
+    if not isinstance(algo, str):
+        raise CheckpointError(f"{checkpoint} does not say which algorithm saved it")
+    try:
+        cls = get_algorithm(algo).load()
+    except ConfigError as exc:
+        raise CheckpointError(f"{checkpoint}: {exc}") from None
+    if env is None and run_dir is not None:
+        from markovrl.runs import Run
+
+        r = Run.open(run_dir).read_config().get("run", {})
+        if "env" in r:
+            env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
+    if env is None and state.get("env_id"):
+        env = make_env(str(state["env_id"]))
+    if env is None:
+        raise CheckpointError(f"{checkpoint} does not name its environment; pass env=")
+    if isinstance(env, str):
+        env = make_env(env)
+    return cls.load(checkpoint, env=env)
+
+
+@dataclass(frozen=True)
+class PresetInfo:
+    """One preset file of ``markovrl/presets/``: what it is for, and its settings."""
+
+    name: str
+    env: str | None  # the [env] table's id
+    env_kwargs: dict[str, Any]
+    algorithms: tuple[str, ...]  # the algorithm tables it has, in file order
+    summary: str  # the file's first comment line
+
+    def text(self) -> str:
+        """The preset's TOML, as shipped."""
+        return _preset_path(self.name).read_text(encoding="utf-8")
+
+    def config(self, algo: str) -> Any:
+        """The preset's settings for ``algo`` as that agent's config dataclass."""
+        from markovrl.config import config_from_mapping, load_preset
+
+        cls = agent_class(algo)
+        table = load_preset(AGENT_NAMES.get(algo, algo), self.name)
+        table.pop("__env__", None)
+        table.pop("__run__", None)
+        return config_from_mapping(cls.Config, table, where=f"preset {self.name!r} [{algo}]")
+
+
+def _preset_path(name: str) -> Any:
+    return resources.files("markovrl") / "presets" / f"{name}.toml"
+
+
+def presets(name: str | None = None) -> Any:
+    """Every shipped preset as a :class:`PresetInfo` (sorted by name), or the one called ``name``.
+
+    >>> [p.algorithms for p in presets() if p.name == "cartpole"]
+    [('ppo', 'a2c', 'dqn')]
+    """
+    from markovrl.config import known_presets, load_preset
+
+    names = known_presets()
+    if name is not None:
+        if name not in names:
+            load_preset("", name)  # refuses an unknown name with the known ones listed
+        names = [name]
+    out = []
+    for n in names:
+        text = _preset_path(n).read_text(encoding="utf-8")
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"preset {n}.toml is not valid TOML: {exc}") from None
+        env = data.get("env", {})
+        comments = [ln.lstrip("# ").strip() for ln in text.splitlines() if ln.startswith("#")]
+        out.append(
+            PresetInfo(
+                name=n,
+                env=env.get("id"),
+                env_kwargs=dict(env.get("kwargs", {})),
+                algorithms=tuple(
+                    k for k, v in data.items() if isinstance(v, dict) and k not in ("env", "run")
+                ),
+                summary=comments[0] if comments else "",
+            )
+        )
+    return out[0] if name is not None else out

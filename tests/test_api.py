@@ -1,0 +1,117 @@
+"""The Python surface: ``from markovrl import ...``, ``preset=``, ``predict``, ``save``/``load``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import markovrl
+from markovrl.errors import CheckpointError, ConfigError
+
+
+def test_import_is_light_and_core_only() -> None:
+    code = (
+        "import sys, markovrl\n"
+        "from markovrl import QLearning, load\n"
+        "print('jax' in sys.modules, 'flax' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_unknown_attribute_is_an_attribute_error() -> None:
+    with pytest.raises(AttributeError, match="nope"):
+        _ = markovrl.nope  # type: ignore[attr-defined]
+
+
+def test_q_learning_with_preset_finds_the_optimal_path_and_reloads(tmp_path) -> None:
+    from markovrl import QLearning, load
+
+    agent = QLearning("markovrl/GridMaze-v0", preset="gridmaze")
+    # the preset's [q-learning] table, not the dataclass defaults
+    assert (agent.config.alpha, agent.config.gamma, agent.config.epsilon) == (0.5, 0.9, 0.3)
+    agent.learn(episodes=10_000)
+    obs, _ = agent.env.reset(seed=0)
+    action, state = agent.predict(obs, deterministic=True)
+    assert state is None
+    # exact dynamic programming on the same maze: the greedy action is optimal
+    truth = agent.ground_truth()
+    assert truth is not None
+    q_star = truth.q_star
+    assert q_star[obs, action] == pytest.approx(q_star[obs].max())
+    # the optimal path's undiscounted return on the text's maze
+    assert agent.evaluate(episodes=1).mean_return == pytest.approx(1007.0)
+    agent.save(tmp_path / "maze")
+    again = load(tmp_path / "maze")
+    assert type(again) is QLearning
+    states = np.arange(agent.n_states)
+    acts, _ = again.predict(states, deterministic=True)
+    np.testing.assert_array_equal(acts, agent.greedy_actions())
+
+
+def test_preset_makes_its_environment_and_refuses_config_too() -> None:
+    from markovrl import SARSA, MonteCarlo
+
+    agent = SARSA(preset="gridmaze")
+    assert agent.env.spec.id == "markovrl/GridMaze-v0"
+    assert agent.config.epsilon_duration == 8_000
+    with pytest.raises(ConfigError, match="not both"):
+        MonteCarlo("markovrl/GridMaze-v0", MonteCarlo.Config(), preset="gridmaze")
+    with pytest.raises(ConfigError, match="unknown preset 'nope'"):
+        SARSA(preset="nope")
+    with pytest.raises(ConfigError, match="needs an environment"):
+        SARSA()
+
+
+def test_load_finds_the_checkpoint_of_a_run_folder(tmp_path) -> None:
+    from markovrl.training import resolve, train
+
+    spec = resolve("sarsa", preset="gridmaze", episodes=300, seed=3)
+    summary = train(spec, out=tmp_path / "run", eval_episodes=1)
+    agent = markovrl.load(summary["run_dir"])
+    assert type(agent).__name__ == "SARSA"
+    assert agent.episodes_done == 300
+    ckpt = markovrl.load(tmp_path / "run" / "checkpoint")
+    np.testing.assert_array_equal(ckpt.q, agent.q)
+
+
+def test_load_refuses_a_folder_that_is_neither(tmp_path) -> None:
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match="neither a markovrl run directory"):
+        markovrl.load(tmp_path / "empty")
+    (tmp_path / "stopped").mkdir()
+    (tmp_path / "stopped" / "config.toml").write_text("[run]\nalgo = 'sarsa'\n")
+    with pytest.raises(CheckpointError, match="without a checkpoint"):
+        markovrl.load(tmp_path / "stopped")
+    with pytest.raises(CheckpointError, match="no such"):
+        markovrl.load(tmp_path / "missing")
+
+
+def test_presets_are_loadable_in_python() -> None:
+    infos = {p.name: p for p in markovrl.presets()}
+    assert infos["cartpole"].env == "CartPole-v1"
+    assert infos["gridmaze-coords"].env_kwargs == {"obs": "coords"}
+    assert "q-learning" in infos["gridmaze"].algorithms
+    cfg = infos["gridmaze"].config("q-learning")
+    assert (cfg.alpha, cfg.gamma) == (0.5, 0.9)
+    assert "[env]" in markovrl.presets("nature").text()
+
+
+def test_dqn_predict_is_the_argmax_of_q_and_survives_save_load(tmp_path) -> None:
+    from markovrl import DQN
+
+    agent = DQN("CartPole-v1", preset="cartpole")
+    assert agent.config.learning_rate == pytest.approx(2.3e-3)
+    assert tuple(agent.config.net_arch) == (256, 256)
+    agent.learn(1_500)  # past learning_starts (1000): some updates happened
+    obs, _ = agent.env.reset(seed=0)
+    action, _ = agent.predict(obs, deterministic=True)
+    assert action == int(np.argmax(agent.q_values(obs)))
+    batch, _ = agent.predict(np.stack([obs, obs]), deterministic=True)
+    assert batch.tolist() == [action, action]
+    agent.save(tmp_path / "dqn")
+    again = markovrl.load(tmp_path / "dqn")
+    np.testing.assert_allclose(again.q_values(obs), agent.q_values(obs), rtol=1e-6)
