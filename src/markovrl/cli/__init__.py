@@ -28,6 +28,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "eval",
     "ablate",
     "algorithms",
+    "presets",
     "plot",
     "sweep",
     "demo",

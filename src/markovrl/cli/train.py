@@ -38,7 +38,16 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
         description=f"Train {info.title} ({info.model}, {info.kind}, {info.policy}).",
     )
     add_env_arguments(p, required=False)
-    p.add_argument("--preset", default=None, help="a preset shipped with markovrl")
+    from markovrl.api import presets
+
+    have = [x.name for x in presets() if info.name in x.algorithms]
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help=f"a preset shipped with markovrl for {info.name}: {', '.join(have) or 'none'} "
+        "(see `markovrl presets`)",
+    )
     p.add_argument("--config", default=None, metavar="FILE", help="a TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
     p.add_argument("--steps", type=int, default=None, help="environment steps to train for")
