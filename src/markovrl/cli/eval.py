@@ -15,12 +15,27 @@ from markovrl.runs import Run
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("eval", help="evaluate a trained run", description=__doc__)
-    p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=10_000)
-    p.add_argument("--record", default=None, metavar="FILE.gif", help="write one episode as a GIF")
-    p.add_argument("--json", action="store_true")
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a trained run",
+        description="Evaluate a trained run's greedy policy: the mean and standard deviation "
+        "of the return and the success rate, over --episodes episodes.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by markovrl train")
+    p.add_argument("--episodes", type=int, default=10, help="greedy episodes to play (default: 10)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=10_000,
+        help="episode i starts from reset seed SEED + i (default: 10000)",
+    )
+    p.add_argument(
+        "--record",
+        default=None,
+        metavar="FILE",
+        help="also play one greedy episode (seed --seed) into FILE, a .gif or .mp4 (default: none)",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
 
 
@@ -34,18 +49,35 @@ def run(args: argparse.Namespace) -> int:
         raise CheckpointError(f"{args.run_dir}/config.toml has no [run] algo and env")
     info = get_algorithm(r["algo"])
     cls = info.load()
+    render_env = None
+    if args.record:  # every check that can fail, before any evaluation work
+        from markovrl.record import prepare_recording
+
+        render_env = prepare_recording(args.record, r["env"], r.get("env_kwargs", {}))
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     agent = cls.load(Path(run_dir.path) / "checkpoint", env=env)
     result = agent.evaluate(episodes=args.episodes, seed=args.seed)
-    if args.record:
-        record = getattr(agent, "record", None)
-        if record is None:
-            raise ConfigError(f"{info.name} agents cannot record episodes yet")
-        record(args.record, seed=args.seed)
+    recording = None
+    if render_env is not None:
+        from markovrl.record import record_episode
+
+        recording = record_episode(agent, render_env, args.record, seed=args.seed)
+        render_env.close()
     if args.json:
         print_json(
-            {"run_dir": str(run_dir.path), "algo": info.name, "env": r["env"], **result.as_dict()}
+            {
+                "run_dir": str(run_dir.path),
+                "algo": info.name,
+                "env": r["env"],
+                **result.as_dict(),
+                **({"recording": vars(recording)} if recording is not None else {}),
+            }
         )
     else:
         print(f"{info.name} on {r['env']}: " + format_eval(result))
+    if recording is not None and not args.json:
+        print(
+            f"recorded {recording.frames} frames ({recording.length} steps, return "
+            f"{recording.episode_return:.2f}) to {recording.path}"
+        )
     return 0
