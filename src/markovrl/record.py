@@ -150,12 +150,13 @@ def record_episode(
     ``render_fps`` (30 when it names none). The episode stops at termination, truncation or
     ``max_steps``.
     """
-    import imageio.v2 as imageio
+    from imageio import v2
 
+    imageio: Any = v2  # (its stubs type the writers too narrowly)
     suffix = _check_suffix(path)
     fps = int(fps or env.metadata.get("render_fps") or 30)
     obs, _ = env.reset(seed=seed)
-    frames = [np.asarray(env.render())[..., :3]]
+    frames: list[np.ndarray] = [np.asarray(env.render())[..., :3]]
     total, n, done = 0.0, 0, False
     while not done and n < max_steps:
         obs, r, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
