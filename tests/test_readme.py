@@ -1,0 +1,47 @@
+"""The README's Python section runs as written: a doctest, in a scratch directory."""
+
+from __future__ import annotations
+
+import doctest
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+FULL_BUDGET = "dqn.learn(50_000)"
+
+
+def python_block() -> str:
+    text = README.read_text(encoding="utf-8")
+    section = text.split("\n## Python\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(blocks) == 1, "the README's Python section has one python block"
+    return blocks[0]
+
+
+def run_doctest(source: str, where: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(where)
+    test = doctest.DocTestParser().get_doctest(source, {}, "README.md", str(README), 0)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    runner.run(test)
+    assert runner.summarize(verbose=False).failed == 0, "README.md's Python example failed"
+
+
+def test_the_python_block_is_a_doctest() -> None:
+    examples = doctest.DocTestParser().get_examples(python_block())
+    assert len(examples) >= 10
+    assert FULL_BUDGET in python_block()
+
+
+def test_readme_python_example_with_a_short_dqn_budget(tmp_path, monkeypatch) -> None:
+    # Everything as written except DQN's budget: 1,500 steps (past its 1,000 learning
+    # starts, so it trains) instead of 50,000; what follows does not depend on the budget.
+    source = python_block().replace(FULL_BUDGET, "dqn.learn(1_500)")
+    run_doctest(source, tmp_path, monkeypatch)
+    assert (tmp_path / "runs" / "maze-q" / "state.json").is_file()
+
+
+@pytest.mark.slow
+def test_readme_python_example_as_written(tmp_path, monkeypatch) -> None:
+    run_doctest(python_block(), tmp_path, monkeypatch)
