@@ -18,6 +18,7 @@ from importlib import resources
 from typing import Any
 
 from markovrl.cli._common import print_json
+from markovrl.cli.helptext import plain_text
 from markovrl.config import known_presets, parse_set
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
@@ -28,7 +29,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "ablate",
         help="ablate DQN's target network and replay buffer (Mnih et al. 2015)",
-        description=__doc__,
+        description=plain_text(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("algo", choices=["dqn"], help="the agent to ablate (dqn)")
@@ -38,9 +39,13 @@ def register(sub: Any) -> None:
     p.add_argument("--steps", type=int, required=True, help="env steps per run")
     p.add_argument("--preset", default=None, help="base settings (default: the env's preset)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
-    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument(
+        "--seed", type=int, default=0, help="first seed; runs use SEED .. SEED+N-1 (default: 0)"
+    )
     p.add_argument("--eval-every", type=int, default=None, help="steps between greedy evaluations")
-    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="episodes per greedy evaluation (default: 10)"
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="directory for table, JSON, plot")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no per-run lines")

@@ -12,7 +12,7 @@ from markovrl.cli._common import print_json
 
 def register(sub: Any) -> None:
     p = sub.add_parser("algorithms", help="the taxonomy table of the text (section 3.4)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the table as one JSON object")
     p.set_defaults(func=run)
 
 

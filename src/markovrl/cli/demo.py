@@ -16,15 +16,22 @@ import time
 from pathlib import Path
 from typing import Any
 
+from markovrl.cli.helptext import plain_text
+
 TEXT_MATRIX = "1/4,1/2,1/4\n1/3,0,2/3\n1/4,0,1/2\n"
 CORRECTED = "1/4,1/2,1/4\n1/3,0,2/3\n1/2,0,1/2\n"
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("demo", help="a short tour: chain, DP, Q-learning, DQN", description=__doc__)
+    p = sub.add_parser(
+        "demo", help="a short tour: chain, DP, Q-learning, DQN", description=plain_text(__doc__)
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="keep the tour's files here")
     p.add_argument(
-        "--dqn-steps", type=int, default=50_000, help="steps of the DQN run (0 skips it)"
+        "--dqn-steps",
+        type=int,
+        default=50_000,
+        help="steps of the DQN run, 0 skips it (default: 50000)",
     )
     p.set_defaults(func=run)
 

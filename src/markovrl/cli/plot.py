@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from markovrl.cli.helptext import plain_text
 from markovrl.errors import CheckpointError
 from markovrl.runs import Run, read_metrics
 
@@ -81,7 +82,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "plot",
         help="draw a run's figures (learning curve, metrics, values, Q-table)",
-        description=__doc__,
+        description=plain_text(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run or sweep directories")
@@ -89,7 +90,12 @@ def register(sub: Any) -> None:
         "--out", default=None, metavar="DIR", help="folder for the PNGs (default RUN_DIR/figures)"
     )
     p.add_argument("--metric", default=None, help="column of metrics.csv for the learning curve")
-    p.add_argument("--smooth", type=int, default=1, help="moving-average window")
+    p.add_argument(
+        "--smooth",
+        type=int,
+        default=1,
+        help="moving-average window, in logged rows (default: 1, none)",
+    )
     p.set_defaults(func=run)
 
 

@@ -39,17 +39,26 @@ def register(subparsers: Any) -> None:
         "solve",
         help="dynamic programming: optimal values and policy of an environment's exact model",
         description="Solve an environment with an exact model (markovrl/GridMaze-v0, "
-        "markovrl/Grid-v0, FrozenLake-v1, CliffWalking-v1, Taxi-v3) by value or policy "
+        "markovrl/Grid-v0, FrozenLake-v1, CliffWalking-v1, Taxi-v4) by value or policy "
         "iteration, or evaluate the uniform policy. The greedy policy of value iteration is "
         "tol-optimal: it stops when ||V_k+1 - V_k|| < tol (1 - gamma) / (2 gamma).",
     )
     p.add_argument("env_id", metavar="ENV_ID", help="environment id, e.g. markovrl/GridMaze-v0")
     p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")
-    p.add_argument("--method", default="value-iteration", choices=METHODS, help="planner")
-    p.add_argument("--gamma", type=float, default=0.99, help="discount factor in [0, 1]")
-    p.add_argument("--tol", type=float, default=1e-6, help="accuracy epsilon (default 1e-6)")
+    p.add_argument(
+        "--method",
+        default="value-iteration",
+        choices=METHODS,
+        help="planner (default: value-iteration)",
+    )
+    p.add_argument(
+        "--gamma", type=float, default=0.99, help="discount factor gamma in [0, 1] (default: 0.99)"
+    )
+    p.add_argument("--tol", type=float, default=1e-6, help="accuracy epsilon (default: 1e-6)")
     p.add_argument("--max-iter", type=int, default=None, help="cap on sweeps / steps")
-    p.add_argument("--backend", default="auto", choices=planning.BACKENDS, help="sweep engine")
+    p.add_argument(
+        "--backend", default="auto", choices=planning.BACKENDS, help="sweep engine (default: auto)"
+    )
     p.add_argument(
         "--plot",
         default=None,

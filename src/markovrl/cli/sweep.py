@@ -32,7 +32,12 @@ def register(sub: Any) -> None:
         "t-interval over seeds. See examples/sweep_gridmaze.toml and docs/scaling.md.",
     )
     p.add_argument("sweep_file", nargs="?", metavar="SWEEP.toml", help="the sweep file")
-    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where trials run")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where trials run (default: local)",
+    )
     p.add_argument(
         "--address",
         default=None,

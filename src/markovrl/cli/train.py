@@ -28,7 +28,9 @@ def register(sub: Any) -> None:
         add_help=False,
     )
     p.add_argument("algo", nargs="?", metavar="ALGO", help=f"one of: {', '.join(trainable())}")
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.add_argument(
+        "rest", nargs=argparse.REMAINDER, help="the algorithm's flags (markovrl train ALGO --help)"
+    )
     p.set_defaults(func=run)
 
 
@@ -55,8 +57,12 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="random seed")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
-    p.add_argument("--eval-episodes", type=int, default=10, help="greedy episodes at the end")
-    p.add_argument("--device", default="auto", help="auto, cpu or gpu (deep agents)")
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="greedy episodes at the end (default: 10)"
+    )
+    p.add_argument(
+        "--device", default="auto", help="auto, cpu or gpu, for deep agents (default: auto)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_config_arguments(p, cls.Config, skip=("seed",))

@@ -22,6 +22,7 @@ import argparse
 from typing import Any
 
 from markovrl.cli._common import print_json
+from markovrl.cli.helptext import plain_text
 
 ACTION_NAMES = ("up", "down", "left", "right")
 ARROWS = ("⬆️", "⬇️", "⬅️", "➡️")
@@ -32,11 +33,15 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "walkthrough",
         help="replay the text's Q-learning example (section 4.3) step by step",
-        description=__doc__,
+        description=plain_text(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--alpha", type=float, default=0.5, help="learning rate (the text: 0.5)")
-    p.add_argument("--gamma", type=float, default=0.9, help="discount (the text: 0.9)")
+    p.add_argument(
+        "--alpha", type=float, default=0.5, help="learning rate alpha (default: 0.5, the text's)"
+    )
+    p.add_argument(
+        "--gamma", type=float, default=0.9, help="discount gamma (default: 0.9, the text's)"
+    )
     p.add_argument("--json", action="store_true", help="print the steps as one JSON object")
     p.set_defaults(func=run)
 
