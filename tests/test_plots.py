@@ -155,3 +155,90 @@ def test_chain_diagram_has_an_edge_per_nonzero_entry(tmp_path):
     ]
     w, h = _png_size(tmp_path / "c.png")
     assert 250 < w < 1000 and 250 < h < 1000
+
+
+def test_bands_are_clipped_to_the_range_of_their_quantity():
+    mean = np.array([2.0, 5.0, 0.5])
+    half = np.array([3.0, 1.0, 0.8])
+    lo, hi = plots.clipped_band("mean_length", mean, half)
+    np.testing.assert_array_equal(lo, [0.0, 4.0, 0.0])  # a length is never negative
+    np.testing.assert_array_equal(hi, [5.0, 6.0, 1.3])
+    lo, hi = plots.clipped_band("train/epsilon", mean / 10, half / 10)  # prefixed names too
+    assert lo.min() >= 0.0 and hi.max() <= 1.0
+    lo, hi = plots.clipped_band("v_greedy_s0", mean, half)  # a value may be negative
+    np.testing.assert_array_equal(lo, mean - half)
+
+
+def test_metric_panels_have_y_labels_and_no_band_below_zero(tmp_path):
+    x = np.arange(1.0, 11.0)
+    lengths = [(x, np.full(10, 1.0)), (x, np.full(10, 2.0)), (x, np.full(10, 40.0))]
+    groups = {
+        "mean_length": {"q-learning": lengths},
+        "greedy_gap": {"q-learning": [(x, np.zeros(10)), (x, np.zeros(10)), (x, 400 / x)]},
+        "some_new_column": {"q-learning": [(x, x)]},
+    }
+    fig = plots.metric_panels(groups, tmp_path / "m.png")
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_ylabel() for ax in shown] == [
+        "steps per episode",
+        "V*(s0) - V_greedy(s0)",
+        "some new column",
+    ]
+    for ax in shown[:2]:
+        (band,) = ax.collections
+        # the t-interval over 3 seeds (1, 2, 40) reaches about -37; the band stops at 0
+        assert min(p.vertices[:, 1].min() for p in band.get_paths()) == 0.0
+
+
+def test_legends_sit_outside_the_data(tmp_path):
+    x = np.linspace(0, 1000, 40)
+    groups = {f"variant {i}": [(x, x * i), (x, x * i + 5)] for i in range(4)}
+    fig = plots.learning_curves(groups, tmp_path / "lc.png")
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    legend = ax.get_legend().get_window_extent()
+    assert not legend.overlaps(ax.get_window_extent())
+    fig = plots.metric_panels({"loss": groups, "epsilon": groups}, tmp_path / "m.png")
+    fig.canvas.draw()
+    (legend,) = fig.legends
+    for ax in fig.axes:
+        if ax.get_visible():
+            assert not legend.get_window_extent().overlaps(ax.get_window_extent())
+
+
+def test_chain_diagram_loops_are_arrows_and_labels_fit(tmp_path):
+    from matplotlib.patches import FancyArrowPatch
+
+    from markovrl.markov import MarkovChain
+
+    P = np.array([[0.25, 0.5, 0.25], [1 / 3, 0.0, 2 / 3], [0.5, 0.0, 0.5]])
+    fig = plots.chain_diagram(MarkovChain(P, states=[1, 2, 3]), tmp_path / "c.png")
+    ax = fig.axes[0]
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == int((P > 0).sum())  # the two self-loops included
+    assert all(type(a.get_arrowstyle()).__name__ == "CurveFilledB" for a in arrows)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    fig.canvas.draw()
+    inside = ax.get_window_extent()
+    for t in ax.texts:
+        box = t.get_window_extent()
+        assert inside.x0 <= box.x0 and box.x1 <= inside.x1, t.get_text()
+        assert inside.y0 <= box.y0 and box.y1 <= inside.y1, t.get_text()
+    assert x1 > x0 and y1 > y0
+
+
+def test_tabular_steps_per_second_covers_the_time_between_rows(tmp_path):
+    # each row's rate is over the interval since the previous row, its own work included,
+    # so the rows' intervals add up to the learning time
+    from markovrl import QLearning
+    from markovrl.runs import Run, read_metrics
+
+    agent = QLearning(preset="gridmaze")
+    run = Run.create("q-learning", "markovrl/GridMaze-v0", out=tmp_path / "run")
+    summary = agent.learn(episodes=3_000, run=run)
+    run.close()
+    rows = read_metrics(tmp_path / "run")
+    steps = np.array([r["step"] for r in rows], dtype=float)
+    rates = np.array([r["steps_per_second"] for r in rows])
+    seconds = float(np.sum(np.diff(np.concatenate([[0.0], steps])) / rates))
+    assert 0.9 * summary["learn_seconds"] <= seconds <= summary["learn_seconds"] * 1.0001

@@ -23,7 +23,10 @@ from markovrl.runs import atomic_write_bytes
 __all__ = [
     "ARROWS_4",
     "ARROWS_8",
+    "RANGES",
+    "YLABELS",
     "chain_diagram",
+    "clipped_band",
     "learning_curves",
     "mean_and_band",
     "metric_panels",
@@ -33,6 +36,7 @@ __all__ = [
     "save_figure",
     "sweep_intervals",
     "value_heatmap",
+    "ylabel_for",
 ]
 
 ARROWS_4 = ("↑", "↓", "←", "→")
@@ -134,6 +138,136 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
+#: The range each logged quantity can take (by its name after any ``train/``-style
+#: prefix): a 95% band is clipped to it, so a length or a gap never reaches below zero.
+RANGES: dict[str, tuple[float | None, float | None]] = {
+    "mean_length": (0.0, None),
+    "episode_length": (0.0, None),
+    "length": (0.0, None),
+    "greedy_gap": (0.0, None),
+    "q_error_inf": (0.0, None),
+    "epsilon": (0.0, 1.0),
+    "clip_fraction": (0.0, 1.0),
+    "success_rate": (0.0, 1.0),
+    "steps_per_second": (0.0, None),
+    "approx_kl": (0.0, None),
+    "value_loss": (0.0, None),
+    "explained_variance": (None, 1.0),
+}
+
+#: What each quantity's y axis measures, in the text's notation where it has one.
+YLABELS: dict[str, str] = {
+    "q_error_inf": "max |Q(s,a) - Q*(s,a)|",
+    "greedy_gap": "V*(s0) - V_greedy(s0)",
+    "v_greedy_s0": "V of the greedy policy at s0",
+    "mean_q": "mean Q(s, a)",
+    "epsilon": "exploration rate epsilon",
+    "mean_length": "steps per episode",
+    "episode_length": "steps per episode",
+    "steps_per_second": "environment steps per second",
+    "loss": "loss",
+    "value_loss": "value loss",
+    "policy_loss": "policy loss",
+    "entropy": "policy entropy (nats)",
+    "approx_kl": "approximate KL(old, new)",
+    "clip_fraction": "fraction of ratios clipped",
+    "explained_variance": "explained variance of V",
+    "success_rate": "fraction of episodes",
+}
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def _base_name(metric: str) -> str:
+    return metric.rsplit("/", 1)[-1]
+
+
+def ylabel_for(metric: str) -> str:
+    """The y-axis label of a logged quantity: its meaning, else its name in words."""
+    base = _base_name(metric)
+    if base in YLABELS:
+        return YLABELS[base]
+    return metric.replace("_", " ") if " " not in metric else metric
+
+
+def clipped_band(metric: str, mean: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of the band ``mean -/+ half``, clipped to the quantity's :data:`RANGES`."""
+    low, high = mean - half, mean + half
+    lo, hi = RANGES.get(_base_name(metric), (None, None))
+    if lo is not None:
+        low = np.maximum(low, lo)
+    if hi is not None:
+        high = np.minimum(high, hi)
+    return low, high
+
+
+def _draw_group(
+    ax: Any,
+    k: int,
+    x: np.ndarray,
+    mean: np.ndarray,
+    band: tuple[np.ndarray, np.ndarray] | None,
+    label: str,
+    marker: str | None,
+) -> None:
+    """One group's mean line over its band: bands faint and edged, lines styled apart.
+
+    Bands go under every line (zorder) with their edges drawn, so where two overlap both
+    stay readable; each group gets its own colour and line style.
+    """
+    from matplotlib.colors import to_rgba
+
+    color = f"C{k % 10}"
+    if band is not None:
+        ax.fill_between(
+            x,
+            band[0],
+            band[1],
+            facecolor=to_rgba(color, 0.13),
+            edgecolor=to_rgba(color, 0.55),
+            linewidth=0.6,
+            zorder=1,
+        )
+    ax.plot(
+        x,
+        mean,
+        color=color,
+        ls=_STYLES[k % len(_STYLES)],
+        lw=1.8,
+        label=label,
+        marker=marker,
+        markersize=4,
+        zorder=3,
+    )
+
+
+def _legend_below(fig: Any, ax: Any | None, n: int) -> None:
+    """A legend under the plot, outside the data, so that it never covers a curve.
+
+    With ``ax`` it belongs to that axes (below its x label); without, to the figure.
+    """
+    ncols = min(n, 2)
+    if ax is not None:
+        ax.legend(
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.16),
+            ncols=ncols,
+            fontsize=8,
+            frameon=False,
+        )
+        return
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    for other in fig.axes[1:]:
+        for h, lab in zip(*other.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(
+            handles, labels, loc="outside lower center", ncols=ncols, fontsize=8, frameon=False
+        )
+
+
 def learning_curves(
     groups: Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]],
     out: str | Path | None = None,
@@ -145,20 +279,19 @@ def learning_curves(
 ) -> Any:
     """One line per group (label -> list of ``(x, y)`` runs): the mean with a 95% band."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(7, 4.2), layout="constrained")
     seen: list[np.ndarray] = []
     clipped = False
-    for label, runs in groups.items():
+    for k, (label, runs) in enumerate(groups.items()):
         runs = [(x, _smooth(np.asarray(y, dtype=float), smooth)) for x, y in runs]
         x, mean, half, marker = _curve(runs)
         if x.size == 0:
             continue
         n = len(runs)
-        (line,) = ax.plot(x, mean, label=f"{label} (n={n})" if n > 1 else label, marker=marker)
+        band = clipped_band(ylabel, mean, half) if n > 1 else None
+        _draw_group(ax, k, x, mean, band, f"{label} (n={n})" if n > 1 else label, marker)
         seen.extend(np.asarray(y, dtype=float) for _, y in runs)
-        if n > 1:
-            ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
-            clipped = clipped or bool(np.any(half > 0))
+        clipped = clipped or bool(n > 1 and np.any(half > 0))
     if clipped and seen:
         # with few seeds a t-interval can reach far past anything observed; keep the
         # axis on the observed runs (the band runs on past the edge)
@@ -173,12 +306,12 @@ def learning_curves(
     if threshold is not None:
         ax.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"{threshold:g}")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
+    ax.set_ylabel(ylabel_for(ylabel))
     if title:
         ax.set_title(title)
     ax.grid(alpha=0.3)
     if groups:
-        ax.legend(loc="best", fontsize=8)
+        _legend_below(fig, ax, len(groups) + (threshold is not None))
     if out is not None:
         save_figure(fig, out)
     return fig
@@ -368,7 +501,7 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
 
     States sit on a circle; each transition ``i -> j`` with ``P[i, j] > 0`` is a curved
     arrow labelled with its probability (as a fraction when it is one), and a self-loop
-    is drawn beside its state. Returns the figure (written to ``out`` as a PNG if given).
+    is an arrow leaving its state outwards and coming back, labelled beyond it. Returns the figure (written to ``out`` as a PNG if given).
     """
     n = int(chain.n_states)
     if n > max_states:
@@ -385,6 +518,7 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
     angle = np.pi / 2 - 2 * np.pi * np.arange(n) / n
     xy = np.stack([np.cos(angle), np.sin(angle)], axis=1) * (1.0 if n > 1 else 0.0)
     r = 0.16
+    label_xy: list[np.ndarray] = []  # where the self-loop labels sit (the limits hold them)
     for i in range(n):
         ax.add_patch(Circle(tuple(xy[i]), r, fc="#dbe9f6", ec="#1f4e79", lw=1.5, zorder=3))
         ax.text(*xy[i], str(chain.states[i]), ha="center", va="center", fontsize=12, zorder=4)
@@ -395,9 +529,26 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
                 continue
             if i == j:
                 d = xy[i] / (np.linalg.norm(xy[i]) or 1.0) if n > 1 else np.array([0.0, 1.0])
-                c = xy[i] + d * (r + 0.12)
-                ax.add_patch(Circle(tuple(c), 0.12, fill=False, ec="#444", lw=1.0, zorder=2))
-                ax.text(*(c + d * 0.2), _prob_label(p), ha="center", va="center", fontsize=10)
+                # a loop that leaves the state and comes back to it, arrowhead at its end
+                tangent = np.array([-d[1], d[0]])
+                start = xy[i] + r * (np.cos(0.75) * d + np.sin(0.75) * tangent)
+                end = xy[i] + r * (np.cos(0.75) * d - np.sin(0.75) * tangent)
+                loop = FancyArrowPatch(
+                    tuple(start),
+                    tuple(end),
+                    connectionstyle="arc3,rad=-2.6",
+                    arrowstyle="-|>",
+                    mutation_scale=12,
+                    shrinkA=0,
+                    shrinkB=0,
+                    color="#444",
+                    lw=1.0,
+                    zorder=2,
+                )
+                ax.add_patch(loop)
+                where = xy[i] + d * (r + 0.42)
+                label_xy.append(where)
+                ax.text(*where, _prob_label(p), ha="center", va="center", fontsize=10)
                 continue
             arrow = FancyArrowPatch(
                 tuple(xy[i]),
@@ -422,9 +573,11 @@ def chain_diagram(chain: Any, out: str | Path | None = None, max_states: int = 2
                 fontsize=10,
                 bbox={"fc": "white", "ec": "none", "pad": 0.5},
             )
-    pad = r + 0.5  # room for the self-loops and their labels
-    ax.set_xlim(float(xy[:, 0].min()) - pad, float(xy[:, 0].max()) + pad)
-    ax.set_ylim(float(xy[:, 1].min()) - pad, float(xy[:, 1].max()) + pad)
+    # room for every state, loop and label: the limits hold all of them with a margin
+    pts = np.vstack([xy - r, xy + r, *label_xy]) if label_xy else np.vstack([xy - r, xy + r])
+    margin = 0.25
+    ax.set_xlim(float(pts[:, 0].min()) - margin, float(pts[:, 0].max()) + margin)
+    ax.set_ylim(float(pts[:, 1].min()) - margin, float(pts[:, 1].max()) + margin)
     ax.set_aspect("equal")
     ax.axis("off")
     ax.set_title("state transition diagram (rows 'from', columns 'to')", fontsize=10)
@@ -465,7 +618,13 @@ def sweep_intervals(
 def metric_panels(
     groups: Mapping[str, Mapping[str, Sequence[tuple[np.ndarray, np.ndarray]]]],
     out: str | Path | None = None,
-    log_scale: Sequence[str] = ("q_error_inf", "loss", "value_loss", "greedy_gap"),
+    log_scale: Sequence[str] = (
+        "q_error_inf",
+        "loss",
+        "value_loss",
+        "greedy_gap",
+        "steps_per_second",
+    ),
     xlabel: str = "environment steps",
     ncols: int = 3,
     title: str | None = None,
@@ -491,24 +650,30 @@ def metric_panels(
             continue
         metric = names[k]
         lows, highs = [], []
-        for label, runs in groups[metric].items():
+        for g, (label, runs) in enumerate(groups[metric].items()):
             x, mean, half, marker = _curve(runs)
             if x.size == 0:
                 continue
             lows.append(float(np.min(mean)))
             highs.append(float(np.max(mean)))
-            (line,) = ax.plot(x, mean, label=label, marker=marker)
-            if len(runs) > 1:
-                ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+            band = clipped_band(metric, mean, half) if len(runs) > 1 else None
+            _draw_group(ax, g, x, mean, band, label, marker)
         # a log axis only where it helps: positive values spanning more than a decade
-        if metric in log_scale and lows and min(lows) > 0 and max(highs) > 10 * min(lows):
+        if (
+            _base_name(metric) in log_scale
+            and lows
+            and min(lows) > 0
+            and max(highs) > 10 * min(lows)
+        ):
             ax.set_yscale("log")
         ax.set_title(metric, fontsize=10)
         ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel(ylabel_for(metric), fontsize=8)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-        if len(groups[metric]) > 1 and k == 0:
-            ax.legend(fontsize=7)
+    labels = {label for metric in names for label in groups[metric]}
+    if len(labels) > 1:
+        _legend_below(fig, None, len(labels))
     if title:
         fig.suptitle(title)
     if out is not None:

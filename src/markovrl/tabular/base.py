@@ -289,23 +289,27 @@ class TabularLearner(Predictor):
         last: dict[str, Any] = {}
         eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
         total = ep_budget if episodes is not None else step_budget
+        # steps per second over the interval since the last row, the row's own work (ground
+        # truth, logging) included: the kernel alone runs two orders of magnitude faster
+        t_row, steps_row = t0, self.steps_done
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
                 max_steps = step_budget - (self.steps_done - st0)
                 # an episode takes at least one step; cap the per-call schedule arrays
                 n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
-                t_chunk, steps_before = time.perf_counter(), self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
-                t_chunk = time.perf_counter() - t_chunk
+                now = time.perf_counter()
+                per_second = (
+                    (self.steps_done - steps_row) / (now - t_row) if now > t_row else float("nan")
+                )
+                t_row, steps_row = now, self.steps_done
                 metrics: dict[str, Any] = {
                     "episode": self.episodes_done,
                     "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
                     "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
                     "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
                     "mean_q": float(np.mean(self.q)),
-                    "steps_per_second": (self.steps_done - steps_before) / t_chunk
-                    if t_chunk > 0
-                    else float("nan"),
+                    "steps_per_second": per_second,
                 }
                 if truth is not None:
                     metrics.update(truth.measure(self.q))
