@@ -1,4 +1,4 @@
-"""Regenerate every figure of docs/tutorial.md from real runs: ``make docs``.
+"""Regenerate every figure of docs/tutorial.md from real runs, and its numbers: ``make docs``.
 
 Each figure comes from the command the tutorial prints (run here in-process through
 ``markovrl.cli.main``) or, where no command draws it, from a few lines of the library.
@@ -6,7 +6,10 @@ Budgets are small, so the whole script takes a few minutes on a two-core laptop;
 tutorial says which budgets give better-looking results. The run directories land in
 ``runs/docs/`` (ignored by git), the PNGs in ``docs/figures/``. A figure whose part of
 markovrl is missing (an optional extra not installed, a command not in this build) is
-skipped with a printed note, and the script ends with status 1 if any was skipped.
+skipped with a printed note, and the script ends with status 1 if any was skipped. The
+last step, ``numbers``, reruns every command block of the tutorial that shows printed
+output and writes the numbers the rerun printed into those blocks (docs/tutorial_numbers.py;
+tests/test_docs_tutorial.py fails when they drift).
 
     .venv/bin/python docs/make_figures.py            # every figure
     .venv/bin/python docs/make_figures.py chain dqn  # only these steps
@@ -155,6 +158,30 @@ def actor_critic() -> None:
     markovrl("plot", *runs, "--out", rel(FIG / "actor-critic"))
 
 
+def numbers() -> None:
+    """The tutorial's printed output: rerun each command block that shows some, refresh it."""
+    import tutorial_numbers as tn
+
+    text = tn.TUTORIAL.read_text(encoding="utf-8")
+    tn.prepare(ROOT)
+    edits: list[tuple[int, int, str]] = []
+    for block in tn.blocks(text):
+        if not (block.runnable and block.outputs):
+            continue
+        print(f"$ (tutorial.md line {block.line}) {block.script.strip().splitlines()[0]}")
+        printed = tn.run_script(block.script, ROOT)
+        for start, end in block.outputs:
+            new = tn.refreshed(text[start:end], printed)
+            if new != text[start:end]:
+                edits.append((start, end, new))
+            for line in tn.mismatches(new, printed):
+                print(f"   no longer printed (edit the tutorial by hand): {line}")
+    for start, end, new in sorted(edits, reverse=True):
+        text = text[:start] + new + text[end:]
+    tn.TUTORIAL.write_text(text, encoding="utf-8")
+    print(f"refreshed {len(edits)} output block(s) of {rel(tn.TUTORIAL)}")
+
+
 STEPS: dict[str, Callable[[], None]] = {
     "chain": chain,
     "returns": returns,
@@ -164,6 +191,7 @@ STEPS: dict[str, Callable[[], None]] = {
     "dqn": dqn,
     "ablation": ablation,
     "actor-critic": actor_critic,
+    "numbers": numbers,
 }
 
 

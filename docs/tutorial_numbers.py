@@ -1,0 +1,147 @@
+"""The tutorial's commands and the output it prints for them: read, rerun, compare, update.
+
+docs/tutorial.md shows ``sh`` blocks of ``markovrl`` commands, each followed by zero or
+more plain blocks of what they print (an excerpt: ``...`` stands for lines left out).
+:func:`blocks` reads them; :func:`run_script` reruns a block's commands with the shown
+seeds and budgets; :func:`mismatches` says which printed lines the rerun no longer
+prints (in order, timings aside); :func:`refreshed` rewrites an excerpt with the numbers
+the rerun printed. ``tests/test_docs_tutorial.py`` fails on any mismatch and
+``make docs`` (``docs/make_figures.py``, step ``numbers``) refreshes them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+TUTORIAL = Path(__file__).resolve().with_name("tutorial.md")
+ROOT = TUTORIAL.parent.parent
+
+_FENCE = re.compile(r"^```([a-z]*)\n(.*?)^```[ \t]*$", re.M | re.S)
+_TIME = re.compile(r"\b\d+(?:\.\d+)? s\b")  # "in 0.318 s", "trained for 1.4 s": not results
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+_LONG = ("markovrl train", "markovrl ablate", "markovrl sweep", "markovrl demo")
+
+
+@dataclass
+class Block:
+    """One ``sh`` block of the tutorial and the output blocks printed after it."""
+
+    line: int  # where the sh block starts in tutorial.md (1-based)
+    script: str
+    outputs: list[tuple[int, int]] = field(default_factory=list)  # (start, end) in the text
+
+    @property
+    def slow(self) -> bool:
+        return any(cmd in self.script for cmd in _LONG)
+
+    @property
+    def runnable(self) -> bool:
+        """Every command is ``markovrl ...`` on the tutorial's own files (no placeholders)."""
+        lines = [ln for ln in _commands(self.script) if ln]
+        return bool(lines) and all(
+            ln.startswith(("markovrl ", "for ", "done")) and "RUN_DIR" not in ln for ln in lines
+        )
+
+
+def _commands(script: str) -> list[str]:
+    text = script.replace("\\\n", " ")
+    return [re.sub(r"\s+#.*$", "", ln).strip() for ln in text.splitlines()]
+
+
+def blocks(text: str) -> list[Block]:
+    """The tutorial's ``sh`` blocks, each with the plain blocks that follow it."""
+    found: list[Block] = []
+    current: Block | None = None
+    for m in _FENCE.finditer(text):
+        lang, body = m.group(1), m.group(2)
+        if lang == "sh":
+            current = Block(text.count("\n", 0, m.start()) + 1, body)
+            found.append(current)
+        elif lang == "" and current is not None:
+            current.outputs.append((m.start(2), m.end(2)))
+        else:
+            current = None
+    return found
+
+
+def run_script(script: str, cwd: Path, timeout: float = 1800) -> str:
+    """Run a block's commands with bash in ``cwd``; return what they printed (stdout, stderr)."""
+    prelude = f'markovrl() {{ "{sys.executable}" -m markovrl "$@"; }}\n'
+    env = dict(os.environ)
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    out = subprocess.run(
+        ["bash", "-c", prelude + script],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+    return out.stdout + out.stderr
+
+
+def _normal(line: str) -> str:
+    return _TIME.sub("<time> s", line.rstrip())
+
+
+def _shape(line: str) -> str:
+    return _NUMBER.sub("#", _normal(line))
+
+
+def expected_lines(excerpt: str) -> list[str]:
+    return [ln for ln in excerpt.splitlines() if ln.strip() and ln.strip() != "..."]
+
+
+def mismatches(excerpt: str, printed: str) -> list[str]:
+    """The excerpt's lines that the rerun did not print, in order (timings may differ)."""
+    actual = [_normal(ln) for ln in printed.splitlines()]
+    missing, i = [], 0
+    for want in expected_lines(excerpt):
+        w = _normal(want)
+        j = next((k for k in range(i, len(actual)) if actual[k] == w), None)
+        if j is None:
+            missing.append(want)
+        else:
+            i = j + 1
+    return missing
+
+
+def refreshed(excerpt: str, printed: str) -> str:
+    """The excerpt with each line replaced by the rerun's line of the same shape, in order.
+
+    A line's shape is its text with every number masked, so a drifted number is updated
+    while the excerpt keeps its choice of lines. Lines whose shape no longer occurs stay.
+    """
+    actual = printed.splitlines()
+    shapes = [_shape(ln) for ln in actual]
+    out, i = [], 0
+    for line in excerpt.splitlines():
+        if not line.strip() or line.strip() == "...":
+            out.append(line)
+            continue
+        s, w = _shape(line), _normal(line)
+        j = next((k for k in range(i, len(actual)) if _normal(actual[k]) == w), None)
+        if j is None:  # the line changed: the next one of the same shape is its new form
+            j = next((k for k in range(i, len(actual)) if shapes[k] == s), None)
+        if j is None:
+            out.append(line)
+        else:
+            out.append(line if _normal(line) == _normal(actual[j]) else actual[j])
+            i = j + 1
+    return "\n".join(out) + ("\n" if excerpt.endswith("\n") else "")
+
+
+def prepare(cwd: Path) -> None:
+    """Make ``cwd`` look like the repository root for the tutorial's relative paths."""
+    cwd.mkdir(parents=True, exist_ok=True)
+    if cwd.resolve() != ROOT.resolve():
+        link = cwd / "examples"
+        if not link.exists():
+            link.symlink_to(ROOT / "examples")
+    (cwd / "docs" / "figures").mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,110 @@
+"""docs/tutorial.md's numbers: every command block is rerun and its printed output compared.
+
+The blocks are read from the tutorial itself (docs/tutorial_numbers.py), run with the
+seeds and budgets they show, in a scratch directory laid out like the repository; a
+printed line that the rerun no longer prints fails the test (timings aside). Blocks
+that train are in the slow suite. A few numbers the prose states are checked below
+against the runs or the exact model they come from.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from docs.tutorial_numbers import TUTORIAL, blocks, mismatches, prepare, run_script
+
+TEXT = TUTORIAL.read_text(encoding="utf-8")
+BLOCKS = [b for b in blocks(TEXT) if b.runnable]
+
+
+def _params() -> list[object]:
+    out = []
+    for b in BLOCKS:
+        first = b.script.strip().splitlines()[0][:60]
+        marks = [pytest.mark.slow] if b.slow else []
+        out.append(pytest.param(b, id=f"line{b.line}: {first}", marks=marks))
+    return out
+
+
+def test_the_tutorial_has_commands_with_printed_output() -> None:
+    with_output = [b for b in BLOCKS if b.outputs]
+    assert len(with_output) >= 6
+    assert any("markovrl solve" in b.script for b in with_output)
+
+
+@pytest.mark.parametrize("block", _params())
+def test_block_prints_what_the_tutorial_shows(block, tmp_path: Path) -> None:
+    prepare(tmp_path)
+    printed = run_script(block.script, tmp_path)
+    assert "Traceback" not in printed, printed[-3000:]
+    for start, end in block.outputs:
+        missing = mismatches(TEXT[start:end], printed)
+        assert missing == [], (
+            f"docs/tutorial.md line {block.line}: the rerun no longer prints\n"
+            + "\n".join(missing)
+            + f"\n--- it printed:\n{printed[-4000:]}"
+        )
+    ablation = tmp_path / "runs" / "docs" / "ablate-dqn" / "ablation.md"
+    if "markovrl ablate" in block.script:  # the prose's table of the final greedy returns
+        assert _per_seed(ablation.read_text("utf-8")) == _prose_ablation()
+
+
+def _prose(pattern: str) -> list[str]:
+    found = re.findall(pattern, TEXT)
+    assert found, f"the tutorial no longer says {pattern!r}"
+    return found
+
+
+def test_prose_numbers_of_the_returns_section() -> None:
+    from markovrl.envs.make import make_env
+    from markovrl.planning import value_iteration
+
+    mdp = make_env("markovrl/GridMaze-v0").unwrapped.model(0.9)
+    v_start = value_iteration(mdp, tol=1e-8).V[0]
+    (g0,) = _prose(r"`G_0 = ([\d.]+)`")
+    assert float(g0) == round(v_start, 1)
+    (worth,) = _prose(r"`0\.9\^7 x 1000 = ([\d.]+)`")
+    assert float(worth) == round(0.9**7 * 1000, 1)
+
+
+def test_prose_numbers_of_q_learning_seed_0(tmp_path: Path) -> None:
+    # the tutorial's own command for seed 0, in-process (the compiled path: about a second)
+    from markovrl.training import resolve, train
+
+    spec = resolve("q-learning", "markovrl/GridMaze-v0", preset="gridmaze", episodes=10_000, seed=0)
+    summary = train(spec, out=tmp_path / "seed0", eval_episodes=1)
+    import markovrl
+
+    agent = markovrl.load(summary["run_dir"])
+    truth = agent.ground_truth()
+    (err,) = _prose(r"`\|\|Q - Q\*\|\| = (\d+)`")
+    assert round(summary["q_error_inf"]) == int(err)
+    q_up, q_star_up = (
+        float(x) for x in _prose(r"`Q\(4, up\)`[^.]*?at (\d+) where `Q\*` is (\d+)")[0]
+    )
+    assert (round(agent.q[4, 0]), round(truth.q_star[4, 0])) == (q_up, q_star_up)
+    (within,) = _prose(r"is within (\d+) of `V\*\(s\)` in every state")
+    live = truth.q_star.max(axis=1) > 0  # the terminal cells are worth 0 to both
+    gap = np.abs(agent.q.max(axis=1) - truth.q_star.max(axis=1))[live]
+    assert gap.max() < int(within) and gap.max() > int(within) - 1
+
+
+def _per_seed(table: str) -> dict[str, str]:
+    """``variant -> per-seed returns`` from a markdown table whose last column is per seed."""
+    rows = [ln.strip("|").split("|") for ln in table.splitlines() if ln.startswith("| ")]
+    return {r[0].strip(): r[-1].strip() for r in rows if r[0].strip() != "variant"}
+
+
+def _prose_ablation() -> dict[str, str]:
+    return _per_seed(TEXT[TEXT.index("| variant | per seed |") :].split("\n\n")[0])
+
+
+def test_ablation_table_of_the_prose_is_the_figures() -> None:
+    # the tutorial's per-seed table is the one make docs wrote to docs/figures/ablation.md
+    prose = _prose_ablation()
+    written = _per_seed((TUTORIAL.parent / "figures" / "ablation.md").read_text("utf-8"))
+    assert prose == written
+    assert len(prose) == 4
