@@ -162,14 +162,17 @@ def numbers() -> None:
     """The tutorial's printed output: rerun each command block that shows some, refresh it."""
     import tutorial_numbers as tn
 
+    import tempfile
+
     text = tn.TUTORIAL.read_text(encoding="utf-8")
-    tn.prepare(ROOT)
+    scratch = Path(tempfile.mkdtemp(prefix="markovrl-tutorial-"))  # the figures stay as drawn
+    tn.prepare(scratch)
     edits: list[tuple[int, int, str]] = []
     for block in tn.blocks(text):
         if not (block.runnable and block.outputs):
             continue
         print(f"$ (tutorial.md line {block.line}) {block.script.strip().splitlines()[0]}")
-        printed = tn.run_script(block.script, ROOT)
+        printed = tn.run_script(block.script, scratch)
         for start, end in block.outputs:
             new = tn.refreshed(text[start:end], printed)
             if new != text[start:end]:
@@ -179,6 +182,7 @@ def numbers() -> None:
     for start, end, new in sorted(edits, reverse=True):
         text = text[:start] + new + text[end:]
     tn.TUTORIAL.write_text(text, encoding="utf-8")
+    shutil.rmtree(scratch, ignore_errors=True)
     print(f"refreshed {len(edits)} output block(s) of {rel(tn.TUTORIAL)}")
 
 

@@ -623,7 +623,6 @@ def metric_panels(
         "loss",
         "value_loss",
         "greedy_gap",
-        "steps_per_second",
     ),
     xlabel: str = "environment steps",
     ncols: int = 3,
@@ -649,22 +648,23 @@ def metric_panels(
             ax.set_visible(False)
             continue
         metric = names[k]
-        lows, highs = [], []
-        for g, (label, runs) in enumerate(groups[metric].items()):
-            x, mean, half, marker = _curve(runs)
-            if x.size == 0:
-                continue
-            lows.append(float(np.min(mean)))
-            highs.append(float(np.max(mean)))
-            band = clipped_band(metric, mean, half) if len(runs) > 1 else None
-            _draw_group(ax, g, x, mean, band, label, marker)
+        drawn = [(label, len(runs), *_curve(runs)) for label, runs in groups[metric].items()]
+        drawn = [d for d in drawn if d[2].size]
+        lows = [float(np.min(d[3])) for d in drawn]
+        highs = [float(np.max(d[3])) for d in drawn]
         # a log axis only where it helps: positive values spanning more than a decade
-        if (
+        log = bool(
             _base_name(metric) in log_scale
             and lows
             and min(lows) > 0
             and max(highs) > 10 * min(lows)
-        ):
+        )
+        for g, (label, n_runs, x, mean, half, marker) in enumerate(drawn):
+            band = clipped_band(metric, mean, half) if n_runs > 1 else None
+            if band is not None and log:  # a log axis has no 0: stop a decade below the data
+                band = (np.maximum(band[0], min(lows) / 10), band[1])
+            _draw_group(ax, g, x, mean, band, label, marker)
+        if log:
             ax.set_yscale("log")
         ax.set_title(metric, fontsize=10)
         ax.set_xlabel(xlabel, fontsize=8)
