@@ -73,13 +73,14 @@ def test_dqn_records_its_greedy_episode(tmp_path) -> None:
     assert frames_in(rec.path)[0].shape == (400, 600, 3)
 
 
-def test_ppo_records_an_mp4(tmp_path) -> None:
-    from markovrl import PPO
+@pytest.mark.parametrize("name", ["PPO", "A2C"])
+def test_actor_critics_record_an_mp4(tmp_path, name) -> None:
+    import markovrl
 
-    agent = PPO(preset="cartpole")
+    agent = getattr(markovrl, name)(preset="cartpole")
     agent.learn(2_048)
-    env = prepare_recording(tmp_path / "ppo.mp4", "CartPole-v1")
-    rec = record_episode(agent, env, tmp_path / "ppo.mp4", seed=3)
+    env = prepare_recording(tmp_path / "ac.mp4", "CartPole-v1")
+    rec = record_episode(agent, env, tmp_path / "ac.mp4", seed=3)
     assert rec.length == agent.evaluate(episodes=1, seed=3).mean_length
     assert frame_times(rec.path, rec.fps) == rec.frames == rec.length + 1
 
@@ -114,9 +115,10 @@ def test_eval_checks_the_file_before_any_work(tmp_path, capsys) -> None:
     assert err.count("\n") == 1 and "must end in .gif or .mp4" in err
 
 
-def test_eval_records_a_trained_run(tmp_path, capsys) -> None:
+@pytest.mark.parametrize("algo", ["sarsa", "monte-carlo"])
+def test_eval_records_a_trained_run(tmp_path, capsys, algo) -> None:
     out = tmp_path / "run"
-    argv = ["train", "sarsa", "--preset", "gridmaze", "--out", str(out), "--quiet"]
+    argv = ["train", algo, "--preset", "gridmaze", "--out", str(out), "--quiet"]
     assert main(argv) == 0
     assert main(["eval", str(out), "--episodes", "1", "--record", str(tmp_path / "s.gif")]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
