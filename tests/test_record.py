@@ -124,3 +124,11 @@ def test_eval_records_a_trained_run(tmp_path, capsys, algo) -> None:
     line = capsys.readouterr().out.strip().splitlines()[-1]
     n = frame_times(tmp_path / "s.gif", 4)  # GridMaze renders at 4 frames per second
     assert line.startswith(f"recorded {n} frames ({n - 1} steps")
+
+
+def test_a_missing_renderer_is_one_line_naming_the_extra(monkeypatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pygame", None)  # as if pygame were not installed
+    with pytest.raises(ConfigError, match=r"CartPole-v1 cannot render here .*markovrl\[record\]"):
+        prepare_recording("x.gif", "CartPole-v1")

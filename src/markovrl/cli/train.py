@@ -13,6 +13,7 @@ import argparse
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
+from markovrl.api import presets
 from markovrl.cli._common import add_env_arguments, print_json
 from markovrl.config import add_config_arguments, parse_set
 from markovrl.envs.make import parse_env_kwargs
@@ -40,15 +41,13 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
         description=f"Train {info.title} ({info.model}, {info.kind}, {info.policy}).",
     )
     add_env_arguments(p, required=False)
-    from markovrl.api import presets
-
     have = [x.name for x in presets() if info.name in x.algorithms]
     p.add_argument(
         "--preset",
         default=None,
         metavar="NAME",
         help=f"a preset shipped with markovrl for {info.name}: {', '.join(have) or 'none'} "
-        "(see `markovrl presets`)",
+        "(markovrl presets lists them all)",
     )
     p.add_argument("--config", default=None, metavar="FILE", help="a TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
