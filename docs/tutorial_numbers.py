@@ -70,7 +70,14 @@ def blocks(text: str) -> list[Block]:
 
 
 def run_script(script: str, cwd: Path, timeout: float = 1800) -> str:
-    """Run a block's commands with bash in ``cwd``; return what they printed (stdout, stderr)."""
+    """Run a block's commands in ``cwd``; return what they printed (stdout, then stderr).
+
+    A block of plain ``markovrl ...`` lines runs in this process (``markovrl.cli.main``,
+    one import for all blocks); anything else (a shell loop) runs under bash.
+    """
+    lines = [ln for ln in _commands(script) if ln]
+    if lines and all(ln.startswith("markovrl ") for ln in lines):
+        return _run_in_process(lines, cwd)
     prelude = f'markovrl() {{ "{sys.executable}" -m markovrl "$@"; }}\n'
     env = dict(os.environ)
     env.setdefault("MPLBACKEND", "Agg")
@@ -84,6 +91,25 @@ def run_script(script: str, cwd: Path, timeout: float = 1800) -> str:
         env=env,
     )
     return out.stdout + out.stderr
+
+
+def _run_in_process(lines: list[str], cwd: Path) -> str:
+    import contextlib
+    import io
+    import shlex
+
+    from markovrl.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    before = Path.cwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            for line in lines:
+                main(shlex.split(line)[1:])
+    finally:
+        os.chdir(before)
+    return out.getvalue() + err.getvalue()
 
 
 def _normal(line: str) -> str:
