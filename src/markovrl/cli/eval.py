@@ -47,13 +47,13 @@ def run(args: argparse.Namespace) -> int:
     r = conf.get("run", {})
     if "algo" not in r or "env" not in r:
         raise CheckpointError(f"{args.run_dir}/config.toml has no [run] algo and env")
-    info = get_algorithm(r["algo"])
-    cls = info.load()
     render_env = None
     if args.record:  # every check that can fail, before any evaluation work
         from markovrl.record import prepare_recording
 
         render_env = prepare_recording(args.record, r["env"], r.get("env_kwargs", {}))
+    info = get_algorithm(r["algo"])
+    cls = info.load()
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     agent = cls.load(Path(run_dir.path) / "checkpoint", env=env)
     result = agent.evaluate(episodes=args.episodes, seed=args.seed)
