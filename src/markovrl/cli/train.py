@@ -13,6 +13,7 @@ import argparse
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
+from markovrl.api import presets
 from markovrl.cli._common import add_env_arguments, print_json
 from markovrl.config import add_config_arguments, parse_set
 from markovrl.envs.make import parse_env_kwargs
@@ -28,7 +29,9 @@ def register(sub: Any) -> None:
         add_help=False,
     )
     p.add_argument("algo", nargs="?", metavar="ALGO", help=f"one of: {', '.join(trainable())}")
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.add_argument(
+        "rest", nargs=argparse.REMAINDER, help="the algorithm's flags (markovrl train ALGO --help)"
+    )
     p.set_defaults(func=run)
 
 
@@ -38,7 +41,14 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
         description=f"Train {info.title} ({info.model}, {info.kind}, {info.policy}).",
     )
     add_env_arguments(p, required=False)
-    p.add_argument("--preset", default=None, help="a preset shipped with markovrl")
+    have = [x.name for x in presets() if info.name in x.algorithms]
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help=f"a preset shipped with markovrl for {info.name}: {', '.join(have) or 'none'} "
+        "(markovrl presets lists them all)",
+    )
     p.add_argument("--config", default=None, metavar="FILE", help="a TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
     p.add_argument("--steps", type=int, default=None, help="environment steps to train for")
@@ -46,8 +56,12 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="random seed")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
-    p.add_argument("--eval-episodes", type=int, default=10, help="greedy episodes at the end")
-    p.add_argument("--device", default="auto", help="auto, cpu or gpu (deep agents)")
+    p.add_argument(
+        "--eval-episodes", type=int, default=10, help="greedy episodes at the end (default: 10)"
+    )
+    p.add_argument(
+        "--device", default="auto", help="auto, cpu or gpu, for deep agents (default: auto)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_config_arguments(p, cls.Config, skip=("seed",))

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
 from markovrl.checkpoint import load_checkpoint, save_checkpoint
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
@@ -131,7 +131,7 @@ def _closed() -> float:
     raise RuntimeError("the uniform stream of a finished run of generic episodes was used")
 
 
-class TabularLearner:
+class TabularLearner(Predictor):
     """Base of the tabular control methods; see the module docstring.
 
     Args:
@@ -148,7 +148,8 @@ class TabularLearner:
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
 
-    def __init__(self, env: Any, config: Any = None) -> None:
+    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
+        env, config = preset_settings(type(self), self.name, env, config, preset)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 
@@ -288,23 +289,27 @@ class TabularLearner:
         last: dict[str, Any] = {}
         eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
         total = ep_budget if episodes is not None else step_budget
+        # steps per second over the interval since the last row, the row's own work (ground
+        # truth, logging) included: the kernel alone runs two orders of magnitude faster
+        t_row, steps_row = t0, self.steps_done
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
                 max_steps = step_budget - (self.steps_done - st0)
                 # an episode takes at least one step; cap the per-call schedule arrays
                 n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
-                t_chunk, steps_before = time.perf_counter(), self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
-                t_chunk = time.perf_counter() - t_chunk
+                now = time.perf_counter()
+                per_second = (
+                    (self.steps_done - steps_row) / (now - t_row) if now > t_row else float("nan")
+                )
+                t_row, steps_row = now, self.steps_done
                 metrics: dict[str, Any] = {
                     "episode": self.episodes_done,
                     "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
                     "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
                     "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
                     "mean_q": float(np.mean(self.q)),
-                    "steps_per_second": (self.steps_done - steps_before) / t_chunk
-                    if t_chunk > 0
-                    else float("nan"),
+                    "steps_per_second": per_second,
                 }
                 if truth is not None:
                     metrics.update(truth.measure(self.q))
@@ -482,6 +487,7 @@ class TabularLearner:
             "rng": self.rng.bit_generator.state,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
+            "env_id": getattr(getattr(self.env, "spec", None), "id", None),
         }
         return save_checkpoint(directory, self._arrays(), state)
 
