@@ -36,6 +36,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from markovrl.config import load_toml
+from markovrl.envs.make import check_env_id
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import atomic_write_bytes, atomic_write_json
 
@@ -49,6 +50,7 @@ __all__ = [
     "create_state",
     "execute",
     "expand",
+    "inside",
     "load_state",
     "load_sweep",
     "plot_sweep",
@@ -146,6 +148,7 @@ def sweep_from_mapping(data: Mapping[str, Any], where: str = "sweep file") -> Sw
             raise ConfigError(f"{where} must name {key} (e.g. {key} = ...)")
         if not isinstance(data[key], str) or not data[key]:
             raise ConfigError(f"{where}: {key} must be a string; got {data[key]!r}")
+    check_env_id(data["env"], f"{where}: env")
     steps = data.get("steps")
     episodes = data.get("episodes")
     if steps is None and episodes is None:
@@ -393,14 +396,33 @@ def payload(
         "steps": spec.steps,
         "episodes": spec.episodes,
         "eval_episodes": spec.eval_episodes,
-        "run_dir": str((sweep_dir / rec["run_dir"]).resolve()),
+        "run_dir": str(inside(sweep_dir, rec["run_dir"], f"trial {rec['id']}: run_dir")),
+        "sweep_dir": str(sweep_dir.resolve()),
         "gather": gather,
     }
 
 
 # --------------------------------------------------------------------------- the trial
+def inside(root: str | os.PathLike[str], path: str | os.PathLike[str], what: str) -> Path:
+    """``root / path`` resolved (symlinks followed); refused unless it lies strictly inside ``root``.
+
+    Every path markovrl reads from a file (a trial's ``run_dir`` in ``sweep.json``, a
+    gathered file's name) goes through here before anything is written or deleted there,
+    so a hostile or careless file cannot reach outside the folder the user named.
+    """
+    base = Path(root).resolve()
+    target = (base / path).resolve()
+    if base not in target.parents:
+        raise CheckpointError(f"{what} {str(path)!r} leaves {root}; refused")
+    return target
+
+
 def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
-    """Train one trial into ``trial["run_dir"]`` with markovrl.training; return its summary."""
+    """Train one trial into ``trial["run_dir"]`` with markovrl.training; return its summary.
+
+    ``run_dir`` must lie inside ``trial["sweep_dir"]`` (checked with :func:`inside` before a
+    half-written directory of an earlier attempt is removed).
+    """
     from markovrl.training import resolve, train
 
     spec = resolve(
@@ -413,7 +435,7 @@ def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
         episodes=trial["episodes"],
         seed=int(trial["seed"]),
     )
-    run_dir = Path(trial["run_dir"])
+    run_dir = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
     if run_dir.exists():  # left half-written by an interrupted or crashed attempt
         shutil.rmtree(run_dir)
     summary = train(
@@ -440,7 +462,7 @@ def guarded_call(
     try:
         if trial.get("gather"):
             tmp = tempfile.mkdtemp(prefix="markovrl-trial-")
-            trial = {**trial, "run_dir": str(Path(tmp) / "run")}
+            trial = {**trial, "run_dir": str(Path(tmp) / "run"), "sweep_dir": tmp}
         result = fn(trial)
         out: dict[str, Any] = {"ok": True, "result": json.loads(json.dumps(result, default=str))}
         if tmp is not None:
@@ -474,13 +496,12 @@ def _collect(root: Path) -> dict[str, str]:
     return files
 
 
-def _unpack(files: Mapping[str, str], run_dir: Path) -> None:
+def _unpack(files: Mapping[str, str], sweep_dir: Path, rel_dir: str) -> None:
+    run_dir = inside(sweep_dir, rel_dir, "trial run_dir")
+    targets = [(inside(run_dir, rel, "gathered file"), data) for rel, data in files.items()]
     if run_dir.exists():
         shutil.rmtree(run_dir)
-    for rel, data in files.items():
-        target = run_dir / rel
-        if run_dir.resolve() not in target.resolve().parents:
-            raise CheckpointError(f"gathered file {rel!r} escapes its run directory")
+    for target, data in targets:
         atomic_write_bytes(target, base64.b64decode(data))
 
 
@@ -536,25 +557,69 @@ def create_state(spec: SweepSpec, directory: str | os.PathLike[str]) -> SweepSta
 
 
 def load_state(directory: str | os.PathLike[str]) -> SweepState:
-    """Open a sweep directory; trials that were running when it stopped become pending."""
+    """Open a sweep directory; trials that were running when it stopped become pending.
+
+    ``sweep.json`` is checked whole before anything runs: a file that is not a sweep state,
+    a trial record of the wrong shape, a duplicated trial or a ``run_dir`` that leaves the
+    sweep directory is a :class:`CheckpointError` naming the file and the trial.
+    """
     d = Path(directory)
     p = d / STATE_FILE
-    if not p.exists():
+    if not p.is_file():
         raise CheckpointError(f"{d} is not a sweep directory (no {STATE_FILE})")
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise CheckpointError(f"{p} is not valid JSON: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{p} is not a markovrl sweep state file")
+    if not isinstance(data.get("spec"), dict):
+        raise CheckpointError(f"{p}: spec must be an object; got {data.get('spec')!r:.80}")
     spec = sweep_from_mapping(
         {k: v for k, v in data["spec"].items() if v is not None}, where=str(p)
     )
-    trials = list(data["trials"])
-    for t in trials:
+    trials = _check_trials(data.get("trials"), d, str(p))
+    history = data.get("history", [])
+    if not isinstance(history, list):
+        raise CheckpointError(f"{p}: history must be a list")
+    created = data.get("created", "")
+    return SweepState(d, spec, trials, created if isinstance(created, str) else "", history)
+
+
+def _check_trials(raw: Any, directory: Path, where: str) -> list[dict[str, Any]]:
+    """The trial records of ``sweep.json``, each checked; running ones become pending."""
+    if not isinstance(raw, list) or not raw:
+        raise CheckpointError(f"{where}: trials must be a non-empty list")
+    trials: list[dict[str, Any]] = []
+    ids: set[str] = set()
+    dirs: set[Path] = set()
+    for i, t in enumerate(raw):
+        if not isinstance(t, dict):
+            raise CheckpointError(f"{where}: trial {i} must be an object; got {t!r:.80}")
+        for key in ("id", "config_id", "run_dir"):
+            if not isinstance(t.get(key), str) or not t[key]:
+                raise CheckpointError(f"{where}: trial {i} {key} must be a string")
+        tid = t["id"]
+        if not isinstance(t.get("params"), dict):
+            raise CheckpointError(f"{where}: trial {tid} params must be an object")
+        seed, attempts = t.get("seed"), t.get("attempts", 0)
+        for key, v in (("seed", seed), ("attempts", attempts)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**32:
+                raise CheckpointError(f"{where}: trial {tid} {key} must be an integer >= 0")
+        if tid in ids:
+            raise CheckpointError(f"{where}: trial {tid} appears twice")
+        ids.add(tid)
+        run_dir = inside(directory, t["run_dir"], f"{where}: trial {tid} run_dir")
+        if run_dir in dirs:
+            raise CheckpointError(f"{where}: trial {tid} run_dir {t['run_dir']!r} is used twice")
+        dirs.add(run_dir)
+        t = dict(t)
         if t.get("status") not in ("done", "failed", "pending"):
             t["status"] = "pending"
-    return SweepState(d, spec, trials, data.get("created", ""), list(data.get("history", [])))
+        if t["status"] == "done" and not isinstance(t.get("result"), dict):
+            raise CheckpointError(f"{where}: trial {tid} is done but has no result object")
+        trials.append(t)
+    return trials
 
 
 # --------------------------------------------------------------------------- execution
@@ -623,7 +688,7 @@ def execute(
     def finish(rec: dict[str, Any], out: Mapping[str, Any] | None, error: str | None) -> None:
         if out is not None and out.get("ok"):
             if out.get("files") is not None:
-                _unpack(out["files"], state.directory / rec["run_dir"])
+                _unpack(out["files"], state.directory, rec["run_dir"])
             rec.update(status="done", result=out["result"], error=None)
             rec["seconds"] = out.get("seconds")
             rec["host"] = out.get("host")

@@ -3,19 +3,24 @@
 Each subcommand lives in ``markovrl/cli/<name>.py`` and exposes
 ``register(subparsers) -> None``, which adds its parser and sets ``func`` to a
 ``run(args) -> int`` function. The CLI is thin: it parses, calls the library, prints.
-Any :class:`markovrl.errors.MarkovRLError` (and the ``ValueError``/``TypeError`` the
-library raises for bad input) becomes one line ``error: ...`` on stderr and exit status
-2; ``--debug`` shows the traceback instead.
+:func:`main` is the one place failures become exit statuses: every expected failure (a
+:class:`markovrl.errors.MarkovRLError`, the ``ValueError``/``TypeError`` the library raises
+for bad input, JSON and TOML decoding, an ``OSError`` on a path, numbers too large, input
+nested too deeply, memory exhausted, a command-line mistake) becomes one line
+``error: ...`` on stderr and exit status 2; anything else is a bug in markovrl, reported
+in one line with exit status 1 and a hint to rerun with ``--debug`` (accepted anywhere on
+the line), which shows the traceback instead. ``--env-package PKG`` (also anywhere)
+imports a third-party package so that the environments it registers can be named.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 from collections.abc import Sequence
 
 from markovrl import __version__
+from markovrl.cli._common import Parser
 from markovrl.errors import MarkovRLError
 
 # The subcommands, in the order ``markovrl --help`` lists them.
@@ -34,46 +39,101 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> Parser:
+    parser = Parser(
         prog="markovrl",
         description="From the Markov property to Deep Q-Learning: chains, MDPs, dynamic "
         "programming, tabular RL, DQN, A2C and PPO.",
     )
     parser.add_argument("--version", action="version", version=f"markovrl {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the full traceback on errors (anywhere)"
+    )
+    parser.add_argument(
+        "--env-package",
+        action="append",
+        default=[],
+        metavar="PKG",
+        help="import this installed package first, so that the environments it registers "
+        "can be named (anywhere; files never choose what is imported)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"markovrl.cli.{name}").register(sub)
     return parser
 
 
-class _Usage(MarkovRLError, ValueError):
-    pass
+def global_options(argv: Sequence[str]) -> tuple[list[str], bool, list[str]]:
+    """Take ``--debug`` and ``--env-package PKG`` out of ``argv`` wherever they stand."""
+    rest: list[str] = []
+    debug = False
+    packages: list[str] = []
+    items = iter(argv)
+    for arg in items:
+        if arg == "--":
+            rest.append(arg)
+            rest.extend(items)
+            break
+        if arg == "--debug":
+            debug = True
+        elif arg == "--env-package":
+            packages.append(next(items, ""))
+        elif arg.startswith("--env-package="):
+            packages.append(arg.split("=", 1)[1])
+        else:
+            rest.append(arg)
+    return rest, debug, packages
+
+
+def describe(exc: BaseException) -> str | None:
+    """The one-line message of an expected failure, or None for a bug in markovrl."""
+    if isinstance(exc, OSError):
+        if isinstance(exc, FileNotFoundError) and exc.filename:
+            return f"no such file: {exc.filename}"
+        if exc.filename:
+            return f"{exc.strerror or type(exc).__name__}: {exc.filename}"
+        return str(exc) or type(exc).__name__
+    if isinstance(exc, RecursionError):
+        return f"input nested too deeply ({exc})"
+    if isinstance(exc, MemoryError):
+        return "out of memory; the input asks for more than this machine has"
+    if isinstance(exc, OverflowError):
+        return f"number too large: {exc}"
+    if isinstance(exc, MarkovRLError | ValueError | TypeError):
+        return str(exc) or type(exc).__name__
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 failure, 2 bad input)."""
-    args_list = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in args_list
+    """Run the command line; return the exit status (0 ok, 1 failure or bug, 2 bad input)."""
+    args_list, debug, packages = global_options(sys.argv[1:] if argv is None else argv)
     try:
+        from markovrl.envs.make import import_env_package
+
+        for pkg in packages:
+            import_env_package(pkg)
         parser = build_parser()
         args = parser.parse_args(args_list)
         if getattr(args, "func", None) is None:
             parser.print_help()
             return 0
         return int(args.func(args) or 0)
-    except (MarkovRLError, ValueError, TypeError, FileNotFoundError, PermissionError) as exc:
-        if debug:
-            raise
-        msg = str(exc) if str(exc) else type(exc).__name__
-        if isinstance(exc, FileNotFoundError) and exc.filename:
-            msg = f"no such file: {exc.filename}"
-        print(f"error: {msg}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if debug:
+            raise
+        msg = describe(exc)
+        if msg is not None:
+            print(f"error: {' '.join(msg.split())}", file=sys.stderr)
+            return 2
+        print(
+            f"error: internal error ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+            "this is a bug in markovrl: rerun with --debug for the traceback",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

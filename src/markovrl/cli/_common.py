@@ -1,20 +1,88 @@
-"""Flags and helpers shared by the subcommands (environment, output, JSON)."""
+"""Flags and helpers shared by the subcommands (parser, environment, output, bounds, JSON)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from typing import Any
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn
 
 from markovrl.envs.make import make_env, parse_env_kwargs
+from markovrl.errors import ConfigError
 from markovrl.runs import _jsonable
 
-__all__ = ["add_env_arguments", "add_output_arguments", "env_from_args", "print_json"]
+__all__ = [
+    "SEED_MAX",
+    "Parser",
+    "UsageError",
+    "add_env_arguments",
+    "add_output_arguments",
+    "bounded_int",
+    "check_out_dir",
+    "env_from_args",
+    "print_json",
+    "seed_int",
+]
+
+SEED_MAX = 2**32 - 1  # NumPy's and JAX's seeds are unsigned 32-bit integers
+
+
+class UsageError(ConfigError):
+    """The command line itself is wrong (an unknown flag, a missing or ill-typed value)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (with a hint), not a usage block and exit."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message} (see: {self.prog} --help)")
+
+
+def bounded_int(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer in ``[minimum, maximum]``; argparse names the flag."""
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text.replace("_", ""))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer; got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
+            raise argparse.ArgumentTypeError(f"must be {bound}; got {value}")
+        return value
+
+    convert.__name__ = "integer"
+    return convert
+
+
+#: The argparse ``type`` of every ``--seed``.
+seed_int = bounded_int(0, SEED_MAX)
+
+
+def check_out_dir(path: str | None, flag: str = "--out") -> Path | None:
+    """Refuse, before any work runs, an output directory that is a file or lies under one."""
+    if path is None:
+        return None
+    p = Path(path)
+    for part in (p, *p.parents):
+        if part.exists() or part.is_symlink():
+            if not part.is_dir():
+                what = "is" if part == p else f"lies under {part}, which is"
+                raise ConfigError(f"{flag} {path} {what} a file, not a directory")
+            break
+    return p
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
-    parser.add_argument("--env", required=required, metavar="ID", help="Gymnasium environment id")
+    parser.add_argument(
+        "--env",
+        required=required,
+        metavar="ID",
+        help="a registered environment id (Gymnasium's, ALE/..., markovrl/...); "
+        "a third-party package's ids after: markovrl --env-package PKG",
+    )
     parser.add_argument(
         "--env-kwargs", default=None, metavar="JSON", help="keyword arguments for the env, as JSON"
     )

@@ -8,7 +8,7 @@ from typing import Any
 
 from markovrl.agent import format_eval
 from markovrl.algorithms import get_algorithm
-from markovrl.cli._common import print_json
+from markovrl.cli._common import bounded_int, print_json, seed_int
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
@@ -17,8 +17,8 @@ from markovrl.runs import Run
 def register(sub: Any) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run", description=__doc__)
     p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=10_000)
+    p.add_argument("--episodes", type=bounded_int(1), default=10)
+    p.add_argument("--seed", type=seed_int, default=10_000)
     p.add_argument("--record", default=None, metavar="FILE.gif", help="write one episode as a GIF")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from markovrl.cli._common import print_json
+from markovrl.cli._common import bounded_int, check_out_dir, print_json
 from markovrl.errors import ConfigError
 from markovrl.runs import atomic_write_json, progress
 
@@ -40,7 +40,10 @@ def register(sub: Any) -> None:
         help="join this Ray cluster (with --backend ray); without it Ray starts locally",
     )
     p.add_argument(
-        "--workers", type=int, default=None, help="trials at once (default: one per CPU)"
+        "--workers",
+        type=bounded_int(1, 4096),
+        default=None,
+        help="trials at once (default: one per CPU)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="sweep directory to write")
     p.add_argument(
@@ -48,7 +51,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--max-trials",
-        type=int,
+        type=bounded_int(0),
         default=None,
         metavar="N",
         help="start at most N trials now (the rest stay pending for --resume)",
@@ -77,10 +80,6 @@ def run(args: argparse.Namespace) -> int:
     from markovrl import sweep as sw
     from markovrl.distributed import make_backend
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1; got {args.workers}")
-    if args.max_trials is not None and args.max_trials < 0:
-        raise ConfigError(f"--max-trials must be >= 0; got {args.max_trials}")
     if args.resume and args.sweep_file:
         raise ConfigError("give a sweep file or --resume DIR, not both")
     if args.resume:
@@ -91,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         if not args.sweep_file:
             raise ConfigError("name a sweep file: markovrl sweep SWEEP.toml (or --resume DIR)")
+        check_out_dir(args.out)
         spec = sw.load_sweep(args.sweep_file)
         sw.validate(spec)
         out = Path(args.out) if args.out else _fresh_dir(spec.name)

@@ -13,7 +13,14 @@ import argparse
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
-from markovrl.cli._common import add_env_arguments, print_json
+from markovrl.cli._common import (
+    Parser,
+    add_env_arguments,
+    bounded_int,
+    check_out_dir,
+    print_json,
+    seed_int,
+)
 from markovrl.config import add_config_arguments, parse_set
 from markovrl.envs.make import parse_env_kwargs
 from markovrl.errors import ConfigError
@@ -24,8 +31,8 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "train",
         help="train an agent (q-learning, sarsa, monte-carlo, dqn, ppo, ...)",
-        description="Train an agent. `markovrl train ALGO --help` lists that algorithm's flags.",
-        add_help=False,
+        description="Train an agent. `markovrl train ALGO --help` lists that algorithm's flags. "
+        f"ALGO is one of: {', '.join(trainable())}.",
     )
     p.add_argument("algo", nargs="?", metavar="ALGO", help=f"one of: {', '.join(trainable())}")
     p.add_argument("rest", nargs=argparse.REMAINDER)
@@ -33,7 +40,7 @@ def register(sub: Any) -> None:
 
 
 def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog=f"markovrl train {info.name}",
         description=f"Train {info.title} ({info.model}, {info.kind}, {info.policy}).",
     )
@@ -41,12 +48,14 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--preset", default=None, help="a preset shipped with markovrl")
     p.add_argument("--config", default=None, metavar="FILE", help="a TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
-    p.add_argument("--steps", type=int, default=None, help="environment steps to train for")
-    p.add_argument("--episodes", type=int, default=None, help="episodes to train for")
-    p.add_argument("--seed", type=int, default=None, help="random seed")
+    p.add_argument("--steps", type=bounded_int(1), default=None, help="env steps to train for")
+    p.add_argument("--episodes", type=bounded_int(1), default=None, help="episodes to train for")
+    p.add_argument("--seed", type=seed_int, default=None, help="random seed")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
-    p.add_argument("--eval-episodes", type=int, default=10, help="greedy episodes at the end")
+    p.add_argument(
+        "--eval-episodes", type=bounded_int(0), default=10, help="greedy episodes at the end"
+    )
     p.add_argument("--device", default="auto", help="auto, cpu or gpu (deep agents)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -67,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         set_device(rest[rest.index("--device") + 1])
     cls = info.load()
     ns = algorithm_parser(info, cls).parse_args(rest)
+    check_out_dir(ns.out)
     if ns.resume:
         summary = resume(
             ns.resume, info.name, ns.steps, ns.episodes, not ns.quiet, ns.eval_episodes

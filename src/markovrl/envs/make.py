@@ -4,17 +4,60 @@
 ``make_env("ALE/Breakout-v5")`` all work after ``import markovrl``: the ALE namespace is
 registered from ale-py on first use, so "Namespace ALE not found" never reaches a user.
 An unknown id or bad keyword becomes a :class:`~markovrl.errors.ConfigError` naming it.
+
+Env ids are registry names only. Gymnasium would also take ``module:Name`` and import
+``module`` first; an id read from a file (a sweep, a config, a run folder's config.toml)
+must never run code, so :func:`check_env_id` refuses every such id, wherever it comes
+from. A user who wants a third-party package's environments imports it on purpose with
+:func:`import_env_package` (the command line's ``--env-package PKG``), after which its
+names are in the registry like any other.
 """
 
 from __future__ import annotations
 
 import difflib
+import importlib
 import json
+import re
 from typing import Any
 
 from markovrl.errors import ConfigError
 
-__all__ = ["make_env", "parse_env_kwargs", "register_ale"]
+__all__ = ["check_env_id", "import_env_package", "make_env", "parse_env_kwargs", "register_ale"]
+
+_ENV_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_./-]{0,199}")
+_PACKAGE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def check_env_id(env_id: Any, where: str = "env id") -> str:
+    """``env_id`` if it is a plain registry name; a ConfigError for ``module:Name`` or junk."""
+    if not isinstance(env_id, str) or not env_id:
+        raise ConfigError(f"{where} must be a non-empty string; got {env_id!r:.80}")
+    if ":" in env_id:
+        module = env_id.split(":", 1)[0]
+        raise ConfigError(
+            f"{where} {env_id!r:.80} names a Python module to import; markovrl makes only "
+            "registered environments (Gymnasium's, ale-py's, markovrl's). For a third-party "
+            f"package's environments name the package on the command line: "
+            f"--env-package {module or 'PKG'}"
+        )
+    if not _ENV_ID.fullmatch(env_id):
+        raise ConfigError(f"{where} {env_id!r:.80} is not an environment id such as CartPole-v1")
+    return env_id
+
+
+def import_env_package(name: str) -> None:
+    """Import ``name`` so that the environments it registers can be made (``--env-package``).
+
+    Only the command line calls this, with a name the user typed: a file never chooses
+    what is imported.
+    """
+    if not _PACKAGE.fullmatch(name):
+        raise ConfigError(f"--env-package must be a Python package name; got {name!r:.80}")
+    try:
+        importlib.import_module(name)
+    except ImportError as exc:
+        raise ConfigError(f"--env-package {name}: cannot import it ({exc})") from None
 
 
 def register_ale() -> None:
@@ -27,6 +70,8 @@ def register_ale() -> None:
         ) from None
     import gymnasium
 
+    # The emulator's banner would otherwise precede every message, errors included.
+    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
     gymnasium.register_envs(ale_py)
 
 
@@ -52,6 +97,7 @@ def make_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> Any:
 
     import markovrl  # noqa: F401  (registers markovrl/...)
 
+    check_env_id(env_id)
     if env_id.startswith("ALE/"):
         register_ale()
     if render_mode is not None:
@@ -72,3 +118,5 @@ def make_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> Any:
         raise ConfigError(f"unknown environment {env_id!r} ({exc}){hint}") from None
     except TypeError as exc:
         raise ConfigError(f"bad keyword for {env_id}: {exc}") from None
+    except (KeyError, IndexError) as exc:  # e.g. FrozenLake's map_name="9x9"
+        raise ConfigError(f"bad keyword value for {env_id} ({', '.join(kwargs)}): {exc}") from None
