@@ -12,9 +12,11 @@ key named. Each dataclass validates its own ranges in ``__post_init__``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import difflib
 import json
+import math
 import os
 import tomllib
 import types
@@ -28,7 +30,11 @@ from markovrl.errors import ConfigError
 
 T = TypeVar("T")
 
+SEED_MAX = 2**32 - 1  # NumPy's and JAX's seeds are unsigned 32-bit integers
+INT_MAX = 2**63 - 1  # every integer setting fits a signed 64-bit integer
+
 __all__ = [
+    "SEED_MAX",
     "add_config_arguments",
     "config_from_args",
     "config_from_mapping",
@@ -73,19 +79,21 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
         allowed = list(args)
         if value in allowed:
             return value
-        raise ConfigError(f"{key} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+        raise ConfigError(
+            f"{key} must be one of {', '.join(map(repr, allowed))}; got {_show(value)}"
+        )
     if origin in (tuple, list):
         seq = value
         if isinstance(value, str):
             text = value.strip()
             try:
                 seq = json.loads(text if text.startswith("[") else f"[{text}]")
-            except json.JSONDecodeError:
+            except (json.JSONDecodeError, RecursionError):
                 raise ConfigError(
                     f"{key} must be a list such as [256, 256]; got {value!r}"
                 ) from None
         if not isinstance(seq, list | tuple):
-            raise ConfigError(f"{key} must be a list; got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key} must be a list; got {type(value).__name__} {_show(value)}")
         inner = args[0] if args else Any
         items = [_convert(key, v, inner) for v in seq]
         return tuple(items) if origin is tuple else items
@@ -96,39 +104,66 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
             return True
         if isinstance(value, str) and value.lower() in ("false", "0", "no", "off"):
             return False
-        raise ConfigError(f"{key} must be true or false; got {value!r}")
+        raise ConfigError(f"{key} must be true or false; got {_show(value)}")
     if tp is int:
-        if isinstance(value, bool):
-            raise ConfigError(f"{key} must be an integer; got {value!r}")
-        if isinstance(value, int):
-            return value
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        if isinstance(value, str):
-            try:
-                f = float(value.replace("_", ""))
-            except ValueError:
-                pass
-            else:
-                if f.is_integer():
-                    return int(f)
-        raise ConfigError(f"{key} must be an integer; got {value!r}")
+        return _integer(key, value)
     if tp is float:
         if isinstance(value, bool):
             raise ConfigError(f"{key} must be a number; got {value!r}")
+        x: float | None = None
         if isinstance(value, int | float):
-            return float(value)
-        if isinstance(value, str):
             try:
-                return float(value)
-            except ValueError:
-                pass
-        raise ConfigError(f"{key} must be a number; got {value!r}")
+                x = float(value)
+            except OverflowError:
+                x = math.inf
+        elif isinstance(value, str):
+            with contextlib.suppress(ValueError):
+                x = float(value.strip().replace("_", ""))
+        if x is None:
+            raise ConfigError(f"{key} must be a number; got {_show(value)}")
+        if not math.isfinite(x):
+            raise ConfigError(f"{key} must be a finite number; got {_show(value)}")
+        return x
     if tp is str:
         if isinstance(value, str):
             return value
-        raise ConfigError(f"{key} must be a string; got {value!r}")
+        raise ConfigError(f"{key} must be a string; got {_show(value)}")
     return value
+
+
+def _show(value: Any) -> str:
+    """``repr(value)`` cut to a readable length (a huge integer is described, not printed)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _integer(key: str, value: Any) -> int:
+    """An integer field's value: exact, within int64 (a seed within [0, 2**32 - 1])."""
+    n: int | None = None
+    if isinstance(value, int) and not isinstance(value, bool):
+        n = value
+    elif isinstance(value, float) and value.is_integer() and abs(value) <= 2**53:
+        n = int(value)
+    elif isinstance(value, str) and len(value) <= 100:
+        text = value.strip().replace("_", "")
+        try:
+            n = int(text)
+        except ValueError:
+            try:
+                f = float(text)
+            except ValueError:
+                pass
+            else:
+                if f.is_integer() and abs(f) <= 2**53:
+                    n = int(f)
+    if n is None:
+        raise ConfigError(f"{key} must be an integer; got {_show(value)}")
+    lo, hi = (0, SEED_MAX) if key == "seed" else (-INT_MAX - 1, INT_MAX)
+    if not lo <= n <= hi:
+        raise ConfigError(f"{key} must be an integer in [{lo}, {hi}]; got {_show(n)}")
+    return n
 
 
 def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T:
@@ -142,7 +177,7 @@ def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "con
         kwargs[key] = _convert(key, value, types_[key])
     try:
         return cls(**kwargs)
-    except TypeError as exc:
+    except (TypeError, OverflowError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
 
@@ -156,13 +191,30 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a TOML file; every way it can fail is a ConfigError naming the file."""
     p = Path(path)
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        if p.is_dir():
+            raise ConfigError(f"config file {p} is a directory, not a TOML file")
+        if p.exists() and p.stat().st_size > MAX_TOML_BYTES:
+            raise ConfigError(f"config file {p} is over {MAX_TOML_BYTES >> 20} MiB")
+        text = p.read_text(encoding="utf-8-sig")
+        return tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"config file {p} does not exist") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {p} cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"config file {p} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {p} is nested too deeply") from None
+
+
+MAX_TOML_BYTES = 16 * 2**20  # a config or sweep file is a few hundred bytes
 
 
 def known_presets() -> list[str]:

@@ -9,12 +9,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from markovrl.config import SEED_MAX
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
 from markovrl.runs import _jsonable
 
 __all__ = [
-    "SEED_MAX",
     "Parser",
     "UsageError",
     "add_env_arguments",
@@ -25,8 +25,6 @@ __all__ = [
     "print_json",
     "seed_int",
 ]
-
-SEED_MAX = 2**32 - 1  # NumPy's and JAX's seeds are unsigned 32-bit integers
 
 
 class UsageError(ConfigError):
