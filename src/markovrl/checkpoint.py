@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from markovrl.errors import CheckpointError
-from markovrl.runs import _jsonable
+from markovrl.runs import _jsonable, current_umask
 
 ARRAYS = "arrays.safetensors"
 STATE = "state.json"
@@ -79,6 +79,7 @@ def save_checkpoint(
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
+        tmp.chmod(0o777 & ~current_umask())  # mkdtemp makes it 0700
         flat = {k: np.require(np.asarray(v), requirements="C") for k, v in arrays.items()}
         save_file(flat, str(tmp / ARRAYS))
         with open(tmp / ARRAYS, "rb+") as fh:

@@ -19,6 +19,8 @@ import multiprocessing
 import os
 import signal
 import socket
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
@@ -37,7 +39,7 @@ __all__ = [
 ]
 
 INSTALL_HINT = "pip install 'markovrl[distributed]'"
-CONNECT_TIMEOUT_S = 3.0  # TCP check of a Ray address
+CONNECT_TIMEOUT_S = 2.0  # each of the two checks of a Ray address (HTTP/2, then the GCS)
 
 
 def default_workers() -> int:
@@ -48,9 +50,17 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _worker_init() -> None:
+def _worker_init(driver: int) -> None:
     # Ctrl-C goes to the whole process group; only the driver handles it (and saves state).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with, args=(driver,), daemon=True).start()
+
+
+def _exit_with(driver: int, every: float = 0.5) -> None:
+    """End this worker once the driver ``driver`` is gone (killed, even with SIGKILL)."""
+    while os.getppid() == driver:
+        time.sleep(every)
+    os._exit(1)
 
 
 class LocalBackend:
@@ -70,6 +80,7 @@ class LocalBackend:
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_worker_init,
+            initargs=(os.getpid(),),
         )
 
     def submit(
@@ -156,6 +167,8 @@ def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> str:
     host, port = _split_address(address_to_check)
     try:
         _grpc_probe(host, port, timeout)
+        if not address_to_check.startswith("ray://"):  # a Ray Client server is not a GCS
+            _gcs_probe(host, port, timeout)
     except OSError as exc:
         if isinstance(exc, TimeoutError | socket.timeout):
             reason = f"no answer within {timeout:g} s"
@@ -190,6 +203,30 @@ def _grpc_probe(host: str, port: int, timeout: float) -> None:
             head += chunk
         if head[3] != 4:  # frame type SETTINGS
             raise ConnectionError(0, "the port answers, but not as a Ray (gRPC) server")
+
+
+def _gcs_probe(host: str, port: int, timeout: float) -> None:
+    """Ask the address for Ray's cluster id, the first call ``ray.init`` makes of a GCS.
+
+    A GCS answers it (or refuses it for want of credentials); any other gRPC server, or a
+    proxy that speaks HTTP/2, says at once that it has no such method, where
+    ``ray.init`` would retry it for about 20 seconds, logging every try.
+    """
+    import grpc
+
+    target = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    with grpc.insecure_channel(target) as channel:
+        call = channel.unary_unary("/ray.rpc.NodeInfoGcsService/GetClusterId")
+        try:
+            call(b"", timeout=timeout)
+        except grpc.RpcError as exc:
+            code = exc.code() if hasattr(exc, "code") else None
+            if code == grpc.StatusCode.DEADLINE_EXCEEDED:
+                raise TimeoutError from None
+            if code == grpc.StatusCode.UNAVAILABLE:
+                raise ConnectionError(0, "the port closed the gRPC connection") from None
+            if code == grpc.StatusCode.UNIMPLEMENTED:  # a GCS knows the call (it may refuse it)
+                raise ConnectionError(0, "the port speaks gRPC, but not as a Ray GCS") from None
 
 
 class RayBackend:
