@@ -82,6 +82,7 @@ def save_checkpoint(
         tmp.chmod(0o777 & ~current_umask())  # mkdtemp makes it 0700
         flat = {k: np.require(np.asarray(v), requirements="C") for k, v in arrays.items()}
         save_file(flat, str(tmp / ARRAYS))
+        (tmp / ARRAYS).chmod(0o666 & ~current_umask())  # safetensors writes it 0600
         with open(tmp / ARRAYS, "rb+") as fh:
             os.fsync(fh.fileno())
         meta = {

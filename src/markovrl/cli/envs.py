@@ -37,9 +37,9 @@ def register(sub: Any) -> None:
 
 
 def _describe(env_id: str, spec: Any) -> dict[str, Any]:
-    import gymnasium
+    from markovrl.envs.make import make_env
 
-    env = gymnasium.make(env_id)
+    env = make_env(env_id)
     try:
         u = env.unwrapped
         return {
