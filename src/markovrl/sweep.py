@@ -35,7 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from markovrl.config import load_toml
+from markovrl.config import INT_MAX, SEED_MAX, load_toml
 from markovrl.envs.make import check_env_id
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import atomic_write_bytes, atomic_write_json
@@ -62,6 +62,7 @@ __all__ = [
 
 STATE_FILE = "sweep.json"
 MAX_ATTEMPTS = 2  # a crashing trial is retried once
+MAX_TRIALS = 10_000  # configurations x seeds in one sweep
 FORMAT = "markovrl-sweep"
 
 TOP_KEYS = (
@@ -119,11 +120,14 @@ class SweepSpec:
         return out
 
 
-def _check_int(where: str, value: Any, minimum: int) -> int:
+def _check_int(where: str, value: Any, minimum: int, maximum: int = INT_MAX) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{where} must be an integer; got {value!r}")
+        raise ConfigError(f"{where} must be an integer; got {value!r:.80}")
+    shown = value if value.bit_length() <= 64 else f"an integer of {value.bit_length()} bits"
     if value < minimum:
-        raise ConfigError(f"{where} must be >= {minimum}; got {value}")
+        raise ConfigError(f"{where} must be >= {minimum}; got {shown}")
+    if value > maximum:
+        raise ConfigError(f"{where} must be <= {maximum}; got {shown}")
     return value
 
 
@@ -166,11 +170,11 @@ def sweep_from_mapping(data: Mapping[str, Any], where: str = "sweep file") -> Sw
             raise ConfigError(
                 f"{where}: seeds must be a non-empty list of integers; got {seeds_raw!r}"
             )
-        seeds = tuple(_check_int(f"{where}: seeds", s, 0) for s in seeds_raw)
+        seeds = tuple(_check_int(f"{where}: seeds", s, 0, SEED_MAX) for s in seeds_raw)
         if len(set(seeds)) != len(seeds):
             raise ConfigError(f"{where}: seeds has duplicates: {list(seeds)}")
     else:
-        seeds = tuple(range(_check_int(f"{where}: n_seeds", data.get("n_seeds", 3), 1)))
+        seeds = tuple(range(_check_int(f"{where}: n_seeds", data.get("n_seeds", 3), 1, MAX_TRIALS)))
     env_kwargs = _check_table(f"{where}: env_kwargs", data.get("env_kwargs", {}))
     config = _check_table(f"{where}: [config]", data.get("config", {}))
     if "seed" in config:
@@ -189,7 +193,14 @@ def sweep_from_mapping(data: Mapping[str, Any], where: str = "sweep file") -> Sw
         raise ConfigError(f"{where}: preset must be a string; got {preset!r}")
     name = data.get("name", "sweep")
     if not isinstance(name, str) or not name:
-        raise ConfigError(f"{where}: name must be a string; got {name!r}")
+        raise ConfigError(f"{where}: name must be a string; got {name!r:.80}")
+    n_configs = math.prod(len(v) for v in grid.values()) if grid else 1
+    if random is not None:
+        n_configs = random["n_samples"]
+    if n_configs * len(seeds) > MAX_TRIALS:
+        raise ConfigError(
+            f"{where}: {n_configs} configurations x {len(seeds)} seeds is over {MAX_TRIALS} trials"
+        )
     return SweepSpec(
         algo=data["algo"],
         env=data["env"],
@@ -238,8 +249,8 @@ def _number(x: Any) -> bool:
 def _parse_random(table: dict[str, Any], where: str) -> dict[str, Any]:
     if "n_samples" not in table:
         raise ConfigError(f"{where}: [random] needs n_samples = N")
-    n = _check_int(f"{where}: random.n_samples", table.pop("n_samples"), 1)
-    seed = _check_int(f"{where}: random.seed", table.pop("seed", 0), 0)
+    n = _check_int(f"{where}: random.n_samples", table.pop("n_samples"), 1, MAX_TRIALS)
+    seed = _check_int(f"{where}: random.seed", table.pop("seed", 0), 0, SEED_MAX)
     if not table:
         raise ConfigError(f"{where}: [random] has no keys to sample; give key = {{low, high}}")
     params: dict[str, dict[str, Any]] = {}
