@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from markovrl.cli import main
@@ -163,6 +163,7 @@ LONG = settings(
 
 @BRIEF
 @given(config_texts, set_items)
+@example("[q-learning]\nalpha = 0.5\n", [("gamma", "0.9")])  # a run that trains
 def test_train_configs_and_set_values_are_exit_0_or_one_error_line(
     config_text: str | bytes, sets: list[tuple[str, str]]
 ) -> None:
@@ -239,6 +240,7 @@ sweep_files = st.one_of(
 
 @BRIEF
 @given(sweep_files)
+@example(sweep_text({"grid": {"alpha": [0.1, 0.5]}}, []))  # a sweep that is accepted
 def test_sweep_files_are_exit_0_or_one_error_line(text: str) -> None:
     _sweep_property(text)
 

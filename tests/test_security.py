@@ -248,6 +248,28 @@ def test_eval_inside_a_downloaded_run_folder_runs_no_shipped_code(
     assert not marker.exists()
 
 
+def test_python_m_inside_a_run_folder_does_not_import_its_files(
+    tmp_path: Path, run_folder: Path
+) -> None:
+    """A shipped ``safetensors.py`` or ``rich.py`` must not stand in for the library."""
+    import shutil
+
+    folder = tmp_path / "downloaded"
+    shutil.copytree(run_folder, folder)
+    for name in ("safetensors", "rich"):
+        (folder / f"{name}.py").write_text(f"open({str(tmp_path / name)!r}, 'w').write('ran')\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "markovrl", "eval", ".", "--episodes", "2", "--json"],
+        cwd=folder,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["episodes"] == 2
+    assert not (tmp_path / "safetensors").exists() and not (tmp_path / "rich").exists()
+
+
 # --------------------------------------------------------------------------- the CLI frame
 @pytest.mark.parametrize("flag", ["--help", "-h"])
 def test_train_help_lists_the_algorithms(capsys: pytest.CaptureFixture[str], flag: str) -> None:
