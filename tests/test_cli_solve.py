@@ -110,9 +110,7 @@ def test_bad_input_is_one_line_and_status_2(
 
 
 def test_unknown_method_lists_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(["solve", "FrozenLake-v1", "--method", "magic"])
-    assert exc.value.code == 2
+    assert main(["solve", "FrozenLake-v1", "--method", "magic"]) == 2
     err = capsys.readouterr().err
     assert "value-iteration" in err and "policy-iteration" in err and "evaluate-uniform" in err
 

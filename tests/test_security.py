@@ -25,6 +25,7 @@ from markovrl.cli import describe, global_options, main
 from markovrl.errors import CheckpointError, ConfigError
 
 GRIDMAZE = "markovrl/GridMaze-v0"
+PYTHON_M = [sys.executable, "-m", "markovrl"]
 TRAIN = ["train", "q-learning", "--env", GRIDMAZE, "--quiet", "--eval-episodes", "0"]
 
 
@@ -237,7 +238,7 @@ def test_eval_inside_a_downloaded_run_folder_runs_no_shipped_code(
     marker = tmp_path / "ran.txt"
     (folder / "payload.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "markovrl", "eval", "."],
+        [*PYTHON_M, "eval", "."],
         cwd=folder,
         capture_output=True,
         text=True,
@@ -259,7 +260,7 @@ def test_python_m_inside_a_run_folder_does_not_import_its_files(
     for name in ("safetensors", "rich"):
         (folder / f"{name}.py").write_text(f"open({str(tmp_path / name)!r}, 'w').write('ran')\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "markovrl", "eval", ".", "--episodes", "2", "--json"],
+        [*PYTHON_M, "eval", ".", "--episodes", "2", "--json"],
         cwd=folder,
         capture_output=True,
         text=True,
@@ -373,8 +374,7 @@ def test_out_on_a_file_is_refused_before_any_work(
 def test_ale_banner_does_not_precede_the_error(tmp_path: Path) -> None:
     pytest.importorskip("ale_py")
     proc = subprocess.run(
-        [sys.executable, "-m", "markovrl", "train", "q-learning", "--env", "ALE/Pong-v5"]
-        + ["--episodes", "1"],
+        [*PYTHON_M, "train", "q-learning", "--env", "ALE/Pong-v5", "--episodes", "1"],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -500,8 +500,7 @@ def test_sweep_workers_exit_when_their_driver_is_killed(tmp_path: Path) -> None:
         )
     )
     driver = subprocess.Popen(
-        [sys.executable, "-m", "markovrl", "sweep", str(sweep_file)]
-        + ["--workers", "2", "--out", str(tmp_path / "sw"), "--quiet"],
+        [*PYTHON_M, "sweep", str(sweep_file), "--workers", "2", "--out", str(tmp_path / "sw")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -534,15 +533,13 @@ def test_an_address_that_speaks_grpc_but_is_no_ray_fails_fast(
 
     sweep_file = tmp_path / "s.toml"
     sweep_file.write_text(f'algo = "q-learning"\nenv = "{GRIDMAZE}"\nepisodes = 2\n')
+    sweep_args = ["sweep", str(sweep_file), "--out", str(tmp_path / "sw")]
     server = grpc.server(futures.ThreadPoolExecutor(max_workers=1))
     port = server.add_insecure_port("127.0.0.1:0")
     server.start()
     try:
         t0 = time.perf_counter()
-        code = main(
-            ["sweep", str(sweep_file), "--backend", "ray", "--address", f"127.0.0.1:{port}"]
-            + ["--out", str(tmp_path / "sw"), "--quiet"]
-        )
+        code = main([*sweep_args, "--backend", "ray", "--address", f"127.0.0.1:{port}", "--quiet"])
         seconds = time.perf_counter() - t0
     finally:
         server.stop(0)

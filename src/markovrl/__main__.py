@@ -13,6 +13,6 @@ import sys
 if sys.path and not sys.flags.safe_path and sys.path[0] in ("", os.getcwd()):
     del sys.path[0]
 
-from markovrl.cli import main  # noqa: E402
+from markovrl.cli import main
 
 sys.exit(main())
