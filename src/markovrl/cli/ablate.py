@@ -17,7 +17,7 @@ import tomllib
 from importlib import resources
 from typing import Any
 
-from markovrl.cli._common import print_json
+from markovrl.cli._common import bounded_int, print_json, seed_int
 from markovrl.config import known_presets, parse_set
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
@@ -34,13 +34,17 @@ def register(sub: Any) -> None:
     p.add_argument("algo", choices=["dqn"], help="the agent to ablate (dqn)")
     p.add_argument("--env", required=True, metavar="ID", help="environment id")
     p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")
-    p.add_argument("--seeds", type=int, default=3, help="runs per variant (default 3)")
-    p.add_argument("--steps", type=int, required=True, help="env steps per run")
+    p.add_argument(
+        "--seeds", type=bounded_int(1, 1000), default=3, help="runs per variant (default 3)"
+    )
+    p.add_argument("--steps", type=bounded_int(1), required=True, help="env steps per run")
     p.add_argument("--preset", default=None, help="base settings (default: the env's preset)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
-    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="first seed")
     p.add_argument("--eval-every", type=int, default=None, help="steps between greedy evaluations")
-    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument(
+        "--eval-episodes", type=bounded_int(1), default=10, help="episodes per evaluation"
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="directory for table, JSON, plot")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no per-run lines")

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from markovrl.cli._common import bounded_int
 from markovrl.errors import CheckpointError
 from markovrl.runs import Run, read_metrics
 
@@ -89,7 +90,7 @@ def register(sub: Any) -> None:
         "--out", default=None, metavar="DIR", help="folder for the PNGs (default RUN_DIR/figures)"
     )
     p.add_argument("--metric", default=None, help="column of metrics.csv for the learning curve")
-    p.add_argument("--smooth", type=int, default=1, help="moving-average window")
+    p.add_argument("--smooth", type=bounded_int(1), default=1, help="moving-average window")
     p.set_defaults(func=run)
 
 
