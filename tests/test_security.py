@@ -22,6 +22,7 @@ import pytest
 
 from markovrl import sweep as sw
 from markovrl.cli import describe, global_options, main
+from markovrl.envs import make as make_module
 from markovrl.errors import CheckpointError, ConfigError
 
 GRIDMAZE = "markovrl/GridMaze-v0"
@@ -203,6 +204,8 @@ def test_nosuchmod_and_an_unknown_id_are_one_line(capsys: pytest.CaptureFixture[
     assert main(["solve", "FrozenLake-v1", "--env-kwargs", '{"map_name": "9x9"}']) == 2
     line = one_error(capsys)
     assert "map_name" in line and "9x9" in line
+    assert main(["solve", "FrozenLake-v1", "--env-kwargs", "[" * 100_000]) == 2
+    assert "--env-kwargs is nested too deeply" in one_error(capsys)
 
 
 def test_a_third_party_package_is_named_on_the_command_line(
@@ -220,6 +223,7 @@ def test_a_third_party_package_is_named_on_the_command_line(
         "kwargs={'is_slippery': False}, max_episode_steps=20)\n"
     )
     monkeypatch.syspath_prepend(str(lib))
+    monkeypatch.setattr(make_module, "_IMPORTED", [])  # this test's packages only
     # FrozenLake's 4x4 map without slipping: the optimal value of the start is gamma^5
     assert main(["solve", env_id, "--gamma", "0.5", "--json"]) == 2
     assert "unknown environment" in one_error(capsys)
@@ -228,6 +232,16 @@ def test_a_third_party_package_is_named_on_the_command_line(
     assert out["V"][0] == pytest.approx(0.5**5)
     assert main(["--env-package", "no_such_package_xyz", "solve", env_id]) == 2
     assert "--env-package no_such_package_xyz" in one_error(capsys)
+    # a sweep's workers import the package named on the driver's command line
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(
+        f'algo = "q-learning"\nenv = "{env_id}"\nepisodes = 2\neval_episodes = 1\nseeds = [0]\n'
+    )
+    out = tmp_path / "sw"
+    argv = ["sweep", str(sweep_file), "--workers", "1", "--out", str(out), "--quiet", "--json"]
+    assert main([*argv, "--no-plot", "--env-package", name]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["trials"]["done"] == 1 and result["env"] == env_id
 
 
 def test_eval_inside_a_downloaded_run_folder_runs_no_shipped_code(

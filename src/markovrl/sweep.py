@@ -36,7 +36,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from markovrl.config import INT_MAX, SEED_MAX, load_toml
-from markovrl.envs.make import check_env_id
+from markovrl.envs.make import check_env_id, env_packages, import_env_package
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import atomic_write_bytes, atomic_write_json
 
@@ -409,6 +409,7 @@ def payload(
         "eval_episodes": spec.eval_episodes,
         "run_dir": str(inside(sweep_dir, rec["run_dir"], f"trial {rec['id']}: run_dir")),
         "sweep_dir": str(sweep_dir.resolve()),
+        "env_packages": env_packages(),  # named on the driver's command line, never in a file
         "gather": gather,
     }
 
@@ -436,6 +437,8 @@ def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
     """
     from markovrl.training import resolve, train
 
+    for package in trial.get("env_packages", ()):
+        import_env_package(package)
     spec = resolve(
         trial["algo"],
         trial["env"],

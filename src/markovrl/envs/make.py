@@ -23,10 +23,18 @@ from typing import Any
 
 from markovrl.errors import ConfigError
 
-__all__ = ["check_env_id", "import_env_package", "make_env", "parse_env_kwargs", "register_ale"]
+__all__ = [
+    "check_env_id",
+    "env_packages",
+    "import_env_package",
+    "make_env",
+    "parse_env_kwargs",
+    "register_ale",
+]
 
 _ENV_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_./-]{0,199}")
 _PACKAGE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+_IMPORTED: list[str] = []  # the packages named with --env-package, in order
 
 
 def check_env_id(env_id: Any, where: str = "env id") -> str:
@@ -58,6 +66,13 @@ def import_env_package(name: str) -> None:
         importlib.import_module(name)
     except ImportError as exc:
         raise ConfigError(f"--env-package {name}: cannot import it ({exc})") from None
+    if name not in _IMPORTED:
+        _IMPORTED.append(name)
+
+
+def env_packages() -> list[str]:
+    """The packages imported with :func:`import_env_package` (a sweep's workers import them too)."""
+    return list(_IMPORTED)
 
 
 def register_ale() -> None:
@@ -82,7 +97,9 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"--env-kwargs is not valid JSON ({exc.msg}): {text!r}") from None
+        raise ConfigError(f"--env-kwargs is not valid JSON ({exc.msg}): {text!r:.80}") from None
+    except RecursionError:
+        raise ConfigError("--env-kwargs is nested too deeply") from None
     if not isinstance(value, dict):
         raise ConfigError(
             f"--env-kwargs must be a JSON object such as '{{\"size\": 10}}'; got {text!r}"
