@@ -6,7 +6,8 @@ derives its flags from them (:func:`add_config_arguments`), TOML files and the p
 shipped in ``markovrl/presets/`` fill them by name (:func:`config_from_mapping`), and
 ``--set key=value`` overrides them (:func:`parse_set`). Unknown keys are refused with
 the closest known names; values are converted to the field's type or refused with the
-key named. Each dataclass validates its own ranges in ``__post_init__``.
+key named (integers exact and within int64, seeds within [0, 2**32 - 1], floats finite,
+so no file or ``--set`` value can ask for a billion-digit number). Each dataclass validates its own ranges in ``__post_init__``.
 """
 
 from __future__ import annotations
@@ -32,8 +33,11 @@ T = TypeVar("T")
 
 SEED_MAX = 2**32 - 1  # NumPy's and JAX's seeds are unsigned 32-bit integers
 INT_MAX = 2**63 - 1  # every integer setting fits a signed 64-bit integer
+MAX_TOML_BYTES = 16 * 2**20  # a config or sweep file is a few hundred bytes
 
 __all__ = [
+    "INT_MAX",
+    "MAX_TOML_BYTES",
     "SEED_MAX",
     "add_config_arguments",
     "config_from_args",
@@ -212,9 +216,6 @@ def load_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
     except RecursionError:
         raise ConfigError(f"config file {p} is nested too deeply") from None
-
-
-MAX_TOML_BYTES = 16 * 2**20  # a config or sweep file is a few hundred bytes
 
 
 def known_presets() -> list[str]:

@@ -6,8 +6,9 @@ first is running many of them, one per seed and setting. :class:`LocalBackend` i
 forked once started), sized to the machine. :class:`RayBackend` sends each trial to a Ray
 task: it joins an existing cluster (``address="auto"`` or ``"HOST:PORT"``) or starts a
 local Ray instance. Ray is the optional ``distributed`` extra. An address that does not
-answer is refused within seconds (a TCP check with a short timeout before ``ray.init``),
-never a hang. Both backends hand back :class:`concurrent.futures.Future` objects, so
+answer, or answers but is no Ray GCS, is refused within seconds (an HTTP/2 check and one
+gRPC call with short timeouts before ``ray.init``), never a hang. A pool worker ends
+itself once its driver is gone, even after a ``kill -9``. Both backends hand back :class:`concurrent.futures.Future` objects, so
 :func:`markovrl.sweep.execute` drives them alike. The next step, Ape-X style distributed
 DQN actors feeding one learner through a replay actor, is sketched in ``docs/scaling.md``.
 """
