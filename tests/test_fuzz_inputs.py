@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from markovrl.cli import main
@@ -50,6 +50,8 @@ CONFIG_KEYS = (
 scalars = st.one_of(
     st.integers(min_value=-(2**70), max_value=2**70),
     st.sampled_from([0, 1, 2, -1, 2**31, 2**32, 2**63, 0.5, 1.0, 0.9]),
+    st.floats(min_value=0.0, max_value=1.0),
+    st.integers(min_value=0, max_value=200),
     st.floats(allow_nan=True, allow_infinity=True),
     st.booleans(),
     st.text(max_size=12),
@@ -102,6 +104,7 @@ def run_cli(argv: list[str], folder: Path, out: Path) -> None:
         os.chdir(cwd)
     seconds = time.perf_counter() - t0
     lines = err.getvalue().splitlines()
+    event(f"{argv[0]}: exit {code}")
     assert seconds < SECONDS, (argv, seconds)
     assert code in (0, 2), (code, lines)
     if code == 2:
