@@ -8,7 +8,7 @@ from typing import Any
 
 from markovrl.agent import format_eval
 from markovrl.algorithms import get_algorithm
-from markovrl.cli._common import print_json
+from markovrl.cli._common import bounded_int, print_json, seed_int
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
@@ -22,10 +22,12 @@ def register(sub: Any) -> None:
         "of the return and the success rate, over --episodes episodes.",
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by markovrl train")
-    p.add_argument("--episodes", type=int, default=10, help="greedy episodes to play (default: 10)")
+    p.add_argument(
+        "--episodes", type=bounded_int(1), default=10, help="greedy episodes to play (default: 10)"
+    )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed_int,
         default=10_000,
         help="episode i starts from reset seed SEED + i (default: 10000)",
     )

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from markovrl.cli._common import bounded_int
 from markovrl.cli.helptext import plain_text
 from markovrl.errors import CheckpointError
 from markovrl.runs import Run, read_metrics
@@ -92,7 +93,7 @@ def register(sub: Any) -> None:
     p.add_argument("--metric", default=None, help="column of metrics.csv for the learning curve")
     p.add_argument(
         "--smooth",
-        type=int,
+        type=bounded_int(1),
         default=1,
         help="moving-average window, in logged rows (default: 1, none)",
     )
