@@ -90,7 +90,9 @@ class DQNConfig:
         default=False, metadata=_h("Double DQN: online net selects, target values")
     )
     dueling: bool = field(default=False, metadata=_h("dueling head V(s) + A(s,a) - mean A"))
-    network: Literal["mlp", "nature_cnn"] = field(default="mlp", metadata=_h("network torso"))
+    network: Literal["mlp", "nature_cnn", "minatar_cnn"] = field(
+        default="mlp", metadata=_h("network torso: mlp, nature_cnn (Atari), minatar_cnn (MinAtar)")
+    )
     net_arch: tuple[int, ...] = field(
         default=(64, 64), metadata=_h("hidden layer widths of the MLP")
     )
@@ -198,7 +200,7 @@ class DQNConfig:
 
 def typing_args(key: str) -> tuple[str, ...]:
     return {
-        "network": ("mlp", "nature_cnn"),
+        "network": ("mlp", "nature_cnn", "minatar_cnn"),
         "loss": ("huber", "squared"),
         "optimizer": ("adam", "rmsprop"),
         "target_update_unit": ("updates", "env_steps"),

@@ -2,7 +2,8 @@
 
 "In DQN, the network takes only the state s as input" and outputs one value per action
 (the text's figure): :class:`QNetwork` is a torso (:class:`MLP` for vectors,
-:class:`NatureCNN` for stacked 84x84 frames, Mnih et al. 2015) followed by a linear head
+:class:`NatureCNN` for stacked 84x84 frames, Mnih et al. 2015, :class:`MinAtarCNN` for
+MinAtar's 10x10 object channels, Young & Tian 2019) followed by a linear head
 with ``n_actions`` outputs, or the dueling head ``V(s) + A(s, a) - mean_a A(s, a)``
 (Wang et al. 2016). Actor-critic agents reuse the torsos with policy and value heads.
 Pixel inputs arrive as uint8 and are scaled to [0, 1] inside the network, so replay
@@ -22,7 +23,9 @@ import jax.numpy as jnp
 
 __all__ = [
     "MLP",
+    "MinAtarCNN",
     "NatureCNN",
+    "TORSOS",
     "QNetwork",
     "dense",
     "kernel_grad",
@@ -71,17 +74,42 @@ class NatureCNN(nn.Module):
         return nn.relu(nn.Dense(self.hidden, name="dense")(x))
 
 
+class MinAtarCNN(nn.Module):
+    """The torso of Young & Tian (2019) (MinAtar's ``examples/dqn.py``): 16x3x3/1, 128.
+
+    One convolution of 16 3x3 filters, stride 1, no padding (10x10 -> 8x8), ReLU, then a
+    fully connected layer of 128 ReLU units: a quarter of the Nature CNN's filters and
+    units. Input: ``(batch, 10, 10, channels)`` (channels last) of 0/1 values, uint8, bool
+    or float; they are used as they are (no scaling).
+    """
+
+    hidden: int = 128
+
+    @nn.compact
+    def __call__(self, x: Any) -> Any:
+        x = x.astype(jnp.float32)
+        x = nn.relu(nn.Conv(16, (3, 3), strides=(1, 1), padding="VALID", name="conv")(x))
+        x = x.reshape((x.shape[0], -1))
+        return nn.relu(nn.Dense(self.hidden, name="dense")(x))
+
+
+#: The torsos :func:`make_torso` builds, by name.
+TORSOS: tuple[str, ...] = ("mlp", "nature_cnn", "minatar_cnn")
+
+
 def make_torso(
     kind: str, features: Sequence[int] = (64, 64), activation: str = "relu"
 ) -> nn.Module:
-    """``"mlp"`` or ``"nature_cnn"``."""
+    """``"mlp"``, ``"nature_cnn"`` or ``"minatar_cnn"``."""
     if kind == "mlp":
         return MLP(tuple(features), activation)
     if kind == "nature_cnn":
         return NatureCNN()
+    if kind == "minatar_cnn":
+        return MinAtarCNN()
     from markovrl.errors import ConfigError
 
-    raise ConfigError(f"network must be 'mlp' or 'nature_cnn'; got {kind!r}")
+    raise ConfigError(f"network must be one of {', '.join(TORSOS)}; got {kind!r}")
 
 
 def kernel_grad(x: Any, g: Any) -> Any:
@@ -152,7 +180,7 @@ def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     An MLP torso is evaluated here from the parameter tree, layer by layer through
     :func:`dense`, so that its gradient avoids XLA:CPU's slow thin products (measured on
     DQN's CartPole update, batch 64, 256x256: about an eighth of each training phase).
-    The Nature CNN goes through ``net.apply``.
+    The CNNs go through ``net.apply``.
     """
     if net.torso != "mlp":
         return net.apply(params, x)
