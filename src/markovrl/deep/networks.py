@@ -23,9 +23,9 @@ import jax.numpy as jnp
 
 __all__ = [
     "MLP",
+    "TORSOS",
     "MinAtarCNN",
     "NatureCNN",
-    "TORSOS",
     "QNetwork",
     "dense",
     "kernel_grad",

@@ -1,0 +1,205 @@
+"""DQN on MinAtar Breakout with the paper's settings (``--preset minatar``): return against frames.
+
+Young & Tian (2019) train DQN on MinAtar Breakout (sticky actions 0.1, the full 6 actions)
+for 5M frames and plot the moving average of the training episodes' returns over 100
+episodes, the mean of 30 runs. This script trains markovrl's DQN with the ``minatar``
+preset for ``--frames`` frames on each seed given, records that same moving average every
+``--every`` frames with the Python loop's steps/s over the stretch (acting, env steps,
+replay and one update a frame), and ends each seed with a greedy evaluation. The paper's
+DQN figures beside ours are read off the learning-curve figure that the MinAtar repository
+shows as the paper's results (``img/learning_curves.gif``; no table gives them as
+numbers), so they carry the reading's uncertainty, about 0.5. The environment alone is
+timed too: markovrl's env against the original ``minatar`` package on the same random
+actions, alternating, three pairs.
+
+    .venv/bin/python -m benchmarks.minatar_breakout --seeds 0 1 2 [--frames 5000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from benchmarks._common import machine, md_table, ratio_median, set_threads, summary, write_results
+
+#: The paper's DQN on Breakout (moving average of training returns over 100 episodes, 30
+#: runs), read off the MinAtar repository's learning-curve figure, at these frames.
+PAPER_DQN = {500_000: 8.0, 1_000_000: 9.5, 5_000_000: 10.0}
+PAPER_SOURCE = (
+    "Young & Tian 2019 (arXiv:1903.03176), DQN learning curve for Breakout as shown in "
+    "github.com/kenjyoung/MinAtar img/learning_curves.gif; values read off the plot (+-0.5)"
+)
+ENV_ID = "markovrl/MinAtar-Breakout-v0"
+
+
+def env_steps_per_second(kind: str, steps: int, seed: int) -> float:
+    """Random-action steps/s of one env, resets included (sticky actions 0.1, as the paper)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(6, size=steps).tolist()
+    if kind == "markovrl":
+        from markovrl.envs.minatar import MinAtarBreakoutEnv
+
+        env = MinAtarBreakoutEnv(sticky_action_prob=0.1)
+        env.reset(seed=seed)
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, _, _ = env.step(a)
+            if term:
+                env.reset()
+        return steps / (time.perf_counter() - t0)
+    import minatar
+
+    orig = minatar.Environment("breakout", sticky_action_prob=0.1)
+    orig.seed(seed)
+    orig.reset()
+    t0 = time.perf_counter()
+    for a in actions:
+        _, term = orig.act(a)
+        orig.state()
+        if term:
+            orig.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def train_seed(seed: int, frames: int, every: int, eval_episodes: int) -> dict[str, Any]:
+    import warnings
+
+    import numpy as np
+
+    from markovrl.config import config_from_mapping, load_preset
+    from markovrl.deep.dqn import DQN, DQNConfig
+    from markovrl.envs.make import make_env
+
+    preset = {k: v for k, v in load_preset("dqn", "minatar").items() if not k.startswith("__")}
+    cfg = config_from_mapping(DQNConfig, {**preset, "seed": seed})
+    t_cmd = time.perf_counter()
+    agent = DQN(make_env(ENV_ID), cfg)
+    curve: list[dict[str, Any]] = []
+    done = 0
+    while done < frames:
+        target = min(done + every, frames)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # short_runs: a quick run's notice
+            out = agent.learn(target)
+        seconds = time.perf_counter() - t0
+        curve.append(
+            {
+                "frames": target,
+                "mean_return_100": out["mean_return_last_100"],
+                "episodes": out["episodes"],
+                "loss": out["last_loss"],
+                "steps_per_second": (target - done) / seconds,
+            }
+        )
+        done = target
+        print(f"seed {seed} frames {target}: {curve[-1]}", flush=True)
+    t0 = time.perf_counter()
+    res = agent.evaluate(episodes=eval_episodes, seed=100_000)
+    finite = all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve)
+    return {
+        "seed": seed,
+        "curve": curve,
+        "final_mean_return_100": curve[-1]["mean_return_100"],
+        "greedy_eval": {**res.as_dict(), "seconds": time.perf_counter() - t0},
+        "losses_finite": finite,
+        "command_seconds": time.perf_counter() - t_cmd,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, nargs="+", required=True)
+    ap.add_argument(
+        "--frames", type=int, default=5_000_000, help="frames per seed (the paper's 5M)"
+    )
+    ap.add_argument("--every", type=int, default=10_000, help="frames between curve points")
+    ap.add_argument("--eval-episodes", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--env-steps", type=int, default=20_000, help="steps per env timing")
+    ap.add_argument("--name", default="minatar_breakout", help="results/<name>.json and .md")
+    args = ap.parse_args()
+    set_threads(args.threads)
+    import os
+
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+    ours, peer = [], []
+    for i in range(3):  # alternate: markovrl, minatar, markovrl, ...
+        ours.append(env_steps_per_second("markovrl", args.env_steps, i))
+        peer.append(env_steps_per_second("minatar", args.env_steps, i))
+    runs = [train_seed(s, args.frames, args.every, args.eval_episodes) for s in args.seeds]
+
+    paper_rows = []
+    for f, v in PAPER_DQN.items():
+        mine = [
+            next((c["mean_return_100"] for c in r["curve"] if c["frames"] >= f), None) for r in runs
+        ]
+        reached = [m for m in mine if m is not None]
+        paper_rows.append(
+            [
+                f"{f:,}",
+                f"{v:.1f}",
+                ", ".join(f"{m:.2f}" for m in reached) if reached else "not run this far",
+            ]
+        )
+    loop_sps = [c["steps_per_second"] for r in runs for c in r["curve"][1:]] or [
+        c["steps_per_second"] for r in runs for c in r["curve"]
+    ]
+    data: dict[str, Any] = {
+        "settings": {
+            "env": f"{ENV_ID} (sticky actions 0.1, 6 actions)",
+            "preset": "minatar",
+            "frames_per_seed": args.frames,
+            "curve_every": args.every,
+            "seeds": args.seeds,
+            "threads": args.threads,
+            "eval": f"greedy, {args.eval_episodes} episodes, seeds 100000+",
+        },
+        "paper": {"source": PAPER_SOURCE, "dqn_mean_return_100": PAPER_DQN},
+        "env_steps_per_second": {
+            "markovrl": summary(ours),
+            "minatar": summary(peer),
+            "ratio_median": ratio_median(ours, peer),
+        },
+        "training_loop_steps_per_second": summary(loop_sps),
+        "runs": runs,
+        "machine": machine(["jax", "jaxlib", "flax", "optax", "gymnasium", "minatar"]),
+    }
+    seeds_rows = [
+        [
+            r["seed"],
+            f"{r['curve'][-1]['frames']:,}",
+            f"{r['final_mean_return_100']:.2f}" if r["final_mean_return_100"] is not None else "-",
+            f"{r['greedy_eval']['mean_return']:.2f}",
+            f"{r['command_seconds']:.0f}",
+        ]
+        for r in runs
+    ]
+    so, sp, sl = summary(ours), summary(peer), summary(loop_sps)
+    table = "\n\n".join(
+        [
+            "### DQN on MinAtar Breakout (`--preset minatar`): moving average of training returns",
+            md_table(
+                ["frames", "paper's DQN (read off its figure)", "markovrl, per seed"], paper_rows
+            ),
+            md_table(
+                ["seed", "frames", "training return (last 100 episodes)", "greedy eval", "seconds"],
+                seeds_rows,
+            ),
+            f"Training loop (acting, env, replay, one update a frame): {sl['median']:.0f} "
+            f"steps/s median ({sl['min']:.0f}-{sl['max']:.0f}) over {args.every:,}-frame stretches, "
+            f"{args.threads} thread(s). Env alone, random actions: markovrl {so['median']:,.0f} "
+            f"steps/s, minatar {sp['median']:,.0f} ({ratio_median(ours, peer):.2f}x, 3 pairs). "
+            f"The paper's figures: {PAPER_SOURCE}.",
+        ]
+    )
+    write_results(args.name, data, table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
