@@ -12,7 +12,11 @@ numbers), so they carry the reading's uncertainty, about 0.5. The environment al
 timed too: markovrl's env against the original ``minatar`` package on the same random
 actions, alternating, three pairs.
 
-    .venv/bin/python -m benchmarks.minatar_breakout --seeds 0 1 2 [--frames 5000000]
+    .venv/bin/python -m benchmarks.minatar_breakout --seeds 0 1 2 --frames 5000000
+
+Without arguments (as ``make bench`` runs it) it trains seed 0 for 100k frames, a quick
+run whose results are named ``minatar_breakout_100k``; a run of the paper's 5M frames
+writes ``minatar_breakout``. A figure of the curves goes beside the table (``.png``).
 """
 
 from __future__ import annotations
@@ -112,40 +116,29 @@ def train_seed(seed: int, frames: int, every: int, eval_episodes: int) -> dict[s
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seeds", type=int, nargs="+", required=True)
-    ap.add_argument(
-        "--frames", type=int, default=5_000_000, help="frames per seed (the paper's 5M)"
-    )
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--frames", type=int, default=100_000, help="frames per seed (the paper's: 5M)")
     ap.add_argument("--every", type=int, default=10_000, help="frames between curve points")
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--env-steps", type=int, default=20_000, help="steps per env timing")
-    ap.add_argument("--name", default="minatar_breakout", help="results/<name>.json and .md")
+    ap.add_argument("--name", default=None, help="results/<name>.json, .md and .png")
     args = ap.parse_args()
+    if args.name is None:
+        full = args.frames >= 5_000_000
+        args.name = "minatar_breakout" if full else f"minatar_breakout_{args.frames // 1000}k"
     set_threads(args.threads)
     import os
 
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+    load_start = os.getloadavg()[0]
     ours, peer = [], []
     for i in range(3):  # alternate: markovrl, minatar, markovrl, ...
         ours.append(env_steps_per_second("markovrl", args.env_steps, i))
         peer.append(env_steps_per_second("minatar", args.env_steps, i))
     runs = [train_seed(s, args.frames, args.every, args.eval_episodes) for s in args.seeds]
 
-    paper_rows = []
-    for f, v in PAPER_DQN.items():
-        mine = [
-            next((c["mean_return_100"] for c in r["curve"] if c["frames"] >= f), None) for r in runs
-        ]
-        reached = [m for m in mine if m is not None]
-        paper_rows.append(
-            [
-                f"{f:,}",
-                f"{v:.1f}",
-                ", ".join(f"{m:.2f}" for m in reached) if reached else "not run this far",
-            ]
-        )
     loop_sps = [c["steps_per_second"] for r in runs for c in r["curve"][1:]] or [
         c["steps_per_second"] for r in runs for c in r["curve"]
     ]
@@ -168,7 +161,31 @@ def main() -> None:
         "training_loop_steps_per_second": summary(loop_sps),
         "runs": runs,
         "machine": machine(["jax", "jaxlib", "flax", "optax", "gymnasium", "minatar"]),
+        "load_average": f"{load_start:.2f} at the start, {os.getloadavg()[0]:.2f} at the end",
     }
+    table = render(data)
+    write_results(args.name, data, table)
+    plot_curves(args.name, runs)
+    print(table)
+
+
+def render(data: dict[str, Any]) -> str:
+    """The markdown table of one run's results (also from a saved JSON)."""
+    runs, st = data["runs"], data["settings"]
+    paper_rows = []
+    for f, v in data["paper"]["dqn_mean_return_100"].items():
+        mine = [
+            next((c["mean_return_100"] for c in r["curve"] if c["frames"] >= int(f)), None)
+            for r in runs
+        ]
+        reached = [m for m in mine if m is not None]
+        paper_rows.append(
+            [
+                f"{int(f):,}",
+                f"{v:.1f}",
+                ", ".join(f"{m:.2f}" for m in reached) if reached else "not run this far",
+            ]
+        )
     seeds_rows = [
         [
             r["seed"],
@@ -179,10 +196,23 @@ def main() -> None:
         ]
         for r in runs
     ]
-    so, sp, sl = summary(ours), summary(peer), summary(loop_sps)
-    table = "\n\n".join(
+    curves = [
+        f"seed {r['seed']}: "
+        + ", ".join(
+            f"{c['frames'] // 1000}k {c['mean_return_100']:.2f}"
+            for c in r["curve"]
+            if c["mean_return_100"] is not None
+        )
+        for r in runs
+    ]
+    env, sl = data["env_steps_per_second"], data["training_loop_steps_per_second"]
+    scope = f"{st['frames_per_seed']:,} frames per seed, seeds {', '.join(map(str, st['seeds']))}"
+    if st["frames_per_seed"] < 5_000_000 or len(st["seeds"]) < 3:
+        scope += " (a short run: the target, 3 seeds of the paper's 5M frames, was not run)"
+    return "\n\n".join(
         [
             "### DQN on MinAtar Breakout (`--preset minatar`): moving average of training returns",
+            scope + ".",
             md_table(
                 ["frames", "paper's DQN (read off its figure)", "markovrl, per seed"], paper_rows
             ),
@@ -190,15 +220,42 @@ def main() -> None:
                 ["seed", "frames", "training return (last 100 episodes)", "greedy eval", "seconds"],
                 seeds_rows,
             ),
+            "Return against frames (moving average over 100 training episodes): "
+            + "; ".join(curves)
+            + ".",
             f"Training loop (acting, env, replay, one update a frame): {sl['median']:.0f} "
-            f"steps/s median ({sl['min']:.0f}-{sl['max']:.0f}) over {args.every:,}-frame stretches, "
-            f"{args.threads} thread(s). Env alone, random actions: markovrl {so['median']:,.0f} "
-            f"steps/s, minatar {sp['median']:,.0f} ({ratio_median(ours, peer):.2f}x, 3 pairs). "
-            f"The paper's figures: {PAPER_SOURCE}.",
+            f"steps/s median ({sl['min']:.0f}-{sl['max']:.0f}) over {st['curve_every']:,}-frame "
+            f"stretches, {st['threads']} thread(s), load average {data['load_average']}; at this speed 5M frames take "
+            f"{5_000_000 / sl['median'] / 3600:.1f} h. Env alone, random actions: markovrl "
+            f"{env['markovrl']['median']:,.0f} steps/s, minatar {env['minatar']['median']:,.0f} "
+            f"({env['ratio_median']:.2f}x, 3 pairs). Greedy eval: {st['eval']}. "
+            f"The paper's figures: {data['paper']['source']}.",
         ]
     )
-    write_results(args.name, data, table)
-    print(table)
+
+
+def plot_curves(name: str, runs: list[dict[str, Any]]) -> None:
+    """Return against frames per seed, the paper's DQN readings as points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from benchmarks._common import RESULTS
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for r in runs:
+        pts = [(c["frames"], c["mean_return_100"]) for c in r["curve"] if c["mean_return_100"]]
+        ax.plot(*zip(*pts, strict=True), label=f"markovrl DQN, seed {r['seed']}")
+    ax.scatter(list(PAPER_DQN), list(PAPER_DQN.values()), color="k", marker="x", zorder=3)
+    ax.scatter([], [], color="k", marker="x", label="paper's DQN (read off its figure)")
+    ax.set_xlabel("frames")
+    ax.set_ylabel("return, moving average over 100 episodes")
+    ax.set_title("MinAtar Breakout, --preset minatar")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"{name}.png", dpi=100)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
