@@ -254,3 +254,38 @@ def test_bad_actions_and_starts_are_named() -> None:
         env.step(3)
     with pytest.raises(ValidationError, match="ball_start"):
         env.reset(options={"ball_start": 2})
+
+
+def test_an_episode_replays_from_its_generator_state() -> None:
+    """All randomness (the ball's start, sticky actions) comes from ``env.np_random``: an
+    episode started from a saved generator state replays exactly (how DQN resumes a run)."""
+    env = gymnasium.make(ID)
+    env.reset(seed=5)
+    for _ in range(3):
+        env.reset()
+    state = env.unwrapped.np_random.bit_generator.state
+    actions = np.random.default_rng(1).integers(6, size=400).tolist()
+
+    def play() -> list[Any]:
+        """20 games from the current generator state, resets drawing from it."""
+        out = [env.reset()[0]]
+        games = 0
+        for a in actions:
+            obs, r, term, trunc, _ = env.step(a)
+            out.append((obs, r, term))
+            if term or trunc:
+                games += 1
+                if games == 20:
+                    break
+                env.reset()
+        assert games == 20
+        return out
+
+    first = play()
+    env.reset(seed=0)
+    env.unwrapped.np_random.bit_generator.state = state
+    again = play()
+    assert len(first) == len(again) > 1
+    assert np.array_equal(first[0], again[0])
+    for (o1, r1, t1), (o2, r2, t2) in zip(first[1:], again[1:], strict=True):
+        assert np.array_equal(o1, o2) and (r1, t1) == (r2, t2)
