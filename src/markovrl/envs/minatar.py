@@ -13,7 +13,7 @@ with probability ``sticky_action_prob`` (the paper's 0.1); unlike the original, 
 previous action is reset to no-op by ``reset``, so an episode depends on its seed alone.
 The ball starts on the left or the right at random from the env's own generator;
 ``reset(options={"ball_start": 0 or 1})`` fixes it (0: left, moving down-right), which is
-how a test replays the original step for step. The paper's episodes end only by
+how a test replays the original step for step. The authors' DQN ends episodes only by
 termination; the registered id adds a 10,000-step time limit (far beyond the paper's
 agents, whose returns stay below about 20) so that a greedy policy that keeps the ball
 alive without breaking bricks cannot loop forever. The observation is not a Markov state
@@ -45,7 +45,7 @@ BREAKOUT_ACTIONS: tuple[str, ...] = ("noop", "left", "up", "right", "down", "fir
 BREAKOUT_MINIMAL_ACTIONS: tuple[int, ...] = (0, 1, 3)
 #: Observation channels, in order.
 BREAKOUT_CHANNELS: tuple[str, ...] = ("paddle", "ball", "trail", "brick")
-#: The registered id's time limit (the paper has none; see the module docstring).
+#: The registered id's time limit (the authors' code has none; see the module docstring).
 BREAKOUT_MAX_STEPS = 10_000
 
 _SIZE = 10
