@@ -68,7 +68,9 @@ def env_steps_per_second(kind: str, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def train_seed(seed: int, frames: int, every: int, eval_episodes: int) -> dict[str, Any]:
+def train_seed(
+    seed: int, frames: int, every: int, eval_episodes: int, optimizer: str | None = None
+) -> dict[str, Any]:
     import warnings
 
     import numpy as np
@@ -78,6 +80,8 @@ def train_seed(seed: int, frames: int, every: int, eval_episodes: int) -> dict[s
     from markovrl.envs.make import make_env
 
     preset = {k: v for k, v in load_preset("dqn", "minatar").items() if not k.startswith("__")}
+    if optimizer is not None:
+        preset["optimizer"] = optimizer
     cfg = config_from_mapping(DQNConfig, {**preset, "seed": seed})
     t_cmd = time.perf_counter()
     agent = DQN(make_env(ENV_ID), cfg)
@@ -122,11 +126,14 @@ def main() -> None:
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--env-steps", type=int, default=20_000, help="steps per env timing")
+    ap.add_argument("--optimizer", default=None, help="replace the preset's optimizer")
     ap.add_argument("--name", default=None, help="results/<name>.json, .md and .png")
     args = ap.parse_args()
     if args.name is None:
         full = args.frames >= 5_000_000
         args.name = "minatar_breakout" if full else f"minatar_breakout_{args.frames // 1000}k"
+        if args.optimizer is not None:
+            args.name += f"_{args.optimizer}"
     set_threads(args.threads)
     import os
 
@@ -137,7 +144,10 @@ def main() -> None:
     for i in range(3):  # alternate: markovrl, minatar, markovrl, ...
         ours.append(env_steps_per_second("markovrl", args.env_steps, i))
         peer.append(env_steps_per_second("minatar", args.env_steps, i))
-    runs = [train_seed(s, args.frames, args.every, args.eval_episodes) for s in args.seeds]
+    runs = [
+        train_seed(s, args.frames, args.every, args.eval_episodes, args.optimizer)
+        for s in args.seeds
+    ]
 
     loop_sps = [c["steps_per_second"] for r in runs for c in r["curve"][1:]] or [
         c["steps_per_second"] for r in runs for c in r["curve"]
@@ -146,6 +156,7 @@ def main() -> None:
         "settings": {
             "env": f"{ENV_ID} (sticky actions 0.1, 6 actions)",
             "preset": "minatar",
+            "optimizer": args.optimizer or "the preset's",
             "frames_per_seed": args.frames,
             "curve_every": args.every,
             "seeds": args.seeds,
@@ -209,6 +220,10 @@ def render(data: dict[str, Any]) -> str:
     scope = f"{st['frames_per_seed']:,} frames per seed, seeds {', '.join(map(str, st['seeds']))}"
     if st["frames_per_seed"] < 5_000_000 or len(st["seeds"]) < 3:
         scope += " (a short run: the target, 3 seeds of the paper's 5M frames, was not run)"
+    if st.get("optimizer", "the preset's") != "the preset's":
+        scope += f"; optimizer {st['optimizer']} in place of the preset's"
+    if data.get("note"):
+        scope += f" ({data['note']})"
     return "\n\n".join(
         [
             "### DQN on MinAtar Breakout (`--preset minatar`): moving average of training returns",

@@ -84,7 +84,7 @@ def test_preset_holds_the_authors_constants() -> None:
     }
     assert got == {
         "network": "minatar_cnn",
-        "optimizer": "rmsprop",
+        "optimizer": "rmsprop_torch",
         "learning_rate": 0.00025,
         "buffer_size": 100_000,
         "learning_starts": 5_000,
@@ -114,6 +114,29 @@ def test_dqn_on_minatar_stores_bytes_and_acts_with_the_cnn() -> None:
     obs, _ = agent.env.reset(seed=0)
     q = agent.q_values(obs)
     assert q.shape == (6,) and agent.act(obs) == int(np.argmax(q))
+
+
+@pytest.mark.parametrize("kind", ["rmsprop", "rmsprop_torch"])
+def test_rmsprop_adds_eps_inside_or_outside_the_square_root(kind: str) -> None:
+    """Two steps of centred RMSProp (decay 0.95, eps 0.01) from zero state, by hand:
+    v <- 0.95 v + 0.05 g^2, m <- 0.95 m + 0.05 g, step -lr g / sqrt(v - m^2 + eps) for
+    DeepMind's form, -lr g / (sqrt(v - m^2) + eps) for PyTorch's (torch.optim.RMSprop)."""
+    import jax.numpy as jnp
+
+    lr = 2.5e-4
+    agent = DQN(make_env(ID), preset_config(optimizer=kind))
+    opt = agent._fns["opt"]
+    params = {"w": jnp.zeros(3)}
+    state = opt.init(params)
+    v = m = np.zeros(3)
+    for g in (np.array([0.1, -0.002, 3.0]), np.array([0.05, 0.004, -1.0])):
+        updates, state = opt.update({"w": jnp.asarray(g, dtype=jnp.float32)}, state, params)
+        v, m = 0.95 * v + 0.05 * g**2, 0.95 * m + 0.05 * g
+        if kind == "rmsprop":
+            expected = -lr * g / np.sqrt(v - m**2 + 0.01)
+        else:
+            expected = -lr * g / (np.sqrt(v - m**2) + 0.01)
+        np.testing.assert_allclose(np.asarray(updates["w"]), expected, rtol=1e-4)
 
 
 def test_bad_network_names_the_choices() -> None:

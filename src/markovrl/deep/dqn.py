@@ -99,7 +99,10 @@ class DQNConfig:
     loss: Literal["huber", "squared"] = field(
         default="huber", metadata=_h("huber (Mnih et al. 2015) or squared Bellman error (the text)")
     )
-    optimizer: Literal["adam", "rmsprop"] = field(default="adam", metadata=_h("adam or rmsprop"))
+    optimizer: Literal["adam", "rmsprop", "rmsprop_torch"] = field(
+        default="adam",
+        metadata=_h("adam, rmsprop (eps inside the square root) or rmsprop_torch (eps outside)"),
+    )
     max_grad_norm: float = field(
         default=10.0, metadata=_h("clip the gradient norm (0: no clipping)")
     )
@@ -202,7 +205,7 @@ def typing_args(key: str) -> tuple[str, ...]:
     return {
         "network": ("mlp", "nature_cnn", "minatar_cnn"),
         "loss": ("huber", "squared"),
-        "optimizer": ("adam", "rmsprop"),
+        "optimizer": ("adam", "rmsprop", "rmsprop_torch"),
         "target_update_unit": ("updates", "env_steps"),
     }[key]
 
@@ -264,8 +267,10 @@ def _functions(
         chain.append(optax.clip_by_global_norm(max_grad_norm))
     if optimizer == "adam":
         chain.append(optax.adam(lr))
-    else:  # Mnih et al. 2015: RMSProp (centred), momentum 0.95, eps 0.01
-        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True))
+    else:  # Mnih et al. 2015: RMSProp (centred), momentum 0.95, eps 0.01 inside the square
+        # root as DeepMind's code; rmsprop_torch adds it outside, as PyTorch (MinAtar's DQN)
+        inside = optimizer == "rmsprop"
+        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True, eps_in_sqrt=inside))
     opt = optax.chain(*chain)
 
     def loss_fn(params: Any, target: Any, b: ReplaySample, q_next: Any) -> Any:
