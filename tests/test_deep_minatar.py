@@ -145,7 +145,7 @@ def test_bad_network_names_the_choices() -> None:
 
 
 @pytest.mark.slow
-def test_short_run_beats_the_random_policy(tmp_path: Path) -> None:
+def test_short_run_beats_the_random_policy() -> None:
     """6,000 frames with the paper's network and replay (the schedule compressed: Adam at
     1e-3, learning from frame 500, epsilon to 0.1 over 3,000 frames, the target copied every
     250 updates): the loss stays finite and the greedy policy scores more than the uniform
