@@ -299,3 +299,171 @@ def test_numpy_in_numpy_out_and_jax_jit_agree(name: str) -> None:
         jax.tree_util.tree_leaves(out_np), jax.tree_util.tree_leaves(out_jit), strict=True
     ):
         np.testing.assert_allclose(np.asarray(b), a, rtol=1e-5, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- today's agents
+# The current agents compute these losses in place; each check below feeds the same
+# fixed inputs to the agent's compiled update and to the functions above, and compares.
+def _same(a: Any, b: Any) -> bool:
+    pairs = zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
+
+
+def test_distributions_equal_actor_critics_bit_for_bit() -> None:
+    from markovrl.deep import actor_critic as ac
+
+    rng = np.random.default_rng(3)
+    logits = jnp.asarray(rng.normal(size=(6, 4)) * 3, jnp.float32)
+    a = jnp.asarray(rng.integers(0, 4, size=6))
+    mean = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
+    log_std = jnp.asarray(rng.normal(size=2), jnp.float32)
+    x = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
+    pairs = [
+        (L.categorical_log_prob(logits, a), ac.categorical_log_prob(logits, a)),
+        (L.categorical_entropy(logits), ac.categorical_entropy(logits)),
+        (L.gaussian_log_prob(mean, log_std, x), ac.gaussian_log_prob(mean, log_std, x)),
+        (L.gaussian_entropy(log_std), ac.gaussian_entropy(log_std)),
+    ]
+    for mine, theirs in pairs:
+        assert mine.dtype == theirs.dtype
+        np.testing.assert_array_equal(mine, theirs)
+
+
+def _replay_sample(rng: np.random.Generator, batch: int) -> Any:
+    from markovrl.deep.replay import ReplaySample
+
+    f32 = np.float32
+    return ReplaySample(
+        obs=rng.normal(size=(1, batch, 4)).astype(f32),
+        actions=rng.integers(0, 3, size=(1, batch)),
+        rewards=(rng.normal(size=(1, batch)) * 3).astype(f32),
+        discounts=(0.99 * (rng.random((1, batch)) > 0.3)).astype(f32),  # some terminated
+        next_obs=rng.normal(size=(1, batch, 4)).astype(f32),
+        weights=rng.uniform(0.2, 1.0, size=(1, batch)).astype(f32),
+        indices=np.arange(batch)[None],
+    )
+
+
+@pytest.mark.parametrize(("kind", "double", "tau"), [("huber", False, 0.5), ("squared", True, 1.0)])
+def test_td_loss_and_target_updates_equal_dqns(kind: str, double: bool, tau: float) -> None:
+    import optax
+
+    from markovrl.deep.dqn import _functions  # the update's factory, where the loss is today
+    from markovrl.deep.networks import QNetwork, q_forward
+
+    net = QNetwork(n_actions=3, features=(8, 8))
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)))
+    target = jax.tree_util.tree_map(lambda p: p + 0.1, params)
+    fns = _functions(net, 0, kind, double, True, True, 1, tau, "adam", 1e-3, 10.0)
+    opt = fns["opt"]
+    b = _replay_sample(np.random.default_rng(1), 16)
+    state = (params, target, opt.init(params), jnp.int32(0))
+    (params_1, target_1, _, _), (loss, delta) = fns["train_phase"](state, b)
+
+    @jax.jit
+    def update(params: Any, target: Any, opt_state: Any, b: Any) -> Any:
+        s = jax.tree_util.tree_map(lambda x: x[0], b)
+        q = lambda p, x: q_forward(net, p, x)  # noqa: E731
+
+        def loss_fn(params: Any) -> Any:
+            q_t = q(target, s.next_obs)
+            if double:
+                y = L.double_dqn_target(s.rewards, s.discounts, q_t, q(params, s.next_obs))
+            else:
+                y = q_learning_target(s.rewards, s.discounts, q_t)
+            return L.td_loss(q(params, s.obs), s.actions, y, loss=kind, weights=s.weights)
+
+        (loss, delta), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        updates, _ = opt.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        return loss, delta, params, L.polyak_update(target, params, tau)
+
+    my_loss, my_delta, my_params, my_target = update(params, target, opt.init(params), b)
+    np.testing.assert_array_equal(my_delta, delta[0])
+    assert _same(my_params, params_1)  # the gradient, through the same optimiser step
+    assert _same(my_target, target_1)
+    # the reported loss can differ in its last bit: XLA fuses the mean with the rest of
+    # the compiled update, which differs between the two programs
+    np.testing.assert_array_max_ulp(np.asarray(my_loss), np.asarray(loss[0]), maxulp=1)
+
+
+def _rollout_batch(env: Any, discrete: bool, n: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(2)
+    f32 = np.float32
+    shape = () if discrete else env.action_space.shape
+    return {
+        "obs": rng.normal(size=(n, *env.observation_space.shape)).astype(f32),
+        "actions": (
+            rng.integers(0, env.action_space.n, size=n)
+            if discrete
+            else rng.normal(size=(n, *shape))
+        ).astype(f32),
+        "log_probs": (rng.normal(size=n) * 0.3 - 1.0).astype(f32),
+        "values": rng.normal(size=n).astype(f32),
+        "advantages": rng.normal(size=n).astype(f32),
+        "returns": rng.normal(size=n).astype(f32),
+    }
+
+
+def _policy_terms(agent: Any, params: Any, obs: Any, actions: Any) -> tuple[Any, Any, Any]:
+    from markovrl.deep.actor_critic import forward
+
+    out, value = forward(agent.net, params, obs)
+    if agent.discrete:
+        return (*L.categorical_log_prob_and_entropy(out, actions), value)
+    logp = L.gaussian_log_prob(out, params["log_std"], actions)
+    return logp, jnp.broadcast_to(L.gaussian_entropy(params["log_std"]), logp.shape), value
+
+
+@pytest.mark.parametrize(
+    ("algo", "env_id"), [("a2c", "CartPole-v1"), ("ppo", "CartPole-v1"), ("ppo", "Pendulum-v1")]
+)
+def test_a2c_and_ppo_losses_equal_the_agents_bit_for_bit(algo: str, env_id: str) -> None:
+    import gymnasium
+
+    from markovrl.deep.a2c import A2C, A2CConfig
+    from markovrl.deep.ppo import PPO, PPOConfig
+
+    env = gymnasium.make(env_id)
+    if algo == "a2c":
+        agent: Any = A2C(
+            env, A2CConfig(n_envs=2, n_steps=8, ent_coef=0.01, normalize_advantage=True)
+        )
+        extra: dict[str, Any] = {}
+    else:  # one epoch, one minibatch: the update's metrics are the loss at theta
+        cfg = PPOConfig(
+            n_envs=2, n_steps=8, batch_size=16, n_epochs=1, ent_coef=0.01, clip_range_vf=0.3
+        )
+        agent = PPO(env, cfg)
+        extra = {"clip_range": np.float32(0.2)}
+    cfg = agent.config
+    b = _rollout_batch(env, agent.discrete, 16)
+    lr = np.float32(1e-3)
+    theta, opt_state = agent._theta, agent.opt_state
+    theta_1, _, _, metrics = agent._train_step(theta, opt_state, agent._key, b, lr, extra)
+
+    @jax.jit
+    def update(theta: Any, opt_state: Any, b: Any, extra: Any) -> Any:
+        def loss_fn(theta: Any) -> Any:
+            logp, ent, v = _policy_terms(agent, agent._flat.unravel(theta), b["obs"], b["actions"])
+            adv = L.normalize_advantages(b["advantages"])
+            if algo == "a2c":
+                return L.a2c_loss(
+                    logp, ent, v, adv, b["returns"], vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef
+                )
+            return L.ppo_loss(
+                logp, b["log_probs"], ent, v, b["values"], adv, b["returns"],
+                clip_range=extra["clip_range"], vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef,
+                clip_range_vf=cfg.clip_range_vf,
+            )  # fmt: skip
+
+        (loss, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(theta)
+        updates, _ = agent.tx.update(grads, opt_state, theta)
+        return theta - lr * updates, {**terms, "loss": loss}
+
+    my_theta, my_metrics = update(theta, opt_state, b, extra)
+    assert _same(my_theta, theta_1)
+    for k, v in my_metrics.items():
+        np.testing.assert_array_equal(v, metrics[k], err_msg=k)
+    if algo == "ppo":
+        assert 0.0 < float(metrics["clip_fraction"]) < 1.0  # both sides of the clip occur

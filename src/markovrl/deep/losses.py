@@ -36,6 +36,7 @@ __all__ = [
     "approx_kl",
     "categorical_entropy",
     "categorical_log_prob",
+    "categorical_log_prob_and_entropy",
     "clip_fraction",
     "clipped_surrogate_loss",
     "clipped_value_loss",
@@ -65,16 +66,23 @@ def _constant(x: Array) -> Array:
     return jax.lax.stop_gradient(x) if isinstance(x, jax.Array) else x
 
 
-def _select(values: Array, a: Array) -> Array:
-    """``values[..., a]`` per row: ``Q(s, a)`` of the action taken, or ``log pi(a|s)``.
+def _q_of_action(q: Array, a: Array) -> Array:
+    """``Q(s, a)`` of the action taken in each row: a gather along the last axis."""
+    xp = _xp(q, a)
+    idx = xp.asarray(a)[..., None].astype(xp.int32)
+    return xp.take_along_axis(q, idx, axis=-1)[..., 0]
 
-    A masked sum, which equals the gather exactly (every other term is an exact 0) and
-    which XLA:CPU compiles, with its gradient, faster than a gather and its scatter.
+
+def _log_pi_of_action(log_pi: Array, a: Array) -> Array:
+    """``log pi(a | s)`` of the action taken in each row, as a masked sum.
+
+    It equals the gather exactly (every other term is an exact 0), and XLA:CPU compiles
+    it, with its gradient, faster than a gather and its scatter.
     """
-    xp = _xp(values, a)
+    xp = _xp(log_pi, a)
     a = xp.asarray(a)
-    mask = a[..., None].astype(xp.int32) == xp.arange(values.shape[-1], dtype=xp.int32)
-    return xp.where(mask, values, 0.0).sum(-1)
+    mask = a[..., None].astype(xp.int32) == xp.arange(log_pi.shape[-1], dtype=xp.int32)
+    return xp.where(mask, log_pi, 0.0).sum(-1)
 
 
 # --------------------------------------------------------------------------- DQN (section 5)
@@ -116,7 +124,7 @@ def td_loss(
     if loss not in ("huber", "squared"):
         raise ConfigError(f"loss must be huber or squared; got {loss!r}")
     xp = _xp(q_tm1, target_tm1)
-    delta = bellman_error(_constant(target_tm1), _select(q_tm1, a_tm1))
+    delta = bellman_error(_constant(target_tm1), _q_of_action(q_tm1, a_tm1))
     per = huber_loss(delta, huber_delta) if loss == "huber" else xp.square(delta)
     if weights is not None:
         per = weights * per
@@ -161,15 +169,28 @@ def _log_softmax(logits: Array) -> Array:
     return shifted - xp.log(xp.sum(xp.exp(shifted), axis=-1, keepdims=True))
 
 
+def _entropy(log_pi: Array) -> Array:
+    return -(_xp(log_pi).exp(log_pi) * log_pi).sum(-1)
+
+
 def categorical_log_prob(logits_t: Array, a_t: Array) -> Array:
     """``log pi(a | s)`` of the categorical policy ``pi(. | s) = softmax(logits)``."""
-    return _select(_log_softmax(logits_t), a_t)
+    return _log_pi_of_action(_log_softmax(logits_t), a_t)
 
 
 def categorical_entropy(logits_t: Array) -> Array:
     """``H(pi(. | s)) = -sum_a pi(a|s) log pi(a|s)`` of ``softmax(logits)``, in nats."""
+    return _entropy(_log_softmax(logits_t))
+
+
+def categorical_log_prob_and_entropy(logits_t: Array, a_t: Array) -> tuple[Array, Array]:
+    """:func:`categorical_log_prob` and :func:`categorical_entropy` from one log-softmax.
+
+    An actor-critic loss wants both: their gradients then meet before the log-softmax
+    and go through it once.
+    """
     log_pi = _log_softmax(logits_t)
-    return -(_xp(log_pi).exp(log_pi) * log_pi).sum(-1)
+    return _log_pi_of_action(log_pi, a_t), _entropy(log_pi)
 
 
 def gaussian_log_prob(mean_t: Array, log_std: Array, a_t: Array) -> Array:
