@@ -23,6 +23,11 @@ from markovrl.errors import ConfigError  # noqa: E402
 GAMMA = 0.9
 
 
+def _same(a: Any, b: Any) -> bool:
+    pairs = zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
+
+
 # --------------------------------------------------------------------------- DQN TD loss
 def test_terminated_drops_the_bootstrap_and_truncated_keeps_it() -> None:
     # two transitions into the same s' with Q(s', .) = (3, 4), both rewarded 1: the first
@@ -64,6 +69,16 @@ def test_huber_delta_moves_the_knee() -> None:
     np.testing.assert_allclose(L.huber_loss(np.array([1.0, 3.0, -3.0]), 2.0), [0.5, 4.0, 4.0])
 
 
+def test_huber_loss_is_optaxs_with_the_gradient_clipped() -> None:
+    import optax
+
+    x = jnp.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 2.0], jnp.float32)
+    np.testing.assert_array_equal(L.huber_loss(x), optax.huber_loss(x, delta=1.0))
+    # d/dx: x inside [-1, 1] (the knee included, counted once), sign(x) beyond
+    g = jax.grad(lambda x: L.huber_loss(x).sum())(x)
+    np.testing.assert_array_equal(g, [-1.0, -1.0, -0.25, 0.0, 0.5, 1.0, 1.0])
+
+
 def test_importance_weights_scale_each_transition() -> None:
     q_tm1 = np.array([[0.0, 1.0], [2.0, 0.0]])
     y = np.array([2.0, 0.0])  # delta = (2 - 1, 0 - 2) = (1, -2)
@@ -73,6 +88,12 @@ def test_importance_weights_scale_each_transition() -> None:
     assert float(loss) == pytest.approx((0.5 * 1.0 + 2.0 * 4.0) / 2)  # 4.25
     loss, _ = L.td_loss(q_tm1, np.array([1, 0]), y, loss="huber", weights=w)
     assert float(loss) == pytest.approx((0.5 * 0.5 + 2.0 * 1.5) / 2)  # 1.625
+
+
+def test_no_weights_are_weights_of_one() -> None:
+    q_tm1, a_tm1, y = np.array([[0.0, 1.0], [2.0, 0.0]]), np.array([1, 0]), np.array([3.0, -1.0])
+    ones = L.td_loss(q_tm1, a_tm1, y, weights=np.ones(2))
+    assert _same(L.td_loss(q_tm1, a_tm1, y), ones)
 
 
 def test_unknown_loss_kind_is_refused() -> None:
@@ -156,6 +177,9 @@ def test_categorical_log_prob_and_entropy_closed_forms() -> None:
     z = math.exp(1) + math.exp(2) + math.exp(3)
     lp = L.categorical_log_prob(logits, np.array([2, 0]))
     np.testing.assert_allclose(lp, [3.0 - math.log(z), -math.log(3.0)])
+    both = L.categorical_log_prob_and_entropy(logits, np.array([2, 0]))
+    np.testing.assert_array_equal(both[0], lp)
+    np.testing.assert_array_equal(both[1], L.categorical_entropy(logits))
     # pi = (1/2, 1/4, 1/4): H = 1/2 ln 2 + 2 * 1/4 ln 4 = 1.5 ln 2; uniform over 3: ln 3
     h = L.categorical_entropy(np.log(np.array([[0.5, 0.25, 0.25], [1 / 3, 1 / 3, 1 / 3]])))
     np.testing.assert_allclose(h, [1.5 * math.log(2.0), math.log(3.0)])
@@ -276,6 +300,8 @@ CASES: dict[str, tuple[Any, tuple[Any, ...]]] = {
     "hard_update": (L.hard_update, ({"w": _Q},)),
     "categorical_log_prob": (L.categorical_log_prob, (_Q, _A)),
     "categorical_entropy": (L.categorical_entropy, (_Q,)),
+    "categorical_log_prob_and_entropy": (L.categorical_log_prob_and_entropy, (_Q, _A)),
+    "huber_loss": (L.huber_loss, (_V * 2,)),
     "gaussian_log_prob": (L.gaussian_log_prob, (_Q, _Q[0], _Q[::-1])),
     "gaussian_entropy": (L.gaussian_entropy, (_Q,)),
     "normalize_advantages": (L.normalize_advantages, (_V,)),
@@ -304,11 +330,6 @@ def test_numpy_in_numpy_out_and_jax_jit_agree(name: str) -> None:
 # --------------------------------------------------------------------------- today's agents
 # The current agents compute these losses in place; each check below feeds the same
 # fixed inputs to the agent's compiled update and to the functions above, and compares.
-def _same(a: Any, b: Any) -> bool:
-    pairs = zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
-    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
-
-
 def test_distributions_equal_actor_critics_bit_for_bit() -> None:
     from markovrl.deep import actor_critic as ac
 

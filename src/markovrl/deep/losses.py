@@ -90,7 +90,8 @@ def huber_loss(x: Array, delta: float = 1.0) -> Array:
     """Huber's loss: ``x^2 / 2`` for ``|x| <= delta``, ``delta (|x| - delta / 2)`` beyond.
 
     Its gradient is the error clipped to ``[-delta, delta]``, the clipping of Mnih et al.
-    (2015). Written as optax writes it, so that no gradient is counted twice at the knee.
+    (2015). Written as ``optax.huber_loss`` writes it (the quadratic part capped at
+    ``delta``, then the linear rest), whose numbers it gives.
     """
     xp = _xp(x)
     abs_x = xp.abs(x)
@@ -123,7 +124,7 @@ def td_loss(
     """
     if loss not in ("huber", "squared"):
         raise ConfigError(f"loss must be huber or squared; got {loss!r}")
-    xp = _xp(q_tm1, target_tm1)
+    xp = _xp(q_tm1, target_tm1, weights)
     delta = bellman_error(_constant(target_tm1), _q_of_action(q_tm1, a_tm1))
     per = huber_loss(delta, huber_delta) if loss == "huber" else xp.square(delta)
     if weights is not None:
