@@ -255,6 +255,15 @@ def test_a2c_loss_by_hand() -> None:
     assert float(terms["value_loss"]) == pytest.approx(1.0)
     assert float(terms["entropy"]) == pytest.approx(0.75)
     assert float(loss) == pytest.approx(2.0 + 0.5 * 1.0 - 0.01 * 0.75)
+    # d/d log pi = -A / B; d/dV = vf_coef * -2 (G - V) / B; d/dH = -ent_coef / B; A is constant
+    f = lambda *x: L.a2c_loss(*x, vf_coef=0.5, ent_coef=0.01)[0]  # noqa: E731
+    g_lp, g_ent, g_v, g_adv = jax.grad(f, argnums=(0, 1, 2, 3))(
+        *(jnp.asarray(x, jnp.float32) for x in (logp, ent, v, adv, g))
+    )
+    np.testing.assert_allclose(g_lp, [-1.0, -0.5])
+    np.testing.assert_allclose(g_ent, [-0.005, -0.005])
+    np.testing.assert_allclose(g_v, [-0.5, 0.5])
+    np.testing.assert_array_equal(g_adv, [0.0, 0.0])
 
 
 def test_ppo_loss_by_hand() -> None:
