@@ -1,28 +1,43 @@
-"""DQN on CartPole-v1 at the RL Zoo settings, 50k steps: markovrl vs Stable-Baselines3 vs SBX.
+"""DQN on CartPole-v1, 50k steps, over seeds: markovrl's whole command vs SBX and SB3 learn().
 
-Same work for all three: lr 2.3e-3, batch 64, buffer 100k, learning_starts 1000, gamma
-0.99, target update every 10 env steps (SB3's unit; markovrl's preset uses
-``target_update_unit = "env_steps"``), train_freq 256, gradient_steps 128, epsilon 1 ->
-0.04 over 16% of the run, MLP 256x256, one thread each. Every 5k steps a greedy
-evaluation of 10 episodes (seeds 10000..10009) runs through the same function
-(:func:`markovrl.agent.evaluate_policy_in_env`) with each library's greedy action; its
-time is measured and reported apart. Reported per run: wall seconds of ``learn`` with and
-without the evaluations, seconds (training only) and steps to the first evaluation with
-mean >= 475, and the final evaluation. Runs alternate markovrl, SB3, SBX, seed by seed.
+What is measured is what a user waits for and gets. markovrl: the whole command
+``markovrl train dqn --env CartPole-v1 --preset PRESET --seed S --out DIR`` in a fresh
+process (start-up, imports, JIT compilation, periodic and final evaluation, checkpoints
+and metrics included); its *delivered* policy is the run's ``best/`` checkpoint (the
+highest periodic greedy evaluation) and its *final* policy the last one, both read from
+``summary.json``. SB3 and SBX: ``learn()`` alone at the RL Zoo settings (lr 2.3e-3, batch
+64, buffer 100k, learning_starts 1000, target every 10 env steps, train_freq 256,
+gradient_steps 128, epsilon 1 -> 0.04 over 16% of the run, MLP 256x256), with a callback
+that evaluates the greedy policy every 5k steps exactly as markovrl does (10 episodes,
+reset seeds 10000..10009, through :func:`markovrl.agent.evaluate_policy_in_env`); their
+delivered policy is the best of those evaluations (what RL Zoo's EvalCallback keeps),
+their final the last. Each side runs at its best thread count: markovrl and SBX with
+XLA's default (both cores), SB3 with torch on one thread (its best on this machine).
+Libraries alternate seed by seed, so the time ratios are side by side.
 
-    .venv/bin/python -m benchmarks.dqn_cartpole [--quick] [--seeds N]
+Quality is reported as Agarwal et al. (2021) recommend: per-seed scores, the count of
+seeds at >= 475, and IQM and mean with 95% stratified bootstrap intervals
+(:mod:`markovrl.stats`).
+
+    .venv/bin/python -m benchmarks.dqn_cartpole [--seeds 0-9] [--libs markovrl,sbx,sb3]
+        [--preset cartpole] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
-from benchmarks._common import machine, md_table, ratio_median, set_threads, write_results
+from benchmarks._common import machine, md_table, write_results
 
-THREADS = 1
 ZOO: dict[str, Any] = {
     "learning_rate": 2.3e-3,
     "batch_size": 64,
@@ -35,317 +50,281 @@ ZOO: dict[str, Any] = {
     "exploration_fraction": 0.16,
     "exploration_final_eps": 0.04,
 }
+EVERY, EPISODES, EVAL_SEED, SOLVED = 5_000, 10, 10_000, 475.0
 
 
-class Clock:
-    """Evaluate every ``every`` steps; keep evaluation time apart from training time."""
-
-    def __init__(self, every: int, episodes: int) -> None:
-        import gymnasium
-
-        self.env = gymnasium.make("CartPole-v1")
-        self.every, self.episodes = every, episodes
-        self.eval_seconds = 0.0
-        self.eval_cpu = 0.0
-        self.t0 = time.perf_counter()
-        self.cpu0 = time.process_time()
-        self.evals: list[dict[str, float]] = []
-
-    def maybe(self, step: int, act: Any) -> None:
-        if step % self.every:
-            return
-        from markovrl.agent import evaluate_policy_in_env
-
-        t, c = time.perf_counter(), time.process_time()
-        res = evaluate_policy_in_env(self.env, act, episodes=self.episodes, seed=10_000)
-        self.eval_seconds += time.perf_counter() - t
-        self.eval_cpu += time.process_time() - c
-        self.evals.append(
-            {
-                "step": step,
-                "mean_return": res.mean_return,
-                "train_seconds": t - self.t0 - (self.eval_seconds - (time.perf_counter() - t)),
-            }
-        )
-
-    def result(self, wall: float) -> dict[str, Any]:
-        cpu = time.process_time() - self.cpu0
-        first = next((e for e in self.evals if e["mean_return"] >= 475), None)
-        return {
-            "wall_seconds": wall,
-            "train_seconds": wall - self.eval_seconds,
-            "eval_seconds": self.eval_seconds,
-            "train_cpu_seconds": cpu - self.eval_cpu,
-            "first_475_step": first["step"] if first else None,
-            "first_475_train_seconds": first["train_seconds"] if first else None,
-            "final_eval": self.evals[-1]["mean_return"] if self.evals else None,
-            "evals": self.evals,
-        }
+def run_markovrl(seed: int, steps: int, preset: str) -> dict[str, Any]:
+    """The whole ``markovrl train`` command, timed from outside; scores from its summary."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "markovrl", "train", "dqn", "--env", "CartPole-v1"]
+        cmd += ["--preset", preset, "--seed", str(seed), "--steps", str(steps)]
+        cmd += ["--out", str(out), "--quiet"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"markovrl train failed: {proc.stderr[-2000:]}")
+        summary = json.loads((out / "summary.json").read_text())
+        evals = _eval_rows(out / "metrics.csv")
+    first = next((s for s, r in evals if r >= SOLVED), None)
+    return {
+        "wall_seconds": wall,
+        "train_seconds": summary.get("train_seconds"),
+        "final": summary["eval"]["mean_return"],
+        "delivered": summary["best"]["mean_return"] if summary.get("best") else None,
+        "delivered_step": summary["best"]["step"] if summary.get("best") else None,
+        "first_solved_step": first,
+        "evals": evals,
+    }
 
 
-def run_markovrl(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
-    import numpy as np
+def _eval_rows(path: Path) -> list[tuple[int, float]]:
+    import csv
 
-    from markovrl.deep.dqn import DQN, DQNConfig
-    from markovrl.envs.make import make_env
-
-    cfg = DQNConfig(seed=seed, net_arch=(256, 256), target_update_unit="env_steps", **ZOO)
-    agent = DQN(make_env("CartPole-v1"), cfg)
-    clock = Clock(every, episodes)
-
-    def act(o: Any) -> int:
-        return int(agent.act(np.asarray(o, np.float32)))
-
-    def cb(step: int, _m: Any) -> bool:
-        clock.maybe(step, act)
-        return True
-
-    t0 = clock.t0 = time.perf_counter()
-    clock.cpu0 = time.process_time()
-    agent.learn(steps, callbacks=[cb])
-    return clock.result(time.perf_counter() - t0)
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [
+        (int(float(r["step"])), float(r["eval/mean_return"]))
+        for r in rows
+        if r.get("eval/mean_return") not in (None, "")
+    ]
 
 
-def _sb3_like(cls: Any, seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
+def _run_peer(lib: str, seed: int, steps: int) -> dict[str, Any]:
     import gymnasium
     from stable_baselines3.common.callbacks import BaseCallback
 
-    model = cls(
+    from markovrl.agent import evaluate_policy_in_env
+
+    if lib == "sb3":
+        import torch
+        from stable_baselines3 import DQN
+
+        torch.set_num_threads(1)
+        extra: dict[str, Any] = {"device": "cpu"}
+    else:
+        from sbx import DQN  # type: ignore[no-redef]
+
+        extra = {}
+    model = DQN(
         "MlpPolicy",
         gymnasium.make("CartPole-v1"),
         policy_kwargs={"net_arch": [256, 256]},
         seed=seed,
         verbose=0,
         **ZOO,
+        **extra,
     )
-    clock = Clock(every, episodes)
+    eval_env = gymnasium.make("CartPole-v1")
+    evals: list[tuple[int, float]] = []
+    eval_seconds = [0.0]
 
     def act(o: Any) -> int:
         return int(model.predict(o, deterministic=True)[0])
 
-    class CB(BaseCallback):
+    class Eval(BaseCallback):
         def _on_step(self) -> bool:
-            clock.maybe(self.num_timesteps, act)
+            if self.num_timesteps % EVERY == 0:
+                t = time.perf_counter()
+                res = evaluate_policy_in_env(eval_env, act, episodes=EPISODES, seed=EVAL_SEED)
+                eval_seconds[0] += time.perf_counter() - t
+                evals.append((self.num_timesteps, res.mean_return))
             return True
 
-    t0 = clock.t0 = time.perf_counter()
-    clock.cpu0 = time.process_time()
-    model.learn(steps, callback=CB())
-    return clock.result(time.perf_counter() - t0)
-
-
-def run_sb3(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
-    import torch
-    from stable_baselines3 import DQN
-
-    torch.set_num_threads(THREADS)
-
-    def make(*a: Any, **k: Any) -> Any:
-        return DQN(*a, device="cpu", **k)  # type: ignore[misc]
-
-    return _sb3_like(make, seed, steps, every, episodes)
-
-
-def run_sbx(seed: int, steps: int, every: int, episodes: int) -> dict[str, Any]:
-    from sbx import DQN
-
-    return _sb3_like(DQN, seed, steps, every, episodes)
-
-
-def phase_costs(pairs: int) -> dict[str, Any]:
-    """Wall and CPU seconds of one training phase (128 updates of batch 64), markovrl and SBX.
-
-    Both buffers are filled by a short ``learn``; then one phase of each library runs in
-    turn, ``pairs`` times (after one untimed phase each, which compiles). Wall time is
-    what a run waits for; CPU time (``time.process_time``, all threads) is the work done,
-    the second core's share included.
-    """
-    import gymnasium
-    import jax
-    import numpy as np
-    from sbx import DQN as SbxDQN
-
-    from markovrl.deep.dqn import DQN, DQNConfig
-    from markovrl.envs.make import make_env
-
-    G, B = int(ZOO["gradient_steps"]), int(ZOO["batch_size"])
-    cfg = DQNConfig(seed=0, net_arch=(256, 256), target_update_unit="env_steps", **ZOO)
-    ours = DQN(make_env("CartPole-v1"), cfg)
-    ours.learn(1300)
-    train_phase = ours._fns["train_phase"]
-    rng = np.random.default_rng(0)
-    state = ours._device_state()
-    peer = SbxDQN(
-        "MlpPolicy",
-        gymnasium.make("CartPole-v1"),
-        policy_kwargs={"net_arch": [256, 256]},
-        seed=0,
-        verbose=0,
-        **ZOO,
-    )
-    peer.learn(1300)
-
-    def run_ours() -> None:
-        nonlocal state
-        state, _ = train_phase(state, ours.buffer.sample(rng, B, n_batches=G))
-        jax.block_until_ready(state)
-
-    def run_sbx() -> None:
-        peer.train(B, G)
-        jax.block_until_ready(peer.policy.qf_state.params)
-
-    cpu: dict[str, list[float]] = {"markovrl": [], "sbx": []}
-    wall: dict[str, list[float]] = {"markovrl": [], "sbx": []}
-    run_ours()
-    run_sbx()
-    for _ in range(pairs):
-        for name, fn in (("markovrl", run_ours), ("sbx", run_sbx)):
-            c, w = time.process_time(), time.perf_counter()
-            fn()
-            cpu[name].append(time.process_time() - c)
-            wall[name].append(time.perf_counter() - w)
+    t0 = time.perf_counter()
+    model.learn(steps, callback=Eval())
+    wall = time.perf_counter() - t0
+    first = next((s for s, r in evals if r >= SOLVED), None)
     return {
-        "gradient_steps": G,
-        "batch_size": B,
-        "pairs": pairs,
-        "cpu_seconds": cpu,
         "wall_seconds": wall,
-        "cpu_ms_per_update_median": {k: 1e3 * statistics.median(v) / G for k, v in cpu.items()},
-        "cpu_ms_per_update_min": {k: 1e3 * min(v) / G for k, v in cpu.items()},
-        "wall_ms_per_update_median": {k: 1e3 * statistics.median(v) / G for k, v in wall.items()},
+        "train_seconds": wall - eval_seconds[0],
+        "final": evals[-1][1],
+        "delivered": max(r for _, r in evals),
+        "delivered_step": max(evals, key=lambda e: e[1])[0],
+        "first_solved_step": first,
+        "evals": evals,
     }
+
+
+def _peer_in_process(lib: str, seed: int, steps: int) -> dict[str, Any]:
+    """Each peer run in its own process too, so no run inherits another's warm state."""
+    code = (
+        "import json,sys; from benchmarks.dqn_cartpole import _run_peer; "
+        f"print(json.dumps(_run_peer({lib!r}, {seed}, {steps})))"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), *sys.path])}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=False, env=env
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{lib} failed: {proc.stderr[-2000:]}")
+    out: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+def _seeds(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-", 1)
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",") if s]
+
+
+def _quality(rows: list[dict[str, Any]], key: str) -> tuple[str, str, str]:
+    from markovrl.stats import aggregate
+
+    xs = [r[key] for r in rows if r.get(key) is not None]
+    if not xs:
+        return "-", "-", "-"
+    agg = aggregate(xs)
+    return f"{sum(x >= SOLVED for x in xs)}/{len(xs)}", str(agg["iqm"]), str(agg["mean"])
+
+
+def table(runs: dict[str, list[dict[str, Any]]], preset: str, steps: int) -> str:
+    head = [
+        "library",
+        "delivered >= 475",
+        "delivered IQM [95% CI]",
+        "delivered mean [95% CI]",
+        "final >= 475",
+        "final IQM [95% CI]",
+        "final mean [95% CI]",
+        "wall s (median)",
+        "per-seed delivered / final",
+    ]
+    body = []
+    for lib, rows in runs.items():
+        d = _quality(rows, "delivered")
+        f = _quality(rows, "final")
+        per = ", ".join(f"{r['delivered']:.0f}/{r['final']:.0f}" for r in rows)
+        wall = statistics.median(r["wall_seconds"] for r in rows)
+        name = f"markovrl (--preset {preset}, whole command)" if lib == "markovrl" else lib
+        body.append([name, d[0], d[1], d[2], f[0], f[1], f[2], f"{wall:.1f}", per])
+    text = md_table(head, body)
+    notes = []
+    if "markovrl" in runs:
+        ours = {r["seed"]: r["wall_seconds"] for r in runs["markovrl"]}
+        for peer, target in (("sbx", 0.5), ("sb3", 0.25)):
+            if peer not in runs:
+                continue
+            pairs = [ours[r["seed"]] / r["wall_seconds"] for r in runs[peer] if r["seed"] in ours]
+            first5 = [
+                ours[r["seed"]] / r["wall_seconds"]
+                for r in runs[peer]
+                if r["seed"] in ours and r["seed"] <= 4
+            ]
+            med = statistics.median(first5 or pairs)
+            notes.append(
+                f"markovrl's whole command / {peer} learn(): median {med:.2f} over seeds 0-4 "
+                f"(all seeds: {statistics.median(pairs):.2f}; target <= {target}: "
+                f"{'met' if med <= target else 'MISSED'})"
+            )
+    text += "\n\n" + "; ".join(notes) + (". " if notes else "")
+    text += (
+        f"CartPole-v1, {steps} steps per seed, greedy evaluation of {EPISODES} episodes "
+        f"(reset seeds {EVAL_SEED}..) every {EVERY} steps; delivered = the best evaluation's "
+        "policy (markovrl's best/ checkpoint), final = the last. Targets for markovrl: "
+        "delivered >= 475 on 9 of seeds 0-9, final on 7.\n"
+    )
+    return text
+
+
+def figure(runs: dict[str, list[dict[str, Any]]], path: Path) -> None:
+    """Greedy evaluation against steps (median and range over seeds) and the performance profile."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from markovrl.stats import performance_profile
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    taus = np.linspace(0, 500, 101)
+    for lib, rows in runs.items():
+        steps = [s for s, _ in rows[0]["evals"]]
+        curves = np.array([[r for _, r in row["evals"]][: len(steps)] for row in rows])
+        (line,) = ax.plot(steps, np.median(curves, axis=0), label=lib)
+        ax.fill_between(
+            steps, curves.min(axis=0), curves.max(axis=0), alpha=0.15, color=line.get_color()
+        )
+        for key, style in (("delivered", "-"), ("final", ":")):
+            xs = [r[key] for r in rows if r.get(key) is not None]
+            bx.plot(
+                taus,
+                performance_profile(xs, taus),
+                style,
+                color=line.get_color(),
+                label=f"{lib} {key}",
+            )
+    ax.set(
+        xlabel="environment steps",
+        ylabel="greedy evaluation return",
+        title="median and range over seeds",
+    )
+    bx.set(
+        xlabel="return threshold tau",
+        ylabel="fraction of seeds above tau",
+        title="performance profile",
+    )
+    ax.legend(loc="upper left")
+    bx.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="2 seeds of 20k steps")
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--libs", default="markovrl,sb3,sbx")
-    ap.add_argument("--phase-pairs", type=int, default=8, help="alternating phase timings")
+    ap.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 0,3,5 (default: 0-9)")
+    ap.add_argument("--libs", default="markovrl,sbx,sb3")
+    ap.add_argument("--preset", default="cartpole", help="markovrl's preset (default: cartpole)")
+    ap.add_argument("--steps", type=int, default=50_000)
+    ap.add_argument("--quick", action="store_true", help="seeds 0,1 at 10k steps")
+    ap.add_argument("--name", default="dqn_cartpole", help="results file name")
     args = ap.parse_args()
-    threads = set_threads(THREADS)
-    seeds, steps = (2, 20_000) if args.quick else (args.seeds, 50_000)
-    every, episodes = 5_000, 10
-    fns = {"markovrl": run_markovrl, "sb3": run_sb3, "sbx": run_sbx}
+    seeds = [0, 1] if args.quick else _seeds(args.seeds)
+    steps = 10_000 if args.quick else args.steps
     libs = [x for x in args.libs.split(",") if x]
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in libs}
-    for s in range(seeds):
-        for name in libs:
-            r = fns[name](s, steps, every, episodes)
-            runs[name].append(r)
+    for seed in seeds:
+        for lib in libs:
+            if lib == "markovrl":
+                r = run_markovrl(seed, steps, args.preset)
+            else:
+                r = _peer_in_process(lib, seed, steps)
+            r["seed"] = seed
+            runs[lib].append(r)
             print(
-                f"seed {s} {name:8s}: train {r['train_seconds']:.1f} s (+{r['eval_seconds']:.1f} s eval), "
-                f"first >=475 at {r['first_475_step']}, final {r['final_eval']}",
+                f"seed {seed} {lib:8s}: {r['wall_seconds']:.1f} s, delivered {r['delivered']}, "
+                f"final {r['final']}",
                 flush=True,
             )
-
-    phases = phase_costs(2 if args.quick else args.phase_pairs)
-
-    def med(name: str, key: str) -> float | None:
-        xs = [r[key] for r in runs[name] if r[key] is not None]
-        return statistics.median(xs) if xs else None
-
-    rows = []
-    for name in libs:
-        rs = runs[name]
-        solved = sum(1 for r in rs if r["final_eval"] is not None and r["final_eval"] >= 475)
-        rows.append(
-            [
-                name,
-                med(name, "train_seconds"),
-                min(r["train_seconds"] for r in rs),
-                max(r["train_seconds"] for r in rs),
-                med(name, "train_cpu_seconds"),
-                med(name, "wall_seconds"),
-                med(name, "first_475_train_seconds"),
-                med(name, "first_475_step"),
-                f"{solved}/{len(rs)}",
-                ", ".join(f"{r['final_eval']:.0f}" for r in rs),
-            ]
-        )
-    table = md_table(
-        [
-            "library",
-            "train s (median)",
-            "min",
-            "max",
-            "train CPU s (median)",
-            "wall s incl. eval",
-            "s to first eval >= 475",
-            "steps to first >= 475",
-            "seeds final >= 475",
-            "final evals",
-        ],
-        rows,
-    )
-    ratios: dict[str, float] = {}
-    for peer in ("sbx", "sb3"):
-        if peer in runs and "markovrl" in runs:
-            ratios[peer] = ratio_median(
-                [r["train_seconds"] for r in runs["markovrl"]],
-                [r["train_seconds"] for r in runs[peer]],
-            )
-    n_solved = {n: sum(1 for r in runs[n] if (r["final_eval"] or 0) >= 475) for n in libs}
-    met = (
-        "sbx" in ratios and ratios["sbx"] <= 0.5 and n_solved["markovrl"] >= n_solved.get("sbx", 0)
-    )
-    table += "\n\n" + ", ".join(f"markovrl / {p} train time = {v:.2f}" for p, v in ratios.items())
-    table += (
-        f". Target: at most 0.5 of SBX's time, as many seeds solved: {'met' if met else 'MISSED'}. "
-        f"CartPole-v1, RL Zoo settings, {steps} steps, {seeds} seeds"
-        f"{' (reduced from 5)' if seeds < 5 else ''}, greedy eval of {episodes} episodes every {every} "
-        f"steps (time reported apart), {THREADS} thread each, runs alternating.\n"
-    )
-    # a phase after every train_freq-th step once more than learning_starts steps are in
-    n_phases = steps // int(ZOO["train_freq"]) - int(ZOO["learning_starts"]) // int(
-        ZOO["train_freq"]
-    )
-    per = phases["cpu_ms_per_update_median"]
-    wall = phases["wall_ms_per_update_median"]
-    floor = {k: n_phases * int(ZOO["gradient_steps"]) * v / 1e3 for k, v in wall.items()}
-    share = None
-    if "sbx" in runs:
-        share = floor["markovrl"] / statistics.median(r["train_seconds"] for r in runs["sbx"])
-    table += (
-        f"\nOne training phase ({phases['gradient_steps']} updates of batch {phases['batch_size']}, "
-        f"256x256 MLP, Adam), {phases['pairs']} alternating pairs, median per update: "
-        f"markovrl {wall['markovrl']:.3f} ms wall ({per['markovrl']:.3f} ms CPU, all threads), "
-        f"SBX {wall['sbx']:.3f} ms wall ({per['sbx']:.3f} ms CPU). SBX runs the forward pass on s and "
-        f"s', the backward pass and Adam minibatch by minibatch; markovrl computes the "
-        f"phase's Q(s', . ; theta-) at once (theta- is fixed within a phase) and takes the "
-        f"thin kernels' gradients (the 2-action head, the 4-input first layer) as "
-        f"vector-matrix products, which XLA:CPU runs far faster than its thin matrix "
-        f"products. What is left is three 64x256x256 products per update, each near a "
-        f"core's peak (~0.085 ms; CPU exceeds wall because XLA runs some products on the "
-        f"second core). The run's {n_phases} phases cost "
-        f"{floor['markovrl']:.1f} s (markovrl) and {floor['sbx']:.1f} s (SBX) of wall time"
-    )
-    if share is not None:
-        table += f"; markovrl's phases alone take {100 * share:.0f}% of SBX's median training time"
-    table += ".\n"
+    text = table(runs, args.preset, steps)
+    png = Path(__file__).resolve().parent / "results" / f"{args.name}.png"
+    png.parent.mkdir(parents=True, exist_ok=True)
+    figure(runs, png)
+    text += f"\n![DQN CartPole over seeds](../benchmarks/results/{png.name})\n"
     data = {
-        "phase_costs": phases,
-        "phases_per_run": n_phases,
         "benchmark": "dqn_cartpole",
         "settings": {
-            "steps": steps,
             "seeds": seeds,
-            "every": every,
-            "episodes": episodes,
-            "threads": THREADS,
-            **ZOO,
-            "net_arch": [256, 256],
+            "steps": steps,
+            "preset": args.preset,
+            "every": EVERY,
+            "episodes": EPISODES,
+            "eval_seed": EVAL_SEED,
+            "peers": {**ZOO, "net_arch": [256, 256]},
+            "threads": {"markovrl": "XLA default", "sbx": "XLA default", "sb3": "torch 1"},
         },
         "runs": runs,
-        "ratios_train_seconds": ratios,
-        "target_met": met,
-        "thread_env": threads,
+        "load_average": os.getloadavg(),
         "machine": machine(
             ["jax", "flax", "optax", "gymnasium", "torch", "stable-baselines3", "sbx-rl"]
         ),
     }
-    write_results("dqn_cartpole", data, table)
-    print(table)
+    write_results(args.name, data, text)
+    print(text)
 
 
 if __name__ == "__main__":

@@ -71,22 +71,35 @@ def test_train_eval_resume(capsys, tmp_path: Path) -> None:
     assert resumed["steps"] == 600 and resumed["n_updates"] > summary["n_updates"]
 
 
-def test_preset_cartpole_is_the_rl_zoo_setting() -> None:
+ZOO_DQN = {
+    "learning_rate": 2.3e-3,
+    "batch_size": 64,
+    "buffer_size": 100_000,
+    "learning_starts": 1000,
+    "gamma": 0.99,
+    "target_update_interval": 10,
+    "train_freq": 256,
+    "gradient_steps": 128,
+    "exploration_fraction": 0.16,
+    "exploration_final_eps": 0.04,
+    "net_arch": [256, 256],
+}
+
+
+def test_preset_cartpole_zoo_is_the_rl_zoo_setting() -> None:
+    from markovrl.config import load_preset
+
+    p = load_preset("dqn", "cartpole-zoo")
+    assert p["__env__"]["id"] == "CartPole-v1" and p["__run__"]["steps"] == 50_000
+    assert {k: p[k] for k in ZOO_DQN} == ZOO_DQN
+    assert "double_q" not in p
+
+
+def test_preset_cartpole_departs_from_the_zoo_in_double_q_and_final_epsilon() -> None:
     from markovrl.config import load_preset
 
     p = load_preset("dqn", "cartpole")
-    assert p["__env__"]["id"] == "CartPole-v1" and p["__run__"]["steps"] == 50_000
-    zoo = {
-        "learning_rate": 2.3e-3,
-        "batch_size": 64,
-        "buffer_size": 100_000,
-        "learning_starts": 1000,
-        "gamma": 0.99,
-        "target_update_interval": 10,
-        "train_freq": 256,
-        "gradient_steps": 128,
-        "exploration_fraction": 0.16,
-        "exploration_final_eps": 0.04,
-        "net_arch": [256, 256],
-    }
-    assert {k: p[k] for k in zoo} == zoo
+    zoo = load_preset("dqn", "cartpole-zoo")
+    changed = {k for k in p.keys() | zoo.keys() if p.get(k) != zoo.get(k)}
+    assert changed == {"double_q", "exploration_final_eps"}
+    assert p["double_q"] is True and p["exploration_final_eps"] == 0.0

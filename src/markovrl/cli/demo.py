@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if args.dqn_steps > 0:
         steps.append(
             (
-                f"5    DQN on CartPole-v1 (RL Zoo settings), {args.dqn_steps} steps",
+                f"5    DQN on CartPole-v1 (preset cartpole), {args.dqn_steps} steps",
                 [
                     "train",
                     "dqn",
