@@ -11,7 +11,6 @@ run from its checkpoint. The command line and the sweep runner both call these.
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,13 +18,12 @@ from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm
 from markovrl.config import config_from_mapping, config_to_dict, load_preset, load_toml
+from markovrl.engine import CHECKPOINT, Budget, counters, new_run, run_learner
 from markovrl.envs.make import make_env
-from markovrl.errors import ConfigError
+from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
 
 __all__ = ["CHECKPOINT", "TrainSpec", "resolve", "resume", "set_device", "train"]
-
-CHECKPOINT = "checkpoint"
 
 
 def set_device(device: str | None) -> None:
@@ -71,12 +69,25 @@ class TrainSpec:
 
 
 def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
-    """The settings for ``algo`` in a TOML file: its ``[algo]`` or ``[agent]`` table, or the top level."""
+    """The settings for ``algo`` in a TOML file: its ``[algo]`` or ``[agent]`` table, or the top level.
+
+    Raises:
+        ConfigError: the file has tables but none for ``algo`` (nor ``[agent]``) and no
+            top-level settings: a file written for another algorithm.
+    """
     data = load_toml(path)
     for key in (algo, "agent"):
         if isinstance(data.get(key), dict):
             return dict(data[key])
-    return {k: v for k, v in data.items() if not isinstance(v, dict)}
+    top = {k: v for k, v in data.items() if not isinstance(v, dict)}
+    tables = [k for k, v in data.items() if isinstance(v, dict)]
+    if tables and not top:
+        raise ConfigError(
+            f"config file {path} has no [{algo}] table (it has "
+            + ", ".join(f"[{t}]" for t in tables)
+            + f"): add a [{algo}] or [agent] table"
+        )
+    return top
 
 
 def resolve(
@@ -133,11 +144,16 @@ def train(
     show_progress: bool = False,
     eval_episodes: int = 10,
     base: str | os.PathLike[str] = "runs",
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Train ``spec`` into a fresh run directory; return the summary (also in ``summary.json``)."""
+    """Train ``spec`` into a fresh run directory; return the summary (also in ``summary.json``).
+
+    Raises:
+        CheckpointError: ``out`` already holds a run and ``force`` is not set.
+    """
+    run = new_run(spec.info.name, spec.env_id, out=out, base=base, force=force)
     env = make_env(spec.env_id, **dict(spec.env_kwargs))
     agent = spec.agent_cls(env, spec.config)
-    run = Run.create(spec.info.name, spec.env_id, out=out, base=base)
     run.write_config(
         {
             "run": {
@@ -152,7 +168,8 @@ def train(
             "agent": config_to_dict(spec.config),
         }
     )
-    return _learn_and_summarise(agent, run, spec.steps, spec.episodes, show_progress, eval_episodes)
+    budget = Budget(spec.steps, spec.episodes)
+    return run_learner(agent, run, budget, show_progress=show_progress, eval_episodes=eval_episodes)
 
 
 def resume(
@@ -163,53 +180,51 @@ def resume(
     show_progress: bool = False,
     eval_episodes: int = 10,
 ) -> dict[str, Any]:
-    """Continue ``run_dir`` from its checkpoint up to its budget (or a new ``steps``)."""
+    """Continue ``run_dir`` from its checkpoint up to its budget (or a new total ``steps``/``episodes``).
+
+    The budget is the run's total: a run whose budget is used up is not trained again
+    (the summary comes back with ``already_finished`` true); a new total at or below
+    what is done is refused. A larger total is written to the run's ``config.toml``.
+
+    Raises:
+        CheckpointError: ``run_dir`` is not a run folder, or its checkpoint is missing or bad.
+        ConfigError: ``algo`` is not the run's algorithm, or the new total is not above
+            what is done.
+    """
     run = Run.open(run_dir)
-    r = run.read_config().get("run", {})
+    conf = run.read_config()
+    r = conf.get("run", {})
+    if "algo" not in r or "env" not in r:
+        raise CheckpointError(f"{run_dir}/config.toml has no [run] algo and env")
     if algo is not None and r.get("algo") != algo:
-        raise ConfigError(f"{run_dir} is a {r.get('algo')} run, not {algo}")
+        raise ConfigError(
+            f"{run_dir} is a {r.get('algo')} run, not {algo}: "
+            f"resume it with markovrl train {r.get('algo')} --resume {run_dir}"
+        )
     info = get_algorithm(str(r.get("algo")))
     set_device(r.get("device", "auto"))
     cls = info.load()
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     agent = cls.load(Path(run.path) / CHECKPOINT, env=env)
-    steps = steps if steps is not None else r.get("steps")
-    episodes = episodes if episodes is not None else r.get("episodes")
-    return _learn_and_summarise(agent, run, steps, episodes, show_progress, eval_episodes)
-
-
-def _learn_and_summarise(
-    agent: Any,
-    run: Run,
-    steps: int | None,
-    episodes: int | None,
-    show_progress: bool,
-    eval_episodes: int,
-) -> dict[str, Any]:
-    prev = run.read_summary()
-    t0 = time.perf_counter()
-    interrupted = False
-    try:
-        learned = agent.learn(
-            total_steps=steps, episodes=episodes, run=run, show_progress=show_progress
-        )
-    except KeyboardInterrupt:
-        interrupted = True
-        learned = {}
-    seconds = time.perf_counter() - t0
-    ckpt = agent.save(run.path / CHECKPOINT)
-    result = None
-    if not interrupted and eval_episodes > 0:
-        result = agent.evaluate(episodes=eval_episodes, seed=10_000).as_dict()
-    summary = {
-        "run_dir": str(run.path),
-        "checkpoint": str(ckpt),
-        "interrupted": interrupted,
-        "train_seconds": seconds,
-        "train_seconds_total": float(prev.get("train_seconds_total", 0.0)) + seconds,
-        **(learned or {}),
-        "eval": result,
-    }
-    run.write_summary(summary)
-    run.close()
-    return summary
+    done = counters(agent)
+    for name, v in (("steps", steps), ("episodes", episodes)):
+        if v is not None and v <= done[name]:
+            raise ConfigError(
+                f"--{name} {v} is at or below the {done[name]} {name} {run_dir} has done "
+                f"(--{name} is the run's total): give a larger total to train on"
+            )
+    if steps is not None or episodes is not None:
+        budget = Budget(steps, episodes)
+        if (budget.steps, budget.episodes) != (r.get("steps"), r.get("episodes")):
+            conf["run"] = {**r, "steps": budget.steps, "episodes": budget.episodes}
+            run.write_config(conf)
+    else:
+        budget = Budget(r.get("steps"), r.get("episodes"))
+    return run_learner(
+        agent,
+        run,
+        budget,
+        show_progress=show_progress,
+        eval_episodes=eval_episodes,
+        resumed=True,
+    )

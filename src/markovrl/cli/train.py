@@ -3,8 +3,10 @@
 The flags of each algorithm are derived from its config dataclass, so they cannot drift
 from the library. Settings merge in rising priority: the preset (``--preset NAME``),
 a config file (``--config FILE``), ``--set key=value`` items, then the per-field flags.
-``--resume RUN_DIR`` continues a run from its last checkpoint up to its budget (or a new
-``--steps``). The work itself is :mod:`markovrl.training`'s.
+``--out`` on an existing run is refused unless ``--resume RUN_DIR`` continues it (up to
+its budget, or a new total ``--steps``/``--episodes``) or ``--force`` replaces it; on
+resume, every flag that would change the run is refused by name. The work itself is
+:mod:`markovrl.training`'s.
 """
 
 from __future__ import annotations
@@ -41,11 +43,12 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--preset", default=None, help="a preset shipped with markovrl")
     p.add_argument("--config", default=None, metavar="FILE", help="a TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override")
-    p.add_argument("--steps", type=int, default=None, help="environment steps to train for")
-    p.add_argument("--episodes", type=int, default=None, help="episodes to train for")
+    p.add_argument("--steps", type=int, default=None, help="the run's total environment steps")
+    p.add_argument("--episodes", type=int, default=None, help="the run's total episodes")
     p.add_argument("--seed", type=int, default=None, help="random seed")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
+    p.add_argument("--force", action="store_true", help="replace the run already at --out")
     p.add_argument("--eval-episodes", type=int, default=10, help="greedy episodes at the end")
     p.add_argument("--device", default="auto", help="auto, cpu or gpu (deep agents)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -68,9 +71,18 @@ def run(args: argparse.Namespace) -> int:
     cls = info.load()
     ns = algorithm_parser(info, cls).parse_args(rest)
     if ns.resume:
+        refuse_changes_on_resume(ns)
         summary = resume(
             ns.resume, info.name, ns.steps, ns.episodes, not ns.quiet, ns.eval_episodes
         )
+        if summary.get("already_finished"):
+            b = summary.get("budget") or {}
+            total = " and ".join(f"{v} {k}" for k, v in b.items() if v is not None)
+            print(
+                f"{ns.resume} has already finished its budget ({total}); nothing to train. "
+                "Give a larger total (--steps N or --episodes N) to train on."
+            )
+            return 0
     else:
         overrides: dict[str, Any] = dict(parse_set(ns.set))
         overrides.update(
@@ -89,10 +101,49 @@ def run(args: argparse.Namespace) -> int:
             device=ns.device,
         )
         summary = train(
-            spec, out=ns.out, show_progress=not ns.quiet, eval_episodes=ns.eval_episodes
+            spec,
+            out=ns.out,
+            show_progress=not ns.quiet,
+            eval_episodes=ns.eval_episodes,
+            force=ns.force,
         )
     report(summary, ns.json)
     return 130 if summary.get("interrupted") else 0
+
+
+def refuse_changes_on_resume(ns: argparse.Namespace) -> None:
+    """On ``--resume``, refuse by name every flag that would change the run (budget aside).
+
+    Raises:
+        ConfigError: naming each such flag given.
+    """
+    given = [
+        f"--{name}"
+        for name, value in (
+            ("env", ns.env),
+            ("env-kwargs", ns.env_kwargs),
+            ("preset", ns.preset),
+            ("config", ns.config),
+            ("seed", ns.seed),
+            ("set", ns.set or None),
+        )
+        if value is not None
+    ]
+    given += [
+        "--" + k[5:].replace("_", "-")
+        for k, v in vars(ns).items()
+        if k.startswith("cfg__") and v is not None
+    ]
+    if ns.force:
+        given.append("--force")
+    if ns.out is not None:
+        given.append("--out")
+    if given:
+        raise ConfigError(
+            f"--resume continues {ns.resume} as it was configured; {', '.join(given)} would "
+            "change the run: start a new run with --out instead (only --steps/--episodes, "
+            "the run's totals, may change on resume)"
+        )
 
 
 def report(summary: dict[str, Any], as_json: bool) -> None:

@@ -811,6 +811,14 @@ class OnPolicyAgent:
         self._theta = jax.device_put(self._flat.ravel(tree))
 
     # -- hooks for subclasses
+    @property
+    def steps_done(self) -> int:
+        return self.steps
+
+    @property
+    def episodes_done(self) -> int:
+        return self._episodes_done
+
     def _check_config(self, cfg: Any) -> None:
         """Refuse settings that do not fit together (before training starts)."""
 

@@ -550,6 +550,14 @@ class DQN:
         self._greedy_cache: tuple[Any, Any] | None = None
 
     # ------------------------------------------------------------------ acting
+    @property
+    def steps_done(self) -> int:
+        return self.num_timesteps
+
+    @property
+    def episodes_done(self) -> int:
+        return self.episodes
+
     def epsilon(self, t: int, total: int) -> float:
         """The exploration rate at env step ``t`` of a run of ``total`` steps."""
         c = self.config

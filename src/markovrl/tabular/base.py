@@ -147,6 +147,7 @@ class TabularLearner:
     Config: ClassVar[type] = TabularConfig
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
+    budget_is_relative: ClassVar[bool] = True  # learn(episodes=N) runs N more
 
     def __init__(self, env: Any, config: Any = None) -> None:
         if isinstance(env, str):

@@ -1,0 +1,208 @@
+"""The run engine: one loop of bookkeeping around every learner's own work.
+
+A learner (tabular, DQN, A2C, PPO) supplies its step of work (``learn`` towards a
+budget, stopping where ``agent._stop`` is set at a point its state is consistent), its
+state (``save``/``load``: arrays in safetensors and JSON, see :mod:`markovrl.checkpoint`),
+its counters (:func:`counters`) and its greedy action (``evaluate``). The engine owns
+the rest, once for all of them: the run folder (an existing one is refused unless the
+run is resumed or replaced), the budget (``--steps``/``--episodes`` are the run's
+totals, on a fresh run and on resume; a finished run is not trained again), SIGINT and
+SIGTERM (:class:`StopOnSignal`: a request to stop at the learner's next consistent
+point, never an exception mid-update), the final checkpoint, the capped greedy
+evaluation and ``summary.json``, which says whether the run was interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from markovrl.errors import CheckpointError, ConfigError
+from markovrl.runs import Run
+
+__all__ = [
+    "CHECKPOINT",
+    "Budget",
+    "StopOnSignal",
+    "counters",
+    "new_run",
+    "run_learner",
+]
+
+CHECKPOINT = "checkpoint"
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A run's totals: environment steps and/or episodes (``None``: no limit of that kind)."""
+
+    steps: int | None = None
+    episodes: int | None = None
+
+    def reached(self, done: Mapping[str, int]) -> bool:
+        """Whether counters ``done`` (``{"steps", "episodes"}``) have used this budget up."""
+        return (self.steps is not None and done["steps"] >= self.steps) or (
+            self.episodes is not None and done["episodes"] >= self.episodes
+        )
+
+    def describe(self) -> str:
+        parts = [f"{v} {k}" for k, v in (("steps", self.steps), ("episodes", self.episodes))]
+        return " and ".join(p for p in parts if not p.startswith("None"))
+
+
+def counters(agent: Any) -> dict[str, int]:
+    """``{"steps": ..., "episodes": ...}`` done so far by any learner (over its whole life)."""
+    return {"steps": int(agent.steps_done), "episodes": int(agent.episodes_done)}
+
+
+class StopOnSignal:
+    """While training: SIGINT/SIGTERM set ``agent._stop``; the learner stops at its next
+    consistent point (between chunks of episodes, after an env step, between rollouts).
+
+    A repeated signal does the same (it never raises mid-update, so the checkpoint that
+    follows is always consistent). :attr:`received` holds the signals seen. Handlers are
+    installed only in the main thread and restored on exit; entering twice is harmless.
+    """
+
+    def __init__(self, agent: Any) -> None:
+        self.agent = agent
+        self.old: dict[int, Any] = {}
+        self.received: list[int] = []
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+        self.agent._stop = True
+
+    def __enter__(self) -> StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        self.old = {}
+
+
+# --------------------------------------------------------------------------- run folders
+def _is_run_dir(path: Path) -> bool:
+    return (path / "config.toml").exists()
+
+
+def new_run(
+    algo: str,
+    env_id: str,
+    out: str | os.PathLike[str] | None = None,
+    *,
+    force: bool = False,
+    base: str | os.PathLike[str] = "runs",
+    tensorboard: bool = True,
+) -> Run:
+    """A fresh run folder; an existing ``out`` is refused unless ``force`` replaces it.
+
+    ``force`` replaces only a markovrl run folder (one holding ``config.toml``) or an
+    empty one; a folder holding anything else is never deleted.
+
+    Raises:
+        CheckpointError: ``out`` exists (the message says to ``--resume`` or ``--force``).
+    """
+    if out is not None:
+        p = Path(out)
+        if p.exists() and (not p.is_dir() or any(p.iterdir())):
+            if not p.is_dir() or not _is_run_dir(p):
+                raise CheckpointError(
+                    f"{p} exists and is not a markovrl run folder; choose another --out"
+                )
+            if not force:
+                raise CheckpointError(
+                    f"{p} already holds a run; continue it with --resume {p}, "
+                    f"replace it with --force, or choose another --out"
+                )
+            shutil.rmtree(p)
+    return Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
+
+
+# --------------------------------------------------------------------------- the loop
+def run_learner(
+    agent: Any,
+    run: Run,
+    budget: Budget,
+    *,
+    show_progress: bool = False,
+    eval_episodes: int = 10,
+    eval_seed: int = 10_000,
+    resumed: bool = False,
+) -> dict[str, Any]:
+    """Train ``agent`` in ``run`` up to the totals of ``budget``; checkpoint, evaluate, summarise.
+
+    Returns the summary also written to ``summary.json``: ``interrupted`` (a signal
+    stopped it), ``finished`` (the budget is used up), the counters and budget, the
+    learner's own summary and ``eval`` (``None`` when interrupted or ``eval_episodes``
+    is 0). A run whose budget is already used up is not trained again: the previous
+    summary comes back with ``already_finished`` true.
+    """
+    done = counters(agent)
+    prev = run.read_summary()
+    if budget.reached(done):
+        if resumed and prev:
+            return {**prev, "already_finished": True}
+        raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")
+    guard = StopOnSignal(agent)
+    t0 = time.perf_counter()
+    interrupted = False
+    learned: dict[str, Any] = {}
+    with guard:
+        agent._stop = False
+        try:
+            learned = _learn(agent, budget, done, run, show_progress)
+        except KeyboardInterrupt:  # a learner that stops by raising it
+            interrupted = True
+        interrupted = interrupted or bool(guard.received)
+        seconds = time.perf_counter() - t0
+        ckpt = agent.save(run.path / CHECKPOINT)
+        result = None
+        if not interrupted and eval_episodes > 0:
+            result = agent.evaluate(episodes=eval_episodes, seed=eval_seed).as_dict()
+        interrupted = interrupted or bool(guard.received)
+        agent._stop = False
+    now = counters(agent)
+    summary = {
+        "run_dir": str(run.path),
+        "checkpoint": str(ckpt),
+        "interrupted": interrupted,
+        "signal": signal.Signals(guard.received[0]).name if guard.received else None,
+        "finished": budget.reached(now),
+        "budget": {"steps": budget.steps, "episodes": budget.episodes},
+        "steps_done": now["steps"],
+        "episodes_done": now["episodes"],
+        "train_seconds": seconds,
+        "train_seconds_total": float(prev.get("train_seconds_total", 0.0)) + seconds,
+        **(learned or {}),
+        "eval": result,
+    }
+    run.write_summary(summary)
+    run.close()
+    return summary
+
+
+def _learn(
+    agent: Any, budget: Budget, done: Mapping[str, int], run: Run, show_progress: bool
+) -> dict[str, Any]:
+    """One ``learn`` call towards the run's totals (tabular learners count from their start)."""
+    if getattr(agent, "budget_is_relative", False):
+        steps = None if budget.steps is None else budget.steps - done["steps"]
+        episodes = None if budget.episodes is None else budget.episodes - done["episodes"]
+    else:
+        steps, episodes = budget.steps, budget.episodes
+    out: dict[str, Any] = agent.learn(
+        total_steps=steps, episodes=episodes, run=run, show_progress=show_progress
+    )
+    return out

@@ -1,0 +1,124 @@
+"""Run folders and budgets under the run engine: refusals, totals on resume, finished runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from markovrl.cli import main
+from markovrl.runs import read_metrics
+
+FL = ["--env", "FrozenLake-v1", "--seed", "1", "--quiet"]
+
+
+def _train(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_out_on_an_existing_run_is_refused_unless_force(tmp_path, capsys):
+    run = tmp_path / "Q1"
+    assert (
+        _train(["train", "q-learning", *FL, "--episodes", "30", "--out", str(run)], capsys)[0] == 0
+    )
+    before = (run / "config.toml").read_text()
+    code, _, err = _train(["train", "sarsa", *FL, "--episodes", "20", "--out", str(run)], capsys)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: ")
+    assert "--resume" in err and "--force" in err
+    assert (run / "config.toml").read_text() == before  # the q-learning run is untouched
+    code, _, _ = _train(
+        ["train", "sarsa", *FL, "--episodes", "20", "--out", str(run), "--force"], capsys
+    )
+    assert code == 0 and 'algo = "sarsa"' in (run / "config.toml").read_text()
+
+
+def test_force_never_deletes_a_folder_that_is_not_a_run(tmp_path, capsys):
+    keep = tmp_path / "mine"
+    keep.mkdir()
+    (keep / "notes.txt").write_text("precious")
+    code, _, err = _train(
+        ["train", "sarsa", *FL, "--episodes", "5", "--out", str(keep), "--force"], capsys
+    )
+    assert code == 2 and "not a markovrl run folder" in err
+    assert (keep / "notes.txt").read_text() == "precious"
+
+
+def test_episodes_is_the_runs_total_on_resume_and_a_finished_run_is_not_retrained(tmp_path, capsys):
+    run = tmp_path / "Q1"
+    args = ["train", "q-learning", *FL, "--episodes", "200", "--out", str(run), "--json"]
+    assert _train(args, capsys)[0] == 0
+    rows_before = len(read_metrics(run))
+    code, out, _ = _train(["train", "q-learning", "--resume", str(run), "--quiet"], capsys)
+    assert code == 0 and "already finished" in out and "200 episodes" in out
+    assert len(read_metrics(run)) == rows_before  # nothing trained, nothing logged
+    code, out, _ = _train(
+        ["train", "q-learning", "--resume", str(run), "--episodes", "300", "--quiet", "--json"],
+        capsys,
+    )
+    s = json.loads(out)
+    assert code == 0 and s["episodes"] == 100 and s["episodes_total"] == 300 and s["finished"]
+    assert "episodes = 300" in (run / "config.toml").read_text()
+    code, out, _ = _train(["train", "q-learning", "--resume", str(run), "--quiet"], capsys)
+    assert code == 0 and "already finished" in out and "300 episodes" in out
+
+
+@pytest.mark.parametrize("total", ["100", "200"])
+def test_a_resume_total_at_or_below_what_is_done_says_so(total, tmp_path, capsys):
+    run = tmp_path / "Q1"
+    assert (
+        _train(["train", "q-learning", *FL, "--episodes", "200", "--out", str(run)], capsys)[0] == 0
+    )
+    code, _, err = _train(
+        ["train", "q-learning", "--resume", str(run), "--episodes", total], capsys
+    )
+    assert code == 2 and err.startswith("error: ") and f"--episodes {total}" in err
+    assert "200 episodes" in err
+
+
+@pytest.mark.parametrize(
+    "extra,named",
+    [
+        (["--seed", "3"], "--seed"),
+        (["--set", "alpha=0.2"], "--set"),
+        (["--env", "CliffWalking-v1"], "--env"),
+        (["--preset", "gridmaze"], "--preset"),
+        (["--config", "x.toml"], "--config"),
+        (["--alpha", "0.3"], "--alpha"),
+        (["--out", "elsewhere"], "--out"),
+    ],
+)
+def test_every_override_that_would_change_the_run_is_refused_on_resume(
+    extra, named, tmp_path, capsys
+):
+    run = tmp_path / "Q1"
+    assert (
+        _train(["train", "q-learning", *FL, "--episodes", "20", "--out", str(run)], capsys)[0] == 0
+    )
+    code, _, err = _train(
+        ["train", "q-learning", "--resume", str(run), "--episodes", "40", *extra], capsys
+    )
+    assert code == 2 and err.count("\n") == 1 and named in err
+
+
+def test_resume_at_the_wrong_folder_or_algorithm_is_one_error_line(tmp_path, capsys):
+    run = tmp_path / "Q1"
+    assert (
+        _train(["train", "q-learning", *FL, "--episodes", "20", "--out", str(run)], capsys)[0] == 0
+    )
+    code, _, err = _train(["train", "sarsa", "--resume", str(run)], capsys)
+    assert code == 2 and "is a q-learning run, not sarsa" in err
+    code, _, err = _train(["train", "q-learning", "--resume", str(tmp_path)], capsys)
+    assert code == 2 and "not a markovrl run directory" in err and err.count("\n") == 1
+
+
+def test_a_config_file_without_a_table_for_the_algorithm_is_an_error(tmp_path, capsys):
+    cfg = tmp_path / "ppo.toml"
+    cfg.write_text("[ppo]\nlearning_rate = 0.001\n")
+    code, _, err = _train(
+        ["train", "q-learning", *FL, "--episodes", "5", "--config", str(cfg),
+         "--out", str(tmp_path / "r")], capsys,
+    )  # fmt: skip
+    assert code == 2 and "no [q-learning] table" in err and "[ppo]" in err
+    assert not (tmp_path / "r").exists()
