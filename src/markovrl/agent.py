@@ -22,7 +22,21 @@ import numpy as np
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
-__all__ = ["Agent", "Callback", "EvalResult", "evaluate_policy_in_env"]
+__all__ = [
+    "EVAL_MAX_STEPS",
+    "Agent",
+    "Callback",
+    "EvalResult",
+    "evaluate_policy_in_env",
+    "time_limit_of",
+]
+
+EVAL_MAX_STEPS = 10_000
+"""The step cap of a greedy evaluation episode in an environment without a time limit.
+
+A greedy policy in a deterministic environment with no time limit (CliffWalking-v1,
+FrozenLake without its wrapper) can cycle between states for ever; such an episode is
+cut here and counted as truncated."""
 
 Callback = Callable[[int, dict[str, Any]], bool | None]
 """``callback(step, metrics)``; returning ``False`` stops training early."""
@@ -65,9 +79,13 @@ class EvalResult:
     success_rate: float | None  # from info["is_success"] where the env reports it
     episodes: int
     returns: tuple[float, ...]
+    truncated: int = 0  # episodes cut by a time limit or the evaluation's step cap
+    max_episode_steps: int | None = None  # the cap every episode ran under
 
     def as_dict(self) -> dict[str, Any]:
         return {
+            "truncated": self.truncated,
+            "max_episode_steps": self.max_episode_steps,
             "mean_return": self.mean_return,
             "std_return": self.std_return,
             "mean_length": self.mean_length,
@@ -77,6 +95,26 @@ class EvalResult:
         }
 
 
+def time_limit_of(env: Any) -> int:
+    """The episode step limit the environment enforces (0 when none): the smallest of its
+    ``TimeLimit`` wrapper's and its own ``max_steps``."""
+    limits: list[int] = []
+    e = env
+    while e is not None:
+        if type(e).__name__ == "TimeLimit":
+            m = getattr(e, "_max_episode_steps", None)
+            if m:
+                limits.append(int(m))
+        nxt = getattr(e, "env", None)
+        if nxt is None or nxt is e:
+            break
+        e = nxt
+    own = getattr(getattr(env, "unwrapped", env), "max_steps", None)
+    if isinstance(own, int) and own > 0:
+        limits.append(own)
+    return min(limits) if limits else 0
+
+
 def evaluate_policy_in_env(
     env: Any,
     act: Callable[[Any], Any],
@@ -84,26 +122,35 @@ def evaluate_policy_in_env(
     seed: int = 0,
     epsilon: float = 0.0,
     rng: np.random.Generator | None = None,
+    max_episode_steps: int | None = None,
 ) -> EvalResult:
     """Run ``episodes`` episodes of ``act`` (greedy, or epsilon-greedy with ``epsilon``) in ``env``.
 
     Episode ``i`` is reset with seed ``seed + i``, so two evaluations of the same policy
-    see the same start states. ``success_rate`` counts episodes whose last ``info`` has a
-    true ``is_success`` (``None`` when the env never reports it).
+    see the same start states. Every episode is capped: at ``max_episode_steps`` when
+    given, else at the env's time limit, else at :data:`EVAL_MAX_STEPS`; ``truncated``
+    counts the episodes that ended by truncation (the env's or the cap) rather than in a
+    terminal state. ``success_rate`` counts episodes whose last ``info`` has a true
+    ``is_success`` (``None`` when the env never reports it).
     """
-    if episodes < 1:
-        from markovrl.errors import ValidationError
+    from markovrl.errors import ValidationError
 
+    if episodes < 1:
         raise ValidationError(f"episodes must be >= 1; got {episodes}")
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise ValidationError(f"max_episode_steps must be >= 1; got {max_episode_steps}")
+    cap = max_episode_steps or time_limit_of(env) or EVAL_MAX_STEPS
     rng = rng if rng is not None else np.random.default_rng(seed)
     returns: list[float] = []
     lengths: list[int] = []
     successes: list[bool] = []
     reported = False
+    cut = 0
     for i in range(episodes):
         obs, info = env.reset(seed=seed + i)
-        total, n, done = 0.0, 0, False
-        while not done:
+        total, n = 0.0, 0
+        terminated = truncated = False
+        while not (terminated or truncated):
             if epsilon > 0.0 and rng.random() < epsilon:
                 action = env.action_space.sample()
             else:
@@ -111,7 +158,8 @@ def evaluate_policy_in_env(
             obs, r, terminated, truncated, info = env.step(action)
             total += float(r)
             n += 1
-            done = bool(terminated or truncated)
+            truncated = bool(truncated) or (n >= cap and not terminated)
+        cut += int(bool(truncated) and not bool(terminated))
         if "is_success" in info:
             reported = True
         successes.append(bool(info.get("is_success", False)))
@@ -125,6 +173,8 @@ def evaluate_policy_in_env(
         success_rate=float(np.mean(successes)) if reported else None,
         episodes=episodes,
         returns=tuple(float(x) for x in returns),
+        truncated=cut,
+        max_episode_steps=int(cap),
     )
 
 
@@ -136,4 +186,9 @@ def format_eval(result: EvalResult) -> str:
     )
     if result.success_rate is not None and not math.isnan(result.success_rate):
         s += f", success rate {100 * result.success_rate:.0f}%"
+    if result.truncated:
+        s += (
+            f"; {result.truncated} of {result.episodes} episodes truncated at "
+            f"{result.max_episode_steps} steps"
+        )
     return s

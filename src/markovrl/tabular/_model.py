@@ -27,9 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from markovrl.agent import time_limit_of
 from markovrl.mdp import TabularMDP
 
-__all__ = ["RULE_MDP", "RULE_TOY_TEXT", "SteppableModel", "steppable_model", "time_limit_of"]
+__all__ = ["RULE_MDP", "RULE_TOY_TEXT", "SteppableModel", "steppable_model"]
 
 RULE_MDP = 0
 RULE_TOY_TEXT = 1
@@ -74,26 +75,6 @@ def _wrappers_neutral(env: Any) -> bool:
             return False
         e = e.env
     return True
-
-
-def time_limit_of(env: Any) -> int:
-    """The episode step limit the environment enforces (0 when none): the smallest of its
-    ``TimeLimit`` wrapper's and its own ``max_steps``."""
-    limits: list[int] = []
-    e = env
-    while e is not None:
-        if type(e).__name__ == "TimeLimit":
-            m = getattr(e, "_max_episode_steps", None)
-            if m:
-                limits.append(int(m))
-        nxt = getattr(e, "env", None)
-        if nxt is None or nxt is e:
-            break
-        e = nxt
-    own = getattr(getattr(env, "unwrapped", env), "max_steps", None)
-    if isinstance(own, int) and own > 0:
-        limits.append(own)
-    return min(limits) if limits else 0
 
 
 def _running_sum(probs: np.ndarray, indptr: np.ndarray) -> np.ndarray:

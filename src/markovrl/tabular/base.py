@@ -31,12 +31,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env, time_limit_of
 from markovrl.checkpoint import load_checkpoint, save_checkpoint
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
-from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model, time_limit_of
+from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model
 from markovrl.tabular.config import TabularConfig
 
 if TYPE_CHECKING:
@@ -457,12 +457,22 @@ class TabularLearner:
             spec = getattr(self.env, "spec", None)
             self._eval_env = gymnasium.make(spec) if spec is not None else self.env
         return evaluate_policy_in_env(
-            self._eval_env, self.act, episodes=self.config.periodic_eval_episodes, seed=1_000_000
+            self._eval_env,
+            self.act,
+            episodes=self.config.periodic_eval_episodes,
+            seed=1_000_000,
+            max_episode_steps=self.time_limit or None,
         )
 
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
         """Greedy episodes in the environment (mean, std and success rate of the return)."""
-        return evaluate_policy_in_env(self.env, self.act, episodes=episodes, seed=seed)
+        return evaluate_policy_in_env(
+            self.env,
+            self.act,
+            episodes=episodes,
+            seed=seed,
+            max_episode_steps=self.time_limit or None,
+        )
 
     # ------------------------------------------------------------------ persistence
     def _arrays(self) -> dict[str, np.ndarray]:
