@@ -2,11 +2,18 @@
 
 A checkpoint is a directory holding ``arrays.safetensors`` (every array, named; JAX
 parameter trees are flattened to ``"params/Dense_0/kernel"``-style names) and
-``state.json`` (config, counters, RNG states, and the SHA-256 and size of the arrays
-file). Loading a checkpoint can never execute code: safetensors holds only tensors and
-JSON only data. It is written into a temporary sibling directory and renamed into place,
-so a crash mid-save leaves the previous checkpoint intact; a truncated or altered arrays
-file fails its checksum and is refused with :class:`~markovrl.errors.CheckpointError`.
+``state.json`` (config, counters, RNG states, a sequence number, and the SHA-256 and
+size of the arrays file). Loading a checkpoint can never execute code: safetensors holds
+only tensors and JSON only data. A save writes a new sibling folder (``.NAME.new-*``),
+fsyncs its files and the folder, moves the previous checkpoint aside (``.NAME.old``),
+renames the new one into place and fsyncs the parent; ``state.json``, written last, is
+the manifest that makes a folder complete. A crash at any instant therefore leaves at
+least one complete checkpoint, and :func:`load_checkpoint` falls back to the newest
+complete sibling when ``NAME`` itself is missing or incomplete. Stale siblings are
+removed by the next save. A truncated or altered arrays file fails its checksum;
+:func:`check_arrays` and :func:`check_state` hold a loaded checkpoint against the
+learner's own template. Every refusal is a :class:`~markovrl.errors.CheckpointError`
+that names the folder and the key.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -29,7 +37,19 @@ ARRAYS = "arrays.safetensors"
 STATE = "state.json"
 FORMAT = "markovrl-checkpoint-1"
 
-__all__ = ["flatten_tree", "load_checkpoint", "save_checkpoint", "unflatten_tree"]
+__all__ = [
+    "COUNTER",
+    "check_arrays",
+    "check_state",
+    "flatten_tree",
+    "load_checkpoint",
+    "restore_rng",
+    "save_checkpoint",
+    "unflatten_tree",
+]
+
+COUNTER = "counter"
+"""In a :func:`check_state` schema: a non-negative integer (not a bool)."""
 
 
 def flatten_tree(tree: Mapping[str, Any], prefix: str = "") -> dict[str, np.ndarray]:
@@ -69,15 +89,48 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _fsync_dir(path: Path) -> None:
+    """Make a folder's entries (new files, renames) durable."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory handles
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def _siblings(target: Path) -> list[Path]:
+    """The new and old folders a save leaves beside ``target`` while it works."""
+    parent = target.parent
+    if not parent.is_dir():
+        return []
+    names = (f".{target.name}.new-", f".{target.name}.old")
+    return [p for p in parent.iterdir() if p.is_dir() and p.name.startswith(names)]
+
+
+def _sequence(path: Path) -> int:
+    try:
+        meta = json.loads((path / STATE).read_text(encoding="utf-8"))
+        return int(meta.get("sequence", 0))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return -1
+
+
 def save_checkpoint(
     directory: str | os.PathLike[str], arrays: Mapping[str, Any], state: Mapping[str, Any]
 ) -> Path:
-    """Write a checkpoint directory atomically; replaces an existing one only when complete."""
+    """Write a checkpoint directory; see the module docstring for why a crash cannot lose it."""
     from safetensors.numpy import save_file
 
     target = Path(directory)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    parent = target.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    seq = 1 + max([_sequence(p) for p in [target, *_siblings(target)]] + [0])
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=parent))
     try:
         flat = {k: np.require(np.asarray(v), requirements="C") for k, v in arrays.items()}
         save_file(flat, str(tmp / ARRAYS))
@@ -85,6 +138,7 @@ def save_checkpoint(
             os.fsync(fh.fileno())
         meta = {
             "format": FORMAT,
+            "sequence": seq,
             "arrays_sha256": _sha256(tmp / ARRAYS),
             "arrays_bytes": (tmp / ARRAYS).stat().st_size,
             "state": _jsonable(dict(state)),
@@ -93,38 +147,66 @@ def save_checkpoint(
             json.dump(meta, fh, indent=1)
             fh.flush()
             os.fsync(fh.fileno())
-        old = None
+        _fsync_dir(tmp)
+        old = parent / f".{target.name}.old"
+        if old.exists():
+            shutil.rmtree(old)
         if target.exists():
-            old = target.with_name(f".{target.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
             os.replace(target, old)
+            _fsync_dir(parent)
         os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        _fsync_dir(parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    for stale in _siblings(target):  # the old one, and any left by a crashed save
+        shutil.rmtree(stale, ignore_errors=True)
     return target
 
 
 def load_checkpoint(
     directory: str | os.PathLike[str],
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read ``(arrays, state)`` from a checkpoint directory, verifying its checksum."""
+    """Read ``(arrays, state)`` from a checkpoint directory, verifying its checksum.
+
+    When ``directory`` is missing or incomplete (a save was cut short), the newest
+    complete folder a save left beside it is read instead, with a warning.
+    """
+    d = Path(directory)
+    try:
+        return _load_one(d)
+    except CheckpointError as first:
+        for alt in sorted(_siblings(d), key=_sequence, reverse=True):
+            try:
+                found = _load_one(alt)
+            except CheckpointError:
+                continue
+            warnings.warn(
+                f"{d} is missing or incomplete ({first}); loaded the complete checkpoint "
+                f"{alt} that an interrupted save left",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return found
+        raise
+
+
+def _load_one(d: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     from safetensors.numpy import load_file
 
-    d = Path(directory)
     if not d.is_dir():
         raise CheckpointError(f"no checkpoint at {d}")
     try:
         meta = json.loads((d / STATE).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CheckpointError(f"checkpoint {d} has no {STATE}") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"checkpoint {d}/{STATE} is corrupted: {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"{d} is not a markovrl checkpoint (format {meta.get('format')!r})")
+        fmt = meta.get("format") if isinstance(meta, dict) else None
+        raise CheckpointError(f"{d} is not a markovrl checkpoint (format {fmt!r})")
+    if not isinstance(meta.get("state"), dict):
+        raise CheckpointError(f"checkpoint {d}/{STATE} has no state object")
     f = d / ARRAYS
     if not f.exists():
         raise CheckpointError(f"checkpoint {d} has no {ARRAYS}")
@@ -140,3 +222,83 @@ def load_checkpoint(
     except Exception as exc:
         raise CheckpointError(f"checkpoint {f} cannot be read: {exc}") from None
     return dict(arrays), dict(meta["state"])
+
+
+def check_arrays(
+    arrays: Mapping[str, np.ndarray],
+    template: Mapping[str, Any],
+    where: str | os.PathLike[str],
+) -> None:
+    """Every array of ``template`` is in ``arrays`` with the template's exact shape and dtype.
+
+    ``template`` is the learner's own arrays (a freshly built learner's, or its
+    :meth:`save` arrays): nothing is reshaped or cast on load.
+
+    Raises:
+        CheckpointError: naming ``where`` and the first key that is missing or differs.
+    """
+    for key, like in template.items():
+        want = np.asarray(like)
+        if key not in arrays:
+            raise CheckpointError(f"checkpoint {where} has no array {key!r}")
+        got = np.asarray(arrays[key])
+        if got.dtype != want.dtype:
+            raise CheckpointError(
+                f"checkpoint {where}: array {key!r} is {got.dtype}; this learner's is {want.dtype}"
+            )
+        if got.shape != want.shape:
+            raise CheckpointError(
+                f"checkpoint {where}: array {key!r} has shape {got.shape}; this learner's "
+                f"is {want.shape}"
+            )
+
+
+def check_state(
+    state: Mapping[str, Any], schema: Mapping[str, Any], where: str | os.PathLike[str]
+) -> None:
+    """Every field of ``schema`` is in ``state`` with its type (:data:`COUNTER`: an int >= 0).
+
+    A schema value is a type, a tuple of types (``type(None)`` for an optional field) or
+    :data:`COUNTER`; ``bool`` never passes for ``int``.
+
+    Raises:
+        CheckpointError: naming ``where`` and the first field that is missing or wrong.
+    """
+    for key, kind in schema.items():
+        if key not in state:
+            raise CheckpointError(f"checkpoint {where} has no field {key!r}")
+        v = state[key]
+        if kind == COUNTER:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise CheckpointError(
+                    f"checkpoint {where}: field {key!r} must be a non-negative integer; got {v!r}"
+                )
+            continue
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if not isinstance(v, kinds) or (isinstance(v, bool) and bool not in kinds):
+            names = " or ".join("null" if k is type(None) else k.__name__ for k in kinds)
+            raise CheckpointError(
+                f"checkpoint {where}: field {key!r} must be {names}; got {type(v).__name__}"
+            )
+
+
+def restore_rng(
+    gen: np.random.Generator, saved: Any, key: str, where: str | os.PathLike[str]
+) -> None:
+    """Put a saved ``bit_generator.state`` back into ``gen``.
+
+    Raises:
+        CheckpointError: naming ``where`` and ``key`` when ``saved`` is not a state of
+            ``gen``'s bit generator.
+    """
+    try:
+        if (
+            not isinstance(saved, dict)
+            or saved.get("bit_generator") != type(gen.bit_generator).__name__
+        ):
+            raise ValueError("not a state of this generator")
+        gen.bit_generator.state = saved
+    except (ValueError, TypeError, KeyError) as exc:
+        raise CheckpointError(
+            f"checkpoint {where}: field {key!r} is not a generator state ({exc})"
+        ) from None

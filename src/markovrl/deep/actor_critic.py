@@ -53,7 +53,16 @@ import optax
 from gymnasium import spaces
 
 from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
-from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    flatten_tree,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+    unflatten_tree,
+)
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
@@ -78,6 +87,15 @@ __all__ = [
 
 _LOG_2PI = math.log(2.0 * math.pi)
 CHECKPOINT = "checkpoint"  # a run's checkpoint directory (as markovrl.training has it)
+_STATE_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "steps": COUNTER,
+    "updates": COUNTER,
+    "episodes": COUNTER,
+    "envs": (list, type(None)),
+    "recent_returns": list,
+    "act_rng": (dict, type(None)),
+}
 
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
 
@@ -1174,6 +1192,17 @@ class OnPolicyAgent:
         )
 
     # -- checkpoints
+    def _model_arrays(self) -> dict[str, np.ndarray]:
+        """Parameters, optimiser state, JAX key and observation statistics as named arrays."""
+        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
+        for i, leaf in enumerate(jax.tree_util.tree_leaves(self.opt_state)):
+            arrays[f"opt/{i}"] = np.asarray(leaf)
+        arrays["rng/key"] = np.asarray(self._key)
+        if self.obs_rms is not None:
+            arrays["obs_rms/mean"] = self.obs_rms.mean
+            arrays["obs_rms/var"] = self.obs_rms.var
+        return arrays
+
     def save(self, directory: str | Path) -> Path:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
 
@@ -1188,14 +1217,7 @@ class OnPolicyAgent:
         linear schedules) is the same and the env's randomness is all in its
         ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
         """
-        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
-        leaves = jax.tree_util.tree_leaves(self.opt_state)
-        for i, leaf in enumerate(leaves):
-            arrays[f"opt/{i}"] = np.asarray(leaf)
-        arrays["rng/key"] = np.asarray(self._key)
-        if self.obs_rms is not None:
-            arrays["obs_rms/mean"] = self.obs_rms.mean
-            arrays["obs_rms/var"] = self.obs_rms.var
+        arrays: dict[str, Any] = self._model_arrays()
         episodes = None
         if self._collector is not None:
             episodes = self._collector.episode_state()
@@ -1240,29 +1262,18 @@ class OnPolicyAgent:
                 raise CheckpointError(f"{directory} does not name its environment; pass env=")
             env = state["env_id"]
         agent = cls(env, cfg)
-        params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
-        ref: Any = jax.tree_util.tree_structure(agent.params)
-        if jax.tree_util.tree_structure(params) != ref:
-            raise CheckpointError(f"{directory}: its parameters do not fit this environment")
-        agent.params = params
-        leaves, treedef = jax.tree_util.tree_flatten(agent.opt_state)
-        try:
-            # (0-d leaves, Adam's step count, come back as shape (1,): the template's shape)
-            agent.opt_state = jax.tree_util.tree_unflatten(
-                treedef,
-                [
-                    jnp.asarray(arrays[f"opt/{i}"], leaf.dtype).reshape(leaf.shape)
-                    for i, leaf in enumerate(leaves)
-                ],
-            )
-        except (KeyError, ValueError, TypeError) as exc:
-            raise CheckpointError(
-                f"{directory}: its optimiser state does not fit this agent ({exc})"
-            ) from None
-        agent._key = jnp.asarray(arrays["rng/key"], jnp.uint32)
+        # every array as this agent's own, exactly: nothing is reshaped or cast
+        check_arrays(arrays, agent._model_arrays(), directory)
+        check_state(state, _STATE_SCHEMA, directory)
+        agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
+        treedef = jax.tree_util.tree_structure(agent.opt_state)
+        agent.opt_state = jax.tree_util.tree_unflatten(
+            treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
+        )
+        agent._key = jnp.asarray(arrays["rng/key"])
         if state.get("act_rng") is not None:
-            agent._act_rng.bit_generator.state = state["act_rng"]
-        if agent.obs_rms is not None and "obs_rms/mean" in arrays:
+            restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
+        if agent.obs_rms is not None:
             agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
             agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
             agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)

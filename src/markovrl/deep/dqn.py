@@ -35,7 +35,15 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 
 from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
-from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    flatten_tree,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+)
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
 from markovrl.errors import (
@@ -53,6 +61,24 @@ if TYPE_CHECKING:
 __all__ = ["DQN", "DQNConfig", "linear_epsilon"]
 
 CHECKPOINT = "checkpoint"
+_STATE_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "counters": dict,
+    "rng": dict,
+    "act_rng": dict,
+    "replay": dict,
+    "envs": list,
+    "recent_returns": list,
+    "last_loss": (float, int, type(None)),
+    "eval_history": list,
+}
+_COUNTERS_SCHEMA: dict[str, Any] = {
+    "num_timesteps": COUNTER,
+    "n_calls": COUNTER,
+    "n_updates": COUNTER,
+    "episodes": COUNTER,
+    "target_dirty": bool,
+}
 
 
 def _h(text: str) -> dict[str, str]:
@@ -408,6 +434,17 @@ def _make_copy(env: Any) -> Any:
             "n_envs > 1 and periodic evaluation need an env made from a registered id"
         )
     return gymnasium.make(spec)
+
+
+def _tree_from(like: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
+    """``like``'s tree with each leaf taken from ``arrays`` under its flattened name."""
+    import jax
+    import jax.numpy as jnp
+
+    def leaf(path: Any, _: Any) -> Any:
+        return jnp.asarray(arrays["/".join([prefix, *(str(k.key) for k in path)])])
+
+    return jax.tree_util.tree_map_with_path(leaf, like)
 
 
 def _np_random(env: Any) -> np.random.Generator:
@@ -1053,16 +1090,23 @@ class DQN:
         self.params, self.target_params, self.opt_state = state[0], state[1], state[2]
 
     # ------------------------------------------------------------------ checkpoints
-    def save(self, directory: str | Path) -> Path:
-        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+    def _model_arrays(self) -> dict[str, np.ndarray]:
+        """The network, target network, optimiser state and JAX key as named host arrays."""
         import jax
 
-        arrays: dict[str, Any] = {}
+        arrays: dict[str, np.ndarray] = {}
         arrays.update(flatten_tree(jax.device_get(self.params), "params"))
         arrays.update(flatten_tree(jax.device_get(self.target_params), "target"))
         for i, leaf in enumerate(jax.tree.leaves(jax.device_get(self.opt_state))):
             arrays[f"opt/{i}"] = np.asarray(leaf)
         arrays["jax_key"] = np.asarray(self._key)
+        return arrays
+
+    def save(self, directory: str | Path) -> Path:
+        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+        import jax
+
+        arrays = self._model_arrays()
         arrays.update(self.buffer.state_arrays())
         envs_state: list[dict[str, Any]] = []
         if self._obs is not None:
@@ -1110,28 +1154,15 @@ class DQN:
 
             env = make_env(state["env_id"])
         agent = cls(env, cfg)
-
-        def tree(prefix: str, like: Any) -> Any:
-            flat = {k: v for k, v in arrays.items() if k.startswith(prefix + "/")}
-            loaded = unflatten_tree(flat, prefix)
-            want: Any = jax.tree.structure(jax.device_get(like))
-            got: Any = jax.tree.structure(loaded)
-            if want != got:
-                raise CheckpointError(f"checkpoint {directory}: {prefix} does not fit this network")
-            return jax.tree.map(lambda a, t: jnp.asarray(a).reshape(np.shape(t)), loaded, like)
-
+        # every array as this agent's own, exactly: nothing is reshaped or cast
+        check_arrays(arrays, agent._model_arrays(), directory)
+        check_state(state, _STATE_SCHEMA, directory)
+        check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         try:
-            agent.params = tree("params", agent.params)
-            agent.target_params = tree("target", agent.target_params)
+            agent.params = _tree_from(agent.params, arrays, "params")
+            agent.target_params = _tree_from(agent.target_params, arrays, "target")
             treedef: Any = jax.tree.structure(agent.opt_state)
-            k = int(state["n_opt_leaves"])
-            if k != treedef.num_leaves:
-                raise CheckpointError(f"checkpoint {directory}: optimiser state does not fit")
-            # (checkpoint.save_checkpoint stores 0-d arrays as shape (1,): reshape to the template)
-            template = jax.tree.leaves(agent.opt_state)
-            leaves = [
-                jnp.asarray(arrays[f"opt/{i}"]).reshape(np.shape(template[i])) for i in range(k)
-            ]
+            leaves = [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
             agent.opt_state = jax.tree.unflatten(treedef, leaves)
             agent._key = jnp.asarray(arrays["jax_key"])
             c = state["counters"]
@@ -1140,8 +1171,8 @@ class DQN:
             agent.n_updates = int(c["n_updates"])
             agent.episodes = int(c["episodes"])
             agent._target_dirty = bool(c["target_dirty"])
-            agent.rng.bit_generator.state = state["rng"]
-            agent._act_rng.bit_generator.state = state["act_rng"]
+            restore_rng(agent.rng, state["rng"], "rng", directory)
+            restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
             agent.buffer.load_state(arrays, state["replay"])
             agent.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
             agent._last_loss = state.get("last_loss")

@@ -13,7 +13,7 @@ arrays with the environment's own generator; otherwise the generic path steps an
 Gymnasium environment with Discrete spaces through ``env.step``. Both consume the
 learner's generator and the environment's in the same order, so with the same seed they
 give the same Q-table. The learner's generator and the environment's seed both come
-from ``SeedSequence(config.seed)``.
+from ``SeedSequence(config.seed)``; a checkpoint holds both generators' states.
 
 Where a model exists, ``learn`` logs ``||Q - Q*||_inf`` and the greedy policy's exact
 value against the optimum into the run's ``metrics.csv`` every ``log_every`` episodes.
@@ -32,7 +32,14 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env, time_limit_of
-from markovrl.checkpoint import load_checkpoint, save_checkpoint
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+)
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
@@ -46,6 +53,7 @@ __all__ = ["TabularLearner", "check_discrete_env"]
 
 _BIG = 2**62
 _KERNEL_EPISODES = 2**14
+_CALL_SECONDS = 0.25  # the longest a call of episodes should run before a stop check
 
 
 def _env_name(env: Any) -> str:
@@ -169,6 +177,8 @@ class TabularLearner:
         self.episodes_done = 0
         self.steps_done = 0
         self._env_seeded = False
+        self._stop = False  # set by SIGINT/SIGTERM (markovrl.engine): stop between calls
+        self._call_episodes = 16  # episodes per call of the loop, grown to _CALL_SECONDS
         self._eps = cfg.epsilon_schedule_obj()
         self._alpha = cfg.alpha_schedule_obj()
         self._tie_random = cfg.tie_break == "random"
@@ -290,7 +300,11 @@ class TabularLearner:
         eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
         total = ep_budget if episodes is not None else step_budget
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
-            while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
+            while (
+                self.episodes_done - ep0 < ep_budget
+                and self.steps_done - st0 < step_budget
+                and not self._stop
+            ):
                 max_steps = step_budget - (self.steps_done - st0)
                 # an episode takes at least one step; cap the per-call schedule arrays
                 n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
@@ -362,32 +376,50 @@ class TabularLearner:
         return eps, alpha
 
     def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        if self.backend == "compiled":
-            # calls of at most _KERNEL_EPISODES episodes: the per-episode schedule and
-            # result arrays stay small (allocating them for a million episodes at a time
-            # cost more than short episodes' steps), and the results are the same
-            rets_l: list[np.ndarray] = []
-            lens_l: list[np.ndarray] = []
-            done, st0 = 0, self.steps_done
-            while done < n and self.steps_done - st0 < max_steps:
-                k = min(n - done, _KERNEL_EPISODES)
-                rets, lens = self._compiled_chunk(k, max_steps - (self.steps_done - st0))
+        """Up to ``n`` episodes within ``max_steps`` steps, in calls sized to last well under
+        a second each (numba cannot be interrupted, and a Python loop checks nothing), so
+        that a stop request (``self._stop``, set by SIGINT/SIGTERM) is honoured between two
+        calls within about a second. The size of the calls does not change the results:
+        every call goes on with the same generators, counters and tables."""
+        compiled = self.backend == "compiled"
+        rets_l: list[np.ndarray] = []
+        lens_l: list[np.ndarray] = []
+        done, st0 = 0, self.steps_done
+        if not compiled:
+            self._uniforms = Uniforms(self.rng)
+            self._begin_generic()
+        try:
+            while done < n and self.steps_done - st0 < max_steps and not self._stop:
+                k = min(n - done, self._call_episodes)
+                left = max_steps - (self.steps_done - st0)
+                t0 = time.perf_counter()
+                if compiled:
+                    rets, lens = self._compiled_chunk(k, left)
+                else:
+                    g_rets, g_lens = self._generic_chunk(k, left)
+                    self.episodes_done += len(g_rets)
+                    self.steps_done += int(sum(g_lens))
+                    rets = np.asarray(g_rets, dtype=np.float64)
+                    lens = np.asarray(g_lens, dtype=np.int64)
+                dt = time.perf_counter() - t0
+                if dt < _CALL_SECONDS / 4 and len(rets) == k:
+                    self._call_episodes = min(2 * self._call_episodes, _KERNEL_EPISODES)
+                elif dt > _CALL_SECONDS:
+                    self._call_episodes = max(1, self._call_episodes // 2)
                 rets_l.append(rets)
                 lens_l.append(lens)
                 done += len(rets)
-            if len(rets_l) == 1:
-                return rets_l[0], lens_l[0]
-            return np.concatenate(rets_l), np.concatenate(lens_l)
-        self._uniforms = Uniforms(self.rng)
-        self._begin_generic()
-        try:
-            g_rets, g_lens = self._generic_chunk(n, max_steps)
+                if len(rets) == 0:
+                    break
         finally:
-            self._end_generic()
-            self._uniforms.close()
-        self.episodes_done += len(g_rets)
-        self.steps_done += int(sum(g_lens))
-        return np.asarray(g_rets, dtype=np.float64), np.asarray(g_lens, dtype=np.int64)
+            if not compiled:
+                self._end_generic()
+                self._uniforms.close()
+        if not rets_l:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        if len(rets_l) == 1:
+            return rets_l[0], lens_l[0]
+        return np.concatenate(rets_l), np.concatenate(lens_l)
 
     _rows: list[Any] | None = None
     _crows: list[Any] | None = None
@@ -482,8 +514,28 @@ class TabularLearner:
         self.q = np.array(arrays["q"], dtype=np.float64)
         self.counts = np.array(arrays["counts"], dtype=np.int64)
 
+    _STATE_SCHEMA: ClassVar[dict[str, Any]] = {
+        "algo": str,
+        "config": dict,
+        "episodes_done": COUNTER,
+        "steps_done": COUNTER,
+        "env_seeded": bool,
+        "rng": dict,
+        "env_rng": (dict, type(None)),
+        "n_states": COUNTER,
+        "n_actions": COUNTER,
+    }
+
     def save(self, directory: str | Path) -> Path:
-        """Write the Q-table(s), visit counts, counters, config and RNG state (safetensors + JSON)."""
+        """Write the Q-table(s), visit counts, counters, config and RNG states (safetensors + JSON).
+
+        Both generators are saved, the learner's and the environment's ``np_random``
+        (training stops between episodes, so nothing else of the environment is under
+        way): :meth:`load` then goes on with exactly the streams an unbroken run uses.
+        """
+        env_rng = None
+        if self._env_seeded:
+            env_rng = self.env.unwrapped.np_random.bit_generator.state
         state = {
             "algo": self.name,
             "config": dataclasses.asdict(self.config),
@@ -491,6 +543,7 @@ class TabularLearner:
             "steps_done": self.steps_done,
             "env_seeded": self._env_seeded,
             "rng": self.rng.bit_generator.state,
+            "env_rng": env_rng,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
         }
@@ -498,7 +551,12 @@ class TabularLearner:
 
     @classmethod
     def load(cls, directory: str | Path, env: Any = None) -> TabularLearner:
-        """Load a learner saved by :meth:`save`; it acts greedily exactly as the saved one did."""
+        """Load a learner saved by :meth:`save`; it acts, and trains on, exactly as the saved one.
+
+        Raises:
+            CheckpointError: the checkpoint is of another learner, or a field or array is
+                missing or of the wrong type, shape or dtype (the message names it).
+        """
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.name:
             raise CheckpointError(
@@ -506,6 +564,7 @@ class TabularLearner:
             )
         if env is None:
             raise CheckpointError(f"loading a {cls.name} learner needs its environment (env=...)")
+        check_state(state, cls._STATE_SCHEMA, directory)
         from markovrl.config import config_from_mapping
 
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=str(directory))
@@ -516,13 +575,14 @@ class TabularLearner:
                 f"{state['n_actions']} actions; this environment has {agent.n_states} and "
                 f"{agent.n_actions}"
             )
+        check_arrays(arrays, agent._arrays(), directory)
         agent._set_arrays(arrays)
         agent.episodes_done = int(state["episodes_done"])
         agent.steps_done = int(state["steps_done"])
-        agent.rng.bit_generator.state = state["rng"]
-        # A loaded learner's environment is a new object: seed it afresh on the next episode,
-        # from the seed and the episode count, so a resumed run is reproducible.
-        agent._env_seeded = False
-        ss = np.random.SeedSequence([int(cfg.seed), agent.episodes_done])
-        agent.env_seed = int(ss.generate_state(1)[0])
+        restore_rng(agent.rng, state["rng"], "rng", directory)
+        if state["env_seeded"] and state["env_rng"] is not None:
+            # a fresh env object: reset it once, then give it the saved generator
+            agent.env.reset(seed=0)
+            restore_rng(agent.env.unwrapped.np_random, state["env_rng"], "env_rng", directory)
+            agent._env_seeded = True
         return agent
