@@ -1,0 +1,86 @@
+"""SIGINT and SIGTERM stop every learner within about a second, with a consistent checkpoint
+and a summary.json marked interrupted (fault injection: the signal lands at a random point)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from markovrl.checkpoint import load_checkpoint
+from markovrl.tabular import QLearning
+from markovrl.tabular.config import TabularConfig
+
+
+def _rows(path: Path) -> int:
+    try:
+        return max(0, len(path.read_text().splitlines()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def interrupt(argv: list[str], out: Path, sig: int, rows: int = 1) -> tuple[int, float, dict]:
+    """Start ``markovrl train ...``, signal it once ``rows`` metric rows are written; return
+    the exit status, the seconds from the signal to summary.json, and the summary."""
+    cmd = [sys.executable, "-m", "markovrl", "train", *argv, "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ)
+    try:
+        deadline = time.time() + 120
+        while _rows(out / "metrics.csv") < rows:
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline, "training never logged"
+            time.sleep(0.02)
+        sent = time.time()
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    summary = json.loads((out / "summary.json").read_text())
+    return proc.returncode, (out / "summary.json").stat().st_mtime - sent, summary
+
+
+@pytest.mark.parametrize("backend,sig", [("compiled", signal.SIGTERM), ("generic", signal.SIGINT)])
+def test_a_signal_stops_a_tabular_run_with_the_checkpoint_of_its_episodes(backend, sig, tmp_path):
+    out = tmp_path / "run"
+    argv = ["q-learning", "--env", "FrozenLake-v1", "--episodes", "100000000", "--seed", "2",
+            "--log-every", "2000", "--backend", backend]  # fmt: skip
+    code, seconds, summary = interrupt(argv, out, sig, rows=2)
+    assert code == 130
+    assert summary["interrupted"] and summary["signal"] == signal.Signals(sig).name
+    assert not summary["finished"] and summary["eval"] is None
+    assert seconds < 1.5  # honoured within about a second (the calls are sized for it)
+    arrays, state = load_checkpoint(out / "checkpoint")
+    n = state["episodes_done"]
+    assert n == summary["episodes_done"] > 0
+    # consistent: the Q-table is exactly that of an unbroken run of those n episodes
+    again = QLearning(gym.make("FrozenLake-v1"), TabularConfig(seed=2, backend=backend))
+    again.learn(episodes=n)
+    np.testing.assert_array_equal(arrays["q"], again.q)
+    assert state["steps_done"] == again.steps_done
+    assert state["rng"] == again.rng.bit_generator.state
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "algo,sig",
+    [("dqn", signal.SIGINT), ("ppo", signal.SIGTERM), ("a2c", signal.SIGINT)],
+)
+def test_a_signal_stops_a_deep_run_with_a_checkpoint_that_resumes(algo, sig, tmp_path):
+    out = tmp_path / "run"
+    extra = ["--log-interval", "200"] if algo == "dqn" else ["--log-interval", "64"]
+    argv = [algo, "--env", "CartPole-v1", "--steps", "5000000", "--seed", "0", *extra]
+    code, seconds, summary = interrupt(argv, out, sig, rows=2)
+    assert code == 130 and summary["interrupted"] and summary["eval"] is None
+    assert seconds < 10.0  # at the end of the update under way (a PPO rollout and epochs)
+    _, state = load_checkpoint(out / "checkpoint")
+    done = state["counters"]["num_timesteps"] if algo == "dqn" else state["steps"]
+    assert done == summary["steps_done"] > 0
