@@ -40,7 +40,7 @@ def interrupt(argv: list[str], out: Path, sig: int, rows: int = 1) -> tuple[int,
             time.sleep(0.02)
         sent = time.time()
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=120)
+        proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
