@@ -163,8 +163,12 @@ def test_sigterm_stops_between_rollouts_and_the_checkpoint_resumes_exactly(
             os.kill(os.getpid(), signal.SIGTERM)  # mid-learn: the loop stops after this update
         return True
 
-    with pytest.raises(KeyboardInterrupt):
+    from markovrl.engine import StopOnSignal
+
+    with StopOnSignal(agent) as guard:
         agent.learn(600, run=run, callbacks=[kill])
+    assert guard.received == [signal.SIGTERM]
+    agent.save(run.path / "checkpoint")
     run.close()
     again = A2C.load(tmp_path / "run" / "checkpoint")
     assert again.steps == 300

@@ -292,8 +292,10 @@ def test_sigterm_checkpoints_then_stops(tmp_path: Path) -> None:
             os.kill(os.getpid(), signal.SIGTERM)
         return True
 
-    with pytest.raises(KeyboardInterrupt):
-        agent.learn(1000, run=run, callbacks=[kill])
+    from markovrl.engine import Budget, run_learner
+
+    summary = run_learner(agent, run, Budget(steps=1000), eval_episodes=2, callbacks=[kill])
+    assert summary["interrupted"] and summary["signal"] == "SIGTERM" and summary["eval"] is None
     again = DQN.load(tmp_path / "run" / "checkpoint", env=make_env("CartPole-v1"))
     assert again.num_timesteps == 300
     assert signal.getsignal(signal.SIGTERM) is not None

@@ -140,13 +140,14 @@ def run_learner(
     eval_episodes: int = 10,
     eval_seed: int = 10_000,
     resumed: bool = False,
+    callbacks: list[Any] | None = None,
 ) -> dict[str, Any]:
     """Train ``agent`` in ``run`` up to the totals of ``budget``; checkpoint, evaluate, summarise.
 
     Returns the summary also written to ``summary.json``: ``interrupted`` (a signal
     stopped it), ``finished`` (the budget is used up), the counters and budget, the
     learner's own summary and ``eval`` (``None`` when interrupted or ``eval_episodes``
-    is 0). A run whose budget is already used up is not trained again: the previous
+    is 0). ``callbacks`` go to the learner's ``learn``. A run whose budget is already used up is not trained again: the previous
     summary comes back with ``already_finished`` true.
     """
     done = counters(agent)
@@ -162,7 +163,7 @@ def run_learner(
     with guard:
         agent._stop = False
         try:
-            learned = _learn(agent, budget, done, run, show_progress)
+            learned = _learn(agent, budget, done, run, show_progress, callbacks)
         except KeyboardInterrupt:  # a learner that stops by raising it
             interrupted = True
         interrupted = interrupted or bool(guard.received)
@@ -194,7 +195,12 @@ def run_learner(
 
 
 def _learn(
-    agent: Any, budget: Budget, done: Mapping[str, int], run: Run, show_progress: bool
+    agent: Any,
+    budget: Budget,
+    done: Mapping[str, int],
+    run: Run,
+    show_progress: bool,
+    callbacks: list[Any] | None,
 ) -> dict[str, Any]:
     """One ``learn`` call towards the run's totals (tabular learners count from their start)."""
     if getattr(agent, "budget_is_relative", False):
@@ -203,6 +209,10 @@ def _learn(
     else:
         steps, episodes = budget.steps, budget.episodes
     out: dict[str, Any] = agent.learn(
-        total_steps=steps, episodes=episodes, run=run, show_progress=show_progress
+        total_steps=steps,
+        episodes=episodes,
+        run=run,
+        callbacks=callbacks,
+        show_progress=show_progress,
     )
     return out

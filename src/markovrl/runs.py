@@ -5,8 +5,7 @@ another, holding the resolved ``config.toml``, ``metrics.csv`` (and TensorBoard 
 files when tensorboardX is installed), checkpoints and a ``summary.json``. Nothing
 outside it is written. Every file is written atomically (a temporary file in the same
 folder, fsync, rename), so a killed run never leaves a half-written config or summary.
-:class:`StopOnSignal` turns Ctrl-C or SIGTERM during training into a request to stop at
-the next point where a checkpoint is consistent.
+Signals, budgets and checkpoints are :mod:`markovrl.engine`'s.
 """
 
 from __future__ import annotations
@@ -32,7 +31,6 @@ __all__ = [
     "MetricsLogger",
     "Progress",
     "Run",
-    "StopOnSignal",
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
@@ -339,37 +337,3 @@ def progress(total: float | None, description: str, enabled: bool = True) -> Ite
     bar = Progress(total, description, enabled)
     with bar:
         yield bar
-
-
-class StopOnSignal:
-    """During a training loop: SIGINT/SIGTERM set ``agent._stop`` (a second one stops at once).
-
-    The loop checks ``_stop`` where everything it would save is consistent (between
-    rollouts, or after an env step), checkpoints and raises :class:`KeyboardInterrupt`.
-    Handlers are installed only in the main thread and restored on exit.
-    """
-
-    def __init__(self, agent: Any) -> None:
-        self.agent = agent
-        self.old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.agent._stop:
-            raise KeyboardInterrupt
-        self.agent._stop = True
-
-    def __enter__(self) -> StopOnSignal:
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        import signal
-
-        for sig, h in self.old.items():
-            signal.signal(sig, h)
-        self.agent._stop = False

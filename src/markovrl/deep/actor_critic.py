@@ -69,7 +69,6 @@ from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN, dense, mlp_layers
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
-from markovrl.runs import StopOnSignal
 
 __all__ = [
     "ActorCritic",
@@ -86,7 +85,6 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
-CHECKPOINT = "checkpoint"  # a run's checkpoint directory (as markovrl.training has it)
 _STATE_SCHEMA: dict[str, Any] = {
     "config": dict,
     "steps": COUNTER,
@@ -1017,11 +1015,9 @@ class OnPolicyAgent:
         ``periodic_eval_episodes`` episodes (seeds from 10000) at the first update past
         each multiple, logged as ``eval_mean_return`` and ``eval_std_return``. Every
         callback is called after each update with ``(step, metrics)`` (returning ``False``
-        stops). SIGINT or SIGTERM (Ctrl-C) stops after the update under way: with ``run``
-        the agent is saved to ``run.path / "checkpoint"``, then ``KeyboardInterrupt`` is
-        raised. Training so stops only between rollouts, where :meth:`save` can take
-        everything a resumed run needs to go on exactly (see :meth:`save`); a second
-        signal stops at once, mid-rollout, and what is saved then resumes only roughly.
+        stops). A stop request (``self._stop``, which :mod:`markovrl.engine` sets on
+        SIGINT/SIGTERM) ends it after the update under way: between rollouts, where
+        :meth:`save` takes everything a resumed run needs to go on exactly.
         """
         if total_steps is None:
             if episodes is not None:
@@ -1031,8 +1027,7 @@ class OnPolicyAgent:
             raise ConfigError("give a budget: total_steps")
         if total_steps < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
-        with StopOnSignal(self):
-            return self._learn(total_steps, run, callbacks, show_progress)
+        return self._learn(total_steps, run, callbacks, show_progress)
 
     def _learn(
         self,
@@ -1127,11 +1122,6 @@ class OnPolicyAgent:
                         stopped = True
                 if self._stop:
                     break
-        if self._stop:
-            self._stop = False
-            if run is not None:
-                self.save(Path(run.path) / CHECKPOINT)
-            raise KeyboardInterrupt
         out: dict[str, Any] = {
             "steps": self.steps,
             "updates": self.updates,

@@ -53,7 +53,6 @@ from markovrl.errors import (
     MarkovRLError,
     TrainingDiverged,
 )
-from markovrl.runs import StopOnSignal
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
@@ -775,8 +774,9 @@ class DQN:
 
         ``episodes`` (also absolute) stops earlier once that many episodes have ended. With
         ``run``, metrics go to ``run.log`` and checkpoints to ``run.path / "checkpoint"``
-        (every ``checkpoint_every`` steps, and on Ctrl-C or SIGTERM, after which
-        ``KeyboardInterrupt`` is raised at a consistent point).
+        (every ``checkpoint_every`` steps). A stop request (``self._stop``, which
+        :mod:`markovrl.engine` sets on SIGINT/SIGTERM) ends it after the env step under
+        way, where :meth:`save` takes everything a resumed run needs.
         """
         cfg = self.config
         if total_steps is None:
@@ -800,8 +800,7 @@ class DQN:
             raise ConfigError(
                 f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
             )
-        with StopOnSignal(self):
-            return self._learn(total, episodes, run, callbacks or [], show_progress)
+        return self._learn(total, episodes, run, callbacks or [], show_progress)
 
     def _learn(
         self,
@@ -955,11 +954,6 @@ class DQN:
             bar.update(self.num_timesteps)
         self._store_state(state)
         self._check_losses()
-        if self._stop:
-            self._stop = False
-            if run is not None:
-                self.save(Path(run.path) / CHECKPOINT)
-            raise KeyboardInterrupt
         seconds = time.perf_counter() - t_start
         out: dict[str, Any] = {
             "steps": self.num_timesteps,
