@@ -55,12 +55,13 @@ def test_tabular_run_figures(tabular_run, tmp_path, capsys):
     # the learning curve is the logged mean return at the logged steps, point for point
     ((x, y),) = _line_data(figs["learning_curve.png"])
     np.testing.assert_array_equal(x, [r["step"] for r in rows])
-    np.testing.assert_allclose(y, [r["mean_return"] for r in rows])
+    np.testing.assert_allclose(y, [r["train/episode_return"] for r in rows])
     # a panel for ||Q - Q*||, ending where the run ended, and none left empty
     panels = {ax.get_title(): ax for ax in figs["metrics.png"].axes if ax.get_visible()}
-    assert "q_error_inf" in panels and "greedy_gap" in panels
+    assert "truth/q_error_inf" in panels and "truth/greedy_gap" in panels
     assert all(ax.lines for ax in panels.values())
-    assert panels["q_error_inf"].lines[0].get_ydata()[-1] == pytest.approx(rows[-1]["q_error_inf"])
+    err = rows[-1]["truth/q_error_inf"]
+    assert panels["truth/q_error_inf"].lines[0].get_ydata()[-1] == pytest.approx(err)
     # values: max_a Q as the heat map, argmax_a Q as the arrows, bombs/goal/start marked
     arrays, _ = load_checkpoint(tabular_run / "checkpoint")
     q = arrays["q"]
@@ -107,7 +108,7 @@ def test_half_written_metrics_still_plot(tabular_run, tmp_path):
     ((x, y),) = _line_data(figs[tmp_path / "figs" / "learning_curve.png"])
     assert len(x) == 7
     full = read_metrics(tabular_run)[:7]
-    np.testing.assert_allclose(y, [r["mean_return"] for r in full])
+    np.testing.assert_allclose(y, [r["train/episode_return"] for r in full])
 
 
 def test_seeds_are_one_line_with_a_band(tmp_path):
@@ -146,7 +147,7 @@ def test_run_with_no_metrics_yet(tabular_run, tmp_path, capsys):
 
 def test_unknown_metric_names_the_columns(tabular_run, tmp_path, capsys):
     argv = ["plot", str(tabular_run), "--out", str(tmp_path), "--metric", "nope"]
-    _one_line_error(capsys, argv, "has no column 'nope'; it has episode, epsilon, mean_return")
+    _one_line_error(capsys, argv, "has no column 'nope'; it has train/episodes, train/epsilon")
 
 
 def test_sweep_directory_plots_its_trials(tmp_path):
@@ -177,9 +178,9 @@ def _train(algo, env, steps, out, **overrides):
 @pytest.mark.parametrize(
     ("algo", "overrides", "loss"),
     [
-        ("dqn", {"learning_starts": 100, "log_interval": 200, "eval_every": 400}, "loss"),
-        ("ppo", {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2}, "loss"),
-        ("a2c", {"n_envs": 2}, "loss"),
+        ("dqn", {"learning_starts": 100, "log_interval": 200, "eval_every": 400}, "train/loss"),
+        ("ppo", {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2}, "train/loss"),
+        ("a2c", {"n_envs": 2}, "train/loss"),
     ],
 )
 def test_deep_runs_plot(algo, overrides, loss, tmp_path):
@@ -196,7 +197,7 @@ def test_deep_runs_plot(algo, overrides, loss, tmp_path):
     assert "values.png" not in figs  # no Q-table, no grid
     rows = read_metrics(run)
     ((x, y),) = _line_data(figs["learning_curve.png"])
-    col = next(c for c in ("eval_mean_return", "mean_return", "mean_return_100") if c in rows[0])
+    col = next(c for c in ("eval/mean_return", "train/episode_return") if c in rows[0])
     want = [(r["step"], r[col]) for r in rows if not math.isnan(r[col])]
     np.testing.assert_allclose(np.c_[x, y], np.array(want))
     panels = {ax.get_title() for ax in figs["metrics.png"].axes if ax.get_visible() and ax.lines}

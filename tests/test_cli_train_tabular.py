@@ -19,7 +19,7 @@ def test_train_q_learning_on_the_maze_then_eval_reaches_the_goal(tmp_path, capsy
     assert summary["backend"] == "compiled" and summary["episodes"] == 5000
     assert (out / "checkpoint" / "arrays.safetensors").exists()
     rows = read_metrics(out)
-    assert "q_error_inf" in rows[-1] and "v_greedy_s0" in rows[-1]
+    assert "truth/q_error_inf" in rows[-1] and "truth/v_greedy_s0" in rows[-1]
     assert main(["eval", str(out), "--episodes", "5", "--json"]) == 0
     ev = json.loads(capsys.readouterr().out)
     assert ev["success_rate"] == 1.0 and ev["mean_return"] > 1000  # the goal's +1000

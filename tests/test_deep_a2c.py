@@ -95,18 +95,18 @@ def test_run_logs_returns_losses_rate_and_periodic_eval(tmp_path: Any) -> None:
     out = agent.learn(2_000, run=run)
     run.close()
     rows = read_metrics(tmp_path / "run")
-    train_rows = [r for r in rows if _logged(r, "policy_loss")]
-    eval_rows = [r for r in rows if _logged(r, "eval_mean_return")]
+    train_rows = [r for r in rows if _logged(r, "train/policy_loss")]
+    eval_rows = [r for r in rows if _logged(r, "eval/mean_return")]
     assert [int(r["step"]) for r in eval_rows] == [1008, 2000]  # first update past 1000, 2000
     assert len(train_rows) == 5 and int(train_rows[-1]["step"]) == 2000
     for r in train_rows:
         # returns are 1 (one step), 0 or 10 (two steps): the mean length is 1..2
-        assert 1.0 <= r["episode_length"] <= 2.0 and 0.0 <= r["episode_return"] <= 10.0
-        assert 0.0 < r["entropy"] <= np.log(2) + 1e-6 and r["value_loss"] >= 0.0
-        assert r["steps_per_second"] > 0.0
+        assert 1.0 <= r["train/episode_length"] <= 2.0 and 0.0 <= r["train/episode_return"] <= 10.0
+        assert 0.0 < r["train/entropy"] <= np.log(2) + 1e-6 and r["train/value_loss"] >= 0.0
+        assert r["time/steps_per_second"] > 0.0
     # the greedy policy is deterministic and the env too: three equal episodes
-    assert all(r["eval_std_return"] == 0.0 for r in eval_rows)
-    assert eval_rows[-1]["eval_mean_return"] == out["last_eval"]["mean_return"] == 10.0
+    assert all(r["eval/std_return"] == 0.0 for r in eval_rows)
+    assert eval_rows[-1]["eval/mean_return"] == out["last_eval"]["mean_return"] == 10.0
 
 
 # --------------------------------------------------------------------------- exact resume

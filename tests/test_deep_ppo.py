@@ -197,22 +197,27 @@ def test_run_logs_episodes_losses_kl_rate_and_periodic_eval(
     )  # fmt: skip
     assert code == 0, text
     rows = read_metrics(out)
-    train_rows = [r for r in rows if _logged(r, "policy_loss")]
-    eval_rows = [r for r in rows if _logged(r, "eval_mean_return")]
+    train_rows = [r for r in rows if _logged(r, "train/policy_loss")]
+    eval_rows = [r for r in rows if _logged(r, "eval/mean_return")]
     assert [int(r["step"]) for r in train_rows] == [256, 512, 768, 1024]
     assert [int(r["step"]) for r in eval_rows] == [512, 1024]
     for r in train_rows:
         # CartPole pays 1 per step: an episode's return is its length
-        assert r["episode_return"] == pytest.approx(r["episode_length"])
-        assert r["approx_kl"] >= 0.0  # (rho - 1) - log rho >= 0 for every sample
-        assert 0.0 <= r["clip_fraction"] <= 1.0
-        assert 0.0 < r["entropy"] <= np.log(2) + 1e-6  # two actions
-        assert r["value_loss"] >= 0.0 and r["steps_per_second"] > 0.0
+        assert r["train/episode_return"] == pytest.approx(r["train/episode_length"])
+        assert r["train/approx_kl"] >= 0.0  # (rho - 1) - log rho >= 0 for every sample
+        assert 0.0 <= r["train/clip_fraction"] <= 1.0
+        assert 0.0 < r["train/entropy"] <= np.log(2) + 1e-6  # two actions
+        assert r["train/value_loss"] >= 0.0 and r["time/steps_per_second"] > 0.0
     for r in eval_rows:  # 2 greedy episodes of 1..500 steps, reward 1 each
-        assert 1.0 <= r["eval_mean_return"] <= 500.0 and r["eval_std_return"] >= 0.0
+        assert 1.0 <= r["eval/mean_return"] <= 500.0 and r["eval/std_return"] >= 0.0
     acc = ea.EventAccumulator(str(out / "tensorboard"), size_guidance={ea.SCALARS: 0})
     acc.Reload()
-    for tag in ("episode_return", "approx_kl", "eval_mean_return", "steps_per_second"):
+    for tag in (
+        "train/episode_return",
+        "train/approx_kl",
+        "eval/mean_return",
+        "time/steps_per_second",
+    ):
         want = [(int(r["step"]), r[tag]) for r in rows if _logged(r, tag)]
         got = [(e.step, e.value) for e in acc.Scalars(tag)]
         assert [s for s, _ in got] == [s for s, _ in want], tag

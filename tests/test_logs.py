@@ -55,7 +55,13 @@ def test_tabular_run_logs_match_and_measure_q_star(tmp_path):
     argv = ["train", "q-learning", "--env", "markovrl/GridMaze-v0", "--episodes", "300"]
     assert main([*argv, "--seed", "0", "--out", str(run), "--quiet", "--eval-episodes", "1"]) == 0
     rows, tags = _assert_events_equal_csv(run)
-    assert {"epsilon", "mean_return", "mean_length", "q_error_inf", "greedy_gap"} <= tags
+    assert {
+        "train/epsilon",
+        "train/episode_return",
+        "train/episode_length",
+        "truth/q_error_inf",
+        "truth/greedy_gap",
+    } <= tags
     # the last logged ||Q - Q*|| is the error of the saved table against DP's Q*
     from markovrl.envs.make import make_env
     from markovrl.planning import value_iteration
@@ -65,9 +71,10 @@ def test_tabular_run_logs_match_and_measure_q_star(tmp_path):
     q_star = value_iteration(mdp, tol=1e-10).Q
     live = ~mdp.terminal
     err = float(np.max(np.abs(arrays["q"][live] - q_star[live])))
-    assert rows[-1]["q_error_inf"] == pytest.approx(err, rel=1e-6, abs=1e-6)
+    assert rows[-1]["truth/q_error_inf"] == pytest.approx(err, rel=1e-6, abs=1e-6)
     # the greedy gap is V*(s0) - V^greedy(s0) >= 0
-    assert all(r["greedy_gap"] >= -1e-9 for r in rows if math.isfinite(r["greedy_gap"]))
+    gap = "truth/greedy_gap"
+    assert all(r[gap] >= -1e-9 for r in rows if math.isfinite(r[gap]))
 
 
 @pytest.mark.slow
@@ -79,7 +86,7 @@ def test_dqn_run_logs_match(tmp_path):
     spec = resolve("dqn", "CartPole-v1", steps=1000, seed=0, overrides=overrides)
     train(spec, out=tmp_path / "dqn", eval_episodes=1)
     _, tags = _assert_events_equal_csv(tmp_path / "dqn")
-    assert {"loss", "epsilon", "steps_per_second", "eval_mean_return"} <= tags
+    assert {"train/loss", "train/epsilon", "time/steps_per_second", "eval/mean_return"} <= tags
 
 
 def test_dqn_logs_mean_q_and_its_distance_to_q_star(tmp_path):
@@ -93,10 +100,11 @@ def test_dqn_logs_mean_q_and_its_distance_to_q_star(tmp_path):
     rows = [
         r
         for r in read_metrics(tmp_path / "r")
-        if "q_error_inf" in r and r["q_error_inf"] == r["q_error_inf"]
+        if "truth/q_error_inf" in r and r["truth/q_error_inf"] == r["truth/q_error_inf"]
     ]
     assert rows
     last = rows[-1]
-    assert last["q_error_inf"] >= 0.0
-    assert last["v_star_s0"] == pytest.approx(last["v_greedy_s0"] + last["greedy_gap"])
-    assert last["mean_length"] >= 1.0
+    assert last["truth/q_error_inf"] >= 0.0
+    gap = last["truth/greedy_gap"]
+    assert last["truth/v_star_s0"] == pytest.approx(last["truth/v_greedy_s0"] + gap)
+    assert last["train/episode_length"] >= 1.0

@@ -308,14 +308,14 @@ def test_learn_logs_distance_to_q_star_that_shrinks(tmp_path):
     run.close()
     rows = read_metrics(tmp_path / "run")
     assert len(rows) == 100
-    assert {"q_error_inf", "v_greedy_s0", "v_star_s0"} <= set(rows[0])
-    assert rows[-1]["q_error_inf"] < rows[0]["q_error_inf"]
+    assert {"truth/q_error_inf", "truth/v_greedy_s0", "truth/v_star_s0"} <= set(rows[0])
+    assert rows[-1]["truth/q_error_inf"] < rows[0]["truth/q_error_inf"]
     # the text's optimum: V*(0) at gamma 0.9, and the learned greedy policy attains it
     assert summary["v_greedy_s0"] == pytest.approx(summary["v_star_s0"], abs=1e-6)
 
 
 def test_periodic_evaluation_logs_without_touching_training_streams(tmp_path):
-    """eval_every adds eval_return rows, and the learned Q-table is the one training alone gives."""
+    """eval_every adds eval/mean_return rows, and the learned Q-table is the one training alone gives."""
     from markovrl.envs.make import make_env
     from markovrl.runs import Run, read_metrics
     from markovrl.tabular import QLearning
@@ -333,7 +333,8 @@ def test_periodic_evaluation_logs_without_touching_training_streams(tmp_path):
     q_plain, _ = learn(0)
     q_eval, rows = learn(200)
     np.testing.assert_array_equal(q_plain, q_eval)
-    evals = [r["eval_return"] for r in rows if not np.isnan(r.get("eval_return", np.nan))]
+    evals = [r["eval/mean_return"] for r in rows if not np.isnan(r.get("eval/mean_return", np.nan))]
     assert len(evals) == 3
-    assert all(np.isfinite(r["steps_per_second"]) and r["steps_per_second"] > 0 for r in rows)
-    assert all("mean_q" in r for r in rows)
+    sps = "time/steps_per_second"
+    assert all(np.isfinite(r[sps]) and r[sps] > 0 for r in rows)
+    assert all("train/mean_q" in r for r in rows)

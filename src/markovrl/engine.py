@@ -3,12 +3,15 @@
 A learner (tabular, DQN, A2C, PPO) supplies its step of work (``learn`` towards a
 budget, stopping where ``agent._stop`` is set at a point its state is consistent), its
 state (``save``/``load``: arrays in safetensors and JSON, see :mod:`markovrl.checkpoint`),
-its counters (:func:`counters`) and its greedy action (``evaluate``). The engine owns
+its counters (:func:`counters`), the ``metrics.csv`` columns it logs
+(``metric_columns``, names of :data:`markovrl.runs.VOCABULARY`) and its greedy action
+(``evaluate``). The engine owns
 the rest, once for all of them: the run folder (an existing one is refused unless the
 run is resumed or replaced), the budget (``--steps``/``--episodes`` are the run's
 totals, on a fresh run and on resume; a finished run is not trained again), SIGINT and
 SIGTERM (:class:`StopOnSignal`: a request to stop at the learner's next consistent
-point, never an exception mid-update), the final checkpoint, the capped greedy
+point, never an exception mid-update), ``metrics.csv`` and TensorBoard (columns fixed
+when the run starts, appended on resume), the final checkpoint, the capped greedy
 evaluation and ``summary.json``, which says whether the run was interrupted.
 """
 
@@ -160,6 +163,7 @@ def run_learner(
     t0 = time.perf_counter()
     interrupted = False
     learned: dict[str, Any] = {}
+    run.start_metrics(agent.metric_columns())
     with guard:
         agent._stop = False
         try:

@@ -19,7 +19,7 @@ import os
 import re
 import sys
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,8 @@ import tomli_w
 from markovrl.errors import CheckpointError
 
 __all__ = [
+    "TIMING_COLUMNS",
+    "VOCABULARY",
     "MetricsLogger",
     "Progress",
     "Run",
@@ -102,21 +104,62 @@ def to_toml(obj: Mapping[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- metrics
+VOCABULARY: dict[str, str] = {
+    "train/episodes": "episodes ended so far",
+    "train/episode_return": "mean return of the episodes that ended since the last row",
+    "train/episode_length": "mean length of the episodes that ended since the last row",
+    "train/episode_return_100": "mean return of the last 100 episodes",
+    "train/epsilon": "the behaviour policy's exploration rate",
+    "train/learning_rate": "the optimiser's learning rate",
+    "train/mean_q": "mean of max_a Q(s, a)",
+    "train/n_updates": "gradient (or table) updates so far",
+    "train/loss": "the loss minimised",
+    "train/policy_loss": "the policy-gradient term of the loss",
+    "train/value_loss": "the value (critic) term of the loss",
+    "train/entropy": "the policy's mean entropy",
+    "train/approx_kl": "PPO's estimate of KL(old || new)",
+    "train/clip_fraction": "PPO's fraction of clipped ratios",
+    "train/clip_range": "PPO's clip range epsilon of the ratio",
+    "train/gradient_steps": "gradient steps the update took (PPO stops early on the KL)",
+    "train/explained_variance": "1 - Var[returns - values] / Var[returns]",
+    "eval/mean_return": "mean return of the periodic greedy evaluation",
+    "eval/std_return": "standard deviation of that return",
+    "truth/q_error_inf": "||Q - Q*||_inf over non-terminal states (exact model)",
+    "truth/v_greedy_s0": "the greedy policy's exact value at the start state",
+    "truth/v_star_s0": "V*(s0)",
+    "truth/greedy_gap": "V*(s0) - V^greedy(s0)",
+    "time/steps_per_second": "environment steps per second since the last row (timing)",
+}
+"""The one vocabulary of metric names, shared by every learner: ``metrics.csv`` columns and
+TensorBoard tags alike, so that runs of any two algorithms plot together."""
+
+TIMING_COLUMNS = ("time/steps_per_second",)
+"""Columns that measure the machine, not the learning (two identical runs differ there)."""
+
+
 class MetricsLogger:
     """Append rows of scalars to ``metrics.csv``, and to TensorBoard when available.
 
-    The CSV header is the union of the keys seen in the first row; a later row with a
-    new key rewrites the file with the widened header (rare: loggers settle quickly).
-    Every row is flushed, so a killed run keeps what it logged.
+    With ``columns`` (an engine run: names from :data:`VOCABULARY`) the header is fixed
+    when the run starts and written at once, so even a run shorter than its log interval
+    has its ``metrics.csv`` (and TensorBoard event file); a resumed run appends to the
+    file under the same header and never rewrites it (a different header is refused).
+    Without ``columns`` the header is the union of the keys seen so far, and a new key
+    rewrites the file with the widened header. Every row is flushed, so a killed run
+    keeps what it logged.
     """
 
-    def __init__(self, directory: Path, tensorboard: bool = True) -> None:
+    def __init__(
+        self, directory: Path, tensorboard: bool = True, columns: Sequence[str] | None = None
+    ) -> None:
         self.path = directory / "metrics.csv"
         self._fields: list[str] = []
         self._rows: list[dict[str, Any]] = []
         self._fh: Any = None
         self._writer: Any = None
         self._tb: Any = None
+        self._fixed = columns is not None
+        self.rows = 0  # data rows in the file (those of earlier sessions of the run too)
         if tensorboard:
             try:
                 from tensorboardX import SummaryWriter
@@ -124,18 +167,58 @@ class MetricsLogger:
                 self._tb = SummaryWriter(logdir=str(directory / "tensorboard"))
             except ImportError:
                 self._tb = None
+        if columns is not None:
+            self._open_fixed(["step", *columns])
+
+    def _open_fixed(self, fields: list[str]) -> None:
+        unknown = [c for c in fields[1:] if c not in VOCABULARY]
+        if unknown:
+            raise ValueError(f"metric names outside the vocabulary: {', '.join(unknown)}")
+        self._fields = fields
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path, newline="", encoding="utf-8") as fh:
+                header = next(csv.reader(fh), [])
+            if header != fields:
+                raise CheckpointError(
+                    f"{self.path} has the columns {', '.join(header)}; this run logs "
+                    f"{', '.join(fields)}: it was written by another markovrl version or run"
+                )
+            text = self.path.read_text(encoding="utf-8")
+            if not text.endswith("\n"):  # a last row cut short by a killed writer
+                text = text[: text.rfind("\n") + 1]
+                atomic_write_text(self.path, text)
+            self.rows = max(0, text.count("\n") - 1)
+            self._fh = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+            self._writer = csv.DictWriter(self._fh, fieldnames=fields, restval="")
+        else:
+            self._fh = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+            self._writer = csv.DictWriter(self._fh, fieldnames=fields, restval="")
+            self._writer.writeheader()
+        self._fh.flush()
+        if self._tb is not None:
+            self._tb.flush()
 
     def log(self, step: int, **values: Any) -> None:
         row: dict[str, Any] = {"step": int(step)}
         for k, v in values.items():
             row[k] = _jsonable(v)
-        self._rows.append(row)
-        new = [k for k in row if k not in self._fields]
-        if new or self._fh is None:
-            self._fields.extend(new)
-            self._reopen()
-        else:
+        if self._fixed:
+            extra = [k for k in row if k not in self._fields]
+            if extra:
+                raise ValueError(
+                    f"metric {extra[0]!r} is not one of this run's columns ({', '.join(self._fields)})"
+                )
             self._writer.writerow(row)
+            self.rows += 1
+        else:
+            self._rows.append(row)
+            self.rows = len(self._rows)
+            new = [k for k in row if k not in self._fields]
+            if new or self._fh is None:
+                self._fields.extend(new)
+                self._reopen()
+            else:
+                self._writer.writerow(row)
         self._fh.flush()
         if self._tb is not None:
             for k, v in row.items():
@@ -236,6 +319,13 @@ class Run:
     def metrics(self) -> MetricsLogger:
         if self._metrics is None:
             self._metrics = MetricsLogger(self.path, tensorboard=self._tensorboard)
+        return self._metrics
+
+    def start_metrics(self, columns: Sequence[str]) -> MetricsLogger:
+        """Open ``metrics.csv`` with these fixed columns (appending on resume) and TensorBoard."""
+        if self._metrics is not None:
+            self._metrics.close()
+        self._metrics = MetricsLogger(self.path, tensorboard=self._tensorboard, columns=columns)
         return self._metrics
 
     def log(self, step: int, **values: Any) -> None:

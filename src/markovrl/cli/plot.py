@@ -33,8 +33,12 @@ import numpy as np
 from markovrl.errors import CheckpointError
 from markovrl.runs import Run, read_metrics
 
-#: Return columns, best first: an evaluation of the greedy policy beats training returns.
+#: Return columns, best first: an evaluation of the greedy policy beats training returns
+#: (the names of :data:`markovrl.runs.VOCABULARY`, then those of older runs).
 RETURNS = (
+    "eval/mean_return",
+    "train/episode_return",
+    "train/episode_return_100",
     "eval_mean_return",
     "eval_return",
     "episode_return",
@@ -45,6 +49,20 @@ RETURNS = (
 #: Other columns worth a panel, in the order they are drawn.
 DIAGNOSTICS = (
     *RETURNS,
+    "truth/q_error_inf",
+    "truth/greedy_gap",
+    "truth/v_greedy_s0",
+    "train/loss",
+    "train/value_loss",
+    "train/policy_loss",
+    "train/mean_q",
+    "train/epsilon",
+    "train/episode_length",
+    "train/entropy",
+    "train/approx_kl",
+    "train/clip_fraction",
+    "train/explained_variance",
+    "time/steps_per_second",
     "q_error_inf",
     "greedy_gap",
     "v_greedy_s0",
@@ -64,6 +82,13 @@ DIAGNOSTICS = (
 #: Counters and settings that make poor panels.
 SKIP = {
     "step",
+    "train/episodes",
+    "train/n_updates",
+    "train/gradient_steps",
+    "train/clip_range",
+    "train/learning_rate",
+    "truth/v_star_s0",
+    "eval/std_return",
     "episode",
     "episodes",
     "n_updates",
@@ -74,6 +99,12 @@ SKIP = {
     "clip_range",
     "learning_rate",
 }
+#: Panels drawn on a log scale (when their values span more than a decade).
+LOG_SCALE = tuple(
+    f"{p}{m}"
+    for m in ("q_error_inf", "greedy_gap", "loss", "value_loss")
+    for p in ("truth/" if m in ("q_error_inf", "greedy_gap") else "train/", "")
+)
 MAX_PANELS = 9
 
 
@@ -214,7 +245,7 @@ def draw(
             c for c in panels if c not in DIAGNOSTICS
         )
         figs[out / "metrics.png"] = plots.metric_panels(
-            {c: panels[c] for c in order[:MAX_PANELS]}, out / "metrics.png"
+            {c: panels[c] for c in order[:MAX_PANELS]}, out / "metrics.png", log_scale=LOG_SCALE
         )
     for run_dir, conf, _rows in loaded:
         figs.update(

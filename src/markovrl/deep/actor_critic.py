@@ -827,6 +827,24 @@ class OnPolicyAgent:
         self._theta = jax.device_put(self._flat.ravel(tree))
 
     # -- hooks for subclasses
+    update_metrics: ClassVar[tuple[str, ...]] = ("policy_loss", "value_loss", "entropy", "loss")
+    """What the update step reports (logged as ``train/<name>``)."""
+
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [f"train/{k}" for k in self.update_metrics]
+        cols += [
+            "train/explained_variance",
+            "train/learning_rate",
+            "train/episodes",
+            "train/episode_return",
+            "train/episode_length",
+            "train/episode_return_100",
+        ]
+        if self.config.eval_every:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
+
     @property
     def steps_done(self) -> int:
         return self.steps
@@ -1007,13 +1025,14 @@ class OnPolicyAgent:
 
         Each iteration collects ``n_envs * n_steps`` steps, computes GAE advantages and
         updates. Every ``log_interval`` steps a row goes to ``run`` (``metrics.csv`` and
-        TensorBoard): ``episode_return`` and ``episode_length`` (means over the episodes
-        that ended since the last row), ``mean_return_100``, the losses (``policy_loss``,
-        ``value_loss``, ``entropy``, ``loss``; PPO adds ``approx_kl`` and
-        ``clip_fraction``), ``learning_rate`` and ``steps_per_second`` (over the interval,
+        TensorBoard): ``train/episode_return`` and ``train/episode_length`` (means over
+        the episodes that ended since the last row), ``train/episode_return_100``, the
+        losses (``train/policy_loss``, ``train/value_loss``, ``train/entropy``,
+        ``train/loss``; PPO adds ``train/approx_kl`` and ``train/clip_fraction``),
+        ``train/learning_rate`` and ``time/steps_per_second`` (over the interval,
         evaluations excluded). With ``eval_every > 0`` the greedy policy plays
         ``periodic_eval_episodes`` episodes (seeds from 10000) at the first update past
-        each multiple, logged as ``eval_mean_return`` and ``eval_std_return``. Every
+        each multiple, logged as ``eval/mean_return`` and ``eval/std_return``. Every
         callback is called after each update with ``(step, metrics)`` (returning ``False``
         stops). A stop request (``self._stop``, which :mod:`markovrl.engine` sets on
         SIGINT/SIGTERM) ends it after the update under way: between rollouts, where
@@ -1080,15 +1099,15 @@ class OnPolicyAgent:
                     res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
                     eval_seconds += time.perf_counter() - t_eval
                     evaluated = {
-                        "eval_mean_return": res.mean_return,
-                        "eval_std_return": res.std_return,
+                        "eval/mean_return": res.mean_return,
+                        "eval/std_return": res.std_return,
                     }
                     self.last_eval = {"step": self.steps, **res.as_dict()}
                     if run is not None:
                         run.log(self.steps, **evaluated)
                 if self.updates % log_every == 0 or self.steps >= total_steps:
-                    metrics = {k: float(v) for k, v in m.items()}
-                    metrics["explained_variance"] = explained_variance(
+                    metrics = {f"train/{k}": float(v) for k, v in m.items()}
+                    metrics["train/explained_variance"] = explained_variance(
                         batch["values"], batch["returns"]
                     )
                     if not all(math.isfinite(v) for v in metrics.values()):
@@ -1098,18 +1117,18 @@ class OnPolicyAgent:
                         )
                     now = time.perf_counter()
                     busy = now - t_row - eval_seconds
-                    metrics["learning_rate"] = lr
-                    metrics["episodes"] = self._episodes_done
-                    metrics["steps_per_second"] = (
+                    metrics["train/learning_rate"] = lr
+                    metrics["train/episodes"] = self._episodes_done
+                    metrics["time/steps_per_second"] = (
                         (self.steps - steps_row) / busy if busy > 0 else 0.0
                     )
                     t_row, steps_row, eval_seconds = now, self.steps, 0.0
                     if ep_returns:
-                        metrics["episode_return"] = float(np.mean(ep_returns))
-                        metrics["episode_length"] = float(np.mean(ep_lengths))
+                        metrics["train/episode_return"] = float(np.mean(ep_returns))
+                        metrics["train/episode_length"] = float(np.mean(ep_lengths))
                         ep_returns, ep_lengths = [], []
                     if recent:
-                        metrics["mean_return_100"] = float(np.mean(recent))
+                        metrics["train/episode_return_100"] = float(np.mean(recent))
                     if run is not None:
                         run.log(self.steps, **metrics)
                 for cb in callbacks or []:

@@ -572,6 +572,7 @@ class DQN:
         self._pending: list[tuple[int, int, Any]] = []  # (step, updates before, losses)
         self.recent_returns: deque[float] = deque(maxlen=100)
         self.recent_lengths: deque[int] = deque(maxlen=100)
+        self._row_episodes = 0  # episodes ended by the last metrics row
         self._truth: Any = None  # GroundTruth and every state's observation, once computed
         self.last_eval: dict[str, Any] | None = None
         self.eval_history: list[tuple[int, float]] = []  # (step, greedy mean return)
@@ -920,8 +921,10 @@ class DQN:
                         if run is not None:
                             run.log(
                                 now,
-                                eval_mean_return=res.mean_return,
-                                eval_std_return=res.std_return,
+                                **{
+                                    "eval/mean_return": res.mean_return,
+                                    "eval/std_return": res.std_return,
+                                },
                             )
                     if now >= next_log:
                         next_log += log_every
@@ -954,6 +957,8 @@ class DQN:
             bar.update(self.num_timesteps)
         self._store_state(state)
         self._check_losses()
+        if run is not None and run.metrics.rows == 0:  # a run shorter than its log interval
+            run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
         seconds = time.perf_counter() - t_start
         out: dict[str, Any] = {
             "steps": self.num_timesteps,
@@ -1018,30 +1023,53 @@ class DQN:
             self._last_loss = float(losses.mean())
             self._last_finite = (step, self._last_loss)
 
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [
+            "train/episodes",
+            "train/episode_return",
+            "train/episode_length",
+            "train/episode_return_100",
+            "train/epsilon",
+            "train/n_updates",
+            "train/loss",
+            "train/mean_q",
+        ]
+        if self._ground_truth():
+            cols += [
+                "truth/q_error_inf",
+                "truth/v_greedy_s0",
+                "truth/v_star_s0",
+                "truth/greedy_gap",
+            ]
+        if self.config.eval_every:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
+
     def _metrics(self, total: int, seconds: float, steps: int) -> dict[str, Any]:
         m: dict[str, Any] = {
-            "epsilon": self.epsilon(self.num_timesteps, total)
+            "train/epsilon": self.epsilon(self.num_timesteps, total)
             if self.num_timesteps >= self.config.learning_starts
             else 1.0,
-            "episodes": self.episodes,
-            "n_updates": self.n_updates,
-            "steps_per_second": steps / seconds if seconds > 0 else 0.0,
+            "train/episodes": self.episodes,
+            "train/n_updates": self.n_updates,
+            "time/steps_per_second": steps / seconds if seconds > 0 else 0.0,
         }
         if self._last_loss is not None:
-            m["loss"] = self._last_loss
+            m["train/loss"] = self._last_loss
+        # the episodes that ended since the last row (at most the last 100 are kept)
+        k = min(self.episodes - self._row_episodes, len(self.recent_returns))
+        self._row_episodes = self.episodes
+        if k > 0:
+            m["train/episode_return"] = float(np.mean(list(self.recent_returns)[-k:]))
+            m["train/episode_length"] = float(np.mean(list(self.recent_lengths)[-k:]))
         if self.recent_returns:
-            m["mean_return"] = float(np.mean(self.recent_returns))
-            m["mean_length"] = float(np.mean(self.recent_lengths)) if self.recent_lengths else 0.0
+            m["train/episode_return_100"] = float(np.mean(self.recent_returns))
         m.update(self._q_metrics())
         return m
 
-    def _q_metrics(self) -> dict[str, float]:
-        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
-
-        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
-        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
-        is taken over the current observations. Nothing here draws from a training RNG.
-        """
+    def _ground_truth(self) -> Any:
+        """``(GroundTruth, every state's observation)`` where the env has an exact model, else False."""
         if self._truth is None:
             self._truth = False
             try:
@@ -1060,14 +1088,23 @@ class DQN:
                     self._truth = (GroundTruth(mdp), all_obs)
             except (MarkovRLError, ValueError, TypeError, AttributeError, RuntimeError):
                 self._truth = False
-        if self._truth:
+        return self._truth
+
+    def _q_metrics(self) -> dict[str, float]:
+        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
+
+        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
+        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
+        is taken over the current observations. Nothing here draws from a training RNG.
+        """
+        if self._ground_truth():
             truth, all_obs = self._truth
             q = np.asarray(self.q_values(all_obs), dtype=np.float64)
-            out = {"mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
-            out.update(truth.measure(q))
+            out = {"train/mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
+            out.update({f"truth/{k}": v for k, v in truth.measure(q).items()})
             return out
         if self._obs is not None:
-            return {"mean_q": float(np.mean(np.max(self.q_values(self._obs), axis=-1)))}
+            return {"train/mean_q": float(np.mean(np.max(self.q_values(self._obs), axis=-1)))}
         return {}
 
     def _device_state(self) -> Any:
@@ -1118,12 +1155,14 @@ class DQN:
                 "n_updates": self.n_updates,
                 "episodes": self.episodes,
                 "target_dirty": self._target_dirty,
+                "row_episodes": self._row_episodes,
             },
             "rng": self.rng.bit_generator.state,
             "act_rng": self._act_rng.bit_generator.state,
             "replay": self.buffer.state_dict(),
             "envs": envs_state,
             "recent_returns": list(self.recent_returns),
+            "recent_lengths": list(self.recent_lengths),
             "last_loss": self._last_loss,
             "last_eval": self.last_eval,
             "eval_history": self.eval_history,
@@ -1169,6 +1208,8 @@ class DQN:
             restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
             agent.buffer.load_state(arrays, state["replay"])
             agent.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
+            agent.recent_lengths.extend(int(x) for x in state.get("recent_lengths", []))
+            agent._row_episodes = int(c.get("row_episodes", agent.episodes))
             agent._last_loss = state.get("last_loss")
             agent.last_eval = state.get("last_eval")
             agent.eval_history = [(int(a), float(b)) for a, b in state.get("eval_history", [])]

@@ -98,6 +98,10 @@ class PPO(OnPolicyAgent):
 
     Config: ClassVar[type] = PPOConfig
     algo: ClassVar[str] = "ppo"
+    update_metrics: ClassVar[tuple[str, ...]] = (
+        "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "loss",
+        "gradient_steps", "clip_range",
+    )  # fmt: skip
     config: PPOConfig
 
     def _make_optimizer(self, cfg: Any) -> optax.GradientTransformation:

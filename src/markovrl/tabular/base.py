@@ -16,7 +16,8 @@ give the same Q-table. The learner's generator and the environment's seed both c
 from ``SeedSequence(config.seed)``; a checkpoint holds both generators' states.
 
 Where a model exists, ``learn`` logs ``||Q - Q*||_inf`` and the greedy policy's exact
-value against the optimum into the run's ``metrics.csv`` every ``log_every`` episodes.
+value against the optimum (``truth/q_error_inf``, ``truth/v_greedy_s0``) into the run's
+``metrics.csv`` every ``log_every`` episodes.
 """
 
 from __future__ import annotations
@@ -312,20 +313,22 @@ class TabularLearner:
                 rets, lens = self._run_chunk(n, max_steps)
                 t_chunk = time.perf_counter() - t_chunk
                 metrics: dict[str, Any] = {
-                    "episode": self.episodes_done,
-                    "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
-                    "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
-                    "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
-                    "mean_q": float(np.mean(self.q)),
-                    "steps_per_second": (self.steps_done - steps_before) / t_chunk
+                    "train/episodes": self.episodes_done,
+                    "train/epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
+                    "train/episode_return": float(np.mean(rets)) if rets.size else float("nan"),
+                    "train/episode_length": float(np.mean(lens)) if lens.size else float("nan"),
+                    "train/mean_q": float(np.mean(self.q)),
+                    "time/steps_per_second": (self.steps_done - steps_before) / t_chunk
                     if t_chunk > 0
                     else float("nan"),
                 }
                 if truth is not None:
-                    metrics.update(truth.measure(self.q))
+                    metrics.update({f"truth/{k}": v for k, v in truth.measure(self.q).items()})
                 if cfg.eval_every > 0 and self.episodes_done // cfg.eval_every > eval_mark:
                     eval_mark = self.episodes_done // cfg.eval_every
-                    metrics["eval_return"] = self._periodic_eval().mean_return
+                    res = self._periodic_eval()
+                    metrics["eval/mean_return"] = res.mean_return
+                    metrics["eval/std_return"] = res.std_return
                 last = metrics
                 if run is not None:
                     run.log(self.steps_done, **metrics)
@@ -350,10 +353,32 @@ class TabularLearner:
             "learn_seconds": seconds,
             "updates_per_second": steps / seconds if seconds > 0 else float("nan"),
         }
-        for k in ("q_error_inf", "v_greedy_s0", "v_star_s0", "mean_return"):
+        for k in ("truth/q_error_inf", "truth/v_greedy_s0", "truth/v_star_s0"):
             if k in last:
-                summary[k] = last[k]
+                summary[k.split("/")[1]] = last[k]
+        if "train/episode_return" in last:
+            summary["mean_return"] = last["train/episode_return"]
         return summary
+
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [
+            "train/episodes",
+            "train/epsilon",
+            "train/episode_return",
+            "train/episode_length",
+            "train/mean_q",
+        ]
+        if self.config.track_truth and self.ground_truth() is not None:
+            cols += [
+                "truth/q_error_inf",
+                "truth/v_greedy_s0",
+                "truth/v_star_s0",
+                "truth/greedy_gap",
+            ]
+        if self.config.eval_every > 0:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
 
     def _first_state(self) -> int:
         """Seed the environment on the very first episode (both paths do this in Python)."""
