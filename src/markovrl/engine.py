@@ -1,22 +1,25 @@
 """The run engine: one loop of bookkeeping around every learner's own work.
 
 A learner (tabular, DQN, A2C, PPO) supplies its step of work (``learn`` towards a
-budget, stopping where ``agent._stop`` is set at a point its state is consistent), its
+budget, stopping where ``agent._stop`` is set, at a point its state is consistent), its
 state (``save``/``load``: arrays in safetensors and JSON, see :mod:`markovrl.checkpoint`),
-its counters (:func:`counters`), the ``metrics.csv`` columns it logs
-(``metric_columns``, names of :data:`markovrl.runs.VOCABULARY`) and its greedy action
-(``evaluate``). The engine owns
-the rest, once for all of them: the run folder (an existing one is refused unless the
-run is resumed or replaced), the budget (``--steps``/``--episodes`` are the run's
-totals, on a fresh run and on resume; a finished run is not trained again), SIGINT and
-SIGTERM (:class:`StopOnSignal`: a request to stop at the learner's next consistent
-point, never an exception mid-update), ``metrics.csv`` and TensorBoard (columns fixed
-when the run starts, appended on resume), the final checkpoint, the capped greedy
-evaluation and ``summary.json``, which says whether the run was interrupted.
+its counters (:func:`counters`), the ``metrics.csv`` columns it logs (``metric_columns``,
+names of :data:`markovrl.runs.VOCABULARY`), a call of ``on_eval`` after each periodic
+evaluation, and its greedy evaluation (``evaluate``). The engine owns the rest, once for
+all of them: the run folder (an existing one is refused unless the run is resumed or
+replaced), the budget (``--steps``/``--episodes`` are the run's totals, on a fresh run
+and on resume; a finished run is not trained again), SIGINT and SIGTERM
+(:class:`StopOnSignal`: a request to stop at the learner's next consistent point, never
+an exception mid-update), ``metrics.csv`` and TensorBoard (columns fixed when the run
+starts, appended on resume), the final checkpoint, the best one (``best/``, the highest
+periodic greedy evaluation so far: :class:`BestCheckpoint`), the capped final greedy
+evaluation and ``summary.json``, which says whether the run was interrupted and reports
+the final and the best policy.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -28,18 +31,23 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import Run
+from markovrl.runs import Run, atomic_write_json
 
 __all__ = [
+    "BEST",
     "CHECKPOINT",
+    "BestCheckpoint",
     "Budget",
     "StopOnSignal",
     "counters",
     "new_run",
+    "read_best",
     "run_learner",
 ]
 
 CHECKPOINT = "checkpoint"
+BEST = "best"
+BEST_RECORD = "best.json"
 
 
 @dataclass(frozen=True)
@@ -133,6 +141,49 @@ def new_run(
     return Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
 
 
+class BestCheckpoint:
+    """Keep ``best/``: the learner at its highest periodic greedy evaluation so far.
+
+    The learner calls it (``agent.on_eval(step, result)``) after each periodic
+    evaluation, at a point where its state is consistent (as RL Zoo's ``EvalCallback``
+    keeps ``best_model``). ``best.json`` beside it records the step and evaluation; a
+    resumed run goes on from that record, so ``best/`` is the best of the whole run.
+    """
+
+    def __init__(self, agent: Any, run: Run) -> None:
+        self.agent = agent
+        self.path = run.path / BEST
+        self.record_path = run.path / BEST_RECORD
+        self.record: dict[str, Any] | None = read_best(run)
+
+    def __call__(self, step: int, result: Any) -> None:
+        if self.record is not None and not result.mean_return > self.record["mean_return"]:
+            return
+        self.agent.save(self.path)
+        self.record = {
+            "step": int(step),
+            "mean_return": float(result.mean_return),
+            "std_return": float(result.std_return),
+            "episodes": int(result.episodes),
+            "checkpoint": str(self.path),
+        }
+        atomic_write_json(self.record_path, self.record)
+
+
+def read_best(run: Run) -> dict[str, Any] | None:
+    """The run's ``best.json`` record (``None`` when it has no best checkpoint)."""
+    p = run.path / BEST_RECORD
+    if not p.exists() or not (run.path / BEST).is_dir():
+        return None
+    try:
+        rec = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{p} is not a best-checkpoint record: {exc}") from None
+    if not isinstance(rec, dict) or not isinstance(rec.get("mean_return"), int | float):
+        raise CheckpointError(f"{p} has no mean_return")
+    return rec
+
+
 # --------------------------------------------------------------------------- the loop
 def run_learner(
     agent: Any,
@@ -149,8 +200,9 @@ def run_learner(
 
     Returns the summary also written to ``summary.json``: ``interrupted`` (a signal
     stopped it), ``finished`` (the budget is used up), the counters and budget, the
-    learner's own summary and ``eval`` (``None`` when interrupted or ``eval_episodes``
-    is 0). ``callbacks`` go to the learner's ``learn``. A run whose budget is already used up is not trained again: the previous
+    learner's own summary, ``eval`` (the final greedy evaluation; ``None`` when
+    interrupted or ``eval_episodes`` is 0) and ``best`` (the record of ``best/``, kept
+    when the learner evaluates periodically; ``None`` otherwise). ``callbacks`` go to the learner's ``learn``. A run whose budget is already used up is not trained again: the previous
     summary comes back with ``already_finished`` true.
     """
     done = counters(agent)
@@ -164,6 +216,8 @@ def run_learner(
     interrupted = False
     learned: dict[str, Any] = {}
     run.start_metrics(agent.metric_columns())
+    best = BestCheckpoint(agent, run)
+    agent.on_eval = best
     with guard:
         agent._stop = False
         try:
@@ -178,6 +232,7 @@ def run_learner(
             result = agent.evaluate(episodes=eval_episodes, seed=eval_seed).as_dict()
         interrupted = interrupted or bool(guard.received)
         agent._stop = False
+        agent.on_eval = None
     now = counters(agent)
     summary = {
         "run_dir": str(run.path),
@@ -192,6 +247,7 @@ def run_learner(
         "train_seconds_total": float(prev.get("train_seconds_total", 0.0)) + seconds,
         **(learned or {}),
         "eval": result,
+        "best": best.record,
     }
     run.write_summary(summary)
     run.close()

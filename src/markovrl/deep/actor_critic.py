@@ -722,6 +722,7 @@ class OnPolicyAgent:
 
     Config: ClassVar[type] = OnPolicyConfig
     algo: ClassVar[str] = "on-policy"
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(self, env: Any, config: Any = None) -> None:
         if isinstance(env, str):
@@ -1105,6 +1106,8 @@ class OnPolicyAgent:
                     self.last_eval = {"step": self.steps, **res.as_dict()}
                     if run is not None:
                         run.log(self.steps, **evaluated)
+                    if self.on_eval is not None:
+                        self.on_eval(self.steps, res)
                 if self.updates % log_every == 0 or self.steps >= total_steps:
                     metrics = {f"train/{k}": float(v) for k, v in m.items()}
                     metrics["train/explained_variance"] = explained_variance(

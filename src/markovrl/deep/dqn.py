@@ -28,6 +28,7 @@ import math
 import time
 import warnings
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -463,6 +464,8 @@ class DQN:
     """
 
     Config: ClassVar[type[DQNConfig]] = DQNConfig
+
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(self, env: Any, config: DQNConfig | None = None, network: Any = None) -> None:
         import jax
@@ -926,6 +929,8 @@ class DQN:
                                     "eval/std_return": res.std_return,
                                 },
                             )
+                        if self.on_eval is not None:
+                            self.on_eval(now, res)
                     if now >= next_log:
                         next_log += log_every
                         self._check_losses()

@@ -157,6 +157,7 @@ class TabularLearner:
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
     budget_is_relative: ClassVar[bool] = True  # learn(episodes=N) runs N more
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(self, env: Any, config: Any = None) -> None:
         if isinstance(env, str):
@@ -329,6 +330,8 @@ class TabularLearner:
                     res = self._periodic_eval()
                     metrics["eval/mean_return"] = res.mean_return
                     metrics["eval/std_return"] = res.std_return
+                    if self.on_eval is not None:
+                        self.on_eval(self.steps_done, res)
                 last = metrics
                 if run is not None:
                     run.log(self.steps_done, **metrics)
