@@ -376,6 +376,8 @@ class Progress:
         self._task: Any = None
         self.total = total
         self.description = description
+        self.completed: float = 0.0  # kept when disabled too; never past ``total``
+        self.info = ""
 
     def __enter__(self) -> Progress:
         if self.enabled:
@@ -402,13 +404,15 @@ class Progress:
         return self
 
     def advance(self, n: float = 1, info: str | None = None) -> None:
-        if self._bar is not None:
-            if info is None:
-                self._bar.advance(self._task, n)
-            else:
-                self._bar.update(self._task, advance=n, info=info)
+        self.update(self.completed + n, info)
 
     def update(self, completed: float, info: str | None = None) -> None:
+        """Show ``completed`` (capped at ``total``: a rollout may end past the budget)."""
+        if self.total is not None:
+            completed = min(completed, self.total)
+        self.completed = completed
+        if info is not None:
+            self.info = info
         if self._bar is not None:
             kw: dict[str, Any] = {"completed": completed}
             if info is not None:

@@ -1071,7 +1071,8 @@ class OnPolicyAgent:
         stopped = False
         start = self.steps
         t_row, steps_row, eval_seconds = time.perf_counter(), self.steps, 0.0
-        with progress(max(0, total_steps - start), f"{self.algo} steps", show_progress) as bar:
+        with progress(total_steps, f"{self.algo} steps", show_progress) as bar:
+            bar.update(start)
             while self.steps < total_steps and not stopped:
                 rollout, self._key = collector.collect(cfg.n_steps, self._key)
                 self.steps += per_rollout
@@ -1091,7 +1092,7 @@ class OnPolicyAgent:
                     {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
                 )
                 self.updates += 1
-                bar.advance(per_rollout)
+                bar.update(self.steps, f"return {np.mean(recent):.1f}" if recent else None)
                 evaluated: dict[str, float] = {}
                 if self.steps >= next_eval:
                     while next_eval <= self.steps:

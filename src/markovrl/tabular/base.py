@@ -300,8 +300,10 @@ class TabularLearner:
         ep0, st0 = self.episodes_done, self.steps_done
         last: dict[str, Any] = {}
         eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
-        total = ep_budget if episodes is not None else step_budget
+        # the bar counts over the learner's life: a resumed run's starts where it stopped
+        total = ep0 + ep_budget if episodes is not None else st0 + step_budget
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
+            bar.update(ep0 if episodes is not None else st0)
             while (
                 self.episodes_done - ep0 < ep_budget
                 and self.steps_done - st0 < step_budget
@@ -339,10 +341,8 @@ class TabularLearner:
                 for cb in callbacks or []:
                     if cb(self.steps_done, metrics) is False:
                         stop = True
-                if episodes is not None:
-                    bar.update(self.episodes_done - ep0)
-                else:
-                    bar.update(self.steps_done - st0)
+                info = f"return {metrics['train/episode_return']:.2f}"
+                bar.update(self.episodes_done if episodes is not None else self.steps_done, info)
                 if stop:
                     break
         seconds = time.perf_counter() - t0
