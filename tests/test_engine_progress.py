@@ -43,7 +43,7 @@ def bars(monkeypatch):
                 "--set",
                 "batch_size=64",
             ],
-        ),  # fmt: skip
+        ),
         ("dqn", "CartPole-v1", ["--steps", "1200", "--set", "learning_starts=200"]),
     ],
 )
