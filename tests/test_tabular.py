@@ -336,5 +336,7 @@ def test_periodic_evaluation_logs_without_touching_training_streams(tmp_path):
     evals = [r["eval/mean_return"] for r in rows if not np.isnan(r.get("eval/mean_return", np.nan))]
     assert len(evals) == 3
     sps = "time/steps_per_second"
-    assert all(np.isfinite(r[sps]) and r[sps] > 0 for r in rows)
-    assert all("train/mean_q" in r for r in rows)
+    train_rows = [r for r in rows if not np.isnan(r.get("train/episodes", np.nan))]
+    assert len(train_rows) == 100  # every 6 episodes; an evaluation between has a row of its own
+    assert all(np.isfinite(r[sps]) and r[sps] > 0 for r in train_rows)
+    assert all(np.isfinite(r["train/mean_q"]) for r in train_rows)

@@ -807,6 +807,8 @@ class OnPolicyAgent:
         self._restore: tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None = None
         self._recent: list[float] = []  # returns of the last 100 episodes
         self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
+        self._row_returns: list[float] = []  # episodes ended since the last metrics row
+        self._row_lengths: list[int] = []
         self._build_functions()
 
     @property
@@ -1065,8 +1067,8 @@ class OnPolicyAgent:
         eval_every = cfg.eval_every
         next_eval = (self.steps // eval_every + 1) * eval_every if eval_every else math.inf
         recent = self._recent
-        ep_returns: list[float] = []  # episodes ended since the last log row
-        ep_lengths: list[int] = []
+        ep_returns = self._row_returns  # episodes ended since the last log row
+        ep_lengths = self._row_lengths
         metrics: dict[str, Any] = {}
         stopped = False
         start = self.steps
@@ -1109,7 +1111,8 @@ class OnPolicyAgent:
                         run.log(self.steps, **evaluated)
                     if self.on_eval is not None:
                         self.on_eval(self.steps, res)
-                if self.updates % log_every == 0 or self.steps >= total_steps:
+                short = self.steps >= total_steps and run is not None and run.metrics.rows == 0
+                if self.updates % log_every == 0 or short:  # rows on a grid of updates
                     metrics = {f"train/{k}": float(v) for k, v in m.items()}
                     metrics["train/explained_variance"] = explained_variance(
                         batch["values"], batch["returns"]
@@ -1130,7 +1133,8 @@ class OnPolicyAgent:
                     if ep_returns:
                         metrics["train/episode_return"] = float(np.mean(ep_returns))
                         metrics["train/episode_length"] = float(np.mean(ep_lengths))
-                        ep_returns, ep_lengths = [], []
+                        ep_returns.clear()
+                        ep_lengths.clear()
                     if recent:
                         metrics["train/episode_return_100"] = float(np.mean(recent))
                     if run is not None:
@@ -1251,6 +1255,8 @@ class OnPolicyAgent:
             "env_id": spec.id if spec is not None else None,
             "envs": starts,
             "recent_returns": list(self._recent),
+            "row_returns": list(self._row_returns),
+            "row_lengths": list(self._row_lengths),
             "act_rng": self._act_rng.bit_generator.state,
             "last_eval": self.last_eval,
         }
@@ -1294,6 +1300,8 @@ class OnPolicyAgent:
         agent.updates = int(state["updates"])
         agent._episodes_done = int(state.get("episodes", 0))
         agent._recent = [float(x) for x in state.get("recent_returns", [])]
+        agent._row_returns = [float(x) for x in state.get("row_returns", [])]
+        agent._row_lengths = [int(x) for x in state.get("row_lengths", [])]
         agent.last_eval = state.get("last_eval")
         if state.get("envs"):
             starts = list(state["envs"])

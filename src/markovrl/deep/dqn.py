@@ -962,7 +962,8 @@ class DQN:
             bar.update(self.num_timesteps)
         self._store_state(state)
         self._check_losses()
-        if run is not None and run.metrics.rows == 0:  # a run shorter than its log interval
+        if run is not None and run.metrics.rows == 0 and not self._stop:
+            # a run (budget) shorter than its log interval
             run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
         seconds = time.perf_counter() - t_start
         out: dict[str, Any] = {

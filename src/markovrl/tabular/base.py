@@ -181,6 +181,9 @@ class TabularLearner:
         self._env_seeded = False
         self._stop = False  # set by SIGINT/SIGTERM (markovrl.engine): stop between calls
         self._call_episodes = 16  # episodes per call of the loop, grown to _CALL_SECONDS
+        self._row_returns: list[float] = []  # the episodes since the last metrics row
+        self._row_lengths: list[int] = []
+        self._row_seconds, self._row_steps = 0.0, 0
         self._eps = cfg.epsilon_schedule_obj()
         self._alpha = cfg.alpha_schedule_obj()
         self._tie_random = cfg.tie_break == "random"
@@ -287,19 +290,22 @@ class TabularLearner:
         ep_budget = int(episodes) if episodes is not None else _BIG
         step_budget = int(total_steps) if total_steps is not None else _BIG
         cfg = self.config
+        ep0, st0 = self.episodes_done, self.steps_done
+        # rows fall on a grid of episode counts over the learner's life, so a resumed run
+        # logs exactly the rows an unbroken one does (the episodes since the last row are
+        # kept in the checkpoint)
         if cfg.log_every > 0:
-            chunk = cfg.log_every
+            every = cfg.log_every
         elif episodes is not None:
-            chunk = max(1, ep_budget // 100)
+            every = max(1, (ep0 + ep_budget) // 100)
         else:
-            chunk = 1000
+            every = 1000
+        ev = cfg.eval_every
         truth = self.ground_truth() if (cfg.track_truth and run is not None) else None
         from markovrl.runs import progress
 
         t0 = time.perf_counter()
-        ep0, st0 = self.episodes_done, self.steps_done
         last: dict[str, Any] = {}
-        eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
         # the bar counts over the learner's life: a resumed run's starts where it stopped
         total = ep0 + ep_budget if episodes is not None else st0 + step_budget
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
@@ -309,42 +315,47 @@ class TabularLearner:
                 and self.steps_done - st0 < step_budget
                 and not self._stop
             ):
+                e = self.episodes_done
                 max_steps = step_budget - (self.steps_done - st0)
+                to_row = every - e % every
+                if ev > 0:
+                    to_row = min(to_row, ev - e % ev)
                 # an episode takes at least one step; cap the per-call schedule arrays
-                n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
+                n = min(to_row, ep_budget - (e - ep0), max_steps, 1_000_000)
                 t_chunk, steps_before = time.perf_counter(), self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
-                t_chunk = time.perf_counter() - t_chunk
-                metrics: dict[str, Any] = {
-                    "train/episodes": self.episodes_done,
-                    "train/epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
-                    "train/episode_return": float(np.mean(rets)) if rets.size else float("nan"),
-                    "train/episode_length": float(np.mean(lens)) if lens.size else float("nan"),
-                    "train/mean_q": float(np.mean(self.q)),
-                    "time/steps_per_second": (self.steps_done - steps_before) / t_chunk
-                    if t_chunk > 0
-                    else float("nan"),
-                }
-                if truth is not None:
-                    metrics.update({f"truth/{k}": v for k, v in truth.measure(self.q).items()})
-                if cfg.eval_every > 0 and self.episodes_done // cfg.eval_every > eval_mark:
-                    eval_mark = self.episodes_done // cfg.eval_every
+                self._row_seconds += time.perf_counter() - t_chunk
+                self._row_steps += self.steps_done - steps_before
+                self._row_returns += rets.tolist()
+                self._row_lengths += lens.tolist()
+                e = self.episodes_done
+                row: dict[str, Any] = {}
+                if len(rets) and e % every == 0:
+                    row = self._train_row(truth)
+                if len(rets) and ev > 0 and e % ev == 0:
                     res = self._periodic_eval()
-                    metrics["eval/mean_return"] = res.mean_return
-                    metrics["eval/std_return"] = res.std_return
+                    row["eval/mean_return"] = res.mean_return
+                    row["eval/std_return"] = res.std_return
                     if self.on_eval is not None:
                         self.on_eval(self.steps_done, res)
-                last = metrics
+                if not row:
+                    continue
+                last.update(row)
                 if run is not None:
-                    run.log(self.steps_done, **metrics)
+                    run.log(self.steps_done, **row)
                 stop = False
                 for cb in callbacks or []:
-                    if cb(self.steps_done, metrics) is False:
+                    if cb(self.steps_done, row) is False:
                         stop = True
-                info = f"return {metrics['train/episode_return']:.2f}"
+                info = f"return {last.get('train/episode_return', float('nan')):.2f}"
                 bar.update(self.episodes_done if episodes is not None else self.steps_done, info)
                 if stop:
                     break
+            if run is not None and run.metrics.rows == 0 and self._row_returns and not self._stop:
+                row = self._train_row(truth)  # a run (budget) shorter than its log interval
+                last.update(row)
+                run.log(self.steps_done, **row)
+            bar.update(self.episodes_done if episodes is not None else self.steps_done)
         seconds = time.perf_counter() - t0
         steps = self.steps_done - st0
         summary: dict[str, Any] = {
@@ -362,6 +373,24 @@ class TabularLearner:
         if "train/episode_return" in last:
             summary["mean_return"] = last["train/episode_return"]
         return summary
+
+    def _train_row(self, truth: GroundTruth | None) -> dict[str, Any]:
+        """The metrics row of the episodes since the last one (which it then forgets)."""
+        rets, lens = self._row_returns, self._row_lengths
+        secs, steps = self._row_seconds, self._row_steps
+        row: dict[str, Any] = {
+            "train/episodes": self.episodes_done,
+            "train/epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
+            "train/episode_return": float(np.mean(rets)) if rets else float("nan"),
+            "train/episode_length": float(np.mean(lens)) if lens else float("nan"),
+            "train/mean_q": float(np.mean(self.q)),
+            "time/steps_per_second": steps / secs if secs > 0 else float("nan"),
+        }
+        if truth is not None:
+            row.update({f"truth/{k}": v for k, v in truth.measure(self.q).items()})
+        self._row_returns, self._row_lengths = [], []
+        self._row_seconds, self._row_steps = 0.0, 0
+        return row
 
     def metric_columns(self) -> tuple[str, ...]:
         """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
@@ -550,6 +579,8 @@ class TabularLearner:
         "env_seeded": bool,
         "rng": dict,
         "env_rng": (dict, type(None)),
+        "row_returns": list,
+        "row_lengths": list,
         "n_states": COUNTER,
         "n_actions": COUNTER,
     }
@@ -572,6 +603,8 @@ class TabularLearner:
             "env_seeded": self._env_seeded,
             "rng": self.rng.bit_generator.state,
             "env_rng": env_rng,
+            "row_returns": self._row_returns,
+            "row_lengths": self._row_lengths,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
         }
@@ -608,6 +641,8 @@ class TabularLearner:
         agent.episodes_done = int(state["episodes_done"])
         agent.steps_done = int(state["steps_done"])
         restore_rng(agent.rng, state["rng"], "rng", directory)
+        agent._row_returns = [float(x) for x in state["row_returns"]]
+        agent._row_lengths = [int(x) for x in state["row_lengths"]]
         if state["env_seeded"] and state["env_rng"] is not None:
             # a fresh env object: reset it once, then give it the saved generator
             agent.env.reset(seed=0)

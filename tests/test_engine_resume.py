@@ -1,0 +1,111 @@
+"""Resume is bit-identical: a run split by its budget or by a stop request (what SIGINT and
+SIGTERM set) ends exactly as the unbroken run, checkpoint and metrics rows alike."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from markovrl.checkpoint import load_checkpoint
+from markovrl.runs import TIMING_COLUMNS, read_metrics
+from markovrl.training import resolve, resume, train
+
+FEW = settings(
+    max_examples=3, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+def _same_runs(a, b) -> None:
+    arrays_a, state_a = load_checkpoint(a / "checkpoint")
+    arrays_b, state_b = load_checkpoint(b / "checkpoint")
+    assert sorted(arrays_a) == sorted(arrays_b)
+    for k in arrays_a:
+        assert arrays_a[k].dtype == arrays_b[k].dtype, k
+        assert arrays_a[k].tobytes() == arrays_b[k].tobytes(), k
+    assert state_a == state_b
+    rows_a, rows_b = read_metrics(a), read_metrics(b)
+    strip = [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows_a]
+    assert len(rows_a) == len(rows_b)
+    for want, got in zip(strip, rows_b, strict=True):
+        got = {k: v for k, v in got.items() if k not in TIMING_COLUMNS}
+        assert want.keys() == got.keys()
+        for k in want:
+            assert want[k] == got[k] or (np.isnan(want[k]) and np.isnan(got[k])), (k, want, got)
+
+
+def _stop_at(agent, step: int):
+    """A callback that requests a stop at ``step`` exactly as the SIGINT/SIGTERM handler does."""
+
+    def cb(s: int, _m: object) -> bool:
+        if s >= step:
+            agent._stop = True
+        return True
+
+    return cb
+
+
+TABULAR = [
+    ("q-learning", {"backend": "compiled"}),
+    ("sarsa", {"backend": "generic"}),
+    ("double-q-learning", {"backend": "compiled"}),
+    ("monte-carlo", {"backend": "generic"}),
+]
+
+
+@pytest.mark.parametrize("algo,overrides", TABULAR)
+@FEW
+@given(split=st.integers(40, 299))  # (a first budget under log_every logs a row of its own)
+def test_tabular_split_by_budget_is_bit_identical(algo, overrides, split, tmp_path_factory):
+    root = tmp_path_factory.mktemp(algo)
+    kw = dict(overrides, log_every=40, eval_every=70, periodic_eval_episodes=3)
+    spec = resolve(algo, "FrozenLake-v1", episodes=300, seed=5, overrides=kw)
+    train(spec, out=root / "whole", eval_episodes=0)
+    part = resolve(algo, "FrozenLake-v1", episodes=split, seed=5, overrides=kw)
+    train(part, out=root / "split", eval_episodes=0)
+    resume(root / "split", episodes=300, eval_episodes=0)
+    _same_runs(root / "whole", root / "split")
+    assert (root / "whole" / "best").exists() == (root / "split" / "best").exists()
+
+
+def _stop_then_resume(algo, steps, overrides, stop, root):
+    from markovrl.engine import Budget, run_learner
+    from markovrl.runs import Run
+
+    spec = resolve(algo, "CartPole-v1", steps=steps, seed=3, overrides=overrides)
+    train(spec, out=root / "whole", eval_episodes=0)
+    # the same run, stopped at a consistent point as SIGINT/SIGTERM stops it, then resumed
+    from markovrl.engine import new_run
+    from markovrl.envs.make import make_env
+
+    run = new_run(algo, "CartPole-v1", out=root / "split")
+    run.write_config((Run.open(root / "whole")).read_config())
+    agent = spec.agent_cls(make_env("CartPole-v1"), spec.config)
+    run_learner(agent, run, Budget(steps=steps), eval_episodes=0, callbacks=[_stop_at(agent, stop)])
+    resume(root / "split", eval_episodes=0)
+    _same_runs(root / "whole", root / "split")
+
+
+@pytest.mark.slow
+@FEW
+@given(stop=st.integers(1, 599))
+def test_dqn_split_by_a_stop_is_bit_identical(stop, tmp_path_factory):
+    pytest.importorskip("jax")
+    overrides = {"net_arch": (16,), "learning_starts": 100, "log_interval": 100,
+                 "eval_every": 250, "periodic_eval_episodes": 2, "buffer_size": 1000,
+                 "batch_size": 16}  # fmt: skip
+    _stop_then_resume("dqn", 600, overrides, stop, tmp_path_factory.mktemp("dqn"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+@FEW
+@given(stop=st.integers(1, 640))
+def test_actor_critic_split_by_a_stop_is_bit_identical(algo, stop, tmp_path_factory):
+    pytest.importorskip("jax")
+    overrides = {"net_arch": (16,), "n_envs": 2, "n_steps": 32, "log_interval": 128,
+                 "eval_every": 256, "periodic_eval_episodes": 2}  # fmt: skip
+    if algo == "ppo":
+        overrides.update(batch_size=32, n_epochs=2)
+    _stop_then_resume(algo, 640, overrides, stop, tmp_path_factory.mktemp(algo))
