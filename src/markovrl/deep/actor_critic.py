@@ -1285,7 +1285,7 @@ class OnPolicyAgent:
         check_arrays(arrays, agent._model_arrays(), directory)
         check_state(state, _STATE_SCHEMA, directory)
         agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
-        treedef = jax.tree_util.tree_structure(agent.opt_state)
+        treedef: Any = jax.tree_util.tree_structure(agent.opt_state)
         agent.opt_state = jax.tree_util.tree_unflatten(
             treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
         )
