@@ -122,3 +122,21 @@ def test_a_config_file_without_a_table_for_the_algorithm_is_an_error(tmp_path, c
     )  # fmt: skip
     assert code == 2 and "no [q-learning] table" in err and "[ppo]" in err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("algo", ["q-learning", "monte-carlo", "dqn", "a2c", "ppo"])
+def test_every_learner_follows_the_engines_contract(algo):
+    import gymnasium as gym
+
+    from markovrl.agent import Agent
+    from markovrl.algorithms import get_algorithm
+    from markovrl.runs import VOCABULARY
+
+    cls = get_algorithm(algo).load()
+    agent = cls(
+        gym.make("FrozenLake-v1" if algo in ("q-learning", "monte-carlo") else "CartPole-v1")
+    )
+    assert isinstance(agent, Agent)
+    assert (agent.steps_done, agent.episodes_done) == (0, 0)
+    assert set(agent.metric_columns()) <= set(VOCABULARY)
+    assert "train/episode_return" in agent.metric_columns()

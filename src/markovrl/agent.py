@@ -6,7 +6,12 @@ tabular learners, ``learn(episodes=N)``), acts (``act(obs, explore=False)`` is t
 greedy policy ``pi*(s) = argmax_a Q(s, a)`` of text section 4, or the policy's mode),
 and saves to and loads from a checkpoint directory (``save(dir)``,
 ``Agent.load(dir, env=...)``; safetensors + JSON, see :mod:`markovrl.checkpoint`).
-``markovrl train`` and ``markovrl eval`` drive any class that follows it.
+For :mod:`markovrl.engine`, which runs every learner, it also counts what it has done
+(``steps_done``, ``episodes_done``), names its ``metrics.csv`` columns
+(``metric_columns()``), stops at its next consistent point once ``_stop`` is set, and
+calls ``on_eval(step, result)`` after each periodic evaluation. Greedy evaluation
+(:func:`evaluate_policy_in_env`) caps every episode. ``markovrl train`` and
+``markovrl eval`` drive any class that follows it.
 """
 
 from __future__ import annotations
@@ -48,6 +53,15 @@ class Agent(Protocol):
 
     Config: ClassVar[type]
     config: Any
+    on_eval: Callable[[int, EvalResult], None] | None
+
+    @property
+    def steps_done(self) -> int: ...
+
+    @property
+    def episodes_done(self) -> int: ...
+
+    def metric_columns(self) -> tuple[str, ...]: ...
 
     def learn(
         self,

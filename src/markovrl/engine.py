@@ -208,8 +208,9 @@ def run_learner(
     done = counters(agent)
     prev = run.read_summary()
     if budget.reached(done):
-        if resumed and prev:
-            return {**prev, "already_finished": True}
+        if resumed:  # (a run killed outright has no summary yet)
+            budget_dict = {"steps": budget.steps, "episodes": budget.episodes}
+            return {**prev, "budget": budget_dict, "already_finished": True}
         raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")
     guard = StopOnSignal(agent)
     t0 = time.perf_counter()

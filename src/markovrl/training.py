@@ -151,9 +151,9 @@ def train(
     Raises:
         CheckpointError: ``out`` already holds a run and ``force`` is not set.
     """
-    run = new_run(spec.info.name, spec.env_id, out=out, base=base, force=force)
     env = make_env(spec.env_id, **dict(spec.env_kwargs))
-    agent = spec.agent_cls(env, spec.config)
+    agent = spec.agent_cls(env, spec.config)  # before --force removes anything
+    run = new_run(spec.info.name, spec.env_id, out=out, base=base, force=force)
     run.write_config(
         {
             "run": {
