@@ -189,3 +189,17 @@ def test_a_transposed_deep_kernel_is_refused_not_reshaped(algo, tmp_path, capsys
     _rewrite(path, arrays={key: a[key].astype(np.float64)})
     with pytest.raises(CheckpointError, match=f"'{key}' is float64"):
         cls.load(path, env=gym.make("CartPole-v1"))
+
+
+@pytest.mark.parametrize("algo,field", [("dqn", "config"), ("dqn", "counters"), ("a2c", "steps")])
+def test_a_missing_deep_field_is_refused_by_name_not_a_traceback(algo, field, tmp_path):
+    from markovrl.algorithms import get_algorithm
+
+    cls = get_algorithm(algo).load()
+    path = cls(gym.make("CartPole-v1"), cls.Config(seed=0, net_arch=(8,))).save(tmp_path / "c")
+    a, s = load_checkpoint(path)
+    del s[field]
+    shutil.rmtree(path)
+    save_checkpoint(path, a, s)
+    with pytest.raises(CheckpointError, match=f"no field '{field}'"):
+        cls.load(path, env=gym.make("CartPole-v1"))

@@ -202,8 +202,12 @@ def run_learner(
     stopped it), ``finished`` (the budget is used up), the counters and budget, the
     learner's own summary, ``eval`` (the final greedy evaluation; ``None`` when
     interrupted or ``eval_episodes`` is 0) and ``best`` (the record of ``best/``, kept
-    when the learner evaluates periodically; ``None`` otherwise). ``callbacks`` go to the learner's ``learn``. A run whose budget is already used up is not trained again: the previous
-    summary comes back with ``already_finished`` true.
+    when the learner evaluates periodically; ``None`` otherwise). ``callbacks`` go to the
+    learner's ``learn``. A resumed run whose budget is already used up is not trained
+    again: the previous summary comes back with ``already_finished`` true.
+
+    Raises:
+        ConfigError: a fresh run's budget is already used up.
     """
     done = counters(agent)
     prev = run.read_summary()
@@ -214,18 +218,13 @@ def run_learner(
         raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")
     guard = StopOnSignal(agent)
     t0 = time.perf_counter()
-    interrupted = False
-    learned: dict[str, Any] = {}
     run.start_metrics(agent.metric_columns())
     best = BestCheckpoint(agent, run)
     agent.on_eval = best
     with guard:
         agent._stop = False
-        try:
-            learned = _learn(agent, budget, done, run, show_progress, callbacks)
-        except KeyboardInterrupt:  # a learner that stops by raising it
-            interrupted = True
-        interrupted = interrupted or bool(guard.received)
+        learned = _learn(agent, budget, done, run, show_progress, callbacks)
+        interrupted = bool(guard.received)
         seconds = time.perf_counter() - t0
         ckpt = agent.save(run.path / CHECKPOINT)
         result = None

@@ -1275,6 +1275,7 @@ class OnPolicyAgent:
             raise CheckpointError(
                 f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
             )
+        check_state(state, _STATE_SCHEMA, directory)
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
         if env is None:
             if not state.get("env_id"):
@@ -1283,7 +1284,6 @@ class OnPolicyAgent:
         agent = cls(env, cfg)
         # every array as this agent's own, exactly: nothing is reshaped or cast
         check_arrays(arrays, agent._model_arrays(), directory)
-        check_state(state, _STATE_SCHEMA, directory)
         agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
         treedef: Any = jax.tree_util.tree_structure(agent.opt_state)
         agent.opt_state = jax.tree_util.tree_unflatten(

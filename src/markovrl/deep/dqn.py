@@ -1185,6 +1185,8 @@ class DQN:
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != "dqn":
             raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
+        check_state(state, _STATE_SCHEMA, directory)
+        check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
         if env is None:
             if not state.get("env_id"):
@@ -1195,8 +1197,6 @@ class DQN:
         agent = cls(env, cfg)
         # every array as this agent's own, exactly: nothing is reshaped or cast
         check_arrays(arrays, agent._model_arrays(), directory)
-        check_state(state, _STATE_SCHEMA, directory)
-        check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         try:
             agent.params = _tree_from(agent.params, arrays, "params")
             agent.target_params = _tree_from(agent.target_params, arrays, "target")
