@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 
 import gymnasium as gym
@@ -16,62 +15,6 @@ from markovrl.cli import main
 from markovrl.errors import CheckpointError
 from markovrl.tabular import DoubleQLearning, QLearning
 from markovrl.tabular.config import TabularConfig
-
-
-def _crash_at(k: int, target, arrays, state) -> int:
-    """In a child process: save, dying (os._exit, no clean-up) before the k-th step of the
-    swap (each rename, folder fsync and removal is a step); the child's exit status says
-    whether the save finished first (0) or was killed (1)."""
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child
-        calls = {"n": 0}
-
-        def step(real):
-            def wrapped(*a, **kw):
-                calls["n"] += 1
-                if calls["n"] == k:
-                    os._exit(1)
-                return real(*a, **kw)
-
-            return wrapped
-
-        ck.os.replace = step(os.replace)  # type: ignore[assignment]
-        ck._fsync_dir = step(ck._fsync_dir)  # type: ignore[assignment]
-        ck.shutil.rmtree = step(shutil.rmtree)  # type: ignore[assignment]
-        save_checkpoint(target, arrays, state)
-        os._exit(0)
-    _, status = os.waitpid(pid, 0)
-    return os.waitstatus_to_exitcode(status)
-
-
-def test_a_crash_at_any_step_of_the_swap_leaves_one_complete_checkpoint(tmp_path):
-    target = tmp_path / "checkpoint"
-    k, finished = 1, False
-    while not finished:
-        shutil.rmtree(tmp_path)
-        tmp_path.mkdir()
-        save_checkpoint(target, {"q": np.zeros(4)}, {"step": 1})
-        finished = _crash_at(k, target, {"q": np.ones(4)}, {"step": 2}) == 0
-        with pytest.warns(RuntimeWarning) if not target.exists() else _nothing():
-            arrays, state = load_checkpoint(target)
-        # the old checkpoint or the new one, each whole
-        assert (state["step"], float(arrays["q"].sum())) in ((1, 0.0), (2, 4.0))
-        if k > 4:  # from the final rename on, the new one is in place
-            assert state["step"] == 2
-        # the next save leaves one folder: the stale ones are removed
-        save_checkpoint(target, {"q": np.full(4, 3.0)}, {"step": 3})
-        assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]
-        assert load_checkpoint(target)[1]["step"] == 3
-        k += 1
-    assert k > 5  # every step was crashed at
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_a_half_written_new_folder_is_never_loaded(tmp_path):

@@ -51,8 +51,9 @@ class _Crash(BaseException):
 
 def _save_crashing_at(monkeypatch, agent, path, k: int) -> bool:
     """``agent.save(path)`` dying before the k-th step of the swap (a rename, a folder
-    fsync or a removal): after the crash nothing runs, not even the clean-up. Returns
-    whether the save finished before step k."""
+    fsync or a removal): after the crash nothing runs, not even the clean-up, so the
+    disk is left as a killed process leaves it. Returns whether the save finished
+    before step k."""
     state = {"n": 0, "dead": False}
     real = {"replace": os.replace, "fsync": ck._fsync_dir, "rmtree": shutil.rmtree}
 
@@ -77,6 +78,36 @@ def _save_crashing_at(monkeypatch, agent, path, k: int) -> bool:
         except _Crash:
             return False
     return True
+
+
+class _Saver:
+    def __init__(self, arrays, state):
+        self.arrays, self.state = arrays, state
+
+    def save(self, path):
+        return ck.save_checkpoint(path, self.arrays, self.state)
+
+
+def test_a_crash_at_any_step_of_the_swap_leaves_one_complete_checkpoint(tmp_path, monkeypatch):
+    target = tmp_path / "checkpoint"
+    k, finished = 1, False
+    while not finished:
+        shutil.rmtree(tmp_path)
+        tmp_path.mkdir()
+        ck.save_checkpoint(target, {"q": np.zeros(4)}, {"step": 1})
+        finished = _save_crashing_at(monkeypatch, _Saver({"q": np.ones(4)}, {"step": 2}), target, k)
+        with pytest.warns(RuntimeWarning) if not target.exists() else _quiet():
+            arrays, state = ck.load_checkpoint(target)
+        # the old checkpoint or the new one, each whole
+        assert (state["step"], float(arrays["q"].sum())) in ((1, 0.0), (2, 4.0))
+        if k > 4:  # from the final rename on, the new one is in place
+            assert state["step"] == 2
+        # the next save leaves one folder: the stale ones are removed
+        ck.save_checkpoint(target, {"q": np.full(4, 3.0)}, {"step": 3})
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]
+        assert ck.load_checkpoint(target)[1]["step"] == 3
+        k += 1
+    assert k > 5  # every step was crashed at
 
 
 @pytest.mark.parametrize("algo", LEARNERS)
