@@ -169,11 +169,14 @@ def test_a_signal_at_a_random_point_ends_consistent_and_resumes_exactly(
     )  # fmt: skip
     agent = spec.agent_cls(_env(algo), spec.config)
     timer = threading.Timer(delay, os.kill, (os.getpid(), sig))
+    old = signal.signal(sig, lambda *_: None)  # a signal after the run ends is dropped
     timer.start()
     try:
         summary = run_learner(agent, run, Budget(spec.steps, spec.episodes), eval_episodes=0)
     finally:
         timer.cancel()
+        timer.join()
+        signal.signal(sig, old)
     if not summary["interrupted"]:  # the run ended before the signal: nothing to resume
         return
     assert summary["signal"] == signal.Signals(sig).name and not summary["finished"]

@@ -233,24 +233,24 @@ def run_learner(
         interrupted = interrupted or bool(guard.received)
         agent._stop = False
         agent.on_eval = None
-    now = counters(agent)
-    summary = {
-        "run_dir": str(run.path),
-        "checkpoint": str(ckpt),
-        "interrupted": interrupted,
-        "signal": signal.Signals(guard.received[0]).name if guard.received else None,
-        "finished": budget.reached(now),
-        "budget": {"steps": budget.steps, "episodes": budget.episodes},
-        "steps_done": now["steps"],
-        "episodes_done": now["episodes"],
-        "train_seconds": seconds,
-        "train_seconds_total": float(prev.get("train_seconds_total", 0.0)) + seconds,
-        **(learned or {}),
-        "eval": result,
-        "best": best.record,
-    }
-    run.write_summary(summary)
-    run.close()
+        now = counters(agent)
+        summary = {
+            "run_dir": str(run.path),
+            "checkpoint": str(ckpt),
+            "interrupted": interrupted,
+            "signal": signal.Signals(guard.received[0]).name if guard.received else None,
+            "finished": budget.reached(now),
+            "budget": {"steps": budget.steps, "episodes": budget.episodes},
+            "steps_done": now["steps"],
+            "episodes_done": now["episodes"],
+            "train_seconds": seconds,
+            "train_seconds_total": float(prev.get("train_seconds_total", 0.0)) + seconds,
+            **(learned or {}),
+            "eval": result,
+            "best": best.record,
+        }
+        run.write_summary(summary)  # a signal now changes nothing: the run is complete
+        run.close()
     return summary
 
 
