@@ -84,3 +84,40 @@ def test_a_signal_stops_a_deep_run_with_a_checkpoint_that_resumes(algo, sig, tmp
     _, state = load_checkpoint(out / "checkpoint")
     done = state["counters"]["num_timesteps"] if algo == "dqn" else state["steps"]
     assert done == summary["steps_done"] > 0
+
+
+def test_a_run_killed_outright_resumes_from_its_periodic_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    argv = ["q-learning", "--env", "FrozenLake-v1", "--episodes", "100000000", "--seed", "2",
+            "--log-every", "2000", "--checkpoint-every", "0.2"]  # fmt: skip
+    code, _, _ = _kill_after_rows(argv, out, rows=3)
+    assert code == -signal.SIGKILL and not (out / "summary.json").exists()
+    _, state = load_checkpoint(out / "checkpoint")
+    assert state["episodes_done"] >= 2000  # written while training, not only at the end
+    env = os.environ
+    done = subprocess.run(
+        [sys.executable, "-m", "markovrl", "train", "q-learning", "--resume", str(out),
+         "--episodes", str(state["episodes_done"] + 4000), "--quiet"],
+        capture_output=True, text=True, env=env, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] and summary["episodes_done"] == state["episodes_done"] + 4000
+
+
+def _kill_after_rows(argv, out, rows):
+    cmd = [sys.executable, "-m", "markovrl", "train", *argv, "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ)
+    try:
+        deadline = time.time() + 120
+        while _rows(out / "metrics.csv") < rows:
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline, "training never logged"
+            time.sleep(0.02)
+        time.sleep(0.5)
+        proc.kill()
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, None, None

@@ -46,6 +46,7 @@ __all__ = [
 ]
 
 CHECKPOINT = "checkpoint"
+CHECKPOINT_SECONDS = 300.0  # the longest a run goes without writing its checkpoint
 BEST = "best"
 BEST_RECORD = "best.json"
 
@@ -141,6 +142,21 @@ def new_run(
     return Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
 
 
+class PeriodicCheckpoint:
+    """A learner callback that saves the checkpoint once ``seconds`` have passed since the
+    last save (learners call their callbacks where their state is consistent)."""
+
+    def __init__(self, agent: Any, path: Path, seconds: float) -> None:
+        self.agent, self.path, self.seconds = agent, path, float(seconds)
+        self.last = time.monotonic()
+
+    def __call__(self, step: int, metrics: Any) -> bool:
+        if time.monotonic() - self.last >= self.seconds:
+            self.agent.save(self.path)
+            self.last = time.monotonic()
+        return True
+
+
 class BestCheckpoint:
     """Keep ``best/``: the learner at its highest periodic greedy evaluation so far.
 
@@ -195,6 +211,7 @@ def run_learner(
     eval_seed: int = 10_000,
     resumed: bool = False,
     callbacks: list[Any] | None = None,
+    checkpoint_seconds: float = CHECKPOINT_SECONDS,
 ) -> dict[str, Any]:
     """Train ``agent`` in ``run`` up to the totals of ``budget``; checkpoint, evaluate, summarise.
 
@@ -203,7 +220,10 @@ def run_learner(
     learner's own summary, ``eval`` (the final greedy evaluation; ``None`` when
     interrupted or ``eval_episodes`` is 0) and ``best`` (the record of ``best/``, kept
     when the learner evaluates periodically; ``None`` otherwise). ``callbacks`` go to the
-    learner's ``learn``. A resumed run whose budget is already used up is not trained
+    learner's ``learn``. Every ``checkpoint_seconds`` of training the checkpoint is also
+    written at the learner's next callback (a point where its state is consistent), so
+    a run killed outright (SIGKILL, a crash) resumes from at most that long ago. A
+    resumed run whose budget is already used up is not trained
     again: the previous summary comes back with ``already_finished`` true.
 
     Raises:
@@ -219,6 +239,8 @@ def run_learner(
     guard = StopOnSignal(agent)
     t0 = time.perf_counter()
     run.start_metrics(agent.metric_columns())
+    cadence = PeriodicCheckpoint(agent, run.path / CHECKPOINT, checkpoint_seconds)
+    callbacks = [*(callbacks or []), cadence]
     best = BestCheckpoint(agent, run)
     agent.on_eval = best
     with guard:

@@ -18,7 +18,14 @@ from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm
 from markovrl.config import config_from_mapping, config_to_dict, load_preset, load_toml
-from markovrl.engine import CHECKPOINT, Budget, counters, new_run, run_learner
+from markovrl.engine import (
+    CHECKPOINT,
+    CHECKPOINT_SECONDS,
+    Budget,
+    counters,
+    new_run,
+    run_learner,
+)
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
@@ -145,6 +152,7 @@ def train(
     eval_episodes: int = 10,
     base: str | os.PathLike[str] = "runs",
     force: bool = False,
+    checkpoint_seconds: float = CHECKPOINT_SECONDS,
 ) -> dict[str, Any]:
     """Train ``spec`` into a fresh run directory; return the summary (also in ``summary.json``).
 
@@ -169,7 +177,14 @@ def train(
         }
     )
     budget = Budget(spec.steps, spec.episodes)
-    return run_learner(agent, run, budget, show_progress=show_progress, eval_episodes=eval_episodes)
+    return run_learner(
+        agent,
+        run,
+        budget,
+        show_progress=show_progress,
+        eval_episodes=eval_episodes,
+        checkpoint_seconds=checkpoint_seconds,
+    )
 
 
 def resume(
@@ -179,6 +194,7 @@ def resume(
     episodes: int | None = None,
     show_progress: bool = False,
     eval_episodes: int = 10,
+    checkpoint_seconds: float = CHECKPOINT_SECONDS,
 ) -> dict[str, Any]:
     """Continue ``run_dir`` from its checkpoint up to its budget (or a new total ``steps``/``episodes``).
 
@@ -227,4 +243,5 @@ def resume(
         show_progress=show_progress,
         eval_episodes=eval_episodes,
         resumed=True,
+        checkpoint_seconds=checkpoint_seconds,
     )

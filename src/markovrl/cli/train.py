@@ -17,6 +17,7 @@ from typing import Any
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
 from markovrl.cli._common import add_env_arguments, print_json
 from markovrl.config import add_config_arguments, parse_set
+from markovrl.engine import CHECKPOINT_SECONDS
 from markovrl.envs.make import parse_env_kwargs
 from markovrl.errors import ConfigError
 from markovrl.training import resolve, resume, set_device, train
@@ -49,6 +50,13 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
     p.add_argument("--force", action="store_true", help="replace the run already at --out")
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=CHECKPOINT_SECONDS,
+        metavar="SECONDS",
+        help="write the checkpoint at least this often while training",
+    )
     p.add_argument("--eval-episodes", type=int, default=10, help="greedy episodes at the end")
     p.add_argument("--device", default="auto", help="auto, cpu or gpu (deep agents)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -73,7 +81,13 @@ def run(args: argparse.Namespace) -> int:
     if ns.resume:
         refuse_changes_on_resume(ns)
         summary = resume(
-            ns.resume, info.name, ns.steps, ns.episodes, not ns.quiet, ns.eval_episodes
+            ns.resume,
+            info.name,
+            ns.steps,
+            ns.episodes,
+            not ns.quiet,
+            ns.eval_episodes,
+            checkpoint_seconds=ns.checkpoint_every,
         )
         if summary.get("already_finished"):
             b = summary.get("budget") or {}
@@ -106,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
             show_progress=not ns.quiet,
             eval_episodes=ns.eval_episodes,
             force=ns.force,
+            checkpoint_seconds=ns.checkpoint_every,
         )
     report(summary, ns.json)
     return 130 if summary.get("interrupted") else 0
