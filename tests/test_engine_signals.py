@@ -89,7 +89,7 @@ def test_a_signal_stops_a_deep_run_with_a_checkpoint_that_resumes(algo, sig, tmp
 def test_a_run_killed_outright_resumes_from_its_periodic_checkpoint(tmp_path):
     out = tmp_path / "run"
     argv = ["q-learning", "--env", "FrozenLake-v1", "--episodes", "100000000", "--seed", "2",
-            "--log-every", "2000", "--checkpoint-every", "0.2"]  # fmt: skip
+            "--log-every", "2000", "--checkpoint-seconds", "0.2"]  # fmt: skip
     code, _, _ = _kill_after_rows(argv, out, rows=3)
     assert code == -signal.SIGKILL and not (out / "summary.json").exists()
     _, state = load_checkpoint(out / "checkpoint")

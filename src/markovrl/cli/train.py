@@ -51,7 +51,7 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
     p.add_argument("--force", action="store_true", help="replace the run already at --out")
     p.add_argument(
-        "--checkpoint-every",
+        "--checkpoint-seconds",
         type=float,
         default=CHECKPOINT_SECONDS,
         metavar="SECONDS",
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
             ns.episodes,
             not ns.quiet,
             ns.eval_episodes,
-            checkpoint_seconds=ns.checkpoint_every,
+            checkpoint_seconds=ns.checkpoint_seconds,
         )
         if summary.get("already_finished"):
             b = summary.get("budget") or {}
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             show_progress=not ns.quiet,
             eval_episodes=ns.eval_episodes,
             force=ns.force,
-            checkpoint_seconds=ns.checkpoint_every,
+            checkpoint_seconds=ns.checkpoint_seconds,
         )
     report(summary, ns.json)
     return 130 if summary.get("interrupted") else 0
