@@ -239,6 +239,6 @@ def test_tabular_steps_per_second_covers_the_time_between_rows(tmp_path):
     run.close()
     rows = read_metrics(tmp_path / "run")
     steps = np.array([r["step"] for r in rows], dtype=float)
-    rates = np.array([r["steps_per_second"] for r in rows])
+    rates = np.array([r["time/steps_per_second"] for r in rows])
     seconds = float(np.sum(np.diff(np.concatenate([[0.0], steps])) / rates))
     assert 0.9 * summary["learn_seconds"] <= seconds <= summary["learn_seconds"] * 1.0001

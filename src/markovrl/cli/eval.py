@@ -1,4 +1,8 @@
-"""``markovrl eval RUN_DIR``: evaluate a trained run's greedy policy (mean, std, success rate)."""
+"""``markovrl eval RUN_DIR``: evaluate a trained run's greedy policy (mean, std, success rate).
+
+A run that evaluated periodically keeps its best policy in ``best/``: that one is
+evaluated by default (and the output says so); ``--final`` picks the last checkpoint.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from typing import Any
 from markovrl.agent import format_eval
 from markovrl.algorithms import get_algorithm
 from markovrl.cli._common import bounded_int, print_json, seed_int
+from markovrl.engine import BEST, CHECKPOINT, read_best
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
@@ -19,7 +24,8 @@ def register(sub: Any) -> None:
         "eval",
         help="evaluate a trained run",
         description="Evaluate a trained run's greedy policy: the mean and standard deviation "
-        "of the return and the success rate, over --episodes episodes.",
+        "of the return and the success rate, over --episodes episodes. A run with periodic "
+        "evaluation is evaluated at its best checkpoint (best/) unless --final is given.",
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by markovrl train")
     p.add_argument(
@@ -36,6 +42,11 @@ def register(sub: Any) -> None:
         default=None,
         metavar="FILE",
         help="also play one greedy episode (seed --seed) into FILE, a .gif or .mp4 (default: none)",
+    )
+    p.add_argument(
+        "--final",
+        action="store_true",
+        help="evaluate the last checkpoint, not the best one (default: best/ when the run has one)",
     )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
@@ -57,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
     info = get_algorithm(r["algo"])
     cls = info.load()
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
-    agent = cls.load(Path(run_dir.path) / "checkpoint", env=env)
+    best = None if args.final else read_best(run_dir)
+    which = BEST if best is not None else CHECKPOINT
+    agent = cls.load(Path(run_dir.path) / which, env=env)
     result = agent.evaluate(episodes=args.episodes, seed=args.seed)
     recording = None
     if render_env is not None:
@@ -71,11 +84,18 @@ def run(args: argparse.Namespace) -> int:
                 "run_dir": str(run_dir.path),
                 "algo": info.name,
                 "env": r["env"],
+                "checkpoint": which,
+                "best": best,
                 **result.as_dict(),
                 **({"recording": vars(recording)} if recording is not None else {}),
             }
         )
     else:
+        if best is not None:
+            print(
+                f"evaluating {which}/, the best periodic evaluation (mean return "
+                f"{best['mean_return']:.2f} at step {best['step']}); --final for the last"
+            )
         print(f"{info.name} on {r['env']}: " + format_eval(result))
     if recording is not None and not args.json:
         print(

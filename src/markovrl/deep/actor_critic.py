@@ -53,14 +53,22 @@ import optax
 from gymnasium import spaces
 
 from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
-from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    flatten_tree,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+    unflatten_tree,
+)
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN, dense, mlp_layers
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
-from markovrl.runs import StopOnSignal
 
 __all__ = [
     "ActorCritic",
@@ -77,7 +85,15 @@ __all__ = [
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
-CHECKPOINT = "checkpoint"  # a run's checkpoint directory (as markovrl.training has it)
+_STATE_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "steps": COUNTER,
+    "updates": COUNTER,
+    "episodes": COUNTER,
+    "envs": (list, type(None)),
+    "recent_returns": list,
+    "act_rng": (dict, type(None)),
+}
 
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
 
@@ -706,6 +722,7 @@ class OnPolicyAgent(Predictor):
 
     Config: ClassVar[type] = OnPolicyConfig
     algo: ClassVar[str] = "on-policy"
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
         env, config = preset_settings(type(self), self.algo, env, config, preset)
@@ -791,6 +808,8 @@ class OnPolicyAgent(Predictor):
         self._restore: tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None = None
         self._recent: list[float] = []  # returns of the last 100 episodes
         self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
+        self._row_returns: list[float] = []  # episodes ended since the last metrics row
+        self._row_lengths: list[int] = []
         self._build_functions()
 
     @property
@@ -812,6 +831,32 @@ class OnPolicyAgent(Predictor):
         self._theta = jax.device_put(self._flat.ravel(tree))
 
     # -- hooks for subclasses
+    update_metrics: ClassVar[tuple[str, ...]] = ("policy_loss", "value_loss", "entropy", "loss")
+    """What the update step reports (logged as ``train/<name>``)."""
+
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [f"train/{k}" for k in self.update_metrics]
+        cols += [
+            "train/explained_variance",
+            "train/learning_rate",
+            "train/episodes",
+            "train/episode_return",
+            "train/episode_length",
+            "train/episode_return_100",
+        ]
+        if self.config.eval_every:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
+
+    @property
+    def steps_done(self) -> int:
+        return self.steps
+
+    @property
+    def episodes_done(self) -> int:
+        return self._episodes_done
+
     def _check_config(self, cfg: Any) -> None:
         """Refuse settings that do not fit together (before training starts)."""
 
@@ -984,19 +1029,18 @@ class OnPolicyAgent(Predictor):
 
         Each iteration collects ``n_envs * n_steps`` steps, computes GAE advantages and
         updates. Every ``log_interval`` steps a row goes to ``run`` (``metrics.csv`` and
-        TensorBoard): ``episode_return`` and ``episode_length`` (means over the episodes
-        that ended since the last row), ``mean_return_100``, the losses (``policy_loss``,
-        ``value_loss``, ``entropy``, ``loss``; PPO adds ``approx_kl`` and
-        ``clip_fraction``), ``learning_rate`` and ``steps_per_second`` (over the interval,
+        TensorBoard): ``train/episode_return`` and ``train/episode_length`` (means over
+        the episodes that ended since the last row), ``train/episode_return_100``, the
+        losses (``train/policy_loss``, ``train/value_loss``, ``train/entropy``,
+        ``train/loss``; PPO adds ``train/approx_kl`` and ``train/clip_fraction``),
+        ``train/learning_rate`` and ``time/steps_per_second`` (over the interval,
         evaluations excluded). With ``eval_every > 0`` the greedy policy plays
         ``periodic_eval_episodes`` episodes (seeds from 10000) at the first update past
-        each multiple, logged as ``eval_mean_return`` and ``eval_std_return``. Every
+        each multiple, logged as ``eval/mean_return`` and ``eval/std_return``. Every
         callback is called after each update with ``(step, metrics)`` (returning ``False``
-        stops). SIGINT or SIGTERM (Ctrl-C) stops after the update under way: with ``run``
-        the agent is saved to ``run.path / "checkpoint"``, then ``KeyboardInterrupt`` is
-        raised. Training so stops only between rollouts, where :meth:`save` can take
-        everything a resumed run needs to go on exactly (see :meth:`save`); a second
-        signal stops at once, mid-rollout, and what is saved then resumes only roughly.
+        stops). A stop request (``self._stop``, which :mod:`markovrl.engine` sets on
+        SIGINT/SIGTERM) ends it after the update under way: between rollouts, where
+        :meth:`save` takes everything a resumed run needs to go on exactly.
         """
         if total_steps is None:
             if episodes is not None:
@@ -1006,8 +1050,7 @@ class OnPolicyAgent(Predictor):
             raise ConfigError("give a budget: total_steps")
         if total_steps < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
-        with StopOnSignal(self):
-            return self._learn(total_steps, run, callbacks, show_progress)
+        return self._learn(total_steps, run, callbacks, show_progress)
 
     def _learn(
         self,
@@ -1025,13 +1068,14 @@ class OnPolicyAgent(Predictor):
         eval_every = cfg.eval_every
         next_eval = (self.steps // eval_every + 1) * eval_every if eval_every else math.inf
         recent = self._recent
-        ep_returns: list[float] = []  # episodes ended since the last log row
-        ep_lengths: list[int] = []
+        ep_returns = self._row_returns  # episodes ended since the last log row
+        ep_lengths = self._row_lengths
         metrics: dict[str, Any] = {}
         stopped = False
         start = self.steps
         t_row, steps_row, eval_seconds = time.perf_counter(), self.steps, 0.0
-        with progress(max(0, total_steps - start), f"{self.algo} steps", show_progress) as bar:
+        with progress(total_steps, f"{self.algo} steps", show_progress) as bar:
+            bar.update(start)
             while self.steps < total_steps and not stopped:
                 rollout, self._key = collector.collect(cfg.n_steps, self._key)
                 self.steps += per_rollout
@@ -1051,7 +1095,7 @@ class OnPolicyAgent(Predictor):
                     {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
                 )
                 self.updates += 1
-                bar.advance(per_rollout)
+                bar.update(self.steps, f"return {np.mean(recent):.1f}" if recent else None)
                 evaluated: dict[str, float] = {}
                 if self.steps >= next_eval:
                     while next_eval <= self.steps:
@@ -1060,15 +1104,18 @@ class OnPolicyAgent(Predictor):
                     res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
                     eval_seconds += time.perf_counter() - t_eval
                     evaluated = {
-                        "eval_mean_return": res.mean_return,
-                        "eval_std_return": res.std_return,
+                        "eval/mean_return": res.mean_return,
+                        "eval/std_return": res.std_return,
                     }
                     self.last_eval = {"step": self.steps, **res.as_dict()}
                     if run is not None:
                         run.log(self.steps, **evaluated)
-                if self.updates % log_every == 0 or self.steps >= total_steps:
-                    metrics = {k: float(v) for k, v in m.items()}
-                    metrics["explained_variance"] = explained_variance(
+                    if self.on_eval is not None:
+                        self.on_eval(self.steps, res)
+                short = self.steps >= total_steps and run is not None and run.metrics.rows == 0
+                if self.updates % log_every == 0 or short:  # rows on a grid of updates
+                    metrics = {f"train/{k}": float(v) for k, v in m.items()}
+                    metrics["train/explained_variance"] = explained_variance(
                         batch["values"], batch["returns"]
                     )
                     if not all(math.isfinite(v) for v in metrics.values()):
@@ -1078,18 +1125,19 @@ class OnPolicyAgent(Predictor):
                         )
                     now = time.perf_counter()
                     busy = now - t_row - eval_seconds
-                    metrics["learning_rate"] = lr
-                    metrics["episodes"] = self._episodes_done
-                    metrics["steps_per_second"] = (
+                    metrics["train/learning_rate"] = lr
+                    metrics["train/episodes"] = self._episodes_done
+                    metrics["time/steps_per_second"] = (
                         (self.steps - steps_row) / busy if busy > 0 else 0.0
                     )
                     t_row, steps_row, eval_seconds = now, self.steps, 0.0
                     if ep_returns:
-                        metrics["episode_return"] = float(np.mean(ep_returns))
-                        metrics["episode_length"] = float(np.mean(ep_lengths))
-                        ep_returns, ep_lengths = [], []
+                        metrics["train/episode_return"] = float(np.mean(ep_returns))
+                        metrics["train/episode_length"] = float(np.mean(ep_lengths))
+                        ep_returns.clear()
+                        ep_lengths.clear()
                     if recent:
-                        metrics["mean_return_100"] = float(np.mean(recent))
+                        metrics["train/episode_return_100"] = float(np.mean(recent))
                     if run is not None:
                         run.log(self.steps, **metrics)
                 for cb in callbacks or []:
@@ -1102,11 +1150,6 @@ class OnPolicyAgent(Predictor):
                         stopped = True
                 if self._stop:
                     break
-        if self._stop:
-            self._stop = False
-            if run is not None:
-                self.save(Path(run.path) / CHECKPOINT)
-            raise KeyboardInterrupt
         out: dict[str, Any] = {
             "steps": self.steps,
             "updates": self.updates,
@@ -1167,6 +1210,17 @@ class OnPolicyAgent(Predictor):
         )
 
     # -- checkpoints
+    def _model_arrays(self) -> dict[str, np.ndarray]:
+        """Parameters, optimiser state, JAX key and observation statistics as named arrays."""
+        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
+        for i, leaf in enumerate(jax.tree_util.tree_leaves(self.opt_state)):
+            arrays[f"opt/{i}"] = np.asarray(leaf)
+        arrays["rng/key"] = np.asarray(self._key)
+        if self.obs_rms is not None:
+            arrays["obs_rms/mean"] = self.obs_rms.mean
+            arrays["obs_rms/var"] = self.obs_rms.var
+        return arrays
+
     def save(self, directory: str | Path) -> Path:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
 
@@ -1181,14 +1235,7 @@ class OnPolicyAgent(Predictor):
         linear schedules) is the same and the env's randomness is all in its
         ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
         """
-        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
-        leaves = jax.tree_util.tree_leaves(self.opt_state)
-        for i, leaf in enumerate(leaves):
-            arrays[f"opt/{i}"] = np.asarray(leaf)
-        arrays["rng/key"] = np.asarray(self._key)
-        if self.obs_rms is not None:
-            arrays["obs_rms/mean"] = self.obs_rms.mean
-            arrays["obs_rms/var"] = self.obs_rms.var
+        arrays: dict[str, Any] = self._model_arrays()
         episodes = None
         if self._collector is not None:
             episodes = self._collector.episode_state()
@@ -1209,6 +1256,8 @@ class OnPolicyAgent(Predictor):
             "env_id": spec.id if spec is not None else None,
             "envs": starts,
             "recent_returns": list(self._recent),
+            "row_returns": list(self._row_returns),
+            "row_lengths": list(self._row_lengths),
             "act_rng": self._act_rng.bit_generator.state,
             "last_eval": self.last_eval,
         }
@@ -1227,35 +1276,24 @@ class OnPolicyAgent(Predictor):
             raise CheckpointError(
                 f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
             )
+        check_state(state, _STATE_SCHEMA, directory)
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
         if env is None:
             if not state.get("env_id"):
                 raise CheckpointError(f"{directory} does not name its environment; pass env=")
             env = state["env_id"]
         agent = cls(env, cfg)
-        params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
-        ref: Any = jax.tree_util.tree_structure(agent.params)
-        if jax.tree_util.tree_structure(params) != ref:
-            raise CheckpointError(f"{directory}: its parameters do not fit this environment")
-        agent.params = params
-        leaves, treedef = jax.tree_util.tree_flatten(agent.opt_state)
-        try:
-            # (0-d leaves, Adam's step count, come back as shape (1,): the template's shape)
-            agent.opt_state = jax.tree_util.tree_unflatten(
-                treedef,
-                [
-                    jnp.asarray(arrays[f"opt/{i}"], leaf.dtype).reshape(leaf.shape)
-                    for i, leaf in enumerate(leaves)
-                ],
-            )
-        except (KeyError, ValueError, TypeError) as exc:
-            raise CheckpointError(
-                f"{directory}: its optimiser state does not fit this agent ({exc})"
-            ) from None
-        agent._key = jnp.asarray(arrays["rng/key"], jnp.uint32)
+        # every array as this agent's own, exactly: nothing is reshaped or cast
+        check_arrays(arrays, agent._model_arrays(), directory)
+        agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
+        treedef: Any = jax.tree_util.tree_structure(agent.opt_state)
+        agent.opt_state = jax.tree_util.tree_unflatten(
+            treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
+        )
+        agent._key = jnp.asarray(arrays["rng/key"])
         if state.get("act_rng") is not None:
-            agent._act_rng.bit_generator.state = state["act_rng"]
-        if agent.obs_rms is not None and "obs_rms/mean" in arrays:
+            restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
+        if agent.obs_rms is not None:
             agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
             agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
             agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)
@@ -1263,6 +1301,8 @@ class OnPolicyAgent(Predictor):
         agent.updates = int(state["updates"])
         agent._episodes_done = int(state.get("episodes", 0))
         agent._recent = [float(x) for x in state.get("recent_returns", [])]
+        agent._row_returns = [float(x) for x in state.get("row_returns", [])]
+        agent._row_lengths = [int(x) for x in state.get("row_lengths", [])]
         agent.last_eval = state.get("last_eval")
         if state.get("envs"):
             starts = list(state["envs"])

@@ -28,6 +28,7 @@ import math
 import time
 import warnings
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -35,7 +36,15 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 
 from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
-from markovrl.checkpoint import flatten_tree, load_checkpoint, save_checkpoint, unflatten_tree
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    flatten_tree,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+)
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
 from markovrl.errors import (
@@ -45,7 +54,6 @@ from markovrl.errors import (
     MarkovRLError,
     TrainingDiverged,
 )
-from markovrl.runs import StopOnSignal
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
@@ -53,6 +61,24 @@ if TYPE_CHECKING:
 __all__ = ["DQN", "DQNConfig", "linear_epsilon"]
 
 CHECKPOINT = "checkpoint"
+_STATE_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "counters": dict,
+    "rng": dict,
+    "act_rng": dict,
+    "replay": dict,
+    "envs": list,
+    "recent_returns": list,
+    "last_loss": (float, int, type(None)),
+    "eval_history": list,
+}
+_COUNTERS_SCHEMA: dict[str, Any] = {
+    "num_timesteps": COUNTER,
+    "n_calls": COUNTER,
+    "n_updates": COUNTER,
+    "episodes": COUNTER,
+    "target_dirty": bool,
+}
 
 
 def _h(text: str) -> dict[str, str]:
@@ -417,6 +443,17 @@ def _make_copy(env: Any) -> Any:
     return gymnasium.make(spec)
 
 
+def _tree_from(like: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
+    """``like``'s tree with each leaf taken from ``arrays`` under its flattened name."""
+    import jax
+    import jax.numpy as jnp
+
+    def leaf(path: Any, _: Any) -> Any:
+        return jnp.asarray(arrays["/".join([prefix, *(str(k.key) for k in path)])])
+
+    return jax.tree_util.tree_map_with_path(leaf, like)
+
+
 def _np_random(env: Any) -> np.random.Generator:
     return env.unwrapped.np_random  # type: ignore[no-any-return]
 
@@ -434,6 +471,8 @@ class DQN(Predictor):
     """
 
     Config: ClassVar[type[DQNConfig]] = DQNConfig
+
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(
         self,
@@ -551,6 +590,7 @@ class DQN(Predictor):
         self._pending: list[tuple[int, int, Any]] = []  # (step, updates before, losses)
         self.recent_returns: deque[float] = deque(maxlen=100)
         self.recent_lengths: deque[int] = deque(maxlen=100)
+        self._row_episodes = 0  # episodes ended by the last metrics row
         self._truth: Any = None  # GroundTruth and every state's observation, once computed
         self.last_eval: dict[str, Any] | None = None
         self.eval_history: list[tuple[int, float]] = []  # (step, greedy mean return)
@@ -565,6 +605,14 @@ class DQN(Predictor):
         self._greedy_cache: tuple[Any, Any] | None = None
 
     # ------------------------------------------------------------------ acting
+    @property
+    def steps_done(self) -> int:
+        return self.num_timesteps
+
+    @property
+    def episodes_done(self) -> int:
+        return self.episodes
+
     def epsilon(self, t: int, total: int) -> float:
         """The exploration rate at env step ``t`` of a run of ``total`` steps."""
         c = self.config
@@ -745,8 +793,9 @@ class DQN(Predictor):
 
         ``episodes`` (also absolute) stops earlier once that many episodes have ended. With
         ``run``, metrics go to ``run.log`` and checkpoints to ``run.path / "checkpoint"``
-        (every ``checkpoint_every`` steps, and on Ctrl-C or SIGTERM, after which
-        ``KeyboardInterrupt`` is raised at a consistent point).
+        (every ``checkpoint_every`` steps). A stop request (``self._stop``, which
+        :mod:`markovrl.engine` sets on SIGINT/SIGTERM) ends it after the env step under
+        way, where :meth:`save` takes everything a resumed run needs.
         """
         cfg = self.config
         if total_steps is None:
@@ -770,8 +819,7 @@ class DQN(Predictor):
             raise ConfigError(
                 f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
             )
-        with StopOnSignal(self):
-            return self._learn(total, episodes, run, callbacks or [], show_progress)
+        return self._learn(total, episodes, run, callbacks or [], show_progress)
 
     def _learn(
         self,
@@ -891,9 +939,13 @@ class DQN(Predictor):
                         if run is not None:
                             run.log(
                                 now,
-                                eval_mean_return=res.mean_return,
-                                eval_std_return=res.std_return,
+                                **{
+                                    "eval/mean_return": res.mean_return,
+                                    "eval/std_return": res.std_return,
+                                },
                             )
+                        if self.on_eval is not None:
+                            self.on_eval(now, res)
                     if now >= next_log:
                         next_log += log_every
                         self._check_losses()
@@ -925,11 +977,9 @@ class DQN(Predictor):
             bar.update(self.num_timesteps)
         self._store_state(state)
         self._check_losses()
-        if self._stop:
-            self._stop = False
-            if run is not None:
-                self.save(Path(run.path) / CHECKPOINT)
-            raise KeyboardInterrupt
+        if run is not None and run.metrics.rows == 0 and not self._stop:
+            # a run (budget) shorter than its log interval
+            run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
         seconds = time.perf_counter() - t_start
         out: dict[str, Any] = {
             "steps": self.num_timesteps,
@@ -994,30 +1044,53 @@ class DQN(Predictor):
             self._last_loss = float(losses.mean())
             self._last_finite = (step, self._last_loss)
 
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [
+            "train/episodes",
+            "train/episode_return",
+            "train/episode_length",
+            "train/episode_return_100",
+            "train/epsilon",
+            "train/n_updates",
+            "train/loss",
+            "train/mean_q",
+        ]
+        if self._ground_truth():
+            cols += [
+                "truth/q_error_inf",
+                "truth/v_greedy_s0",
+                "truth/v_star_s0",
+                "truth/greedy_gap",
+            ]
+        if self.config.eval_every:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
+
     def _metrics(self, total: int, seconds: float, steps: int) -> dict[str, Any]:
         m: dict[str, Any] = {
-            "epsilon": self.epsilon(self.num_timesteps, total)
+            "train/epsilon": self.epsilon(self.num_timesteps, total)
             if self.num_timesteps >= self.config.learning_starts
             else 1.0,
-            "episodes": self.episodes,
-            "n_updates": self.n_updates,
-            "steps_per_second": steps / seconds if seconds > 0 else 0.0,
+            "train/episodes": self.episodes,
+            "train/n_updates": self.n_updates,
+            "time/steps_per_second": steps / seconds if seconds > 0 else 0.0,
         }
         if self._last_loss is not None:
-            m["loss"] = self._last_loss
+            m["train/loss"] = self._last_loss
+        # the episodes that ended since the last row (at most the last 100 are kept)
+        k = min(self.episodes - self._row_episodes, len(self.recent_returns))
+        self._row_episodes = self.episodes
+        if k > 0:
+            m["train/episode_return"] = float(np.mean(list(self.recent_returns)[-k:]))
+            m["train/episode_length"] = float(np.mean(list(self.recent_lengths)[-k:]))
         if self.recent_returns:
-            m["mean_return"] = float(np.mean(self.recent_returns))
-            m["mean_length"] = float(np.mean(self.recent_lengths)) if self.recent_lengths else 0.0
+            m["train/episode_return_100"] = float(np.mean(self.recent_returns))
         m.update(self._q_metrics())
         return m
 
-    def _q_metrics(self) -> dict[str, float]:
-        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
-
-        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
-        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
-        is taken over the current observations. Nothing here draws from a training RNG.
-        """
+    def _ground_truth(self) -> Any:
+        """``(GroundTruth, every state's observation)`` where the env has an exact model, else False."""
         if self._truth is None:
             self._truth = False
             try:
@@ -1036,14 +1109,23 @@ class DQN(Predictor):
                     self._truth = (GroundTruth(mdp), all_obs)
             except (MarkovRLError, ValueError, TypeError, AttributeError, RuntimeError):
                 self._truth = False
-        if self._truth:
+        return self._truth
+
+    def _q_metrics(self) -> dict[str, float]:
+        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
+
+        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
+        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
+        is taken over the current observations. Nothing here draws from a training RNG.
+        """
+        if self._ground_truth():
             truth, all_obs = self._truth
             q = np.asarray(self.q_values(all_obs), dtype=np.float64)
-            out = {"mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
-            out.update(truth.measure(q))
+            out = {"train/mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
+            out.update({f"truth/{k}": v for k, v in truth.measure(q).items()})
             return out
         if self._obs is not None:
-            return {"mean_q": float(np.mean(np.max(self.q_values(self._obs), axis=-1)))}
+            return {"train/mean_q": float(np.mean(np.max(self.q_values(self._obs), axis=-1)))}
         return {}
 
     def _device_state(self) -> Any:
@@ -1060,16 +1142,23 @@ class DQN(Predictor):
         self.params, self.target_params, self.opt_state = state[0], state[1], state[2]
 
     # ------------------------------------------------------------------ checkpoints
-    def save(self, directory: str | Path) -> Path:
-        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+    def _model_arrays(self) -> dict[str, np.ndarray]:
+        """The network, target network, optimiser state and JAX key as named host arrays."""
         import jax
 
-        arrays: dict[str, Any] = {}
+        arrays: dict[str, np.ndarray] = {}
         arrays.update(flatten_tree(jax.device_get(self.params), "params"))
         arrays.update(flatten_tree(jax.device_get(self.target_params), "target"))
         for i, leaf in enumerate(jax.tree.leaves(jax.device_get(self.opt_state))):
             arrays[f"opt/{i}"] = np.asarray(leaf)
         arrays["jax_key"] = np.asarray(self._key)
+        return arrays
+
+    def save(self, directory: str | Path) -> Path:
+        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+        import jax
+
+        arrays = self._model_arrays()
         arrays.update(self.buffer.state_arrays())
         envs_state: list[dict[str, Any]] = []
         if self._obs is not None:
@@ -1087,12 +1176,14 @@ class DQN(Predictor):
                 "n_updates": self.n_updates,
                 "episodes": self.episodes,
                 "target_dirty": self._target_dirty,
+                "row_episodes": self._row_episodes,
             },
             "rng": self.rng.bit_generator.state,
             "act_rng": self._act_rng.bit_generator.state,
             "replay": self.buffer.state_dict(),
             "envs": envs_state,
             "recent_returns": list(self.recent_returns),
+            "recent_lengths": list(self.recent_lengths),
             "last_loss": self._last_loss,
             "last_eval": self.last_eval,
             "eval_history": self.eval_history,
@@ -1109,6 +1200,8 @@ class DQN(Predictor):
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != "dqn":
             raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
+        check_state(state, _STATE_SCHEMA, directory)
+        check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
         if env is None:
             if not state.get("env_id"):
@@ -1117,28 +1210,13 @@ class DQN(Predictor):
 
             env = make_env(state["env_id"])
         agent = cls(env, cfg)
-
-        def tree(prefix: str, like: Any) -> Any:
-            flat = {k: v for k, v in arrays.items() if k.startswith(prefix + "/")}
-            loaded = unflatten_tree(flat, prefix)
-            want: Any = jax.tree.structure(jax.device_get(like))
-            got: Any = jax.tree.structure(loaded)
-            if want != got:
-                raise CheckpointError(f"checkpoint {directory}: {prefix} does not fit this network")
-            return jax.tree.map(lambda a, t: jnp.asarray(a).reshape(np.shape(t)), loaded, like)
-
+        # every array as this agent's own, exactly: nothing is reshaped or cast
+        check_arrays(arrays, agent._model_arrays(), directory)
         try:
-            agent.params = tree("params", agent.params)
-            agent.target_params = tree("target", agent.target_params)
+            agent.params = _tree_from(agent.params, arrays, "params")
+            agent.target_params = _tree_from(agent.target_params, arrays, "target")
             treedef: Any = jax.tree.structure(agent.opt_state)
-            k = int(state["n_opt_leaves"])
-            if k != treedef.num_leaves:
-                raise CheckpointError(f"checkpoint {directory}: optimiser state does not fit")
-            # (checkpoint.save_checkpoint stores 0-d arrays as shape (1,): reshape to the template)
-            template = jax.tree.leaves(agent.opt_state)
-            leaves = [
-                jnp.asarray(arrays[f"opt/{i}"]).reshape(np.shape(template[i])) for i in range(k)
-            ]
+            leaves = [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
             agent.opt_state = jax.tree.unflatten(treedef, leaves)
             agent._key = jnp.asarray(arrays["jax_key"])
             c = state["counters"]
@@ -1147,10 +1225,12 @@ class DQN(Predictor):
             agent.n_updates = int(c["n_updates"])
             agent.episodes = int(c["episodes"])
             agent._target_dirty = bool(c["target_dirty"])
-            agent.rng.bit_generator.state = state["rng"]
-            agent._act_rng.bit_generator.state = state["act_rng"]
+            restore_rng(agent.rng, state["rng"], "rng", directory)
+            restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
             agent.buffer.load_state(arrays, state["replay"])
             agent.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
+            agent.recent_lengths.extend(int(x) for x in state.get("recent_lengths", []))
+            agent._row_episodes = int(c.get("row_episodes", agent.episodes))
             agent._last_loss = state.get("last_loss")
             agent.last_eval = state.get("last_eval")
             agent.eval_history = [(int(a), float(b)) for a, b in state.get("eval_history", [])]

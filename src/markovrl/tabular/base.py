@@ -13,10 +13,11 @@ arrays with the environment's own generator; otherwise the generic path steps an
 Gymnasium environment with Discrete spaces through ``env.step``. Both consume the
 learner's generator and the environment's in the same order, so with the same seed they
 give the same Q-table. The learner's generator and the environment's seed both come
-from ``SeedSequence(config.seed)``.
+from ``SeedSequence(config.seed)``; a checkpoint holds both generators' states.
 
 Where a model exists, ``learn`` logs ``||Q - Q*||_inf`` and the greedy policy's exact
-value against the optimum into the run's ``metrics.csv`` every ``log_every`` episodes.
+value against the optimum (``truth/q_error_inf``, ``truth/v_greedy_s0``) into the run's
+``metrics.csv`` every ``log_every`` episodes.
 """
 
 from __future__ import annotations
@@ -31,12 +32,26 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
-from markovrl.checkpoint import load_checkpoint, save_checkpoint
+from markovrl.agent import (
+    Callback,
+    EvalResult,
+    Predictor,
+    evaluate_policy_in_env,
+    preset_settings,
+    time_limit_of,
+)
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+)
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
-from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model, time_limit_of
+from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model
 from markovrl.tabular.config import TabularConfig
 
 if TYPE_CHECKING:
@@ -46,6 +61,7 @@ __all__ = ["TabularLearner", "check_discrete_env"]
 
 _BIG = 2**62
 _KERNEL_EPISODES = 2**14
+_CALL_SECONDS = 0.25  # the longest a call of episodes should run before a stop check
 
 
 def _env_name(env: Any) -> str:
@@ -147,6 +163,8 @@ class TabularLearner(Predictor):
     Config: ClassVar[type] = TabularConfig
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
+    budget_is_relative: ClassVar[bool] = True  # learn(episodes=N) runs N more
+    on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
         env, config = preset_settings(type(self), self.name, env, config, preset)
@@ -169,6 +187,11 @@ class TabularLearner(Predictor):
         self.episodes_done = 0
         self.steps_done = 0
         self._env_seeded = False
+        self._stop = False  # set by SIGINT/SIGTERM (markovrl.engine): stop between calls
+        self._call_episodes = 16  # episodes per call of the loop, grown to _CALL_SECONDS
+        self._row_returns: list[float] = []  # the episodes since the last metrics row
+        self._row_lengths: list[int] = []
+        self._row_t0, self._row_steps = time.perf_counter(), 0
         self._eps = cfg.epsilon_schedule_obj()
         self._alpha = cfg.alpha_schedule_obj()
         self._tie_random = cfg.tie_break == "random"
@@ -275,60 +298,74 @@ class TabularLearner(Predictor):
         ep_budget = int(episodes) if episodes is not None else _BIG
         step_budget = int(total_steps) if total_steps is not None else _BIG
         cfg = self.config
+        ep0, st0 = self.episodes_done, self.steps_done
+        # rows fall on a grid of episode counts over the learner's life, so a resumed run
+        # logs exactly the rows an unbroken one does (the episodes since the last row are
+        # kept in the checkpoint)
         if cfg.log_every > 0:
-            chunk = cfg.log_every
+            every = cfg.log_every
         elif episodes is not None:
-            chunk = max(1, ep_budget // 100)
+            every = max(1, (ep0 + ep_budget) // 100)
         else:
-            chunk = 1000
+            every = 1000
+        ev = cfg.eval_every
         truth = self.ground_truth() if (cfg.track_truth and run is not None) else None
         from markovrl.runs import progress
 
         t0 = time.perf_counter()
-        ep0, st0 = self.episodes_done, self.steps_done
         last: dict[str, Any] = {}
-        eval_mark = self.episodes_done // cfg.eval_every if cfg.eval_every > 0 else 0
-        total = ep_budget if episodes is not None else step_budget
+        # the bar counts over the learner's life: a resumed run's starts where it stopped
+        total = ep0 + ep_budget if episodes is not None else st0 + step_budget
         # steps per second over the interval since the last row, the row's own work (ground
         # truth, logging) included: the kernel alone runs two orders of magnitude faster
-        t_row, steps_row = t0, self.steps_done
+        self._row_t0 = t0
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
-            while self.episodes_done - ep0 < ep_budget and self.steps_done - st0 < step_budget:
+            bar.update(ep0 if episodes is not None else st0)
+            while (
+                self.episodes_done - ep0 < ep_budget
+                and self.steps_done - st0 < step_budget
+                and not self._stop
+            ):
+                e = self.episodes_done
                 max_steps = step_budget - (self.steps_done - st0)
+                to_row = every - e % every
+                if ev > 0:
+                    to_row = min(to_row, ev - e % ev)
                 # an episode takes at least one step; cap the per-call schedule arrays
-                n = min(chunk, ep_budget - (self.episodes_done - ep0), max_steps, 1_000_000)
+                n = min(to_row, ep_budget - (e - ep0), max_steps, 1_000_000)
+                steps_before = self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
-                now = time.perf_counter()
-                per_second = (
-                    (self.steps_done - steps_row) / (now - t_row) if now > t_row else float("nan")
-                )
-                t_row, steps_row = now, self.steps_done
-                metrics: dict[str, Any] = {
-                    "episode": self.episodes_done,
-                    "epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
-                    "mean_return": float(np.mean(rets)) if rets.size else float("nan"),
-                    "mean_length": float(np.mean(lens)) if lens.size else float("nan"),
-                    "mean_q": float(np.mean(self.q)),
-                    "steps_per_second": per_second,
-                }
-                if truth is not None:
-                    metrics.update(truth.measure(self.q))
-                if cfg.eval_every > 0 and self.episodes_done // cfg.eval_every > eval_mark:
-                    eval_mark = self.episodes_done // cfg.eval_every
-                    metrics["eval_return"] = self._periodic_eval().mean_return
-                last = metrics
+                self._row_steps += self.steps_done - steps_before
+                self._row_returns += rets.tolist()
+                self._row_lengths += lens.tolist()
+                e = self.episodes_done
+                row: dict[str, Any] = {}
+                if len(rets) and e % every == 0:
+                    row = self._train_row(truth)
+                if len(rets) and ev > 0 and e % ev == 0:
+                    res = self._periodic_eval()
+                    row["eval/mean_return"] = res.mean_return
+                    row["eval/std_return"] = res.std_return
+                    if self.on_eval is not None:
+                        self.on_eval(self.steps_done, res)
+                if not row:
+                    continue
+                last.update(row)
                 if run is not None:
-                    run.log(self.steps_done, **metrics)
+                    run.log(self.steps_done, **row)
                 stop = False
                 for cb in callbacks or []:
-                    if cb(self.steps_done, metrics) is False:
+                    if cb(self.steps_done, row) is False:
                         stop = True
-                if episodes is not None:
-                    bar.update(self.episodes_done - ep0)
-                else:
-                    bar.update(self.steps_done - st0)
+                info = f"return {last.get('train/episode_return', float('nan')):.2f}"
+                bar.update(self.episodes_done if episodes is not None else self.steps_done, info)
                 if stop:
                     break
+            if run is not None and run.metrics.rows == 0 and self._row_returns and not self._stop:
+                row = self._train_row(truth)  # a run (budget) shorter than its log interval
+                last.update(row)
+                run.log(self.steps_done, **row)
+            bar.update(self.episodes_done if episodes is not None else self.steps_done)
         seconds = time.perf_counter() - t0
         steps = self.steps_done - st0
         summary: dict[str, Any] = {
@@ -340,10 +377,51 @@ class TabularLearner(Predictor):
             "learn_seconds": seconds,
             "updates_per_second": steps / seconds if seconds > 0 else float("nan"),
         }
-        for k in ("q_error_inf", "v_greedy_s0", "v_star_s0", "mean_return"):
+        for k in ("truth/q_error_inf", "truth/v_greedy_s0", "truth/v_star_s0"):
             if k in last:
-                summary[k] = last[k]
+                summary[k.split("/")[1]] = last[k]
+        if "train/episode_return" in last:
+            summary["mean_return"] = last["train/episode_return"]
         return summary
+
+    def _train_row(self, truth: GroundTruth | None) -> dict[str, Any]:
+        """The metrics row of the episodes since the last one (which it then forgets)."""
+        rets, lens = self._row_returns, self._row_lengths
+        now = time.perf_counter()
+        secs, steps = now - self._row_t0, self._row_steps
+        row: dict[str, Any] = {
+            "train/episodes": self.episodes_done,
+            "train/epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
+            "train/episode_return": float(np.mean(rets)) if rets else float("nan"),
+            "train/episode_length": float(np.mean(lens)) if lens else float("nan"),
+            "train/mean_q": float(np.mean(self.q)),
+            "time/steps_per_second": steps / secs if secs > 0 else float("nan"),
+        }
+        if truth is not None:
+            row.update({f"truth/{k}": v for k, v in truth.measure(self.q).items()})
+        self._row_returns, self._row_lengths = [], []
+        self._row_t0, self._row_steps = now, 0
+        return row
+
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [
+            "train/episodes",
+            "train/epsilon",
+            "train/episode_return",
+            "train/episode_length",
+            "train/mean_q",
+        ]
+        if self.config.track_truth and self.ground_truth() is not None:
+            cols += [
+                "truth/q_error_inf",
+                "truth/v_greedy_s0",
+                "truth/v_star_s0",
+                "truth/greedy_gap",
+            ]
+        if self.config.eval_every > 0:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
 
     def _first_state(self) -> int:
         """Seed the environment on the very first episode (both paths do this in Python)."""
@@ -366,32 +444,50 @@ class TabularLearner(Predictor):
         return eps, alpha
 
     def _run_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        if self.backend == "compiled":
-            # calls of at most _KERNEL_EPISODES episodes: the per-episode schedule and
-            # result arrays stay small (allocating them for a million episodes at a time
-            # cost more than short episodes' steps), and the results are the same
-            rets_l: list[np.ndarray] = []
-            lens_l: list[np.ndarray] = []
-            done, st0 = 0, self.steps_done
-            while done < n and self.steps_done - st0 < max_steps:
-                k = min(n - done, _KERNEL_EPISODES)
-                rets, lens = self._compiled_chunk(k, max_steps - (self.steps_done - st0))
+        """Up to ``n`` episodes within ``max_steps`` steps, in calls sized to last well under
+        a second each (numba cannot be interrupted, and a Python loop checks nothing), so
+        that a stop request (``self._stop``, set by SIGINT/SIGTERM) is honoured between two
+        calls within about a second. The size of the calls does not change the results:
+        every call goes on with the same generators, counters and tables."""
+        compiled = self.backend == "compiled"
+        rets_l: list[np.ndarray] = []
+        lens_l: list[np.ndarray] = []
+        done, st0 = 0, self.steps_done
+        if not compiled:
+            self._uniforms = Uniforms(self.rng)
+            self._begin_generic()
+        try:
+            while done < n and self.steps_done - st0 < max_steps and not self._stop:
+                k = min(n - done, self._call_episodes)
+                left = max_steps - (self.steps_done - st0)
+                t0 = time.perf_counter()
+                if compiled:
+                    rets, lens = self._compiled_chunk(k, left)
+                else:
+                    g_rets, g_lens = self._generic_chunk(k, left)
+                    self.episodes_done += len(g_rets)
+                    self.steps_done += int(sum(g_lens))
+                    rets = np.asarray(g_rets, dtype=np.float64)
+                    lens = np.asarray(g_lens, dtype=np.int64)
+                dt = time.perf_counter() - t0
+                if dt < _CALL_SECONDS / 4 and len(rets) == k:
+                    self._call_episodes = min(2 * self._call_episodes, _KERNEL_EPISODES)
+                elif dt > _CALL_SECONDS:
+                    self._call_episodes = max(1, self._call_episodes // 2)
                 rets_l.append(rets)
                 lens_l.append(lens)
                 done += len(rets)
-            if len(rets_l) == 1:
-                return rets_l[0], lens_l[0]
-            return np.concatenate(rets_l), np.concatenate(lens_l)
-        self._uniforms = Uniforms(self.rng)
-        self._begin_generic()
-        try:
-            g_rets, g_lens = self._generic_chunk(n, max_steps)
+                if len(rets) == 0:
+                    break
         finally:
-            self._end_generic()
-            self._uniforms.close()
-        self.episodes_done += len(g_rets)
-        self.steps_done += int(sum(g_lens))
-        return np.asarray(g_rets, dtype=np.float64), np.asarray(g_lens, dtype=np.int64)
+            if not compiled:
+                self._end_generic()
+                self._uniforms.close()
+        if not rets_l:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        if len(rets_l) == 1:
+            return rets_l[0], lens_l[0]
+        return np.concatenate(rets_l), np.concatenate(lens_l)
 
     _rows: list[Any] | None = None
     _crows: list[Any] | None = None
@@ -461,12 +557,22 @@ class TabularLearner(Predictor):
             spec = getattr(self.env, "spec", None)
             self._eval_env = gymnasium.make(spec) if spec is not None else self.env
         return evaluate_policy_in_env(
-            self._eval_env, self.act, episodes=self.config.periodic_eval_episodes, seed=1_000_000
+            self._eval_env,
+            self.act,
+            episodes=self.config.periodic_eval_episodes,
+            seed=1_000_000,
+            max_episode_steps=self.time_limit or None,
         )
 
     def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
         """Greedy episodes in the environment (mean, std and success rate of the return)."""
-        return evaluate_policy_in_env(self.env, self.act, episodes=episodes, seed=seed)
+        return evaluate_policy_in_env(
+            self.env,
+            self.act,
+            episodes=episodes,
+            seed=seed,
+            max_episode_steps=self.time_limit or None,
+        )
 
     # ------------------------------------------------------------------ persistence
     def _arrays(self) -> dict[str, np.ndarray]:
@@ -476,8 +582,30 @@ class TabularLearner(Predictor):
         self.q = np.array(arrays["q"], dtype=np.float64)
         self.counts = np.array(arrays["counts"], dtype=np.int64)
 
+    _STATE_SCHEMA: ClassVar[dict[str, Any]] = {
+        "algo": str,
+        "config": dict,
+        "episodes_done": COUNTER,
+        "steps_done": COUNTER,
+        "env_seeded": bool,
+        "rng": dict,
+        "env_rng": (dict, type(None)),
+        "row_returns": list,
+        "row_lengths": list,
+        "n_states": COUNTER,
+        "n_actions": COUNTER,
+    }
+
     def save(self, directory: str | Path) -> Path:
-        """Write the Q-table(s), visit counts, counters, config and RNG state (safetensors + JSON)."""
+        """Write the Q-table(s), visit counts, counters, config and RNG states (safetensors + JSON).
+
+        Both generators are saved, the learner's and the environment's ``np_random``
+        (training stops between episodes, so nothing else of the environment is under
+        way): :meth:`load` then goes on with exactly the streams an unbroken run uses.
+        """
+        env_rng = None
+        if self._env_seeded:
+            env_rng = self.env.unwrapped.np_random.bit_generator.state
         state = {
             "algo": self.name,
             "config": dataclasses.asdict(self.config),
@@ -485,6 +613,9 @@ class TabularLearner(Predictor):
             "steps_done": self.steps_done,
             "env_seeded": self._env_seeded,
             "rng": self.rng.bit_generator.state,
+            "env_rng": env_rng,
+            "row_returns": self._row_returns,
+            "row_lengths": self._row_lengths,
             "n_states": self.n_states,
             "n_actions": self.n_actions,
             "env_id": getattr(getattr(self.env, "spec", None), "id", None),
@@ -493,7 +624,12 @@ class TabularLearner(Predictor):
 
     @classmethod
     def load(cls, directory: str | Path, env: Any = None) -> TabularLearner:
-        """Load a learner saved by :meth:`save`; it acts greedily exactly as the saved one did."""
+        """Load a learner saved by :meth:`save`; it acts, and trains on, exactly as the saved one.
+
+        Raises:
+            CheckpointError: the checkpoint is of another learner, or a field or array is
+                missing or of the wrong type, shape or dtype (the message names it).
+        """
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.name:
             raise CheckpointError(
@@ -501,6 +637,7 @@ class TabularLearner(Predictor):
             )
         if env is None:
             raise CheckpointError(f"loading a {cls.name} learner needs its environment (env=...)")
+        check_state(state, cls._STATE_SCHEMA, directory)
         from markovrl.config import config_from_mapping
 
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=str(directory))
@@ -511,13 +648,16 @@ class TabularLearner(Predictor):
                 f"{state['n_actions']} actions; this environment has {agent.n_states} and "
                 f"{agent.n_actions}"
             )
+        check_arrays(arrays, agent._arrays(), directory)
         agent._set_arrays(arrays)
         agent.episodes_done = int(state["episodes_done"])
         agent.steps_done = int(state["steps_done"])
-        agent.rng.bit_generator.state = state["rng"]
-        # A loaded learner's environment is a new object: seed it afresh on the next episode,
-        # from the seed and the episode count, so a resumed run is reproducible.
-        agent._env_seeded = False
-        ss = np.random.SeedSequence([int(cfg.seed), agent.episodes_done])
-        agent.env_seed = int(ss.generate_state(1)[0])
+        restore_rng(agent.rng, state["rng"], "rng", directory)
+        agent._row_returns = [float(x) for x in state["row_returns"]]
+        agent._row_lengths = [int(x) for x in state["row_lengths"]]
+        if state["env_seeded"] and state["env_rng"] is not None:
+            # a fresh env object: reset it once, then give it the saved generator
+            agent.env.reset(seed=0)
+            restore_rng(agent.env.unwrapped.np_random, state["env_rng"], "env_rng", directory)
+            agent._env_seeded = True
         return agent
