@@ -337,28 +337,9 @@ def test_numpy_in_numpy_out_and_jax_jit_agree(name: str) -> None:
 
 
 # --------------------------------------------------------------------------- today's agents
-# The current agents compute these losses in place; each check below feeds the same
-# fixed inputs to the agent's compiled update and to the functions above, and compares.
-def test_distributions_equal_actor_critics_bit_for_bit() -> None:
-    from markovrl.deep import actor_critic as ac
-
-    rng = np.random.default_rng(3)
-    logits = jnp.asarray(rng.normal(size=(6, 4)) * 3, jnp.float32)
-    a = jnp.asarray(rng.integers(0, 4, size=6))
-    mean = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
-    log_std = jnp.asarray(rng.normal(size=2), jnp.float32)
-    x = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
-    pairs = [
-        (L.categorical_log_prob(logits, a), ac.categorical_log_prob(logits, a)),
-        (L.categorical_entropy(logits), ac.categorical_entropy(logits)),
-        (L.gaussian_log_prob(mean, log_std, x), ac.gaussian_log_prob(mean, log_std, x)),
-        (L.gaussian_entropy(log_std), ac.gaussian_entropy(log_std)),
-    ]
-    for mine, theirs in pairs:
-        assert mine.dtype == theirs.dtype
-        np.testing.assert_array_equal(mine, theirs)
-
-
+# The agents' compiled updates against the same step assembled here from the functions
+# above: a check of the wiring (which network gives the target, where the gradient stops,
+# which values the value clip is around), on fixed inputs.
 def _replay_sample(rng: np.random.Generator, batch: int) -> Any:
     from markovrl.deep.replay import ReplaySample
 
@@ -378,7 +359,7 @@ def _replay_sample(rng: np.random.Generator, batch: int) -> Any:
 def test_td_loss_and_target_updates_equal_dqns(kind: str, double: bool, tau: float) -> None:
     import optax
 
-    from markovrl.deep.dqn import _functions  # the update's factory, where the loss is today
+    from markovrl.deep.dqn import _functions  # the update's factory
     from markovrl.deep.networks import QNetwork, q_forward
 
     net = QNetwork(n_actions=3, features=(8, 8))

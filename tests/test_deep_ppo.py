@@ -14,7 +14,7 @@ pytest.importorskip("jax")
 import jax
 
 from markovrl.cli import main
-from markovrl.deep.actor_critic import gaussian_entropy, gaussian_log_prob
+from markovrl.deep.losses import gaussian_entropy, gaussian_log_prob
 from markovrl.deep.ppo import PPO, PPOConfig
 from markovrl.envs.make import make_env
 

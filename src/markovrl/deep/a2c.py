@@ -25,6 +25,7 @@ from typing import Any, ClassVar, Literal
 import jax
 import optax
 
+from markovrl.deep import losses
 from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
 from markovrl.errors import ConfigError
 
@@ -76,12 +77,10 @@ class A2C(OnPolicyAgent):
             logp, ent, v = dist_terms(net, discrete, unravel(theta), obs, actions)
             adv = batch["advantages"]
             if cfg.normalize_advantage:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            pg = -(jax.lax.stop_gradient(adv) * logp).mean()
-            v_loss = ((batch["returns"] - v) ** 2).mean()
-            ent_loss = -ent.mean()
-            loss = pg + cfg.ent_coef * ent_loss + cfg.vf_coef * v_loss
-            return loss, {"policy_loss": pg, "value_loss": v_loss, "entropy": -ent_loss}
+                adv = losses.normalize_advantages(adv)
+            return losses.a2c_loss(
+                logp, ent, v, adv, batch["returns"], vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef
+            )
 
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 

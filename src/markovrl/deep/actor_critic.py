@@ -64,6 +64,7 @@ from markovrl.checkpoint import (
     unflatten_tree,
 )
 from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
 from markovrl.deep.host import HostActorCritic
@@ -77,14 +78,9 @@ __all__ = [
     "OnPolicyConfig",
     "RolloutCollector",
     "RunningMeanStd",
-    "categorical_entropy",
-    "categorical_log_prob",
-    "gaussian_entropy",
-    "gaussian_log_prob",
     "make_vector_env",
 ]
 
-_LOG_2PI = math.log(2.0 * math.pi)
 _STATE_SCHEMA: dict[str, Any] = {
     "config": dict,
     "steps": COUNTER,
@@ -96,39 +92,6 @@ _STATE_SCHEMA: dict[str, Any] = {
 }
 
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
-
-
-# --------------------------------------------------------------------------- distributions
-def categorical_log_prob(logits: Any, actions: Any) -> Any:
-    """``log pi(a | s)`` of a categorical policy given its logits (last axis)."""
-    return _pick(jax.nn.log_softmax(logits), actions)
-
-
-def _pick(logp: Any, actions: Any) -> Any:
-    # logp[..., a] as a masked sum: the same value as a gather (every other term is an
-    # exact 0), and XLA:CPU compiles it (and its gradient) much faster than gather/scatter
-    mask = actions[..., None].astype(jnp.int32) == jnp.arange(logp.shape[-1], dtype=jnp.int32)
-    return jnp.where(mask, logp, 0.0).sum(-1)
-
-
-def categorical_entropy(logits: Any) -> Any:
-    """``H(pi(. | s)) = -sum_a pi(a|s) log pi(a|s)``."""
-    return _entropy(jax.nn.log_softmax(logits))
-
-
-def _entropy(logp: Any) -> Any:
-    return -(jnp.exp(logp) * logp).sum(-1)
-
-
-def gaussian_log_prob(mean: Any, log_std: Any, actions: Any) -> Any:
-    """``log N(a; mean, diag(exp(log_std))^2)`` summed over action dimensions."""
-    z = (actions - mean) * jnp.exp(-log_std)
-    return (-0.5 * z**2 - log_std - 0.5 * _LOG_2PI).sum(-1)
-
-
-def gaussian_entropy(log_std: Any) -> Any:
-    """Entropy of the diagonal Gaussian, ``sum_i (log_std_i + (1 + log 2 pi) / 2)``."""
-    return (log_std + 0.5 * (1.0 + _LOG_2PI)).sum(-1)
 
 
 def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
@@ -271,11 +234,10 @@ def dist_terms(
     """``(log pi(a|s), entropy H(pi(.|s)), V(s))`` of a batch under ``net``'s policy."""
     out, value = forward(net, params, obs)
     if discrete:
-        logp_all = jax.nn.log_softmax(out)  # one log-softmax for log pi(a|s) and H
-        return _pick(logp_all, actions), _entropy(logp_all), value
+        return (*losses.categorical_log_prob_and_entropy(out, actions), value)
     log_std = params["log_std"]
-    logp = gaussian_log_prob(out, log_std, actions)
-    ent = jnp.broadcast_to(gaussian_entropy(log_std), logp.shape)
+    logp = losses.gaussian_log_prob(out, log_std, actions)
+    ent = jnp.broadcast_to(losses.gaussian_entropy(log_std), logp.shape)
     return logp, ent, value
 
 
@@ -906,10 +868,10 @@ class OnPolicyAgent(Predictor):
             out, value = forward(net, params, obs)
             if discrete:
                 a = jax.random.categorical(key, out)
-                return a, categorical_log_prob(out, a), value
+                return a, losses.categorical_log_prob(out, a), value
             std = jnp.exp(params["log_std"])
             a = out + std * jax.random.normal(key, out.shape)
-            return a, gaussian_log_prob(out, params["log_std"], a), value
+            return a, losses.gaussian_log_prob(out, params["log_std"], a), value
 
         @jax.jit
         def mode_fn(theta: Any, obs: Any) -> Any:

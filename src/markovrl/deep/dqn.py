@@ -259,7 +259,7 @@ def _batches_per_slice(g: int, rows: int) -> int:
 def _functions(
     net: Any,
     one_hot: int,
-    loss_kind: str,
+    loss_kind: Literal["huber", "squared"],
     double_q: bool,
     target_network: bool,
     per_update_target: bool,
@@ -274,7 +274,8 @@ def _functions(
     import jax.numpy as jnp
     import optax
 
-    from markovrl.bellman import bellman_error, double_q_learning_target, q_learning_target
+    from markovrl.bellman import q_learning_target
+    from markovrl.deep import losses
     from markovrl.deep.networks import QNetwork, q_forward
 
     own = type(net) is QNetwork  # markovrl's own network: evaluated by q_forward
@@ -300,28 +301,22 @@ def _functions(
     opt = optax.chain(*chain)
 
     def loss_fn(params: Any, target: Any, b: ReplaySample, q_next: Any) -> Any:
-        q = q_values(params, b.obs)
-        q_sa = jnp.take_along_axis(q, b.actions[:, None].astype(jnp.int32), axis=-1)[:, 0]
         if q_next is None:
             q_next = q_values(target, b.next_obs)
         if double_q:
-            q_sel = jax.lax.stop_gradient(q_values(params, b.next_obs))
-            y = double_q_learning_target(b.rewards, b.discounts, q_next, q_sel)
+            y = losses.double_dqn_target(
+                b.rewards, b.discounts, q_next, q_values(params, b.next_obs)
+            )
         else:
             y = q_learning_target(b.rewards, b.discounts, q_next)
-        delta = bellman_error(jax.lax.stop_gradient(y), q_sa)
-        if loss_kind == "huber":
-            per = optax.huber_loss(delta, delta=1.0)
-        else:
-            per = jnp.square(delta)
-        return jnp.mean(b.weights * per), delta
+        return losses.td_loss(
+            q_values(params, b.obs), b.actions, y, loss=loss_kind, weights=b.weights
+        )
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
     def polyak(target: Any, params: Any) -> Any:
-        if tau == 1.0:
-            return params
-        return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
+        return losses.polyak_update(target, params, tau)
 
     def one_update(state: Any, xs: tuple[ReplaySample, Any]) -> Any:
         b, q_next = xs

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from markovrl.deep import losses
 from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
 from markovrl.errors import ConfigError
 
@@ -132,28 +133,11 @@ class PPO(OnPolicyAgent):
             logp, ent, v = dist_terms(net, discrete, unravel(theta), mb["obs"], mb["actions"])
             adv = mb["advantages"]
             if cfg.normalize_advantage and cfg.batch_size > 1:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            log_ratio = logp - mb["log_probs"]
-            ratio = jnp.exp(log_ratio)
-            pg = -jnp.minimum(adv * ratio, adv * jnp.clip(ratio, 1.0 - clip, 1.0 + clip)).mean()
-            if clip_vf is None:
-                v_loss = ((mb["returns"] - v) ** 2).mean()
-            else:
-                v_clipped = mb["values"] + jnp.clip(v - mb["values"], -clip_vf, clip_vf)
-                v_loss = jnp.maximum(
-                    (mb["returns"] - v) ** 2, (mb["returns"] - v_clipped) ** 2
-                ).mean()
-            ent_loss = -ent.mean()
-            loss = pg + cfg.ent_coef * ent_loss + cfg.vf_coef * v_loss
-            approx_kl = ((ratio - 1.0) - log_ratio).mean()
-            clip_frac = (jnp.abs(ratio - 1.0) > clip).mean()
-            return loss, {
-                "policy_loss": pg,
-                "value_loss": v_loss,
-                "entropy": -ent_loss,
-                "approx_kl": approx_kl,
-                "clip_fraction": clip_frac,
-            }
+                adv = losses.normalize_advantages(adv)
+            return losses.ppo_loss(
+                logp, mb["log_probs"], ent, v, mb["values"], adv, mb["returns"],
+                clip_range=clip, vf_coef=cfg.vf_coef, ent_coef=cfg.ent_coef, clip_range_vf=clip_vf,
+            )  # fmt: skip
 
         grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
