@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from markovrl.bellman import bellman_optimality_q
-from markovrl.deep.dqn import DQN, DQNConfig, _batches_per_slice
+from markovrl.deep.dqn import DQN, DQNConfig
+from markovrl.deep.fast.dqn import batches_per_slice
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 from markovrl.runs import Run
@@ -128,7 +129,8 @@ def rigged(total: int, **over) -> DQN:
         }
     )
     agent = DQN(env, cfg, network=RiggedQ())
-    agent.learn(total)
+    if total:
+        agent.learn(total)
     return agent
 
 
@@ -169,8 +171,10 @@ def test_rigged_target_network_is_copied_every_c_updates() -> None:
 def test_without_target_network_the_target_is_theta() -> None:
     flat = {"exploration_initial_eps": 0.3, "exploration_final_eps": 0.3, "target_network": False}
     a = rigged(80, **flat)
-    assert leaves_equal(a.target_params, jax.tree.map(lambda x: x, a.target_params))
-    assert not leaves_equal(a.target_params, a.params)  # theta-minus unused, never copied
+    untrained = rigged(0, **flat)  # the same seed before any update: theta-minus at init
+    assert a.n_updates > 0 and untrained.n_updates == 0
+    assert leaves_equal(a.target_params, untrained.params)  # theta-minus never copied
+    assert not leaves_equal(a.target_params, a.params)
 
 
 # --------------------------------------------------------------------------- determinism, save, resume
@@ -220,7 +224,7 @@ def test_a_phase_with_its_targets_computed_at_once_makes_the_same_updates(double
     ("g", "rows", "want"), [(128, 64, 16), (1, 64, 1), (3, 64, 3), (7, 300, 1), (6, 2000, 1)]
 )
 def test_target_slices_divide_the_phase(g: int, rows: int, want: int) -> None:
-    per = _batches_per_slice(g, rows)
+    per = batches_per_slice(g, rows)
     assert per == want and g % per == 0
 
 

@@ -9,13 +9,12 @@ averaging with ``tau < 1`` as an option; ``target_update_unit = "env_steps"`` co
 environment steps as Stable-Baselines3 does). Behaviour is epsilon-greedy with a linear
 schedule; transitions go to :class:`~markovrl.deep.replay.ReplayBuffer`.
 
-Speed: the ``gradient_steps`` updates of one training phase run as one jitted
-``lax.scan`` (their minibatches are drawn on the host at once; when theta-minus is fixed
-for the phase, ``Q(s', . ; theta^-)`` is computed for all of them before the scan), MLPs
-are evaluated by :func:`markovrl.deep.networks.q_forward`, exploration is drawn with
-numpy on the host and the network is only called when some environment exploits (an
-MLP's greedy action on the host, :func:`markovrl.deep.host.mlp_argmax`), and nothing
-waits on the device except the greedy action itself. Checkpoints hold the
+The loop is :meth:`DQN._learn`: act epsilon-greedily, store the transition, every
+``train_freq`` steps sample minibatches and take optimiser steps on the loss
+(``_functions``' ``loss_fn``), and every C steps ``theta^- <- theta``. A training phase's
+``gradient_steps`` updates run as one jitted ``lax.scan``; the speed work of
+:mod:`markovrl.deep.fast.dqn` (the greedy action on the host, a phase's targets at once)
+is on with ``fast=True`` and computes the same numbers. Checkpoints hold the
 parameters, optimiser state, replay buffer, counters, every RNG state and what is needed
 to rebuild the environments' current episodes, so a resumed run continues bit for bit.
 """
@@ -46,6 +45,7 @@ from markovrl.checkpoint import (
     save_checkpoint,
 )
 from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep.fast.dqn import host_greedy
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
 from markovrl.errors import (
     CheckpointError,
@@ -58,7 +58,7 @@ from markovrl.errors import (
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
-__all__ = ["DQN", "DQNConfig", "linear_epsilon"]
+__all__ = ["DQN", "DQNConfig"]
 
 CHECKPOINT = "checkpoint"
 _STATE_SCHEMA: dict[str, Any] = {
@@ -78,6 +78,14 @@ _COUNTERS_SCHEMA: dict[str, Any] = {
     "n_updates": COUNTER,
     "episodes": COUNTER,
     "target_dirty": bool,
+}
+
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "network": ("mlp", "nature_cnn", "minatar_cnn"),
+    "loss": ("huber", "squared"),
+    "optimizer": ("adam", "rmsprop", "rmsprop_torch"),
+    "target_update_unit": ("updates", "env_steps"),
 }
 
 
@@ -163,6 +171,10 @@ class DQNConfig:
     exploration_steps: int = field(
         default=0, metadata=_h("epsilon decays over this many env steps (0: exploration_fraction)")
     )
+    fast: bool = field(
+        default=True,
+        metadata=_h("the speed work of markovrl.deep.fast (false: the plain path, same maths)"),
+    )
     short_runs: Literal["refuse", "shrink"] = field(
         default="refuse",
         metadata=_h("learning_starts beyond the run: refuse, or learn after 10% of it (warns)"),
@@ -219,40 +231,29 @@ class DQNConfig:
             "must be auto, transitions or frames",
         )
         need(self.short_runs in ("refuse", "shrink"), "short_runs", "must be refuse or shrink")
-        for key in ("network", "loss", "optimizer", "target_update_unit"):
-            allowed = typing_args(key)
+        for key, allowed in _CHOICES.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(
                     f"{key} must be one of {', '.join(allowed)}; got {getattr(self, key)!r}"
                 )
 
 
-def typing_args(key: str) -> tuple[str, ...]:
-    return {
-        "network": ("mlp", "nature_cnn", "minatar_cnn"),
-        "loss": ("huber", "squared"),
-        "optimizer": ("adam", "rmsprop", "rmsprop_torch"),
-        "target_update_unit": ("updates", "env_steps"),
-    }[key]
+# --------------------------------------------------------------------------- the update
+def _optimizer(optimizer: str, lr: float, max_grad_norm: float) -> Any:
+    """Adam, or Mnih et al. 2015's centred RMSProp (momentum 0.95, eps 0.01), after clipping.
 
+    ``rmsprop`` adds eps inside the square root as DeepMind's code; ``rmsprop_torch``
+    outside, as PyTorch (MinAtar's DQN).
+    """
+    import optax
 
-def linear_epsilon(t: int, total: int, initial: float, final: float, fraction: float) -> float:
-    """Epsilon at env step ``t`` of ``total``: ``initial`` to ``final`` over ``fraction * total`` steps."""
-    progress = t / max(fraction * total, 1e-12)
-    return initial + (final - initial) * min(1.0, progress)
-
-
-# --------------------------------------------------------------------------- jitted parts
-#: rows of Q(s', . ; theta-) computed in one product when a phase's targets are had at
-#: once (1024: 8192 rows at once ran slower on XLA:CPU, 256-2048 alike; measured).
-TARGET_SLICE_ROWS = 1024
-
-
-def _batches_per_slice(g: int, rows: int) -> int:
-    """The most minibatches (a divisor of ``g``) whose rows fit in one target slice."""
-    return max(
-        d for d in range(1, g + 1) if g % d == 0 and d * rows <= max(rows, TARGET_SLICE_ROWS)
-    )
+    chain = [optax.clip_by_global_norm(max_grad_norm)] if max_grad_norm > 0 else []
+    if optimizer == "adam":
+        chain.append(optax.adam(lr))
+    else:
+        inside = optimizer == "rmsprop"
+        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True, eps_in_sqrt=inside))
+    return optax.chain(*chain)
 
 
 @functools.lru_cache(maxsize=64)
@@ -268,6 +269,7 @@ def _functions(
     optimizer: str,
     lr: float,
     max_grad_norm: float,
+    fast: bool = True,
 ) -> dict[str, Any]:
     """The jitted functions of one network and update rule (cached, so agents share compiles)."""
     import jax
@@ -276,31 +278,18 @@ def _functions(
 
     from markovrl.bellman import q_learning_target
     from markovrl.deep import losses
+    from markovrl.deep.fast.dqn import targets_at_once
     from markovrl.deep.networks import QNetwork, q_forward
 
-    own = type(net) is QNetwork  # markovrl's own network: evaluated by q_forward
+    own = fast and type(net) is QNetwork  # markovrl's own network: its MLP by q_forward
+    opt = _optimizer(optimizer, lr, max_grad_norm)
 
     def q_values(params: Any, obs: Any) -> Any:
         x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
         return q_forward(net, params, x) if own else net.apply(params, x)
 
-    # When theta- is copied at env steps (SB3's unit) it is fixed within a phase, so the
-    # phase's Q(s', . ; theta-) can be computed before its updates: in slices of ~1k rows,
-    # which XLA:CPU multiplies faster than a minibatch at a time.
-    fixed_target = target_network and not per_update_target and own and net.torso == "mlp"
-
-    chain = []
-    if max_grad_norm > 0:
-        chain.append(optax.clip_by_global_norm(max_grad_norm))
-    if optimizer == "adam":
-        chain.append(optax.adam(lr))
-    else:  # Mnih et al. 2015: RMSProp (centred), momentum 0.95, eps 0.01 inside the square
-        # root as DeepMind's code; rmsprop_torch adds it outside, as PyTorch (MinAtar's DQN)
-        inside = optimizer == "rmsprop"
-        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True, eps_in_sqrt=inside))
-    opt = optax.chain(*chain)
-
     def loss_fn(params: Any, target: Any, b: ReplaySample, q_next: Any) -> Any:
+        """L(theta) on one minibatch, y = r + gamma (1 - terminated) max_a' Q(s', a'; theta-)."""
         if q_next is None:
             q_next = q_values(target, b.next_obs)
         if double_q:
@@ -319,6 +308,7 @@ def _functions(
         return losses.polyak_update(target, params, tau)
 
     def one_update(state: Any, xs: tuple[ReplaySample, Any]) -> Any:
+        """One optimiser step on one minibatch; every C updates theta- <- theta."""
         b, q_next = xs
         params, target, opt_state, n = state
         (loss, delta), grads = grad_fn(params, target if target_network else params, b, q_next)
@@ -331,20 +321,20 @@ def _functions(
             target = jax.tree.map(lambda a, c: jnp.where(due, a, c), new_t, target)
         return (params, target, opt_state, n), (loss, delta)
 
+    # theta- copied at env steps is fixed within a phase: its Q(s', .) can be had at once
+    at_once = own and net.torso == "mlp" and target_network and not per_update_target
+
     @jax.jit
     def train_phase(state: Any, batches: ReplaySample) -> Any:
+        """The phase's ``gradient_steps`` updates, one per minibatch, as one compiled call."""
         # XLA:CPU runs a convolution's gradient inside a loop ~10x slower: one update of
         # a phase (Atari's train every 4 steps) is called directly, short phases unrolled
-        g, rows = batches.rewards.shape
+        g = batches.rewards.shape[0]
         if g == 1:
             b = jax.tree.map(lambda x: x[0], batches)
             state, out = one_update(state, (b, None))
             return state, jax.tree.map(lambda x: x[None], out)
-        q_next = None
-        if fixed_target:
-            per = _batches_per_slice(g, rows)
-            nxt = batches.next_obs.reshape((g // per, per * rows, *batches.next_obs.shape[2:]))
-            q_next = jax.lax.map(lambda x: q_values(state[1], x), nxt).reshape(g, rows, -1)
+        q_next = targets_at_once(q_values, state[1], batches.next_obs) if at_once else None
         return jax.lax.scan(one_update, state, (batches, q_next), unroll=True if g <= 8 else 1)
 
     @jax.jit
@@ -358,43 +348,6 @@ def _functions(
         "polyak": jax.jit(polyak),
         "opt": opt,
     }
-
-
-def _host_greedy(net: Any, params: Any, one_hot: int) -> Any:
-    """``argmax_a Q(s, a)`` of an MLP :class:`QNetwork` on the host, or None for other networks.
-
-    One observation through a small MLP costs a few microseconds on the host (one
-    compiled call, :func:`markovrl.deep.host.mlp_argmax`; the dueling head in numpy) but
-    a device round trip through a jitted call; acting runs on the host, learning on the
-    device. The parameters are read as numpy views of the device's CPU buffers.
-    """
-    import jax
-
-    from markovrl.deep.host import dense_layers, mlp_argmax, mlp_forward, pack_layers
-    from markovrl.deep.networks import QNetwork
-
-    if type(net) is not QNetwork or net.torso != "mlp":
-        return None
-    p = jax.tree.map(np.asarray, params)["params"]  # CPU arrays: views, not copies
-    hidden = dense_layers(p["MLP_0"], len(net.features))
-    names = ("value", "advantage") if net.dueling else ("q",)
-    head = [(np.asarray(p[k]["kernel"]), np.asarray(p[k]["bias"])) for k in names]
-    if not net.dueling:
-        layers = hidden + head
-        packed = pack_layers(layers)
-
-        def greedy(obs: np.ndarray) -> np.ndarray:
-            return mlp_argmax(layers, obs, packed)
-
-        return greedy
-
-    def dueling(obs: np.ndarray) -> np.ndarray:
-        h = mlp_forward(hidden, obs, "relu") if hidden else obs
-        v = h @ head[0][0] + head[0][1]
-        a = h @ head[1][0] + head[1][1]
-        return np.argmax(v + a - a.mean(axis=-1, keepdims=True), axis=-1)
-
-    return dueling
 
 
 # --------------------------------------------------------------------------- spaces
@@ -451,6 +404,32 @@ def _tree_from(like: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
 
 def _np_random(env: Any) -> np.random.Generator:
     return env.unwrapped.np_random  # type: ignore[no-any-return]
+
+
+@dataclass
+class _Schedule:
+    """The env step at which each periodic task of a ``learn`` call is next due (inf: never)."""
+
+    log: float
+    checkpoint: float
+    eval: float
+    bar: int
+    t_start: float
+    steps_start: int
+
+    @classmethod
+    def after(cls, now: int, cfg: DQNConfig) -> _Schedule:
+        def next_due(every: int) -> float:
+            return (now // every + 1) * every if every else math.inf
+
+        return cls(
+            next_due(cfg.log_interval),
+            next_due(cfg.checkpoint_every),
+            next_due(cfg.eval_every),
+            now + 1000,
+            time.perf_counter(),
+            now,
+        )
 
 
 # --------------------------------------------------------------------------- the agent
@@ -531,6 +510,7 @@ class DQN(Predictor):
             cfg.optimizer,
             float(cfg.learning_rate),
             float(cfg.max_grad_norm),
+            cfg.fast,
         )
         ss = np.random.SeedSequence(cfg.seed)
         s_agent, s_act, s_jax = ss.spawn(3)
@@ -598,6 +578,7 @@ class DQN(Predictor):
         self._restore: dict[str, Any] | None = None
         self._stop = False
         self._greedy_cache: tuple[Any, Any] | None = None
+        self._state: Any = None  # (theta, theta-, optimiser state, updates) while learning
 
     # ------------------------------------------------------------------ acting
     @property
@@ -610,11 +591,10 @@ class DQN(Predictor):
 
     def epsilon(self, t: int, total: int) -> float:
         """The exploration rate at env step ``t`` of a run of ``total`` steps."""
-        c = self.config
-        fraction = c.exploration_steps / total if c.exploration_steps else c.exploration_fraction
-        return linear_epsilon(
-            t, total, c.exploration_initial_eps, c.exploration_final_eps, fraction
-        )
+        c = self.config  # linear from the initial to the final value over the decay's span
+        span = max(c.exploration_steps or c.exploration_fraction * total, 1e-12)
+        eps0, eps1 = c.exploration_initial_eps, c.exploration_final_eps
+        return eps0 + (eps1 - eps0) * min(1.0, t / span)
 
     def q_values(self, obs: Any) -> np.ndarray:
         """``Q(s, . ; theta)`` for one observation or a batch of them."""
@@ -643,7 +623,7 @@ class DQN(Predictor):
         cached = self._greedy_cache
         if cached is not None and cached[0] is params:
             return cached[1]
-        fn = _host_greedy(self.net, params, self.one_hot)
+        fn = host_greedy(self.net, params) if self.config.fast else None
         if fn is None:
             jitted = self._fns["greedy"]
 
@@ -824,165 +804,162 @@ class DQN(Predictor):
         callbacks: list[Callback],
         show_progress: bool,
     ) -> dict[str, Any]:
+        """The text's DQN, one step of every environment per iteration (Mnih et al. 2015)."""
         from markovrl.runs import progress
 
         cfg = self.config
-        fns = self._fns
-        train_phase, polyak = fns["train_phase"], fns["polyak"]
-        rng = self.rng
-        buf = self.buffer
-        envs = self.envs
-        n = len(envs)
-        A = self.n_actions
-        ls = cfg.learning_starts
-        eps0, eps1 = cfg.exploration_initial_eps, cfg.exploration_final_eps
-        eps_span = max(cfg.exploration_steps or cfg.exploration_fraction * total, 1e-12)
-        train_freq, G, B = cfg.train_freq, cfg.gradient_steps, cfg.batch_size
-        env_step_target = cfg.target_network and cfg.target_update_unit == "env_steps"
-        target_every = max(cfg.target_update_interval // n, 1)
-        ckpt_every = cfg.checkpoint_every
-        log_every = cfg.log_interval
-        eval_every = cfg.eval_every
         if self._obs is None:
             self._start_envs()
-        obs = self._obs
-        assert obs is not None
-        ep_actions = self._ep_actions
-        ep_return, ep_len = self._ep_return, self._ep_len
-        # one step's rewards and episode ends, reused: the replay buffer copies them
-        rewards = np.empty(n, dtype=np.float32)
-        terms = np.empty(n, dtype=bool)
-        truncs = np.empty(n, dtype=bool)
-        state = self._device_state()
-        host: Any = None
-        t_start = time.perf_counter()
-        steps_start = self.num_timesteps
-        next_log = (self.num_timesteps // log_every + 1) * log_every
-        next_ckpt = (self.num_timesteps // ckpt_every + 1) * ckpt_every if ckpt_every else math.inf
-        next_eval = (self.num_timesteps // eval_every + 1) * eval_every if eval_every else math.inf
-        next_bar = self.num_timesteps + 1000
+        self._set_state(self._device_state())
+        due = _Schedule.after(self.num_timesteps, cfg)
         stopped_by_callback = False
         with progress(total, "dqn", enabled=show_progress) as bar:
             bar.update(self.num_timesteps)
             while self.num_timesteps < total:
                 if episodes is not None and self.episodes >= episodes:
                     break
-                t = self.num_timesteps
-                # one draw per env for "explore?", one for the random action: uniform on
-                # 0..A-1 as floor(A * U) (A * U may round to A). Python floats: a handful
-                # of numpy calls on one-element arrays would cost more than the env step.
-                draws = rng.random(2 * n).tolist()
-                if t < ls:
-                    actions = [min(int(draws[n + i] * A), A - 1) for i in range(n)]
-                else:
-                    eps = eps0 + (eps1 - eps0) * min(1.0, t / eps_span)
-                    actions = [
-                        min(int(draws[n + i] * A), A - 1) if draws[i] < eps else -1
-                        for i in range(n)
-                    ]
-                    if -1 in actions:  # some env acts greedily
-                        if host is None:
-                            host = self._greedy_fn(state[0])
-                        best = host(obs).tolist()
-                        actions = [a if a >= 0 else best[i] for i, a in enumerate(actions)]
-                next_obs = np.empty_like(obs)
-                done_any = False
-                for i in range(n):
-                    a = actions[i]
-                    o2, r, te, tr, _ = envs[i].step(a)
-                    next_obs[i] = o2
-                    rewards[i] = r
-                    terms[i] = te
-                    truncs[i] = tr
-                    ep_actions[i].append(a)
-                    ep_return[i] += r
-                    ep_len[i] += 1
-                    done_any = done_any or te or tr
-                buf.add(obs, actions, rewards, next_obs, terms, truncs)
-                if done_any:
-                    for i in range(n):
-                        if terms[i] or truncs[i]:
-                            self.recent_returns.append(float(ep_return[i]))
-                            self.recent_lengths.append(int(ep_len[i]))
-                            self.episodes += 1
-                            next_obs[i] = self._reset_env(i, None)
-                obs = next_obs
-                self._obs = obs
-                self.num_timesteps += n
-                self.n_calls += 1
-                if (
-                    env_step_target
-                    and self.n_calls % target_every == 0
-                    and (self._target_dirty or cfg.tau < 1.0)
-                ):
-                    state = (state[0], polyak(state[1], state[0]), state[2], state[3])
-                    self._target_dirty = False
-                if self.n_calls % train_freq == 0 and self.num_timesteps > ls:
-                    state = self._train(state, train_phase, rng, buf, G, B, total)
-                    host = None
-                now = self.num_timesteps
-                if now >= next_log or now >= next_ckpt or now >= next_eval or callbacks:
-                    self._store_state(state)
-                    if now >= next_eval:
-                        next_eval += eval_every
-                        res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
-                        self.last_eval = {"step": now, **res.as_dict()}
-                        self.eval_history.append((now, res.mean_return))
-                        if self._obs is None:  # evaluated in the training env itself
-                            self._start_envs()
-                            obs = self._obs
-                        if run is not None:
-                            run.log(
-                                now,
-                                **{
-                                    "eval/mean_return": res.mean_return,
-                                    "eval/std_return": res.std_return,
-                                },
-                            )
-                        if self.on_eval is not None:
-                            self.on_eval(now, res)
-                    if now >= next_log:
-                        next_log += log_every
-                        self._check_losses()
-                        if run is not None:
-                            run.log(
-                                now,
-                                **self._metrics(
-                                    total, time.perf_counter() - t_start, now - steps_start
-                                ),
-                            )
-                    if now >= next_ckpt:
-                        next_ckpt += ckpt_every
-                        if run is not None:
-                            self._check_losses()
-                            self.save(Path(run.path) / CHECKPOINT)
-                    if callbacks:
-                        m = {"episodes": self.episodes, "n_updates": self.n_updates}
-                        if any(cb(now, m) is False for cb in callbacks):
-                            stopped_by_callback = True
-                            break
-                if now >= next_bar:
-                    next_bar += 1000
-                    info = ""
-                    if self.recent_returns:
-                        info = f"return {np.mean(self.recent_returns):.1f}"
-                    bar.update(now, info=info)
+                actions = self._epsilon_greedy(total)  # a_t, epsilon-greedy in Q(s_t, . ; theta)
+                self._step_and_store(actions)  # r_t, s_t+1; (s, a, r, s') into the replay D
+                if self._target_due():  # theta- <- theta every C env steps (SB3's unit)
+                    self._update_target()
+                if self.n_calls % cfg.train_freq == 0 and self.num_timesteps > cfg.learning_starts:
+                    self._train(total)  # minibatch from D, y, L(theta), optimiser step
+                if self._report(due, total, run, callbacks):
+                    stopped_by_callback = True
+                    break
+                if self.num_timesteps >= due.bar:
+                    due.bar += 1000
+                    returns = self.recent_returns
+                    bar.update(
+                        self.num_timesteps, info=f"return {np.mean(returns):.1f}" if returns else ""
+                    )
                 if self._stop:
                     break
             bar.update(self.num_timesteps)
-        self._store_state(state)
+        return self._summary(due, total, run, stopped_by_callback)
+
+    def _epsilon_greedy(self, total: int) -> list[int]:
+        """Each env's action: uniform with probability epsilon (always before learning), else greedy."""
+        n, n_actions = len(self.envs), self.n_actions
+        # one draw per env for "explore?", one for the random action: uniform on
+        # 0..A-1 as floor(A * U) (A * U may round to A). Python floats: a handful
+        # of numpy calls on one-element arrays would cost more than the env step.
+        draws = self.rng.random(2 * n).tolist()
+        uniform = [min(int(draws[n + i] * n_actions), n_actions - 1) for i in range(n)]
+        if self.num_timesteps < self.config.learning_starts:
+            return uniform
+        eps = self.epsilon(self.num_timesteps, total)
+        explore = [draws[i] < eps for i in range(n)]
+        if all(explore):
+            return uniform
+        greedy = self._greedy_fn(self.params)(self._obs).tolist()
+        return [uniform[i] if explore[i] else greedy[i] for i in range(n)]
+
+    def _step_and_store(self, actions: list[int]) -> None:
+        """Step every env once, store ``(s, a, r, s', terminated, truncated)``, reset ended episodes."""
+        obs = self._obs
+        assert obs is not None
+        n = len(self.envs)
+        next_obs = np.empty_like(obs)
+        rewards = np.empty(n, dtype=np.float32)
+        terms = np.empty(n, dtype=bool)
+        truncs = np.empty(n, dtype=bool)
+        for i, env in enumerate(self.envs):
+            o2, r, te, tr, _ = env.step(actions[i])
+            next_obs[i], rewards[i], terms[i], truncs[i] = o2, r, te, tr
+            self._ep_actions[i].append(actions[i])
+            self._ep_return[i] += r
+            self._ep_len[i] += 1
+        self.buffer.add(obs, actions, rewards, next_obs, terms, truncs)
+        for i in np.flatnonzero(terms | truncs).tolist():
+            self.recent_returns.append(float(self._ep_return[i]))
+            self.recent_lengths.append(int(self._ep_len[i]))
+            self.episodes += 1
+            next_obs[i] = self._reset_env(i, None)
+        self._obs = next_obs
+        self.num_timesteps += n
+        self.n_calls += 1
+
+    def _target_due(self) -> bool:
+        """Whether theta- is copied now: every C env steps (counted per env) once theta moved."""
+        cfg = self.config
+        if not cfg.target_network or cfg.target_update_unit != "env_steps":
+            return False  # no target network, or copied inside the update every C updates
+        every = max(cfg.target_update_interval // len(self.envs), 1)
+        return self.n_calls % every == 0 and (self._target_dirty or cfg.tau < 1.0)
+
+    def _update_target(self) -> None:
+        """``theta- <- theta`` (or Polyak's ``tau theta + (1 - tau) theta-``)."""
+        params, target, opt_state, n = self._state
+        self._set_state((params, self._fns["polyak"](target, params), opt_state, n))
+        self._target_dirty = False
+
+    def _train(self, total: int) -> None:
+        """``gradient_steps`` minibatches from D, each one optimiser step on L(theta)."""
+        cfg, buf = self.config, self.buffer
+        beta = None
+        if buf.prioritized:  # importance-sampling exponent, annealed to 1 over the run
+            beta = cfg.priority_beta + (1.0 - cfg.priority_beta) * min(
+                1.0, self.num_timesteps / total
+            )
+        batch = buf.sample(self.rng, cfg.batch_size, n_batches=cfg.gradient_steps, beta=beta)
+        state, (losses, deltas) = self._fns["train_phase"](self._state, batch)
+        self._set_state(state)
+        if buf.prioritized:
+            buf.update_priorities(batch.indices, np.asarray(deltas))
+        self.n_updates += cfg.gradient_steps
+        self._target_dirty = True
+        self._pending.append((self.num_timesteps, self.n_updates - cfg.gradient_steps, losses))
+
+    def _report(
+        self, due: _Schedule, total: int, run: Run | None, callbacks: list[Callback]
+    ) -> bool:
+        """Periodic evaluation, metrics, checkpoint and callbacks; True when a callback stops."""
+        cfg, now = self.config, self.num_timesteps
+        if now >= due.eval:
+            due.eval += cfg.eval_every
+            self._periodic_eval(now, run)
+        if now >= due.log:
+            due.log += cfg.log_interval
+            self._check_losses()
+            if run is not None:
+                seconds = time.perf_counter() - due.t_start
+                run.log(now, **self._metrics(total, seconds, now - due.steps_start))
+        if now >= due.checkpoint:
+            due.checkpoint += cfg.checkpoint_every
+            if run is not None:
+                self._check_losses()
+                self.save(Path(run.path) / CHECKPOINT)
+        if callbacks:
+            m = {"episodes": self.episodes, "n_updates": self.n_updates}
+            return any(cb(now, m) is False for cb in callbacks)
+        return False
+
+    def _periodic_eval(self, now: int, run: Run | None) -> None:
+        res = self.evaluate(self.config.periodic_eval_episodes, seed=10_000)
+        self.last_eval = {"step": now, **res.as_dict()}
+        self.eval_history.append((now, res.mean_return))
+        if self._obs is None:  # evaluated in the training env itself
+            self._start_envs()
+        if run is not None:
+            run.log(now, **{"eval/mean_return": res.mean_return, "eval/std_return": res.std_return})
+        if self.on_eval is not None:
+            self.on_eval(now, res)
+
+    def _summary(
+        self, due: _Schedule, total: int, run: Run | None, stopped_by_callback: bool
+    ) -> dict[str, Any]:
         self._check_losses()
         if run is not None and run.metrics.rows == 0 and not self._stop:
             # a run (budget) shorter than its log interval
             run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
-        seconds = time.perf_counter() - t_start
+        seconds = time.perf_counter() - due.t_start
+        steps = self.num_timesteps - due.steps_start
         out: dict[str, Any] = {
             "steps": self.num_timesteps,
             "episodes": self.episodes,
             "n_updates": self.n_updates,
-            "steps_per_second": (self.num_timesteps - steps_start) / seconds
-            if seconds > 0
-            else None,
+            "steps_per_second": steps / seconds if seconds > 0 else None,
             "mean_return_last_100": float(np.mean(self.recent_returns))
             if self.recent_returns
             else None,
@@ -992,29 +969,6 @@ class DQN(Predictor):
         if self.last_eval is not None:
             out["last_eval"] = self.last_eval
         return out
-
-    def _train(
-        self,
-        state: Any,
-        train_phase: Any,
-        rng: np.random.Generator,
-        buf: ReplayBuffer,
-        G: int,
-        B: int,
-        total: int,
-    ) -> Any:
-        beta = None
-        if buf.prioritized:
-            b0 = self.config.priority_beta
-            beta = b0 + (1.0 - b0) * min(1.0, self.num_timesteps / total)
-        batch = buf.sample(rng, B, n_batches=G, beta=beta)
-        state, (losses, deltas) = train_phase(state, batch)
-        if buf.prioritized:
-            buf.update_priorities(batch.indices, np.asarray(deltas))
-        self.n_updates += G
-        self._target_dirty = True
-        self._pending.append((self.num_timesteps, self.n_updates - G, losses))
-        return state
 
     def _check_losses(self) -> None:
         """Raise :class:`TrainingDiverged` if a loss since the last check was NaN or infinite."""
@@ -1133,7 +1087,9 @@ class DQN(Predictor):
             jnp.asarray(self.n_updates, jnp.int32),
         )
 
-    def _store_state(self, state: Any) -> None:
+    def _set_state(self, state: Any) -> None:
+        """The device tuple ``(theta, theta-, optimiser state, updates)`` and its parts."""
+        self._state = state
         self.params, self.target_params, self.opt_state = state[0], state[1], state[2]
 
     # ------------------------------------------------------------------ checkpoints
