@@ -104,3 +104,57 @@ def test_a_plain_run_acts_and_learns_like_the_fast_one() -> None:
         runs.append(agent)
     np.testing.assert_array_equal(runs[0].buffer.actions[:400], runs[1].buffer.actions[:400])
     assert runs[0].n_updates == runs[1].n_updates == 25
+
+
+# --------------------------------------------------------------------------- actor-critic
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+@pytest.mark.parametrize("discrete", [True, False])
+def test_joint_torsos_equal_the_two_torsos_and_flax(activation: str, discrete: bool) -> None:
+    from markovrl.deep.actor_critic import ActorCritic, forward
+    from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
+
+    net = ActorCritic(action_dim=3, discrete=discrete, features=(16, 8), activation=activation)
+    x = np.random.default_rng(7).normal(size=(40, 5)).astype(np.float32)
+    params = net.init(jax.random.PRNGKey(1), jnp.asarray(x))["params"]
+    assert use_joint(40, net.features) and not use_joint(4096, net.features)
+    act = jax.nn.relu if activation == "relu" else jnp.tanh
+    joint = joint_torsos(params, jnp.asarray(x), 2, act)
+    plain = forward(net, params, jnp.asarray(x), fast=False)
+    flax = net.apply({"params": params}, jnp.asarray(x))
+    for got, want in ((joint, plain), (plain, flax)):
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-6, atol=1e-6)
+    assert np.asarray(joint[0]).shape == (40, 3) and np.asarray(joint[1]).shape == (40,)
+
+
+def _a2c(fast: bool) -> Any:
+    from markovrl.deep.a2c import A2C, A2CConfig
+
+    cfg = A2CConfig(seed=3, n_envs=4, n_steps=5, net_arch=(16, 16), ent_coef=0.01, fast=fast)
+    return A2C(make_env("CartPole-v1"), cfg)
+
+
+def test_a_fast_a2c_update_is_the_plain_update_and_acts_alike() -> None:
+    fast, plain = _a2c(True), _a2c(False)
+    rng = np.random.default_rng(0)
+    n = 20
+    batch = {
+        "obs": rng.normal(size=(n, 4)).astype(np.float32),
+        "actions": rng.integers(0, 2, size=n).astype(np.float32),
+        "log_probs": (rng.normal(size=n) * 0.3 - 0.7).astype(np.float32),
+        "values": rng.normal(size=n).astype(np.float32),
+        "advantages": rng.normal(size=n).astype(np.float32),
+        "returns": rng.normal(size=n).astype(np.float32),
+    }
+    lr = np.float32(7e-4)
+    outs = [a._train_step(a._theta, a.opt_state, a._key, batch, lr, {}) for a in (fast, plain)]
+    np.testing.assert_array_equal(np.asarray(fast._theta), np.asarray(plain._theta))  # same init
+    np.testing.assert_allclose(np.asarray(outs[0][0]), np.asarray(outs[1][0]), rtol=1e-5, atol=1e-7)
+    assert not np.array_equal(np.asarray(outs[0][0]), np.asarray(fast._theta))  # it did step
+    for k in ("policy_loss", "value_loss", "entropy", "loss"):
+        np.testing.assert_allclose(outs[0][3][k], outs[1][3][k], rtol=1e-5, err_msg=k)
+    # the greedy action: numpy on the host (fast) and the jitted mode (plain)
+    assert fast._acts_on_host() and not plain._acts_on_host()
+    obs = rng.normal(size=(64, 4)).astype(np.float32) * 3
+    acts = [[a.act(o) for o in obs] for a in (fast, plain)]
+    assert acts[0] == acts[1] and set(acts[0]) == {0, 1}

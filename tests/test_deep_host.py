@@ -1,4 +1,4 @@
-"""Host-side acting (markovrl.deep.host) computes the same pi(.|s), V(s) and log pi(a|s) as the device."""
+"""Host-side acting (markovrl.deep.fast.host) computes the same pi(.|s), V(s) and log pi(a|s) as the device."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from markovrl.deep.actor_critic import ActorCritic
-from markovrl.deep.host import HostActorCritic, dense_layers, mlp_forward
+from markovrl.deep.fast.host import HostActorCritic, dense_layers, mlp_forward
 from markovrl.deep.losses import categorical_log_prob, gaussian_log_prob
 
 
@@ -127,7 +127,7 @@ def _mlp(rng: np.random.Generator, widths: list[int]) -> list[tuple[np.ndarray, 
 @pytest.mark.parametrize("rows", [1, 3, 4, 5, 40])
 def test_greedy_action_is_the_argmax_of_the_mlp(widths, activation, rows) -> None:
     """argmax_a Q(s, a): the compiled path (up to COMPILED_ROWS rows) and numpy's agree."""
-    from markovrl.deep.host import mlp_argmax, pack_layers
+    from markovrl.deep.fast.host import mlp_argmax, pack_layers
 
     rng = np.random.default_rng(len(widths) * 100 + rows)
     layers = _mlp(rng, widths)
@@ -140,7 +140,7 @@ def test_greedy_action_is_the_argmax_of_the_mlp(widths, activation, rows) -> Non
 
 
 def test_greedy_action_takes_float64_and_image_shaped_rows() -> None:
-    from markovrl.deep.host import mlp_argmax, pack_layers
+    from markovrl.deep.fast.host import mlp_argmax, pack_layers
 
     rng = np.random.default_rng(3)
     layers = _mlp(rng, [6, 16, 4])
@@ -150,7 +150,7 @@ def test_greedy_action_takes_float64_and_image_shaped_rows() -> None:
 
 
 def test_greedy_ties_go_to_the_first_action_as_in_numpy() -> None:
-    from markovrl.deep.host import mlp_argmax, pack_layers
+    from markovrl.deep.fast.host import mlp_argmax, pack_layers
 
     layers = [
         (np.ones((3, 8), np.float32), np.zeros(8, np.float32)),
@@ -161,7 +161,7 @@ def test_greedy_ties_go_to_the_first_action_as_in_numpy() -> None:
 
 
 def test_greedy_action_of_one_hot_indices_without_hidden_layers() -> None:
-    from markovrl.deep.host import mlp_argmax, pack_layers
+    from markovrl.deep.fast.host import mlp_argmax, pack_layers
 
     rng = np.random.default_rng(4)
     layers = _mlp(rng, [6, 3])
@@ -171,7 +171,7 @@ def test_greedy_action_of_one_hot_indices_without_hidden_layers() -> None:
 
 
 def test_pack_layers_keeps_each_kernel_row_major_then_its_bias() -> None:
-    from markovrl.deep.host import pack_layers
+    from markovrl.deep.fast.host import pack_layers
 
     layers = [(np.arange(6, dtype=np.float32).reshape(2, 3), np.array([7, 8, 9], np.float32))]
     flat, dims = pack_layers(layers)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from markovrl.errors import CheckpointError
-from markovrl.runs import _jsonable, current_umask
+from markovrl.runs import current_umask, jsonable
 
 ARRAYS = "arrays.safetensors"
 STATE = "state.json"
@@ -143,7 +143,7 @@ def save_checkpoint(
             "sequence": seq,
             "arrays_sha256": _sha256(tmp / ARRAYS),
             "arrays_bytes": (tmp / ARRAYS).stat().st_size,
-            "state": _jsonable(dict(state)),
+            "state": jsonable(dict(state)),
         }
         with open(tmp / STATE, "w", encoding="utf-8") as fh:
             json.dump(meta, fh, indent=1)

@@ -170,6 +170,11 @@ def _integer(key: str, value: Any) -> int:
     return n
 
 
+def described(text: str) -> dict[str, str]:
+    """A config field's metadata giving its help string: ``field(default=..., metadata=described(...))``."""
+    return {"help": text}
+
+
 def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T:
     """Build ``cls`` from a mapping, refusing unknown keys and ill-typed values by name."""
     types_ = _field_types(cls)

@@ -37,6 +37,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "current_umask",
+    "jsonable",
     "progress",
     "read_metrics",
 ]
@@ -73,20 +74,21 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
+    """``obj`` as plain JSON values: numpy scalars and arrays, tuples and paths converted, NaN/inf as None."""
     try:
         import numpy as np
     except ImportError:  # pragma: no cover
         np = None  # type: ignore[assignment]
     if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, Path):
         return str(obj)
     if np is not None:
         if isinstance(obj, np.ndarray):
-            return _jsonable(obj.tolist())
+            return jsonable(obj.tolist())
         if isinstance(obj, np.generic):
             return obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -96,7 +98,7 @@ def _jsonable(obj: Any) -> Any:
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
     """Write ``obj`` as JSON (numpy values converted, NaN/inf as null), atomically."""
-    return atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n")
+    return atomic_write_text(path, json.dumps(jsonable(obj), indent=2, sort_keys=False) + "\n")
 
 
 def to_toml(obj: Mapping[str, Any]) -> str:
@@ -107,7 +109,7 @@ def to_toml(obj: Mapping[str, Any]) -> str:
             return {str(k): clean(v) for k, v in x.items() if v is not None}
         if isinstance(x, list | tuple):
             return [clean(v) for v in x]
-        return _jsonable(x)
+        return jsonable(x)
 
     return tomli_w.dumps(clean(obj))
 
@@ -210,7 +212,7 @@ class MetricsLogger:
     def log(self, step: int, **values: Any) -> None:
         row: dict[str, Any] = {"step": int(step)}
         for k, v in values.items():
-            row[k] = _jsonable(v)
+            row[k] = jsonable(v)
         if self._fixed:
             extra = [k for k in row if k not in self._fields]
             if extra:

@@ -12,7 +12,7 @@ from typing import Any, NoReturn
 from markovrl.config import SEED_MAX
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
-from markovrl.runs import _jsonable
+from markovrl.runs import jsonable
 
 __all__ = [
     "Parser",
@@ -100,4 +100,4 @@ def env_from_args(env_id: str, env_kwargs: str | None, **extra: Any) -> Any:
 
 
 def print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(_jsonable(obj)) + "\n")
+    sys.stdout.write(json.dumps(jsonable(obj)) + "\n")

@@ -23,7 +23,7 @@ __all__ = ["MIN_COMPILE_SECONDS", "cache_dir", "enable_compilation_cache"]
 
 #: compilations faster than this are not written to the cache (JAX's default is 1 s). 0:
 #: everything, the many small eager operations of building an agent included (each
-#: entry is a few kilobytes; reading one back is quicker than compiling it, measured).
+#: entry is small, and reading one back is quicker than compiling it).
 MIN_COMPILE_SECONDS = 0.0
 
 _OFF = {"off", "0", "false", "no", "none", ""}

@@ -25,8 +25,9 @@ from typing import Any, ClassVar, Literal
 import jax
 import optax
 
+from markovrl.config import described
 from markovrl.deep import losses
-from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
+from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, dist_terms
 from markovrl.errors import ConfigError
 
 __all__ = ["A2C", "A2CConfig"]
@@ -37,9 +38,9 @@ class A2CConfig(OnPolicyConfig):
     """A2C's settings (Stable-Baselines3's defaults)."""
 
     optimizer: Literal["rmsprop", "adam"] = field(
-        default="rmsprop", metadata=_help("rmsprop (decay 0.99) or adam")
+        default="rmsprop", metadata=described("rmsprop (decay 0.99) or adam")
     )
-    optimizer_eps: float = field(default=1e-5, metadata=_help("optimiser epsilon"))
+    optimizer_eps: float = field(default=1e-5, metadata=described("optimiser epsilon"))
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -74,7 +75,7 @@ class A2C(OnPolicyAgent):
 
         def loss_fn(theta: Any, batch: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
             obs, actions = batch["obs"], batch["actions"]
-            logp, ent, v = dist_terms(net, discrete, unravel(theta), obs, actions)
+            logp, ent, v = dist_terms(net, discrete, unravel(theta), obs, actions, cfg.fast)
             adv = batch["advantages"]
             if cfg.normalize_advantage:
                 adv = losses.normalize_advantages(adv)

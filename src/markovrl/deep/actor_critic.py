@@ -16,7 +16,7 @@ holds what the two algorithms share:
   autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
   observation each action actually led to, so truncated episodes bootstrap correctly in
   :func:`markovrl.deep.advantages.gae`. MLP policies act on the host
-  (:class:`markovrl.deep.host.HostActorCritic`, sampling from a numpy generator kept in
+  (:class:`markovrl.deep.fast.host.HostActorCritic`, sampling from a numpy generator kept in
   the checkpoint); GAE runs in numpy on the host, and the update (loss, gradient,
   optimiser) as one jitted function of the flat parameter vector ``theta``;
 - :class:`EpisodeRecorder`, around each copy of the environment, which remembers how its
@@ -63,11 +63,12 @@ from markovrl.checkpoint import (
     save_checkpoint,
     unflatten_tree,
 )
-from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.config import config_from_mapping, config_to_dict, described
 from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
-from markovrl.deep.host import HostActorCritic
+from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
+from markovrl.deep.fast.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN, dense, mlp_layers
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
 
@@ -182,57 +183,34 @@ def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, An
     return tree
 
 
-# Below this many (rows x widest layer), separate torsos run as one block-diagonal MLP.
-_JOINT_MAX_ROWS_X_WIDTH = 4096
-
-
-def forward(net: ActorCritic, params: Any, obs: Any) -> tuple[Any, Any]:
+def forward(net: ActorCritic, params: Any, obs: Any, fast: bool = True) -> tuple[Any, Any]:
     """``(logits or Gaussian mean, V(s))`` of a batch: what ``net.apply`` computes.
 
     MLP torsos are evaluated here directly from the parameter tree, with the operations
     of the flax module (:class:`ActorCritic`, the reference the tests hold this to) but
     without flax's module machinery, which costs tens of milliseconds each time an
-    update is traced for compilation. For a small batch (A2C's 8 envs x 5 steps),
-    separate actor and critic torsos run as one MLP: the first layers side by side,
-    the later ones and the two heads block-diagonal. The extra terms are exact zeros;
-    what it saves is half the matrix products and their gradients, which at a few dozen
-    rows cost more to compile and dispatch than to compute (measured: about a sixth
-    less XLA compile time for A2C's update). On larger batches (PPO's minibatches) the
-    zero blocks' arithmetic would cost more than it saves, so each torso runs alone.
+    update is traced for compilation. With ``fast``, separate torsos on a small batch
+    run as one block-diagonal MLP (:func:`markovrl.deep.fast.actor_critic.joint_torsos`).
     The Nature CNN goes through ``net.apply``.
     """
     if net.torso != "mlp":
         return net.apply({"params": params}, obs)
     act = jax.nn.relu if net.activation == "relu" else jnp.tanh
     x = obs.reshape((obs.shape[0], -1)).astype(jnp.float32)
-    actor, pi, v = params["actor_torso"], params["pi_head"], params["v_head"]
-    layers = [f"dense_{i}" for i in range(len(net.features))]
-    if not net.shared and x.shape[0] * max(net.features) <= _JOINT_MAX_ROWS_X_WIDTH:
-        from jax.scipy.linalg import block_diag
-
-        critic = params["critic_torso"]
-        h = x
-        for i, name in enumerate(layers):
-            a, c = actor[name], critic[name]
-            if i == 0:
-                w = jnp.concatenate([a["kernel"], c["kernel"]], axis=1)
-            else:
-                w = block_diag(a["kernel"], c["kernel"])
-            h = act(h @ w + jnp.concatenate([a["bias"], c["bias"]]))
-        out = h @ block_diag(pi["kernel"], v["kernel"]) + jnp.concatenate([pi["bias"], v["bias"]])
-        return out[:, :-1], out[:, -1]
-
     n = len(net.features)
-    h = mlp_layers(actor, x, n, act)
+    if fast and not net.shared and use_joint(x.shape[0], net.features):
+        return joint_torsos(params, x, n, act)
+    pi, v = params["pi_head"], params["v_head"]
+    h = mlp_layers(params["actor_torso"], x, n, act)
     hv = h if net.shared else mlp_layers(params["critic_torso"], x, n, act)
     return dense(h, pi["kernel"], pi["bias"]), dense(hv, v["kernel"], v["bias"])[:, 0]
 
 
 def dist_terms(
-    net: ActorCritic, discrete: bool, params: Any, obs: Any, actions: Any
+    net: ActorCritic, discrete: bool, params: Any, obs: Any, actions: Any, fast: bool = True
 ) -> tuple[Any, Any, Any]:
     """``(log pi(a|s), entropy H(pi(.|s)), V(s))`` of a batch under ``net``'s policy."""
-    out, value = forward(net, params, obs)
+    out, value = forward(net, params, obs, fast)
     if discrete:
         return (*losses.categorical_log_prob_and_entropy(out, actions), value)
     log_std = params["log_std"]
@@ -533,55 +511,61 @@ class RolloutCollector:
 
 
 # --------------------------------------------------------------------------- config
-def _help(text: str) -> dict[str, str]:
-    return {"help": text}
-
-
 @dataclass(frozen=True)
 class OnPolicyConfig:
     """Settings A2C and PPO share (defaults: Stable-Baselines3's A2C)."""
 
-    seed: int = field(default=0, metadata=_help("random seed (networks, sampling, env resets)"))
-    n_envs: int = field(default=8, metadata=_help("parallel environments"))
-    n_steps: int = field(default=5, metadata=_help("steps per environment per rollout"))
-    gamma: float = field(default=0.99, metadata=_help("discount factor, in [0, 1]"))
-    gae_lambda: float = field(default=1.0, metadata=_help("GAE trace parameter, in [0, 1]"))
+    seed: int = field(default=0, metadata=described("random seed (networks, sampling, env resets)"))
+    n_envs: int = field(default=8, metadata=described("parallel environments"))
+    n_steps: int = field(default=5, metadata=described("steps per environment per rollout"))
+    gamma: float = field(default=0.99, metadata=described("discount factor, in [0, 1]"))
+    gae_lambda: float = field(default=1.0, metadata=described("GAE trace parameter, in [0, 1]"))
     reward_scale: float = field(
         default=1.0,
-        metadata=_help("multiply rewards by this for the update (the critic learns scaled values)"),
+        metadata=described(
+            "multiply rewards by this for the update (the critic learns scaled values)"
+        ),
     )
-    learning_rate: float = field(default=7e-4, metadata=_help("optimiser step size"))
+    learning_rate: float = field(default=7e-4, metadata=described("optimiser step size"))
     lr_schedule: Literal["constant", "linear"] = field(
-        default="constant", metadata=_help("constant, or linear decay to 0 over the budget")
+        default="constant", metadata=described("constant, or linear decay to 0 over the budget")
     )
-    ent_coef: float = field(default=0.0, metadata=_help("entropy bonus weight"))
-    vf_coef: float = field(default=0.5, metadata=_help("value loss weight"))
+    ent_coef: float = field(default=0.0, metadata=described("entropy bonus weight"))
+    vf_coef: float = field(default=0.5, metadata=described("value loss weight"))
     max_grad_norm: float = field(
-        default=0.5, metadata=_help("clip gradients to this global norm (0: no clipping)")
+        default=0.5, metadata=described("clip gradients to this global norm (0: no clipping)")
     )
     normalize_advantage: bool = field(
-        default=False, metadata=_help("standardise advantages (per minibatch)")
+        default=False, metadata=described("standardise advantages (per minibatch)")
     )
-    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=_help("hidden layer sizes"))
-    activation: Literal["tanh", "relu"] = field(default="tanh", metadata=_help("tanh or relu"))
+    net_arch: tuple[int, ...] = field(default=(64, 64), metadata=described("hidden layer sizes"))
+    activation: Literal["tanh", "relu"] = field(default="tanh", metadata=described("tanh or relu"))
     torso: Literal["mlp", "nature_cnn"] = field(
-        default="mlp", metadata=_help("mlp, or nature_cnn for stacked frames")
+        default="mlp", metadata=described("mlp, or nature_cnn for stacked frames")
     )
-    shared: bool = field(default=False, metadata=_help("one torso for actor and critic"))
-    log_std_init: float = field(default=0.0, metadata=_help("initial log std (Box actions)"))
+    shared: bool = field(default=False, metadata=described("one torso for actor and critic"))
+    log_std_init: float = field(default=0.0, metadata=described("initial log std (Box actions)"))
     normalize_obs: bool = field(
-        default=False, metadata=_help("standardise observations with running statistics")
+        default=False, metadata=described("standardise observations with running statistics")
     )
     atari: Literal["auto", "on", "off"] = field(
         default="auto",
-        metadata=_help("Nature preprocessing of raw ALE screens: auto (when given one), on, off"),
+        metadata=described(
+            "Nature preprocessing of raw ALE screens: auto (when given one), on, off"
+        ),
     )
-    log_interval: int = field(default=2048, metadata=_help("log metrics every ~N env steps"))
+    log_interval: int = field(default=2048, metadata=described("log metrics every ~N env steps"))
     eval_every: int = field(
-        default=0, metadata=_help("greedy evaluation every N env steps (0: off)")
+        default=0, metadata=described("greedy evaluation every N env steps (0: off)")
     )
     periodic_eval_episodes: int = field(
-        default=10, metadata=_help("episodes per periodic greedy evaluation")
+        default=10, metadata=described("episodes per periodic greedy evaluation")
+    )
+    fast: bool = field(
+        default=True,
+        metadata=described(
+            "the speed work of markovrl.deep.fast (false: the plain path, same maths)"
+        ),
     )
 
     def __post_init__(self) -> None:
@@ -679,6 +663,16 @@ class FlatParams:
 _COMPILED: dict[Any, tuple[Any, ...]] = {}
 
 
+@dataclass
+class _Row:
+    """When the next periodic evaluation is due, and the clock of the current metrics row."""
+
+    next_eval: float
+    t_start: float
+    steps_start: int
+    eval_seconds: float = 0.0
+
+
 class OnPolicyAgent(Predictor):
     """The agent contract for on-policy actor-critic learners; subclasses add the loss."""
 
@@ -745,7 +739,7 @@ class OnPolicyAgent(Predictor):
         self._key, init_key = jax.device_put(raw[:2]), jax.device_put(raw[2:])
         # the device rollout step's key where the sampled action is discarded (values only)
         self._value_key = jax.device_put(np.zeros(2, np.uint32))
-        # MLP policies act on the host (markovrl.deep.host), sampling from this generator
+        # MLP policies act on the host (markovrl.deep.fast.host), sampling from this generator
         self._act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xAC7]))
         self._host: HostActorCritic | None = None
         self._host_theta: Any = None  # the theta self._host was built from
@@ -859,13 +853,13 @@ class OnPolicyAgent(Predictor):
         self._policy_step, self._packed_step, self._mode_fn, self._train_step = found
 
     def _compile(self) -> tuple[Any, ...]:
-        net, discrete = self.net, self.discrete
+        net, discrete, fast = self.net, self.discrete, self.config.fast
         flat = self._flat
 
         @jax.jit
         def policy_step(theta: Any, obs: Any, key: Any) -> tuple[Any, Any, Any]:
             params = flat.unravel(theta)
-            out, value = forward(net, params, obs)
+            out, value = forward(net, params, obs, fast)
             if discrete:
                 a = jax.random.categorical(key, out)
                 return a, losses.categorical_log_prob(out, a), value
@@ -875,7 +869,7 @@ class OnPolicyAgent(Predictor):
 
         @jax.jit
         def mode_fn(theta: Any, obs: Any) -> Any:
-            out, _ = forward(net, flat.unravel(theta), obs)
+            out, _ = forward(net, flat.unravel(theta), obs, fast)
             return jnp.argmax(out, -1) if discrete else out
 
         @jax.jit
@@ -930,7 +924,7 @@ class OnPolicyAgent(Predictor):
     def _ensure_collector(self) -> RolloutCollector:
         if self._collector is None:
             self._venv = make_vector_env(self.env, self.config.n_envs)
-            if HostActorCritic.supports(self.net):
+            if self._acts_on_host():
                 policy_step: Callable[[Any, Any], tuple[Any, Any]] = lambda o, k: (  # noqa: E731
                     self._host_net().step(o, self._act_rng),
                     k,
@@ -956,6 +950,10 @@ class OnPolicyAgent(Predictor):
             else:  # a fresh agent (or an old checkpoint): new episodes, seeded by the steps
                 self._collector.reset(self.config.seed * 1_000_003 + self.steps)
         return self._collector
+
+    def _acts_on_host(self) -> bool:
+        """Whether the policy is evaluated in numpy on the host (``fast``, MLP policies)."""
+        return bool(self.config.fast) and HostActorCritic.supports(self.net)
 
     def _host_net(self) -> HostActorCritic:
         """The numpy copy of the current parameters, rebuilt after each update."""
@@ -1021,87 +1019,32 @@ class OnPolicyAgent(Predictor):
         callbacks: list[Callback] | None,
         show_progress: bool,
     ) -> dict[str, Any]:
+        """Collect a rollout, compute its advantages, take the algorithm's update; repeat."""
         from markovrl.runs import progress
 
         cfg = self.config
         collector = self._ensure_collector()
-        per_rollout = cfg.n_envs * cfg.n_steps
-        log_every = max(1, cfg.log_interval // per_rollout)
+        log_every = max(1, cfg.log_interval // (cfg.n_envs * cfg.n_steps))
         eval_every = cfg.eval_every
-        next_eval = (self.steps // eval_every + 1) * eval_every if eval_every else math.inf
-        recent = self._recent
-        ep_returns = self._row_returns  # episodes ended since the last log row
-        ep_lengths = self._row_lengths
+        row = _Row(
+            next_eval=(self.steps // eval_every + 1) * eval_every if eval_every else math.inf,
+            t_start=time.perf_counter(),
+            steps_start=self.steps,
+        )
         metrics: dict[str, Any] = {}
         stopped = False
-        start = self.steps
-        t_row, steps_row, eval_seconds = time.perf_counter(), self.steps, 0.0
+        recent = self._recent
         with progress(total_steps, f"{self.algo} steps", show_progress) as bar:
-            bar.update(start)
+            bar.update(self.steps)
             while self.steps < total_steps and not stopped:
-                rollout, self._key = collector.collect(cfg.n_steps, self._key)
-                self.steps += per_rollout
-                self._episodes_done += len(rollout.episode_returns)
-                recent[:] = (recent + rollout.episode_returns)[-100:]
-                ep_returns += rollout.episode_returns
-                ep_lengths += rollout.episode_lengths
-                remaining = self._progress_remaining(total_steps)
-                lr = self._lr(remaining)
-                batch = self._batch(rollout)
-                self._theta, self.opt_state, self._key, m = self._train_step(
-                    self._theta,
-                    self.opt_state,
-                    self._key,
-                    batch,
-                    np.float32(lr),
-                    {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
-                )
-                self.updates += 1
+                rollout, self._key = collector.collect(cfg.n_steps, self._key)  # n_envs x n_steps
+                self._count_episodes(rollout)
+                m, batch, lr = self._update(rollout, total_steps)  # GAE, then the loss's step
                 bar.update(self.steps, f"return {np.mean(recent):.1f}" if recent else None)
-                evaluated: dict[str, float] = {}
-                if self.steps >= next_eval:
-                    while next_eval <= self.steps:
-                        next_eval += eval_every
-                    t_eval = time.perf_counter()
-                    res = self.evaluate(cfg.periodic_eval_episodes, seed=10_000)
-                    eval_seconds += time.perf_counter() - t_eval
-                    evaluated = {
-                        "eval/mean_return": res.mean_return,
-                        "eval/std_return": res.std_return,
-                    }
-                    self.last_eval = {"step": self.steps, **res.as_dict()}
-                    if run is not None:
-                        run.log(self.steps, **evaluated)
-                    if self.on_eval is not None:
-                        self.on_eval(self.steps, res)
+                evaluated = self._periodic_eval(row, run) if self.steps >= row.next_eval else {}
                 short = self.steps >= total_steps and run is not None and run.metrics.rows == 0
                 if self.updates % log_every == 0 or short:  # rows on a grid of updates
-                    metrics = {f"train/{k}": float(v) for k, v in m.items()}
-                    metrics["train/explained_variance"] = explained_variance(
-                        batch["values"], batch["returns"]
-                    )
-                    if not all(math.isfinite(v) for v in metrics.values()):
-                        bad = [k for k, v in metrics.items() if not math.isfinite(v)]
-                        raise TrainingDiverged(
-                            f"{self.algo} diverged at step {self.steps}: {', '.join(bad)} not finite"
-                        )
-                    now = time.perf_counter()
-                    busy = now - t_row - eval_seconds
-                    metrics["train/learning_rate"] = lr
-                    metrics["train/episodes"] = self._episodes_done
-                    metrics["time/steps_per_second"] = (
-                        (self.steps - steps_row) / busy if busy > 0 else 0.0
-                    )
-                    t_row, steps_row, eval_seconds = now, self.steps, 0.0
-                    if ep_returns:
-                        metrics["train/episode_return"] = float(np.mean(ep_returns))
-                        metrics["train/episode_length"] = float(np.mean(ep_lengths))
-                        ep_returns.clear()
-                        ep_lengths.clear()
-                    if recent:
-                        metrics["train/episode_return_100"] = float(np.mean(recent))
-                    if run is not None:
-                        run.log(self.steps, **metrics)
+                    metrics = self._log_row(m, batch, lr, row, run)
                 for cb in callbacks or []:
                     info = {
                         **metrics,
@@ -1123,7 +1066,76 @@ class OnPolicyAgent(Predictor):
             out["last_eval"] = self.last_eval
         return out
 
-    # -- acting
+    def _count_episodes(self, rollout: Rollout) -> None:
+        cfg = self.config
+        self.steps += cfg.n_envs * cfg.n_steps
+        self._episodes_done += len(rollout.episode_returns)
+        self._recent[:] = (self._recent + rollout.episode_returns)[-100:]
+        self._row_returns += rollout.episode_returns  # episodes ended since the last log row
+        self._row_lengths += rollout.episode_lengths
+
+    def _update(
+        self, rollout: Rollout, total_steps: int
+    ) -> tuple[dict[str, Any], dict[str, np.ndarray], float]:
+        """One update of theta on the rollout: its metrics, its batch and the step size."""
+        remaining = self._progress_remaining(total_steps)
+        lr = self._lr(remaining)
+        batch = self._batch(rollout)
+        self._theta, self.opt_state, self._key, m = self._train_step(
+            self._theta,
+            self.opt_state,
+            self._key,
+            batch,
+            np.float32(lr),
+            {k: np.float32(v) for k, v in self._update_extras(remaining).items()},
+        )
+        self.updates += 1
+        return m, batch, lr
+
+    def _periodic_eval(self, row: _Row, run: Any) -> dict[str, float]:
+        while row.next_eval <= self.steps:
+            row.next_eval += self.config.eval_every
+        t_eval = time.perf_counter()
+        res = self.evaluate(self.config.periodic_eval_episodes, seed=10_000)
+        row.eval_seconds += time.perf_counter() - t_eval
+        evaluated = {"eval/mean_return": res.mean_return, "eval/std_return": res.std_return}
+        self.last_eval = {"step": self.steps, **res.as_dict()}
+        if run is not None:
+            run.log(self.steps, **evaluated)
+        if self.on_eval is not None:
+            self.on_eval(self.steps, res)
+        return evaluated
+
+    def _log_row(
+        self, m: dict[str, Any], batch: dict[str, np.ndarray], lr: float, row: _Row, run: Any
+    ) -> dict[str, Any]:
+        """The update's metrics as a ``metrics.csv`` row; a non-finite one is divergence."""
+        metrics = {f"train/{k}": float(v) for k, v in m.items()}
+        metrics["train/explained_variance"] = explained_variance(batch["values"], batch["returns"])
+        if not all(math.isfinite(v) for v in metrics.values()):
+            bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+            raise TrainingDiverged(
+                f"{self.algo} diverged at step {self.steps}: {', '.join(bad)} not finite"
+            )
+        now = time.perf_counter()
+        busy = now - row.t_start - row.eval_seconds
+        metrics["train/learning_rate"] = lr
+        metrics["train/episodes"] = self._episodes_done
+        metrics["time/steps_per_second"] = (
+            (self.steps - row.steps_start) / busy if busy > 0 else 0.0
+        )
+        row.t_start, row.steps_start, row.eval_seconds = now, self.steps, 0.0
+        if self._row_returns:
+            metrics["train/episode_return"] = float(np.mean(self._row_returns))
+            metrics["train/episode_length"] = float(np.mean(self._row_lengths))
+            self._row_returns.clear()
+            self._row_lengths.clear()
+        if self._recent:
+            metrics["train/episode_return_100"] = float(np.mean(self._recent))
+        if run is not None:
+            run.log(self.steps, **metrics)
+        return metrics
+
     def _obs_batch(self, obs: Any) -> np.ndarray:
         x = self._encode(np.asarray(obs)[None] if not np.isscalar(obs) else np.asarray([obs]))
         if self.obs_rms is not None:
@@ -1136,7 +1148,7 @@ class OnPolicyAgent(Predictor):
         if explore:
             self._key, sub = jax.random.split(self._key)
             a = np.asarray(self._policy_step(self._theta, x, sub)[0])[0]
-        elif HostActorCritic.supports(self.net):
+        elif self._acts_on_host():
             a = self._host_net().mode(x)[0]
         else:
             a = np.asarray(self._mode_fn(self._theta, x))[0]
@@ -1230,8 +1242,8 @@ class OnPolicyAgent(Predictor):
         """Rebuild an agent from :meth:`save`'s directory (``env`` defaults to the saved id).
 
         The saved episodes under way are rebuilt, by replaying their actions, when the
-        agent next trains; a checkpoint without them (saved before training began, or by
-        an older markovrl) starts new episodes, seeded by the step count.
+        agent next trains; a checkpoint without them (saved before training began) starts
+        new episodes, seeded by the step count.
         """
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.algo:
@@ -1281,8 +1293,3 @@ class OnPolicyAgent(Predictor):
             self._venv.close()
             self._venv = None
             self._collector = None
-
-
-def replace_config(cfg: Any, **changes: Any) -> Any:
-    """``dataclasses.replace`` for the frozen configs (validated again)."""
-    return dataclasses.replace(cfg, **changes)

@@ -44,7 +44,7 @@ from markovrl.checkpoint import (
     restore_rng,
     save_checkpoint,
 )
-from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.config import config_from_mapping, config_to_dict, described
 from markovrl.deep.fast.dqn import host_greedy
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
 from markovrl.errors import (
@@ -89,95 +89,122 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
-def _h(text: str) -> dict[str, str]:
-    return {"help": text}
-
-
 @dataclass(frozen=True)
 class DQNConfig:
     """Hyperparameters of :class:`DQN` (defaults follow Stable-Baselines3 where the text is silent)."""
 
-    seed: int = field(default=0, metadata=_h("random seed (networks, exploration, sampling, envs)"))
-    learning_rate: float = field(default=1e-4, metadata=_h("optimiser step size"))
-    buffer_size: int = field(default=1_000_000, metadata=_h("replay buffer capacity |D|"))
-    learning_starts: int = field(
-        default=100, metadata=_h("env steps of random actions before learning")
+    seed: int = field(
+        default=0, metadata=described("random seed (networks, exploration, sampling, envs)")
     )
-    batch_size: int = field(default=32, metadata=_h("minibatch size"))
-    gamma: float = field(default=0.99, metadata=_h("discount factor"))
-    train_freq: int = field(default=4, metadata=_h("env steps (per env) between training phases"))
-    gradient_steps: int = field(default=1, metadata=_h("gradient updates per training phase"))
+    learning_rate: float = field(default=1e-4, metadata=described("optimiser step size"))
+    buffer_size: int = field(default=1_000_000, metadata=described("replay buffer capacity |D|"))
+    learning_starts: int = field(
+        default=100, metadata=described("env steps of random actions before learning")
+    )
+    batch_size: int = field(default=32, metadata=described("minibatch size"))
+    gamma: float = field(default=0.99, metadata=described("discount factor"))
+    train_freq: int = field(
+        default=4, metadata=described("env steps (per env) between training phases")
+    )
+    gradient_steps: int = field(
+        default=1, metadata=described("gradient updates per training phase")
+    )
     target_update_interval: int = field(
-        default=1000, metadata=_h("C: copy theta into theta-minus every C updates (or env steps)")
+        default=1000,
+        metadata=described("C: copy theta into theta-minus every C updates (or env steps)"),
     )
     target_update_unit: Literal["updates", "env_steps"] = field(
         default="updates",
-        metadata=_h("what C counts: gradient updates (the text) or env steps (SB3)"),
+        metadata=described("what C counts: gradient updates (the text) or env steps (SB3)"),
     )
     tau: float = field(
-        default=1.0, metadata=_h("target update theta- <- tau theta + (1-tau) theta-")
+        default=1.0, metadata=described("target update theta- <- tau theta + (1-tau) theta-")
     )
     target_network: bool = field(
-        default=True, metadata=_h("use a target network (false: the target uses theta itself)")
+        default=True,
+        metadata=described("use a target network (false: the target uses theta itself)"),
     )
     double_q: bool = field(
-        default=False, metadata=_h("Double DQN: online net selects, target values")
+        default=False, metadata=described("Double DQN: online net selects, target values")
     )
-    dueling: bool = field(default=False, metadata=_h("dueling head V(s) + A(s,a) - mean A"))
+    dueling: bool = field(default=False, metadata=described("dueling head V(s) + A(s,a) - mean A"))
     network: Literal["mlp", "nature_cnn", "minatar_cnn"] = field(
-        default="mlp", metadata=_h("network torso: mlp, nature_cnn (Atari), minatar_cnn (MinAtar)")
+        default="mlp",
+        metadata=described("network torso: mlp, nature_cnn (Atari), minatar_cnn (MinAtar)"),
     )
     net_arch: tuple[int, ...] = field(
-        default=(64, 64), metadata=_h("hidden layer widths of the MLP")
+        default=(64, 64), metadata=described("hidden layer widths of the MLP")
     )
     loss: Literal["huber", "squared"] = field(
-        default="huber", metadata=_h("huber (Mnih et al. 2015) or squared Bellman error (the text)")
+        default="huber",
+        metadata=described("huber (Mnih et al. 2015) or squared Bellman error (the text)"),
     )
     optimizer: Literal["adam", "rmsprop", "rmsprop_torch"] = field(
         default="adam",
-        metadata=_h("adam, rmsprop (eps inside the square root) or rmsprop_torch (eps outside)"),
+        metadata=described(
+            "adam, rmsprop (eps inside the square root) or rmsprop_torch (eps outside)"
+        ),
     )
     max_grad_norm: float = field(
-        default=10.0, metadata=_h("clip the gradient norm (0: no clipping)")
+        default=10.0, metadata=described("clip the gradient norm (0: no clipping)")
     )
     exploration_fraction: float = field(
-        default=0.1, metadata=_h("fraction of the run over which epsilon decays linearly")
+        default=0.1, metadata=described("fraction of the run over which epsilon decays linearly")
     )
-    exploration_initial_eps: float = field(default=1.0, metadata=_h("epsilon at the start"))
-    exploration_final_eps: float = field(default=0.05, metadata=_h("epsilon after the decay"))
-    n_step: int = field(default=1, metadata=_h("n-step returns (1: one-step target)"))
-    prioritized: bool = field(default=False, metadata=_h("prioritized replay (Schaul et al. 2016)"))
-    priority_alpha: float = field(default=0.6, metadata=_h("prioritized replay exponent alpha"))
+    exploration_initial_eps: float = field(default=1.0, metadata=described("epsilon at the start"))
+    exploration_final_eps: float = field(
+        default=0.05, metadata=described("epsilon after the decay")
+    )
+    n_step: int = field(default=1, metadata=described("n-step returns (1: one-step target)"))
+    prioritized: bool = field(
+        default=False, metadata=described("prioritized replay (Schaul et al. 2016)")
+    )
+    priority_alpha: float = field(
+        default=0.6, metadata=described("prioritized replay exponent alpha")
+    )
     priority_beta: float = field(
-        default=0.4, metadata=_h("importance-sampling exponent beta, annealed to 1 over the run")
+        default=0.4,
+        metadata=described("importance-sampling exponent beta, annealed to 1 over the run"),
     )
-    n_envs: int = field(default=1, metadata=_h("environments stepped in lockstep for collection"))
-    eval_every: int = field(default=0, metadata=_h("greedy evaluation every N env steps (0: off)"))
+    n_envs: int = field(
+        default=1, metadata=described("environments stepped in lockstep for collection")
+    )
+    eval_every: int = field(
+        default=0, metadata=described("greedy evaluation every N env steps (0: off)")
+    )
     periodic_eval_episodes: int = field(
-        default=10, metadata=_h("episodes per periodic greedy evaluation")
+        default=10, metadata=described("episodes per periodic greedy evaluation")
     )
     checkpoint_every: int = field(
-        default=0, metadata=_h("checkpoint every N env steps (0: end only)")
+        default=0, metadata=described("checkpoint every N env steps (0: end only)")
     )
-    log_interval: int = field(default=1000, metadata=_h("log metrics every N env steps"))
+    log_interval: int = field(default=1000, metadata=described("log metrics every N env steps"))
     # Atari from pixels (markovrl.deep.atari, markovrl.deep.frame_replay)
     atari: Literal["auto", "on", "off"] = field(
-        default="auto", metadata=_h("Nature preprocessing for raw ALE games (auto: when given one)")
+        default="auto",
+        metadata=described("Nature preprocessing for raw ALE games (auto: when given one)"),
     )
     replay: Literal["auto", "transitions", "frames"] = field(
         default="auto",
-        metadata=_h("replay store: transitions, or frames stored once (auto: frames on Atari)"),
+        metadata=described(
+            "replay store: transitions, or frames stored once (auto: frames on Atari)"
+        ),
     )
     exploration_steps: int = field(
-        default=0, metadata=_h("epsilon decays over this many env steps (0: exploration_fraction)")
+        default=0,
+        metadata=described("epsilon decays over this many env steps (0: exploration_fraction)"),
     )
     fast: bool = field(
         default=True,
-        metadata=_h("the speed work of markovrl.deep.fast (false: the plain path, same maths)"),
+        metadata=described(
+            "the speed work of markovrl.deep.fast (false: the plain path, same maths)"
+        ),
     )
     short_runs: Literal["refuse", "shrink"] = field(
         default="refuse",
-        metadata=_h("learning_starts beyond the run: refuse, or learn after 10% of it (warns)"),
+        metadata=described(
+            "learning_starts beyond the run: refuse, or learn after 10% of it (warns)"
+        ),
     )
 
     def __post_init__(self) -> None:

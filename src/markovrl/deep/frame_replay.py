@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from markovrl.deep.replay import ReplaySample
+from markovrl.deep.replay import ReplaySample, n_step_return
 from markovrl.errors import CheckpointError, ConfigError, ValidationError
 
 __all__ = ["FrameReplayBuffer", "available_memory", "frame_replay_bytes"]
@@ -378,24 +378,13 @@ class FrameReplayBuffer:
         if self.n_step == 1:
             disc = (self.gamma * ~self.terminated[slot, env]).astype(np.float32)
             return self.rewards[slot, env].copy(), disc, slot
-        g = self.gamma
         newest = (self.pos[env] - 1) % self.rows
         # transitions whose next frame is stored: all but a pending newest one
         complete_until = np.where(self.starting[env], newest, (newest - 1) % self.rows)
         newer = (complete_until - slot) % self.rows  # complete transitions after this one
-        ret = self.rewards[slot, env].astype(np.float64)
-        last = slot.copy()
-        m = np.ones(slot.shape, dtype=np.int64)
-        alive = ~(self.terminated[slot, env] | self.truncated[slot, env])
-        for k in range(1, self.n_step):
-            sk = (slot + k) % self.rows
-            ok = alive & (k <= newer)
-            ret += np.where(ok, g**k * self.rewards[sk, env], 0.0)
-            last = np.where(ok, sk, last)
-            m = np.where(ok, k + 1, m)
-            alive = ok & ~(self.terminated[sk, env] | self.truncated[sk, env])
-        disc = g**m * ~self.terminated[last, env]
-        return ret.astype(np.float32), disc.astype(np.float32), last
+        return n_step_return(
+            self.rewards, self.terminated, self.truncated, slot, env, newer, self.n_step, self.gamma
+        )
 
     def update_priorities(self, flat: np.ndarray, td_errors: np.ndarray) -> None:
         """Uniform replay: nothing to update (kept for the ReplayBuffer interface)."""

@@ -35,9 +35,8 @@ __all__ = [
 ]
 
 #: a layer with at most this many outputs (or inputs) gets its kernel gradient as one
-#: vector-matrix product per output (input). XLA:CPU computes ``x.T @ g`` for a
-#: 64x256 ``x`` and a 64x2 ``g`` in about 26 us and the two products in about 3 us;
-#: at 16 columns the two forms cost the same (measured, one thread).
+#: vector-matrix product per output (input), which XLA:CPU computes faster than one
+#: thin ``x.T @ g``.
 FEW_COLUMNS = 8
 
 
@@ -178,8 +177,7 @@ def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     """``Q(s, . ; theta)`` of a batch: what ``net.apply(params, x)`` computes.
 
     An MLP torso is evaluated here from the parameter tree, layer by layer through
-    :func:`dense`, so that its gradient avoids XLA:CPU's slow thin products (measured on
-    DQN's CartPole update, batch 64, 256x256: about an eighth of each training phase).
+    :func:`dense`, so that its gradient avoids XLA:CPU's slow thin products.
     The CNNs go through ``net.apply``.
     """
     if net.torso != "mlp":

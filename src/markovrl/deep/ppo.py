@@ -35,8 +35,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from markovrl.config import described
 from markovrl.deep import losses
-from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, _help, dist_terms
+from markovrl.deep.actor_critic import OnPolicyAgent, OnPolicyConfig, dist_terms
 from markovrl.errors import ConfigError
 
 __all__ = ["PPO", "PPOConfig"]
@@ -46,27 +47,27 @@ __all__ = ["PPO", "PPOConfig"]
 class PPOConfig(OnPolicyConfig):
     """PPO's settings (Stable-Baselines3's defaults)."""
 
-    n_steps: int = field(default=2048, metadata=_help("steps per environment per rollout"))
-    gae_lambda: float = field(default=0.95, metadata=_help("GAE trace parameter, in [0, 1]"))
-    learning_rate: float = field(default=3e-4, metadata=_help("Adam step size"))
+    n_steps: int = field(default=2048, metadata=described("steps per environment per rollout"))
+    gae_lambda: float = field(default=0.95, metadata=described("GAE trace parameter, in [0, 1]"))
+    learning_rate: float = field(default=3e-4, metadata=described("Adam step size"))
     normalize_advantage: bool = field(
-        default=True, metadata=_help("standardise advantages per minibatch")
+        default=True, metadata=described("standardise advantages per minibatch")
     )
     batch_size: int = field(
-        default=64, metadata=_help("minibatch size; must divide n_envs * n_steps")
+        default=64, metadata=described("minibatch size; must divide n_envs * n_steps")
     )
-    n_epochs: int = field(default=10, metadata=_help("passes over each rollout"))
-    clip_range: float = field(default=0.2, metadata=_help("surrogate clip epsilon, > 0"))
+    n_epochs: int = field(default=10, metadata=described("passes over each rollout"))
+    clip_range: float = field(default=0.2, metadata=described("surrogate clip epsilon, > 0"))
     clip_schedule: Literal["constant", "linear"] = field(
-        default="constant", metadata=_help("constant, or linear decay to 0 over the budget")
+        default="constant", metadata=described("constant, or linear decay to 0 over the budget")
     )
     clip_range_vf: float | None = field(
-        default=None, metadata=_help("clip the value update around the old values (None: off)")
+        default=None, metadata=described("clip the value update around the old values (None: off)")
     )
     target_kl: float | None = field(
-        default=None, metadata=_help("stop an update's epochs when KL > 1.5 * target_kl")
+        default=None, metadata=described("stop an update's epochs when KL > 1.5 * target_kl")
     )
-    adam_eps: float = field(default=1e-5, metadata=_help("Adam epsilon"))
+    adam_eps: float = field(default=1e-5, metadata=described("Adam epsilon"))
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -130,7 +131,8 @@ class PPO(OnPolicyAgent):
         unravel = self._flat.unravel
 
         def loss_fn(theta: Any, mb: dict[str, Any], clip: Any) -> tuple[Any, dict[str, Any]]:
-            logp, ent, v = dist_terms(net, discrete, unravel(theta), mb["obs"], mb["actions"])
+            params = unravel(theta)
+            logp, ent, v = dist_terms(net, discrete, params, mb["obs"], mb["actions"], cfg.fast)
             adv = mb["advantages"]
             if cfg.normalize_advantage and cfg.batch_size > 1:
                 adv = losses.normalize_advantages(adv)

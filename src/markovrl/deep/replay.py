@@ -22,7 +22,39 @@ import numpy as np
 
 from markovrl.errors import CheckpointError, ConfigError
 
-__all__ = ["ReplayBuffer", "ReplaySample", "SumTree"]
+__all__ = ["ReplayBuffer", "ReplaySample", "SumTree", "n_step_return"]
+
+
+def n_step_return(
+    rewards: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+    row: np.ndarray,
+    env: np.ndarray,
+    newer: np.ndarray,
+    n_step: int,
+    gamma: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(sum_k gamma^k r_{t+k}, gamma^m (1 - terminated), last row)`` over ring-buffer rows.
+
+    From ``row`` (of env ``env``) up to ``n_step`` rewards are summed, cut where an
+    episode ends and after the ``newer`` rows stored since; ``m`` is the number summed,
+    and the discount is 0 when the last of them terminated (a truncation bootstraps).
+    """
+    rows = rewards.shape[0]
+    ret = rewards[row, env].astype(np.float64)
+    last = row.copy()
+    m = np.ones(row.shape, dtype=np.int64)
+    alive = ~(terminated[row, env] | truncated[row, env])
+    for k in range(1, n_step):
+        rk = (row + k) % rows
+        ok = alive & (k <= newer)
+        ret += np.where(ok, gamma**k * rewards[rk, env], 0.0)
+        last = np.where(ok, rk, last)
+        m = np.where(ok, k + 1, m)
+        alive = ok & ~(terminated[rk, env] | truncated[rk, env])
+    disc = gamma**m * ~terminated[last, env]
+    return ret.astype(np.float32), disc.astype(np.float32), last
 
 
 class ReplaySample(NamedTuple):
@@ -257,21 +289,10 @@ class ReplayBuffer:
         self, row: np.ndarray, env: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``sum_k gamma^k r_{t+k}`` for up to ``n_step`` steps, cut at episode ends and the newest row."""
-        g = self.gamma
         newer = (self.pos - 1 - row) % self.rows  # rows stored after this one
-        ret = self.rewards[row, env].astype(np.float64)
-        last = row.copy()
-        m = np.ones(row.shape, dtype=np.int64)
-        alive = ~(self.terminated[row, env] | self.truncated[row, env])
-        for k in range(1, self.n_step):
-            rk = (row + k) % self.rows
-            ok = alive & (k <= newer)
-            ret += np.where(ok, g**k * self.rewards[rk, env], 0.0)
-            last = np.where(ok, rk, last)
-            m = np.where(ok, k + 1, m)
-            alive = ok & ~(self.terminated[rk, env] | self.truncated[rk, env])
-        disc = g**m * ~self.terminated[last, env]
-        return ret.astype(np.float32), disc.astype(np.float32), last
+        return n_step_return(
+            self.rewards, self.terminated, self.truncated, row, env, newer, self.n_step, self.gamma
+        )
 
     def update_priorities(self, flat: np.ndarray, td_errors: np.ndarray) -> None:
         """Set the priorities of the sampled positions to ``|delta| + eps`` (later wins)."""

@@ -44,12 +44,12 @@ def host_greedy(net: Any, params: Any) -> Callable[[np.ndarray], np.ndarray] | N
     """``argmax_a Q(s, a; theta)`` of an MLP :class:`QNetwork` on the host, else None.
 
     The hidden layers and the Q head go through one compiled call
-    (:func:`markovrl.deep.host.mlp_argmax`); the dueling head ``V + A - mean A`` is
+    (:func:`markovrl.deep.fast.host.mlp_argmax`); the dueling head ``V + A - mean A`` is
     numpy. The parameters are numpy views of the device's CPU buffers, not copies.
     """
     import jax
 
-    from markovrl.deep.host import dense_layers, mlp_argmax, mlp_forward, pack_layers
+    from markovrl.deep.fast.host import dense_layers, mlp_argmax, mlp_forward, pack_layers
     from markovrl.deep.networks import QNetwork
 
     if type(net) is not QNetwork or net.torso != "mlp":

@@ -1,10 +1,10 @@
 """Compiled (numba) greedy action of a small MLP for one step of a rollout (text section 5).
 
 DQN acts by ``argmax_a Q(s, a; theta)``, one observation per environment per step. For
-an MLP on a handful of rows, numpy's cost is its calls (about a microsecond each, eight
-of them for two hidden layers) rather than its arithmetic; this kernel does the same
+an MLP on a handful of rows, numpy's cost is its calls (eight of them for two
+hidden layers) rather than its arithmetic; this kernel does the same
 products, biases, activations and argmax in one call. It reads the layers from one
-float32 vector (:func:`markovrl.deep.host.pack_layers` writes it: each layer's kernel,
+float32 vector (:func:`markovrl.deep.fast.host.pack_layers` writes it: each layer's kernel,
 row-major, then its bias) and the widths ``[in, h_1, ..., out]``. A zero input to a
 layer (ReLU's) adds nothing to the sum, so its row of the kernel is skipped; the sums
 are otherwise taken in the order a product row-by-row would, in float32 without

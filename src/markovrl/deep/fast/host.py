@@ -7,7 +7,7 @@ microseconds, while a small MLP's forward pass on a handful of observations cost
 in numpy. This module holds that forward pass once: :func:`dense_layers` reads a flax
 ``Dense`` stack out of a parameter tree, :func:`mlp_forward` runs it, :func:`mlp_argmax`
 gives DQN's greedy action ``argmax_a Q(s, a)`` (for a few rows through one compiled call,
-:mod:`markovrl.deep._host_kernels`, as numpy's per-call cost exceeds the arithmetic), and
+:mod:`markovrl.deep.fast.host_kernels`, as numpy's per-call cost exceeds the arithmetic), and
 :class:`HostActorCritic` gives an actor-critic's ``pi(. | s)`` and ``V(s)``, samples
 actions with a numpy generator and returns their log-probabilities. Networks that are
 not MLPs (the Nature CNN) stay on the device.
@@ -30,9 +30,7 @@ __all__ = [
 ]
 
 #: batches of at most this many rows take their greedy action from the compiled kernel
-#: (:mod:`markovrl.deep._host_kernels`): measured on CartPole's 4-256-256-2 network, one
-#: row costs about 3 us there against 11 us in numpy; at 8 rows the two cost the same,
-#: and beyond that numpy's matrix products are faster.
+#: (:mod:`markovrl.deep.fast.host_kernels`); on more rows numpy's matrix products win.
 COMPILED_ROWS = 4
 
 Layers = list[tuple[np.ndarray, np.ndarray]]
@@ -104,7 +102,7 @@ def mlp_argmax(
     (integer one-hot indices, larger batches) through :func:`mlp_forward`.
     """
     if packed is not None and x.shape[0] <= COMPILED_ROWS and x.dtype.kind == "f":
-        from markovrl.deep._host_kernels import mlp_argmax as kernel
+        from markovrl.deep.fast.host_kernels import mlp_argmax as kernel
 
         x2 = x.reshape(x.shape[0], -1) if x.ndim != 2 else x
         return kernel(x2.astype(np.float32, copy=False), packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
