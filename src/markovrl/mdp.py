@@ -7,7 +7,11 @@ of each stored transition ``(s, a, s')`` aligned with it, the expected immediate
 ``r(s, a)`` (section 2.2), the discount ``gamma`` and the terminal states. A terminal
 state ends the episode: planning gives it value 0, which is the same as folding
 termination into the discount, ``discount = gamma * (1 - terminal[s'])``. Dense
-``(S, A, S)`` arrays are accepted and converted.
+``(S, A, S)`` arrays are accepted and converted. An action that is not available in a state
+(an infeasible pair) has reward ``-inf`` there, QuantEcon's convention: no maximum picks it
+and no policy may give it probability. :meth:`TabularMDP.from_state_action_pairs` reads
+QuantEcon's other input format, a list of feasible pairs ``(s_indices, a_indices)`` with their
+rewards and next-state rows.
 
 The module also carries the text's trajectory ``tau = (s0, a0, s1, a1, ...)`` sampled under
 a policy, and the return ``G_t = R_{t+1} + gamma G_{t+1}``.
@@ -84,6 +88,8 @@ class TabularMDP:
             ``P(. | s, a)``.
         R: rewards, ``(S, A)`` (the expected reward ``r(s, a)``), dense ``(S, A, S)``, or
             sparse ``(S*A, S)`` with the same pattern as ``P`` (reward of ``(s, a, s')``).
+            ``-inf`` marks an infeasible pair ``(s, a)`` (every reward of its row ``-inf``);
+            each non-terminal state needs at least one feasible action.
         gamma: discount factor in ``[0, 1]``.
         terminal: boolean mask of terminal states, or a list of their indices. A terminal
             state's value is 0; its own rows of ``P`` are kept (a self-loop is usual) but
@@ -133,6 +139,7 @@ class TabularMDP:
         if S == 0 or A == 0:
             raise InvalidMDP(f"an MDP needs at least one state and one action; got S={S}, A={A}")
         Pm.sum_duplicates()
+        Pm.eliminate_zeros()
         Pm.sort_indices()
         if not np.all(np.isfinite(Pm.data)):
             raise InvalidMDP("P contains NaN or infinite entries")
@@ -161,7 +168,15 @@ class TabularMDP:
         rows = np.repeat(np.arange(S * A), np.diff(Pm.indptr))
         self.r = np.bincount(rows, weights=Pm.data * self.transition_rewards, minlength=S * A)
         self.r = self.r.reshape(S, A)
+        #: ``feasible[s, a]``: the action ``a`` is available in ``s`` (its reward is not -inf)
+        self.feasible = np.isfinite(self.r)
         self.terminal = self._terminal_mask(terminal, S)
+        stuck = ~self.feasible.any(axis=1) & ~self.terminal
+        if stuck.any():
+            raise InvalidMDP(
+                f"state {int(np.flatnonzero(stuck)[0])} has no feasible action (every reward "
+                "is -inf); give it one, or make it terminal"
+            )
         self.initial = self._initial(initial, S, self.terminal)
 
     # ----------------------------------------------------------------- validation
@@ -187,8 +202,19 @@ class TabularMDP:
                 raise InvalidMDP(
                     f"R must have shape (S, A) = {(S, A)} or (S, A, S) = {(S, A, S)}; got {Rd.shape}"
                 )
-        if not np.all(np.isfinite(vals)):
-            raise InvalidMDP("R contains NaN or infinite rewards")
+        if np.isnan(vals).any() or (vals == np.inf).any():
+            raise InvalidMDP("R contains NaN or +inf rewards (only -inf, infeasible, is allowed)")
+        minus = vals == -np.inf
+        if minus.any():  # -inf marks a whole infeasible pair, never one outcome of it
+            bad = np.bincount(rows, weights=minus, minlength=S * A)
+            size = np.diff(Pm.indptr)
+            part = np.flatnonzero((bad > 0) & (bad < size))
+            if part.size:
+                row = int(part[0])
+                raise InvalidMDP(
+                    f"R[s={row // A}, a={row % A}] is -inf for some next states only; -inf "
+                    "marks an infeasible action, all of whose rewards are -inf"
+                )
         return np.ascontiguousarray(vals, dtype=np.float64)
 
     @staticmethod
@@ -246,6 +272,10 @@ class TabularMDP:
             )
         if not np.all(np.isfinite(arr)) or np.any(arr < 0):
             raise InvalidPolicy("policy has negative or non-finite probabilities")
+        off = (arr > 0) & ~self.feasible & ~self.terminal[:, None]
+        if off.any():
+            s, a = (int(x) for x in np.argwhere(off)[0])
+            raise InvalidPolicy(f"the policy gives probability {arr[s, a]:g} to action {a} in state {s}, which is infeasible there (reward -inf)")
         A = self.n_actions
         check_row_stochastic(
             arr.sum(axis=1),
@@ -268,7 +298,7 @@ class TabularMDP:
     def r_pi(self, pi: Any) -> np.ndarray:
         """The expected reward under the policy, ``r^pi(s) = sum_a pi(a|s) r(s, a)``."""
         arr = self.check_policy(pi)
-        return np.asarray((arr * self.r).sum(axis=1))
+        return np.asarray((arr * np.where(self.feasible, self.r, 0.0)).sum(axis=1))
 
     def induced_chain(self, pi: Any) -> MarkovChain:
         """The Markov chain of this MDP under a fixed policy: the text's bridge from 1.2 to 1.3.
@@ -381,6 +411,68 @@ class TabularMDP:
             R.data = np.where(Pm.data > 0, Rw.data / np.where(Pm.data > 0, Pm.data, 1.0), 0.0)
         init = getattr(u, "initial_state_distrib", None)
         return cls(Pm, R, gamma, terminal=terminal, initial=init)
+
+    @classmethod
+    def from_state_action_pairs(
+        cls,
+        R: Any,
+        Q: Any,
+        gamma: float,
+        s_indices: Any,
+        a_indices: Any,
+        terminal: Any = None,
+        initial: Any = None,
+    ) -> TabularMDP:
+        """An MDP in QuantEcon's state-action-pair format (``DiscreteDP(R, Q, beta, s_indices,
+        a_indices)``).
+
+        Row ``k`` describes the feasible pair ``(s_indices[k], a_indices[k])``: its reward
+        ``R[k]`` and its next-state distribution ``Q[k]`` (dense ``(L, S)`` or sparse). The
+        number of states is ``Q``'s width, the number of actions ``max(a_indices) + 1``; a
+        pair that is not listed is infeasible (reward ``-inf``, a self-loop that no policy
+        may take).
+
+        Example:
+            >>> mdp = TabularMDP.from_state_action_pairs(
+            ...     [1.0, 0.0, 2.0], [[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]], 0.9, [0, 0, 1], [0, 1, 0]
+            ... )
+            >>> mdp.feasible.tolist()
+            [[True, True], [True, False]]
+        """
+        Rv = np.asarray(R, dtype=np.float64).ravel()
+        Qm = sp.csr_matrix(Q, dtype=np.float64) if sp.issparse(Q) else None
+        if Qm is None:
+            Qd = np.asarray(Q, dtype=np.float64)
+            if Qd.ndim != 2:
+                raise InvalidMDP(f"Q must have shape (L, S) (one row per pair); got {Qd.shape}")
+            Qm = sp.csr_matrix(Qd)
+        si = np.asarray(s_indices).astype(np.int64, copy=False).ravel()
+        ai = np.asarray(a_indices).astype(np.int64, copy=False).ravel()
+        L, S = Qm.shape
+        if not (Rv.shape[0] == si.shape[0] == ai.shape[0] == L):
+            raise InvalidMDP(
+                f"R, s_indices and a_indices need one entry per row of Q ({L}); got "
+                f"{Rv.shape[0]}, {si.shape[0]}, {ai.shape[0]}"
+            )
+        if L == 0 or si.min() < 0 or si.max() >= S or ai.min() < 0:
+            raise InvalidMDP(f"s_indices must lie in 0..{S - 1} and a_indices be >= 0")
+        A = int(ai.max()) + 1
+        rows = si * A + ai
+        if np.unique(rows).size != L:
+            k = int(np.flatnonzero(np.bincount(rows) > 1)[0])
+            raise InvalidMDP(f"the pair (s={k // A}, a={k % A}) is listed more than once")
+        listed = np.zeros(S * A, dtype=bool)
+        listed[rows] = True
+        missing = np.flatnonzero(~listed)
+        # listed rows take Q's rows; missing (infeasible) rows a self-loop with reward -inf
+        coo = Qm.tocoo()
+        pr = np.concatenate([rows[coo.row], missing])
+        pc = np.concatenate([coo.col, missing // A])
+        pv = np.concatenate([coo.data, np.ones(missing.size)])
+        Pm = sp.csr_matrix((pv, (pr, pc)), shape=(S * A, S))
+        r = np.full(S * A, -np.inf)
+        r[rows] = Rv
+        return cls(Pm, r.reshape(S, A), gamma, terminal=terminal, initial=initial)
 
     def with_gamma(self, gamma: float) -> TabularMDP:
         """The same dynamics and rewards with another discount."""

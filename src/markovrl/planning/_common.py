@@ -3,9 +3,9 @@
 The stopping rule (Puterman 1994, Theorem 6.3.1; Williams & Baird 1993): if
 ``||V_{k+1} - V_k||_inf < epsilon (1 - gamma) / (2 gamma)`` then ``||V_{k+1} - V*||_inf <
 epsilon / 2`` and the policy greedy with respect to ``V_{k+1}`` is epsilon-optimal,
-``||V^pi - V*||_inf < epsilon``. At ``gamma = 1`` the contraction argument is gone; markovrl
-then requires every policy to terminate (checked on the graph of the model, before any
-sweep) and stops when the change is below ``epsilon``.
+``||V^pi - V*||_inf < epsilon``. At ``gamma = 1`` the contraction argument is gone: the
+sweeps stop when the change is below ``epsilon`` and the greedy policy is then certified
+exactly (:mod:`markovrl.planning.total_reward`).
 """
 
 from __future__ import annotations
@@ -16,9 +16,8 @@ from collections.abc import Callable
 from typing import Any, Literal, ParamSpec, TypeVar
 
 import numpy as np
-import scipy.sparse as sp
 
-from markovrl.errors import ConvergenceError, InvalidMDP, ValidationError
+from markovrl.errors import InvalidMDP, ValidationError
 from markovrl.mdp import TabularMDP
 
 _P = ParamSpec("_P")
@@ -113,46 +112,6 @@ class Model:
         self.gamma = mdp.gamma
         # one entry per row (probability 1): the compiled sweeps take a shorter path
         self.deterministic = bool(P.nnz == self.S * self.A and np.all(np.diff(P.indptr) == 1))
-
-
-def check_terminates(mdp: TabularMDP) -> None:
-    """Refuse ``gamma = 1`` when some policy can avoid the terminal states forever."""
-    from markovrl.planning import _kernels
-
-    if mdp.gamma < 1.0:
-        return
-    if not mdp.terminal.any():
-        raise ConvergenceError(
-            "gamma=1 needs terminal states (an episodic MDP): this MDP has none, so no "
-            "value is finite; use gamma < 1"
-        )
-    PT = sp.csr_matrix(mdp.P.T)
-    closed = _kernels.closed_nonterminal_set(
-        mdp.P.indptr, mdp.P.indices, PT.indptr, PT.indices, mdp.n_actions, mdp.terminal
-    )
-    if closed.any():
-        s = int(np.flatnonzero(closed)[0])
-        raise ConvergenceError(
-            f"gamma=1 needs every policy to terminate, but from state {s} (and "
-            f"{int(closed.sum()) - 1} others) some policy never reaches a terminal state; "
-            "use gamma < 1"
-        )
-
-
-def check_policy_terminates(mdp: TabularMDP, P_pi: sp.csr_matrix) -> None:
-    """Refuse evaluating a policy at ``gamma = 1`` when it cannot reach a terminal state."""
-    from markovrl.planning import _kernels
-
-    if mdp.gamma < 1.0:
-        return
-    T = sp.csr_matrix(P_pi.T)
-    reach = _kernels.states_reaching(T.indptr, T.indices, mdp.terminal.copy())
-    if not reach.all():
-        s = int(np.flatnonzero(~reach)[0])
-        raise ConvergenceError(
-            f"gamma=1: under this policy state {s} (and {int((~reach).sum()) - 1} others) never "
-            "reaches a terminal state, so its value is not finite; use gamma < 1"
-        )
 
 
 def sized_threads(fn: Callable[_P, _T]) -> Callable[_P, _T]:

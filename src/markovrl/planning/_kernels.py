@@ -22,7 +22,6 @@ import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
 __all__ = [
-    "closed_nonterminal_set",
     "evaluate_functional",
     "expectation_sweep",
     "improve",
@@ -34,7 +33,6 @@ __all__ = [
     "policy_gs_sweep",
     "policy_sweep",
     "q_from_v",
-    "states_reaching",
     "threads_for",
 ]
 
@@ -352,77 +350,6 @@ def q_from_v(
                 if nonterminal[j]:
                     acc += data[k] * v[j]
             q[s, a] = r[s, a] + gamma * acc
-
-
-@njit(cache=True)
-def closed_nonterminal_set(
-    indptr: Any, indices: Any, t_indptr: Any, t_indices: Any, n_actions: int, terminal: Any
-) -> Any:  # pragma: no cover - compiled
-    """The largest set C of non-terminal states in which some policy can stay forever.
-
-    ``s`` is in C when some action ``a`` keeps every successor of ``(s, a)`` in C. The
-    fixed point is peeled in linear time from the terminal states backwards, using the
-    transpose (``t_indptr``, ``t_indices``: for each state, the rows ``s*A + a`` that can
-    reach it). C is empty exactly when every stationary policy terminates with probability 1.
-    """
-    S = terminal.shape[0]
-    A = n_actions
-    in_c = ~terminal
-    # escaping[row]: successors of row outside C; closed_count[s]: rows of s with none
-    escaping = np.zeros(S * A, dtype=np.int64)
-    closed_count = np.zeros(S, dtype=np.int64)
-    for row in range(S * A):
-        c = 0
-        for k in range(indptr[row], indptr[row + 1]):
-            if not in_c[indices[k]]:
-                c += 1
-        escaping[row] = c
-        if c == 0:
-            closed_count[row // A] += 1
-    stack = np.empty(S, dtype=np.int64)
-    top = 0
-    for s in range(S):
-        if in_c[s] and closed_count[s] == 0:
-            in_c[s] = False
-            stack[top] = s
-            top += 1
-    while top > 0:
-        top -= 1
-        x = stack[top]
-        for k in range(t_indptr[x], t_indptr[x + 1]):
-            row = t_indices[k]
-            escaping[row] += 1
-            if escaping[row] == 1:
-                s = row // A
-                closed_count[s] -= 1
-                if in_c[s] and closed_count[s] == 0:
-                    in_c[s] = False
-                    stack[top] = s
-                    top += 1
-    return in_c
-
-
-@njit(cache=True)
-def states_reaching(t_indptr: Any, t_indices: Any, targets: Any) -> Any:  # pragma: no cover
-    """States from which some path (in a state-to-state graph given by its transpose) reaches ``targets``."""
-    S = targets.shape[0]
-    seen = targets.copy()
-    stack = np.empty(S, dtype=np.int64)
-    top = 0
-    for s in range(S):
-        if seen[s]:
-            stack[top] = s
-            top += 1
-    while top > 0:
-        top -= 1
-        x = stack[top]
-        for k in range(t_indptr[x], t_indptr[x + 1]):
-            y = t_indices[k]
-            if not seen[y]:
-                seen[y] = True
-                stack[top] = y
-                top += 1
-    return seen
 
 
 # ----------------------------------------------------------------- Gauss-Seidel sweeps

@@ -10,11 +10,18 @@ makes it slow. Its tolerance is on the answer: the residual is driven below
 within ``tol`` of ``V^pi``. ``method="iterative"`` repeats the backup
 :func:`markovrl.bellman.bellman_expectation_v` (or its compiled sweep) until the sup-norm
 change is below ``tol (1 - gamma) / gamma``, so again ``||V - V^pi||_inf < tol``.
+
+At ``gamma = 1`` the value is a total reward, which may be infinite:
+:func:`~markovrl.planning.total_reward.total_reward_values` splits the policy's chain into the
+states that end (in a terminal state or a loop of zero reward) with probability 1, whose values
+solve the linear system above on those states (exactly, whichever ``method``), and the others,
+worth ``+inf`` or ``-inf``; it raises only where the value is undefined.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -31,13 +38,13 @@ from markovrl.planning._common import (
     check_choice,
     check_max_iter,
     check_mdp,
-    check_policy_terminates,
     check_tol,
     resolve_backend,
     sized_threads,
     sweep_budget,
 )
 from markovrl.planning.results import PlanningResult
+from markovrl.planning.total_reward import total_reward_values
 
 __all__ = ["DIRECT_SOLVE_MAX_STATES", "EVALUATION_METHODS", "evaluate_policy", "policy_evaluation"]
 
@@ -48,28 +55,36 @@ EVALUATION_METHODS: tuple[str, ...] = ("exact", "iterative")
 DIRECT_SOLVE_MAX_STATES = 1_000
 
 
-def _system(mdp: TabularMDP, P_pi: sp.csr_matrix, r_pi: np.ndarray) -> tuple[Any, np.ndarray]:
-    keep = (~mdp.terminal).astype(np.float64)
-    D = sp.diags(keep)
-    M = sp.identity(mdp.n_states, format="csr") - mdp.gamma * (D @ P_pi @ D)
-    return sp.csr_matrix(M), r_pi * keep
-
-
 def solve_linear(
     mdp: TabularMDP,
     P_pi: sp.csr_matrix,
     r_pi: np.ndarray,
     tol: float,
     x0: np.ndarray | None = None,
+    unknown: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Solve ``(I - gamma D P^pi D) V = D r^pi`` (see the module docstring)."""
-    M, b = _system(mdp, P_pi, r_pi)
-    if mdp.n_states <= DIRECT_SOLVE_MAX_STATES:
-        return np.asarray(spla.spsolve(sp.csc_matrix(M), b), dtype=np.float64)
-    atol = tol * (1.0 - mdp.gamma) if mdp.gamma < 1.0 else tol * 1e-3
-    atol = max(atol, 1e-14 * max(1.0, float(np.abs(b).max())))
-    guess = np.zeros_like(b) if x0 is None else np.where(mdp.terminal, 0.0, x0)
-    x, info = spla.bicgstab(M, b, x0=guess, rtol=0.0, atol=atol, maxiter=10 * mdp.n_states)
+    """Solve ``(I - gamma P^pi) V = r^pi`` on the ``unknown`` states, ``V = 0`` elsewhere.
+
+    ``unknown`` defaults to the non-terminal states (see the module docstring). A direct
+    solve (SuperLU) up to :data:`DIRECT_SOLVE_MAX_STATES` unknowns, Krylov beyond.
+    """
+    keep = ~mdp.terminal if unknown is None else unknown
+    idx = np.flatnonzero(keep)
+    out = np.zeros(mdp.n_states)
+    if idx.size == 0:
+        return out
+    sub = sp.csr_matrix(P_pi[idx][:, idx])
+    M = sp.csr_matrix(sp.identity(idx.size, format="csr") - mdp.gamma * sub)
+    b = np.asarray(r_pi, dtype=np.float64)[idx]
+    if idx.size <= DIRECT_SOLVE_MAX_STATES:
+        out[idx] = spla.spsolve(sp.csc_matrix(M), b)
+        return out
+    scale = max(1.0, float(np.abs(b).max()))
+    atol = tol * (1.0 - mdp.gamma) if mdp.gamma < 1.0 else 1e-12 * scale
+    atol = max(atol, 1e-14 * scale)
+    guess = np.zeros_like(b) if x0 is None else np.asarray(x0, dtype=np.float64)[idx]
+    guess = np.where(np.isfinite(guess), guess, 0.0)
+    x, info = spla.bicgstab(M, b, x0=guess, rtol=0.0, atol=atol, maxiter=10 * idx.size)
     if info != 0 or not np.all(np.isfinite(x)):
         x, info = spla.gmres(M, b, x0=guess, rtol=0.0, atol=atol, restart=50, maxiter=2000)
     if info != 0 or not np.all(np.isfinite(x)):
@@ -77,7 +92,19 @@ def solve_linear(
             f"the Krylov solve of (I - gamma P^pi) V = r^pi did not reach tol={tol} "
             f"(S={mdp.n_states}); try method='iterative'"
         )
-    return np.asarray(x, dtype=np.float64)
+    out[idx] = x
+    return out
+
+
+def total_reward_solver(
+    mdp: TabularMDP, tol: float
+) -> Callable[[sp.csr_matrix, np.ndarray, np.ndarray], np.ndarray]:
+    """The linear solve that :func:`~markovrl.planning.total_reward.total_reward_values` calls."""
+
+    def solve(P_pi: sp.csr_matrix, r_pi: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+        return solve_linear(mdp, P_pi, r_pi, tol, unknown=unknown)
+
+    return solve
 
 
 def _iterate(
@@ -138,13 +165,16 @@ def evaluate_policy(
         pi: ``(S, A)`` policy (checked with :meth:`TabularMDP.check_policy`).
         method: ``"exact"`` (linear solve) or ``"iterative"`` (repeated backups).
         tol: the values returned are within ``tol`` of ``V^pi`` in sup-norm (for
-            ``gamma < 1``; see the module docstring).
+            ``gamma < 1``; at ``gamma = 1`` the finite values are solved exactly, see the
+            module docstring).
         max_iter: cap on sweeps for ``"iterative"`` (default: what the contraction needs).
         backend: ``"numba"`` (compiled sweep), ``"numpy"`` (:mod:`markovrl.bellman`) or ``"auto"``.
 
     Raises:
         InvalidPolicy: ``pi`` does not fit the MDP.
-        ConvergenceError: ``gamma = 1`` and the policy does not reach a terminal state.
+        ConvergenceError: ``gamma = 1`` and the value is undefined somewhere (the policy may
+            end in loops worth ``+inf`` and ``-inf``, or in one whose rewards cancel).
+            Values that are infinite are returned as ``inf`` / ``-inf``.
 
     Example:
         >>> import numpy as np
@@ -179,16 +209,19 @@ def policy_evaluation(
     arr = np.ascontiguousarray(mdp.check_policy(pi))
     converged = True
     if mdp.gamma >= 1.0:
-        check_policy_terminates(mdp, mdp.P_pi(arr))
-    if method == "exact":
+        v = total_reward_values(mdp, mdp.P_pi(arr), mdp.r_pi(arr), total_reward_solver(mdp, tol))
+        res: list[float] = []
+        iterations = 1
+    elif method == "exact":
         v = solve_linear(mdp, mdp.P_pi(arr), mdp.r_pi(arr), tol)
         v = np.where(mdp.terminal, 0.0, v)
-        res: list[float] = []
+        res = []
         iterations = 1
     else:
         v, res, converged = _iterate(mdp, arr, tol, max_iter, be)
         iterations = len(res)
-    q = np.array(bellman.q_backup(mdp.r, mdp.gamma, mdp.P, v, mdp.terminal))
+    with np.errstate(invalid="ignore"):  # +inf and -inf successors: undefined, nan
+        q = np.array(bellman.q_backup(mdp.r, mdp.gamma, mdp.P, v, mdp.terminal))
     q[mdp.terminal] = 0.0
     return PlanningResult(
         V=v,

@@ -23,6 +23,7 @@ full evaluation and a greedy sweep).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -30,27 +31,30 @@ import scipy.sparse as sp
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
+from markovrl.planning import _kernels, total_reward
 from markovrl.planning._common import (
     Backend,
     Model,
     Sweep,
     check_max_iter,
     check_mdp,
-    check_terminates,
     check_tol,
     resolve_backend,
     resolve_sweep,
     sized_threads,
     stop_threshold,
 )
-from markovrl.planning.evaluation import solve_linear
+from markovrl.planning.evaluation import solve_linear, total_reward_solver
 from markovrl.planning.results import PlanningResult
 from markovrl.planning.value_iteration import (
     Callback,
+    Project,
+    Round,
     greedy_from_v,
     greedy_result,
+    solve_total_reward,
     value_iteration,
+    value_iteration_sweeps,
 )
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
@@ -111,22 +115,23 @@ def policy_iteration(
     tol = check_tol(tol)
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
-    check_terminates(mdp)
     S, A = mdp.n_states, mdp.n_actions
     nonterminal = ~mdp.terminal
     if isinstance(warm_start, bool) or int(warm_start) != warm_start or warm_start < 0:
         raise ValidationError(f"warm_start={warm_start} must be a non-negative integer (sweeps)")
+    if actions0 is not None:
+        actions0 = _check_actions(mdp, actions0)
+    if mdp.gamma >= 1.0:
+        return _policy_iteration_total(mdp, tol, max_iter, be, actions0, callback, warm_start, t0)
     v = np.zeros(S)
     warm_sweeps = 0
     if actions0 is None and warm_start > 0:
         warm = value_iteration(mdp, tol=tol, max_iter=int(warm_start), backend=be)
         actions, v, warm_sweeps = warm.actions.copy(), warm.V, warm.iterations
     elif actions0 is None:
-        actions = np.argmax(mdp.r, axis=1).astype(np.int64)
+        actions = np.argmax(mdp.r, axis=1).astype(np.int64)  # -inf (infeasible) never wins
     else:
         actions = np.asarray(actions0, dtype=np.int64)
-        if actions.shape != (S,) or actions.min() < 0 or actions.max() >= A:
-            raise ValidationError(f"actions0 must hold one action in 0..{A - 1} per state ({S})")
     cap = max_iter if max_iter is not None else 10_000
     mo = Model(mdp)
     res: list[float] = []
@@ -190,6 +195,111 @@ def policy_iteration(
     )
 
 
+def _check_actions(mdp: TabularMDP, actions0: np.ndarray) -> np.ndarray:
+    S, A = mdp.n_states, mdp.n_actions
+    actions = np.asarray(actions0, dtype=np.int64)
+    if actions.shape != (S,) or actions.min() < 0 or actions.max() >= A:
+        raise ValidationError(f"actions0 must hold one action in 0..{A - 1} per state ({S})")
+    bad = ~mdp.feasible[np.arange(S), actions] & ~mdp.terminal
+    if bad.any():
+        s = int(np.flatnonzero(bad)[0])
+        raise ValidationError(f"actions0[{s}] = {actions[s]} is infeasible in state {s}")
+    return actions
+
+
+def _policy_iteration_total(
+    mdp: TabularMDP,
+    tol: float,
+    max_iter: int | None,
+    be: Backend,
+    actions0: np.ndarray | None,
+    callback: Callback | None,
+    warm_start: int,
+    t0: float,
+) -> PlanningResult:
+    """Policy iteration at ``gamma = 1`` (:mod:`markovrl.planning.total_reward`).
+
+    Each policy is evaluated exactly by :func:`~markovrl.planning.total_reward.total_reward_values`
+    (``-inf`` where it loops with negative reward); improvement keeps the current action unless
+    another is strictly better, and a zero-reward component whose value is below 0 is switched
+    to staying in it. The first policy is the greedy one of the warm-start sweeps with ties
+    broken towards termination (a proper policy wherever the sweeps' values allow); the stable
+    policy is certified by Bellman's equation, as for value iteration.
+    """
+    st = total_reward.episodic_structure(mdp)
+    m = st.model
+    S, A = m.n_states, m.n_actions
+    solve = total_reward_solver(m, tol)
+    warm_sweeps = 0
+    if actions0 is None:
+        v = np.zeros(S)
+        if warm_start > 0:
+            v, r_w, _, _ = value_iteration_sweeps(
+                m, tol, int(warm_start), be, resolve_sweep("auto", be), v, None, st.project
+            )
+            warm_sweeps = len(r_w)
+        q, _, _ = greedy_from_v(m, v, be)
+        actions = total_reward.proper_greedy_actions(m, st, q, tol)
+    else:
+        actions = np.where(m.feasible[np.arange(S), actions0], actions0, np.argmax(m.r, axis=1))
+    cap = max_iter if max_iter is not None else 10_000
+    res: list[float] = []
+    v = np.zeros(S)
+    converged = False
+    in_zero = st.zero_component >= 0
+    while len(res) < cap:
+        rows = np.arange(S) * A + actions
+        r_pi = np.where(m.terminal, 0.0, m.r[np.arange(S), actions])
+        v_new = total_reward.total_reward_values(m, sp.csr_matrix(m.P[rows]), r_pi, solve)
+        with np.errstate(invalid="ignore"):
+            d = float(np.max(np.abs(v_new - v), where=np.isfinite(v_new - v), initial=0.0))
+        v = v_new
+        res.append(d)
+        if callback is not None:
+            callback(len(res), d)
+        with np.errstate(invalid="ignore"):
+            q = np.asarray(bellman.q_backup(m.r, 1.0, m.P, v, m.terminal))
+            best = np.argmax(q, axis=1)
+            top = q[np.arange(S), best]
+            cur = q[np.arange(S), actions]
+            better = (top > cur + _NOISE * np.maximum(1.0, np.abs(top))) & ~m.terminal
+        new = np.where(better, best, actions)
+        below = in_zero & (v < 0)
+        if below.any():  # staying in a zero-reward component is worth 0
+            low = np.unique(st.zero_component[below])
+            members = np.isin(st.zero_component, low)
+            new = np.where(members, st.stay, new)
+        if np.array_equal(new, actions):
+            converged = True
+            break
+        actions = new.astype(np.int64)
+    if not converged and max_iter is None:
+        raise ConvergenceError(f"policy iteration did not settle in {cap} improvement steps")
+    cert = total_reward.certified_values(st, actions, solve) if converged else None
+    if converged and cert is None:
+        raise ConvergenceError(
+            "policy iteration at gamma=1 settled on a policy that fails Bellman's equation; "
+            "the model is not numerically sound"
+        )
+    v_out, q_out = cert if cert is not None else (np.where(st.minus_inf, -np.inf, v), q)
+    pi = np.zeros((S, A))
+    pi[np.arange(S), actions] = 1.0
+    return PlanningResult(
+        V=v_out,
+        Q=q_out,
+        policy=pi,
+        actions=actions,
+        iterations=len(res),
+        residuals=np.asarray(res),
+        converged=converged,
+        seconds=time.perf_counter() - t0,
+        method="policy-iteration",
+        gamma=1.0,
+        tol=tol,
+        extra={"warm_start_sweeps": float(warm_sweeps)},
+    )
+
+
 @sized_threads
 def modified_policy_iteration(
     mdp: TabularMDP,
@@ -215,13 +325,41 @@ def modified_policy_iteration(
         raise ValidationError(f"m={m} must be a non-negative integer (partial evaluation sweeps)")
     be = resolve_backend(backend)
     kind = resolve_sweep(sweep, be)
-    check_terminates(mdp)
+    g = mdp.gamma
+    finite_r = mdp.r[mdp.feasible]
+    low = min(0.0, float(finite_r.min())) if finite_r.size else 0.0
+    v0 = np.where(mdp.terminal, 0.0, low / (1.0 - g) if g < 1.0 else 0.0)
+
+    def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
+        return _mpi_sweeps(model, t, int(m), max_iter, be, kind, v, callback, project)
+
+    if g >= 1.0:
+        res_t = solve_total_reward(mdp, run, v0, tol, be, t0, "modified-policy-iteration")
+        return replace(res_t, extra={"m": float(m)})
+    v, res, _, converged = run(mdp, tol, v0, None)
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "modified-policy-iteration", g, tol, extra={"m": float(m)}
+    )
+
+
+def _mpi_sweeps(
+    mdp: TabularMDP,
+    tol: float,
+    m: int,
+    max_iter: int | None,
+    be: Backend,
+    kind: str,
+    v: np.ndarray,
+    callback: Callback | None,
+    project: Project | None,
+) -> Round:
+    """Modified policy iteration's steps from ``v`` until ``||T V - V||_inf`` meets the rule;
+    ``project`` (at ``gamma = 1``) is applied to ``V`` after each step."""
     g = mdp.gamma
     thr = stop_threshold(tol, g)
     S = mdp.n_states
     mo = Model(mdp)
-    low = min(0.0, float(mdp.r.min()))
-    v = np.where(mdp.terminal, 0.0, low / (1.0 - g) if g < 1.0 else 0.0)
+    v = v.copy()
     cap = max_iter if max_iter is not None else 1_000_000
     res: list[float] = []
     converged = False
@@ -230,6 +368,8 @@ def modified_policy_iteration(
     while len(res) < cap:
         q, _, actions = greedy_from_v(mdp, v, be)
         tv = np.where(mdp.terminal, 0.0, q[np.arange(S), actions])  # T V_k
+        if project is not None:
+            project(tv)
         d = float(np.max(np.abs(tv - v)))
         res.append(d)
         if callback is not None:
@@ -240,7 +380,7 @@ def modified_policy_iteration(
         if d < thr:
             converged = True
             break
-        for j in range(int(m)):
+        for j in range(m):
             if kind == "gauss-seidel":
                 _kernels.policy_gs_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, j % 2 == 0
@@ -253,8 +393,8 @@ def modified_policy_iteration(
             else:
                 P_pi, r_pi = _policy_matrix(mdp, actions)
                 v = np.where(mdp.terminal, 0.0, bellman.bellman_target(r_pi, g, P_pi @ v))
+        if project is not None:
+            project(v)
     if not converged and max_iter is None:
         raise ConvergenceError(f"modified policy iteration did not converge in {cap} steps")
-    return greedy_result(
-        mdp, v, be, res, converged, t0, "modified-policy-iteration", g, tol, extra={"m": float(m)}
-    )
+    return v, res, ["jacobi"] * len(res), converged

@@ -39,14 +39,13 @@ import numpy as np
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
+from markovrl.planning import _kernels, total_reward
 from markovrl.planning._common import (
     Backend,
     Model,
     Sweep,
     check_max_iter,
     check_mdp,
-    check_terminates,
     check_tol,
     resolve_backend,
     resolve_sweep,
@@ -126,6 +125,84 @@ def _initial_v(mdp: TabularMDP, v0: np.ndarray | None) -> np.ndarray:
         )
     v[mdp.terminal] = 0.0
     return v
+
+
+#: At gamma = 1, how many times the sweeps resume with tol / 10 before giving up.
+CERTIFY_ROUNDS: Final = 8
+
+
+def solve_total_reward(
+    mdp: TabularMDP,
+    run: Callable[[TabularMDP, float, np.ndarray, Any], Round],
+    v_init: np.ndarray,
+    tol: float,
+    backend: Backend,
+    t0: float,
+    method: str,
+) -> PlanningResult:
+    """The ``gamma = 1`` path of a sweeping planner (:mod:`markovrl.planning.total_reward`).
+
+    ``run(model, tol, v, project)`` sweeps ``model`` from ``v`` until its change is below
+    ``tol``; then the greedy policy (ties towards termination) is evaluated exactly and
+    certified by Bellman's equation, or the sweeps resume with ``tol / 10``.
+    """
+    from markovrl.planning.evaluation import total_reward_solver
+
+    st = total_reward.episodic_structure(mdp)
+    m = st.model
+    solve = total_reward_solver(m, tol)
+    v = np.where(m.terminal, 0.0, v_init)
+    res: list[float] = []
+    kinds: list[str] = []
+    t = tol
+    for _ in range(CERTIFY_ROUNDS):
+        v, r_k, k_k, converged = run(m, t, v, st.project)
+        res += r_k
+        kinds += k_k
+        q, _, _ = greedy_from_v(m, v, backend)
+        if not converged:  # max_iter ran out: the sweeps' values, uncertified
+            v_out = np.where(st.minus_inf, -np.inf, v)
+            q[st.minus_inf] = -np.inf
+            return _total_result(v_out, q, np.argmax(q, axis=1), res, kinds, False, t0, method, tol)
+        actions = total_reward.proper_greedy_actions(m, st, q, max(t, 1e-12))
+        cert = total_reward.certified_values(st, actions, solve)
+        if cert is not None:
+            return _total_result(cert[0], cert[1], actions, res, kinds, True, t0, method, tol)
+        t /= 10.0
+    raise ConvergenceError(
+        f"{method} at gamma=1: the greedy policy failed Bellman's equation after "
+        f"{CERTIFY_ROUNDS} rounds down to tol={t * 10:.3g}; the model is not numerically sound"
+    )
+
+
+def _total_result(
+    v: np.ndarray,
+    q: np.ndarray,
+    actions: np.ndarray,
+    res: list[float],
+    kinds: list[str],
+    converged: bool,
+    t0: float,
+    method: str,
+    tol: float,
+) -> PlanningResult:
+    actions = np.asarray(actions, dtype=np.int64)
+    pi = np.zeros_like(q)
+    pi[np.arange(q.shape[0]), actions] = 1.0
+    return PlanningResult(
+        V=v,
+        Q=q,
+        policy=pi,
+        actions=actions,
+        iterations=len(res),
+        residuals=np.asarray(res, dtype=np.float64),
+        converged=converged,
+        seconds=time.perf_counter() - t0,
+        method=method,
+        gamma=1.0,
+        tol=tol,
+        sweeps=tuple(kinds),
+    )
 
 
 JACOBI: Final = "jacobi"
@@ -240,10 +317,41 @@ def value_iteration(
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
     kind = resolve_sweep(sweep, be)
-    check_terminates(mdp)
+    v_init = _initial_v(mdp, v0)
+
+    def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
+        return value_iteration_sweeps(model, t, max_iter, be, kind, v, callback, project)
+
+    if mdp.gamma >= 1.0:
+        return solve_total_reward(mdp, run, v_init, tol, be, t0, "value-iteration")
+    v, res, kinds, converged = run(mdp, tol, v_init, None)
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "value-iteration", mdp.gamma, tol, sweeps=tuple(kinds)
+    )
+
+
+Project = Callable[[np.ndarray], None]
+Round = tuple[np.ndarray, list[float], list[str], bool]
+
+
+def value_iteration_sweeps(
+    mdp: TabularMDP,
+    tol: float,
+    max_iter: int | None,
+    be: Backend,
+    kind: str,
+    v_init: np.ndarray,
+    callback: Callback | None,
+    project: Project | None,
+) -> Round:
+    """Value iteration's sweeps from ``v_init`` until the stopping rule (or ``max_iter``).
+
+    ``project`` (at ``gamma = 1``) is applied to ``V`` after each sweep, and the change it
+    makes counts in the sweep's change.
+    """
     g = mdp.gamma
     thr = stop_threshold(tol, g)
-    state = {"v": _initial_v(mdp, v0)}
+    state = {"v": v_init.copy()}
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model(mdp)
@@ -295,11 +403,31 @@ def value_iteration(
             return float(np.max(np.abs(nxt - v)))
 
     res, kinds, converged = iterate_certified(
-        "value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
+        "value iteration",
+        _projected(jacobi, state, project),
+        None if gauss_seidel is None else _projected(gauss_seidel, state, project),
+        thr,
+        g,
+        max_iter,
+        callback,
     )
-    return greedy_result(
-        mdp, state["v"], be, res, converged, t0, "value-iteration", g, tol, sweeps=tuple(kinds)
-    )
+    return state["v"], res, kinds, converged
+
+
+def _projected(
+    sweep: Callable[..., float], state: dict[str, np.ndarray], project: Project | None
+) -> Callable[..., float]:
+    """``sweep`` followed by ``project(state["v"])``, its change including the projection's."""
+    if project is None:
+        return sweep
+
+    def run(*args: Any) -> float:
+        before = state["v"].copy()
+        sweep(*args)
+        project(state["v"])
+        return float(np.max(np.abs(state["v"] - before), initial=0.0))
+
+    return run
 
 
 @sized_threads
@@ -327,9 +455,6 @@ def q_value_iteration(
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
     kind = resolve_sweep(sweep, be)
-    check_terminates(mdp)
-    g = mdp.gamma
-    thr = stop_threshold(tol, g)
     S, A = mdp.n_states, mdp.n_actions
     if q0 is None:
         q = np.zeros((S, A))
@@ -337,6 +462,47 @@ def q_value_iteration(
         q = np.array(q0, dtype=np.float64)
         if q.shape != (S, A) or not np.all(np.isfinite(q)):
             raise ValidationError(f"q0 must be a finite array of shape ({S}, {A}); got {q.shape}")
+    q = np.where(mdp.feasible, q, -np.inf)
+    if mdp.gamma >= 1.0:
+
+        def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
+            qq = np.where(model.feasible, q, -np.inf) if not res_v else _q_of(model, v, be)
+            res_v.append(True)
+            qq, res, kinds, ok = q_value_iteration_sweeps(
+                model, t, max_iter, be, kind, qq, callback, project
+            )
+            v_end = np.where(model.terminal, 0.0, np.asarray(bellman.greedy_value(qq)))
+            if project is not None:
+                project(v_end)
+            return v_end, res, kinds, ok
+
+        res_v: list[bool] = []
+        v_init = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
+        return solve_total_reward(mdp, run, v_init, tol, be, t0, "q-value-iteration")
+    q, res, kinds, converged = q_value_iteration_sweeps(
+        mdp, tol, max_iter, be, kind, q, callback, None
+    )
+    v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "q-value-iteration", mdp.gamma, tol, sweeps=tuple(kinds)
+    )
+
+
+def q_value_iteration_sweeps(
+    mdp: TabularMDP,
+    tol: float,
+    max_iter: int | None,
+    be: Backend,
+    kind: str,
+    q: np.ndarray,
+    callback: Callback | None,
+    project: Project | None,
+) -> tuple[np.ndarray, list[float], list[str], bool]:
+    """Q-value iteration's sweeps from ``q`` until the stopping rule (or ``max_iter``);
+    ``project`` (at ``gamma = 1``) is applied to ``max_a Q`` before each Jacobi backup."""
+    g = mdp.gamma
+    thr = stop_threshold(tol, g)
+    S = mdp.n_states
     state = {"q": q}
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
@@ -350,6 +516,8 @@ def q_value_iteration(
             nonlocal spare
             qq = state["q"]
             v = qq.max(axis=1)
+            if project is not None:
+                project(v)
             d = _kernels.optimality_q_sweep(
                 m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, qq, spare, blocks
             )
@@ -374,15 +542,16 @@ def q_value_iteration(
 
         def jacobi() -> float:
             qq = state["q"]
-            nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, qq, mdp.terminal))
+            if project is None:
+                nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, qq, mdp.terminal))
+            else:
+                v = np.asarray(bellman.greedy_value(qq))
+                project(v)
+                nxt = np.asarray(bellman.q_backup(mdp.r, g, mdp.P, v, mdp.terminal))
             state["q"] = nxt
-            return float(np.max(np.abs(nxt - qq)))
+            return float(np.max(np.abs(nxt - qq), where=mdp.feasible, initial=0.0))
 
     res, kinds, converged = iterate_certified(
         "Q-value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
     )
-    q = state["q"]
-    v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
-    return greedy_result(
-        mdp, v, be, res, converged, t0, "q-value-iteration", g, tol, sweeps=tuple(kinds)
-    )
+    return state["q"], res, kinds, converged
