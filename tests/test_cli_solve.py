@@ -94,7 +94,6 @@ def test_out_writes_a_run_directory(tmp_path: Path, capsys: pytest.CaptureFixtur
     ("argv", "message"),
     [
         (["CartPole-v1"], "no exact model"),
-        (["FrozenLake-v1", "--gamma", "1"], "never reaches a terminal"),
         (["FrozenLake-v1", "--gamma", "1.5"], "gamma"),
         (["FrozenLake-v1", "--tol", "0"], "tol"),
         (["FrozenLake-v1", "--max-iter", "0"], "max_iter"),
@@ -107,6 +106,16 @@ def test_bad_input_is_one_line_and_status_2(
     assert main(["solve", *argv, "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("method", ["value-iteration", "policy-iteration"])
+def test_undiscounted_episodic_problems_are_solved(
+    method: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    obj = solve_json(capsys, "FrozenLake-v1", "--gamma", "1", "--method", method)
+    assert obj["converged"] is True and obj["V"][0] == pytest.approx(14 / 17, abs=1e-9)
+    obj = solve_json(capsys, "CliffWalking-v1", "--gamma", "1", "--method", method)
+    assert obj["V"][36] == -13.0
 
 
 def test_unknown_method_lists_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:

@@ -84,7 +84,7 @@ def test_gamma_on_the_edges_is_accepted() -> None:
             np.zeros((2, 2)),
             "NaN or infinite",
         ),
-        (None, np.array([[np.inf, 0], [0, 0]]), "R contains NaN or infinite"),
+        (None, np.array([[np.inf, 0], [0, 0]]), r"R contains NaN or \+inf"),
     ],
 )
 def test_shape_and_value_errors(P: object, R: np.ndarray, needle: str) -> None:

@@ -275,7 +275,9 @@ class TabularMDP:
         off = (arr > 0) & ~self.feasible & ~self.terminal[:, None]
         if off.any():
             s, a = (int(x) for x in np.argwhere(off)[0])
-            raise InvalidPolicy(f"the policy gives probability {arr[s, a]:g} to action {a} in state {s}, which is infeasible there (reward -inf)")
+            raise InvalidPolicy(
+                f"the policy gives probability {arr[s, a]:g} to action {a} in state {s}, which is infeasible there (reward -inf)"
+            )
         A = self.n_actions
         check_row_stochastic(
             arr.sum(axis=1),
