@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PlanningResult"]
+__all__ = ["AverageRewardResult", "FiniteHorizonResult", "PlanningResult"]
 
 
 @dataclass(frozen=True)
@@ -66,4 +66,76 @@ class PlanningResult:
             "seconds": self.seconds,
             **({"gauss_seidel_sweeps": self.sweeps.count("gauss-seidel")} if self.sweeps else {}),
             **self.extra,
+        }
+
+
+@dataclass(frozen=True)
+class FiniteHorizonResult:
+    """What backward induction found over a horizon of ``T`` steps.
+
+    Attributes:
+        V: ``(T + 1, S)``: ``V[t]`` is the optimal value with ``T - t`` steps to go;
+            ``V[T]`` holds the terminal values.
+        Q: ``(T, S, A)``: the action values of each stage.
+        actions: ``(T, S)``: the optimal action at stage ``t`` (a non-stationary policy).
+        horizon: ``T``.
+        gamma: the discount used.
+        seconds: wall-clock time of the solve.
+    """
+
+    V: np.ndarray
+    Q: np.ndarray
+    actions: np.ndarray
+    horizon: int
+    gamma: float
+    seconds: float
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "method": "backward-induction",
+            "horizon": self.horizon,
+            "gamma": self.gamma,
+            "seconds": self.seconds,
+        }
+
+
+@dataclass(frozen=True)
+class AverageRewardResult:
+    """What average-reward planning found: the gain, a bias and a gain-optimal policy.
+
+    Attributes:
+        gain: ``g* = lim (1/n) E[sum_t R_t]``, the same from every state (unichain).
+        gain_bounds: ``(lower, upper)``: the last sweep's ``min`` and ``max`` of
+            ``T h - h``, which bracket ``g*`` (Puterman 1994, Theorem 8.5.5).
+        bias: ``h`` with ``h[reference_state] = 0``, solving ``g + h = max_a [r + P h]``.
+        Q: ``r + P h - g``, per state and action.
+        policy: the greedy policy as ``(S, A)`` probabilities; ``actions`` one per state.
+        iterations: sweeps; ``residuals``: the span ``max (T h - h) - min (T h - h)`` of each.
+        converged: whether the span fell below ``tol`` (False only when ``max_iter`` ran out).
+    """
+
+    gain: float
+    gain_bounds: tuple[float, float]
+    bias: np.ndarray
+    Q: np.ndarray
+    policy: np.ndarray
+    actions: np.ndarray
+    iterations: int
+    residuals: np.ndarray
+    converged: bool
+    seconds: float
+    tol: float
+    reference_state: int
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "method": "relative-value-iteration",
+            "criterion": "average",
+            "gain": self.gain,
+            "gain_lower": self.gain_bounds[0],
+            "gain_upper": self.gain_bounds[1],
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "seconds": self.seconds,
+            "tol": self.tol,
         }
