@@ -118,6 +118,31 @@ def test_undiscounted_episodic_problems_are_solved(
     assert obj["V"][36] == -13.0
 
 
+def test_horizon_is_backward_induction(capsys: pytest.CaptureFixture[str]) -> None:
+    obj = solve_json(capsys, "FrozenLake-v1", "--gamma", "1", "--horizon", "6")
+    fh = planning.backward_induction(TabularMDP.from_gymnasium(gym.make("FrozenLake-v1"), 1.0), 6)
+    np.testing.assert_allclose(obj["V"], fh.V[0], atol=1e-15)
+    assert obj["horizon"] == 6 and len(obj["V_by_stage"]) == 7
+    # with 6 steps the goal (6 moves away) is reached only if every slip goes right: from
+    # state 0 the chance is positive, and the 1-step values are 1/3 next to the goal
+    assert 0 < obj["V"][0] < 14 / 17
+    assert obj["V_by_stage"][5][14] == pytest.approx(1 / 3)
+    assert main(["solve", "FrozenLake-v1", "--horizon", "3", "--quiet"]) == 0
+    assert "horizon T=3" in capsys.readouterr().out
+
+
+def test_average_criterion_and_lp(capsys: pytest.CaptureFixture[str]) -> None:
+    # every policy of FrozenLake ends absorbed, or loops, at reward 0: the gain is 0
+    obj = solve_json(capsys, "FrozenLake-v1", "--criterion", "average", "--tol", "1e-9")
+    assert abs(obj["gain"]) <= 0.5e-9 and obj["gain_lower"] <= 0 <= obj["gain_upper"]
+    lp = solve_json(capsys, "FrozenLake-v1", "--gamma", "0.9", "--method", "lp")
+    vi = solve_json(capsys, "FrozenLake-v1", "--gamma", "0.9", "--tol", "1e-10")
+    np.testing.assert_allclose(lp["V"], vi["V"], atol=1e-9)
+    assert lp["method"] == "linear-programming"
+    assert main(["solve", "FrozenLake-v1", "--horizon", "3", "--method", "lp", "--quiet"]) == 2
+    assert "one method of its own" in capsys.readouterr().err
+
+
 def test_unknown_method_lists_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["solve", "FrozenLake-v1", "--method", "magic"])

@@ -2,8 +2,11 @@
 
 Builds the environment's :class:`~markovrl.mdp.TabularMDP` (markovrl's grids export theirs;
 Gymnasium's toy-text environments carry ``P``), solves it with value iteration, policy
-iteration (or the Q-value and modified variants), or evaluates the uniform random policy,
-and prints ``V`` as a grid with the greedy policy as arrows. ``--json`` prints one object;
+iteration (or the Q-value and modified variants, or the linear program), or evaluates the
+uniform random policy, and prints ``V`` as a grid with the greedy policy as arrows.
+``--horizon T`` solves the finite-horizon problem by backward induction (the values and
+arrows shown are those with ``T`` steps to go) and ``--criterion average`` the average-reward
+problem by relative value iteration (the gain, and the bias in place of ``V``). ``--json`` prints one object;
 ``--out`` writes a run directory with the config, the residual history, a summary and
 ``V``/``Q`` as a safetensors checkpoint; ``--plot PNG`` draws the change per sweep (log scale,
 with the stopping threshold) beside ``V`` as a heat map with the greedy arrows.
@@ -25,7 +28,10 @@ from markovrl.planning import PlanningResult
 from markovrl.policies import uniform
 from markovrl.runs import progress
 
-METHODS: tuple[str, ...] = (*planning.METHODS, "evaluate-uniform")
+METHODS: tuple[str, ...] = (*planning.METHODS, "lp", "evaluate-uniform")
+#: Short names of the command line.
+ALIASES = {"lp": "linear-programming"}
+CRITERIA: tuple[str, ...] = ("discounted", "average")
 #: A grid wider or taller than this is summarised, not drawn.
 MAX_DRAWN = 40
 
@@ -45,11 +51,44 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("env_id", metavar="ENV_ID", help="environment id, e.g. markovrl/GridMaze-v0")
     p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")
-    p.add_argument("--method", default="value-iteration", choices=METHODS, help="planner")
-    p.add_argument("--gamma", type=float, default=0.99, help="discount factor in [0, 1]")
+    p.add_argument(
+        "--method",
+        default="value-iteration",
+        choices=METHODS,
+        help="planner (default %(default)s; lp = linear-programming, scipy's HiGHS, exact)",
+    )
+    p.add_argument(
+        "--gamma",
+        type=float,
+        default=0.99,
+        help="discount factor in [0, 1] (default %(default)s; 1 solves an episodic MDP as a "
+        "stochastic shortest path)",
+    )
     p.add_argument("--tol", type=float, default=1e-6, help="accuracy epsilon (default 1e-6)")
-    p.add_argument("--max-iter", type=int, default=None, help="cap on sweeps / steps")
-    p.add_argument("--backend", default="auto", choices=planning.BACKENDS, help="sweep engine")
+    p.add_argument(
+        "--max-iter", type=int, default=None, help="cap on sweeps / steps (default: none)"
+    )
+    p.add_argument(
+        "--backend",
+        default="auto",
+        choices=planning.BACKENDS,
+        help="sweep engine (default %(default)s: numba)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=int,
+        default=None,
+        metavar="T",
+        help="solve the finite-horizon problem of T steps by backward induction (default: "
+        "none, the infinite horizon); V and the arrows shown are those with T steps to go",
+    )
+    p.add_argument(
+        "--criterion",
+        default="discounted",
+        choices=CRITERIA,
+        help="discounted total reward, or the long-run average reward by relative value "
+        "iteration (gain and bias; --gamma is then unused) (default %(default)s)",
+    )
     p.add_argument(
         "--plot",
         default=None,
@@ -186,6 +225,18 @@ def run(args: argparse.Namespace) -> int:
             "--plot draws the change per sweep, but --method evaluate-uniform solves exactly "
             "(no sweeps); use value-iteration"
         )
+    args.method = ALIASES.get(args.method, args.method)
+    if args.horizon is not None or args.criterion == "average":
+        what = f"--horizon {args.horizon}" if args.horizon is not None else "--criterion average"
+        if args.horizon is not None and args.criterion == "average":
+            raise ValidationError("--horizon and --criterion average are two different problems")
+        if args.method != "value-iteration" or args.plot is not None or args.out is not None:
+            raise ValidationError(
+                f"{what} has one method of its own; drop --method, --plot and --out"
+            )
+        if args.horizon is not None and args.horizon < 1:
+            raise ValidationError(f"--horizon {args.horizon} must be a positive number of steps")
+        return _run_other(args)
     env = env_from_args(args.env_id, args.env_kwargs)
     try:
         mdp = TabularMDP.from_gymnasium(env, args.gamma)
@@ -222,6 +273,57 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_other(args: argparse.Namespace) -> int:
+    """``--horizon T`` (backward induction) or ``--criterion average`` (relative value iteration)."""
+    env = env_from_args(args.env_id, args.env_kwargs)
+    try:
+        mdp = TabularMDP.from_gymnasium(env, args.gamma)
+        if args.horizon is not None:
+            fh = planning.backward_induction(mdp, args.horizon)
+            values, actions = fh.V[0], fh.actions[0]
+            head = (
+                f"backward induction on {args.env_id}: {mdp.n_states} states, "
+                f"{mdp.n_actions} actions, gamma={mdp.gamma}, horizon T={fh.horizon}"
+            )
+            line = f"exact after {fh.horizon} backups in {fh.seconds:.3f} s"
+            title = f"optimal V with {fh.horizon} steps to go and the first step's policy:"
+            summary: dict[str, Any] = {"env_id": args.env_id, **fh.summary()}
+            out: dict[str, Any] = {"V": values, "policy": actions, "V_by_stage": fh.V}
+        else:
+            ar = planning.relative_value_iteration(mdp, tol=args.tol, max_iter=args.max_iter)
+            values, actions = ar.bias, ar.actions
+            lo, hi = ar.gain_bounds
+            head = (
+                f"relative value iteration on {args.env_id}: {mdp.n_states} states, "
+                f"{mdp.n_actions} actions, average reward, tol={ar.tol:g}"
+            )
+            line = (
+                f"gain {ar.gain:.6g} (within [{lo:.6g}, {hi:.6g}]) after {ar.iterations} sweeps "
+                f"in {ar.seconds:.3f} s"
+                + ("" if ar.converged else f" NOT converged: --max-iter {ar.iterations} reached")
+            )
+            title = f"bias h (h[{ar.reference_state}] = 0) and the gain-optimal policy:"
+            summary = {"env_id": args.env_id, **ar.summary()}
+            out = {"bias": values, "policy": actions}
+    finally:
+        env.close()
+    summary |= {"n_states": mdp.n_states, "n_actions": mdp.n_actions}
+    if args.json:
+        print_json({**out, **summary})
+        return 0
+    print(head)
+    print(line)
+    print(title)
+    text = grid_text(env, actions, values)
+    if text is not None:
+        sys.stdout.write(text)
+    else:
+        k = min(mdp.n_states, 10)
+        print(f"values[:{k}] = {np.array2string(values[:k], precision=3)}")
+        print(f"policy[:{k}] = {actions[:k].tolist()}")
+    return 0
+
+
 def _print_text(
     env: Any, mdp: TabularMDP, res: PlanningResult, args: argparse.Namespace, actions: Any
 ) -> None:
@@ -233,6 +335,8 @@ def _print_text(
         )
     elif args.method == "policy-iteration":
         line = f"policy stable after {res.iterations} improvement steps in {res.seconds:.3f} s"
+    elif args.method == "linear-programming":
+        line = f"solved the linear program of V* exactly (scipy HiGHS) in {res.seconds:.3f} s"
     else:
         line = (
             f"converged after {res.iterations} sweeps in {res.seconds:.3f} s "
