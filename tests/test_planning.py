@@ -142,9 +142,13 @@ def test_value_and_policy_iteration_agree(
         np.testing.assert_allclose(res.V, pi.V, atol=tol / 2)
     np.testing.assert_allclose(pi_cold.V, pi.V, atol=1e-8)
     # Gauss-Seidel stops only on a certified Jacobi change
-    for res in (vi, qvi):
-        assert res.sweeps[-1] == "jacobi" and res.residuals[-1] < planning_threshold(tol, gamma)
-    assert set(vi_j.sweeps) == {"jacobi"}
+    assert qvi.sweeps[-1] == "jacobi" and qvi.residuals[-1] < planning_threshold(tol, gamma)
+    assert vi.sweeps[-1] == "jacobi-span" or (
+        vi.sweeps[-1] == "jacobi" and vi.residuals[-1] < planning_threshold(tol, gamma)
+    )
+    assert set(vi_j.sweeps) <= {"jacobi", "jacobi-span"}
+    if mdp.terminal.any():  # the span rule is for models without terminal states
+        assert "jacobi-span" not in vi.sweeps + vi_j.sweeps
     # every greedy policy found is tol-optimal
     for res in (vi, vi_j, mpi, qvi, qvi_j):
         assert np.all(planning.evaluate_policy(mdp, res.policy) >= pi.V - tol)
@@ -298,6 +302,23 @@ def test_gridmaze_greedy_policy_reaches_goal() -> None:
     np.testing.assert_allclose(pi.V, res.V, atol=1e-6)
 
 
+@pytest.mark.parametrize("gamma", [0.9, 0.99])
+def test_span_rule_stops_early_with_the_same_guarantee(gamma: float) -> None:
+    # MacQueen's bounds: min(LV - V) and max(LV - V) bracket V* - LV within gamma / (1 - gamma);
+    # on a fast-mixing random MDP their span shrinks far faster than the sup-norm change
+    mdp = random_mdp(4, 300, 3, gamma, branching=5)
+    tol = 1e-6
+    star = planning.policy_iteration(mdp, tol=1e-12)
+    sup_sweeps = np.log(planning_threshold(tol, gamma) / 10) / np.log(gamma)
+    for sweep in ("jacobi", "auto"):  # auto: Jacobi, the model has no terminal state
+        res = planning.value_iteration(mdp, tol=tol, sweep=sweep)  # type: ignore[arg-type]
+        assert res.sweeps[-1] == "jacobi-span" and res.iterations < sup_sweeps / 3
+        assert set(res.sweeps[:-1]) == {"jacobi"}
+        assert np.abs(res.V - star.V).max() < tol / 2
+        assert np.all(planning.evaluate_policy(mdp, res.policy) >= star.V - tol)
+    assert planning.value_iteration(mdp, backend="numpy", tol=tol).sweeps[-1] == "jacobi-span"
+
+
 # --------------------------------------------------------------------------- kernels
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
@@ -309,12 +330,33 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     nt = ~mdp.terminal
 
     out = np.empty(40)
+    bounds = np.zeros(2)
     d = _kernels.optimality_sweep(
-        m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, out, blocks, False
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, out, blocks, False, bounds
     )
     ref = np.where(nt, bellman.bellman_optimality_v(mdp.r, 0.9, mdp.P, v, mdp.terminal), 0.0)
     np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13)
     assert d == pytest.approx(np.max(np.abs(ref - v)), rel=1e-12)
+    np.testing.assert_allclose(bounds, [np.min(ref - v), np.max(ref - v)], rtol=1e-12)
+    # the fixed-width (ELL) copy of P: the same sums, bit for bit
+    assert m.ell is not None and m.ell[0].shape == (120, 4)
+    out_ell = np.empty(40)
+    bounds_ell = np.zeros(2)
+    d_ell = _kernels.optimality_sweep_ell(
+        m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v, out_ell, blocks, bounds_ell
+    )
+    np.testing.assert_array_equal(out_ell, out)
+    assert d_ell == d and np.array_equal(bounds_ell, bounds)
+    v_gs, v_gs_ell = v.copy(), v.copy()
+    for forward in (True, False):
+        a = _kernels.optimality_gs_sweep(
+            m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v_gs, forward, False
+        )
+        b = _kernels.optimality_gs_sweep_ell(
+            m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v_gs_ell, forward
+        )
+        assert a == b
+    np.testing.assert_array_equal(v_gs, v_gs_ell)
 
     pi = rng.dirichlet(np.ones(3), size=40)
     _kernels.expectation_sweep(
@@ -482,7 +524,9 @@ def test_max_iter_stops_and_says_not_converged() -> None:
 
 
 def test_residuals_contract_by_gamma() -> None:
-    res = planning.value_iteration(random_mdp(1, 20, 3, 0.8), tol=1e-8, sweep="jacobi")
+    # (a terminal state: the sup-norm rule, not the span rule, stops it)
+    mdp = random_mdp(1, 20, 3, 0.8, n_terminal=1)
+    res = planning.value_iteration(mdp, tol=1e-8, sweep="jacobi")
     r = res.residuals
     assert np.all(r[1:] <= 0.8 * r[:-1] + 1e-12)
     assert r[-1] < 1e-8 * (1 - 0.8) / (2 * 0.8) <= r[-2]

@@ -64,10 +64,19 @@ def resolve_backend(backend: str) -> Backend:
     return "numba" if backend == "auto" else backend  # type: ignore[return-value]
 
 
-def resolve_sweep(sweep: str, backend: Backend) -> Literal["gauss-seidel", "jacobi"]:
-    """``"auto"`` is Gauss-Seidel on the compiled backend and Jacobi on the numpy reference."""
+def resolve_sweep(
+    sweep: str, backend: Backend, mdp: TabularMDP | None = None
+) -> Literal["gauss-seidel", "jacobi"]:
+    """``"auto"`` is Gauss-Seidel on the compiled backend and Jacobi on the numpy reference.
+
+    Given ``mdp``, value iteration's ``"auto"`` is Jacobi for a model without terminal states
+    at ``gamma < 1``: there the span rule (:mod:`markovrl.planning.value_iteration`) stops
+    Jacobi sweeps early, while in-place sweeps do not shrink that span.
+    """
     check_choice("sweep", sweep, SWEEPS)
     if sweep == "auto":
+        if mdp is not None and 0.0 < mdp.gamma < 1.0 and not mdp.terminal.any():
+            return "jacobi"
         return "gauss-seidel" if backend == "numba" else "jacobi"
     if sweep == "gauss-seidel" and backend != "numba":
         raise ValidationError(
@@ -93,6 +102,10 @@ def sweep_budget(first_residual: float, threshold: float, gamma: float) -> int:
     return math.ceil(k) + 100
 
 
+#: Widest row that the fixed-width (ELL) sweeps take.
+ELL_MAX_WIDTH = 32
+
+
 class Model:
     """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`."""
 
@@ -111,7 +124,25 @@ class Model:
         self.nonterminal = ~self.terminal
         self.gamma = mdp.gamma
         # one entry per row (probability 1): the compiled sweeps take a shorter path
-        self.deterministic = bool(P.nnz == self.S * self.A and np.all(np.diff(P.indptr) == 1))
+        lengths = np.diff(P.indptr)
+        self.deterministic = bool(P.nnz == self.S * self.A and np.all(lengths == 1))
+        # rows of (nearly) one length: a fixed-width copy for the *_ell sweeps, padded with
+        # probability 0 (pointing at the row's own state), when it costs at most 25% more
+        self.ell: tuple[np.ndarray, np.ndarray] | None = None
+        width = int(lengths.max()) if lengths.size else 0
+        if (
+            not self.deterministic
+            and 1 < width <= ELL_MAX_WIDTH
+            and width * P.shape[0] <= 1.25 * P.nnz
+        ):
+            rows = P.shape[0]
+            idx2 = np.repeat((np.arange(rows) // self.A).astype(idx)[:, None], width, axis=1)
+            prob2 = np.zeros((rows, width))
+            pos = np.arange(P.nnz) - np.repeat(P.indptr[:-1], lengths)
+            row_of = np.repeat(np.arange(rows), lengths)
+            idx2[row_of, pos] = self.indices
+            prob2[row_of, pos] = self.data
+            self.ell = (idx2, prob2)
 
 
 def sized_threads(fn: Callable[_P, _T]) -> Callable[_P, _T]:

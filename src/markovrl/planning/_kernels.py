@@ -27,9 +27,11 @@ __all__ = [
     "improve",
     "n_blocks",
     "optimality_gs_sweep",
+    "optimality_gs_sweep_ell",
     "optimality_q_gs_sweep",
     "optimality_q_sweep",
     "optimality_sweep",
+    "optimality_sweep_ell",
     "policy_gs_sweep",
     "policy_sweep",
     "q_from_v",
@@ -73,20 +75,26 @@ def optimality_sweep(
     v_new: Any,
     blocks: int,
     deterministic: bool,
+    bounds: Any,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = max_a [r + gamma P v]`` (0 at terminal states); return ``||v_new - v||_inf``.
 
     ``deterministic`` says every row of ``P`` holds one entry (probability 1), so the
     next state of row ``s*A + a`` is ``indices[s*A + a]``: the same sum, read with less
-    memory traffic.
+    memory traffic. ``bounds`` receives ``min_s`` and ``max_s`` of ``v_new - v`` (the
+    MacQueen bounds' ingredients).
     """
     S, A = r.shape
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
     for b in prange(blocks):
         lo = b * size
         hi = min(S, lo + size)
         m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
         for s in range(lo, hi):
             if not nonterminal[s]:
                 best = 0.0
@@ -107,11 +115,101 @@ def optimality_sweep(
                     if q > best:
                         best = q
             v_new[s] = best
-            d = abs(best - v[s])
+            e = best - v[s]
+            d = abs(e)
             if d > m:
                 m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
         res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
     return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_sweep_ell(
+    idx: Any,
+    prob: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+    bounds: Any,
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_sweep` over ``P`` stored with a fixed number ``K`` of entries per
+    row (``idx``, ``prob``: ``(S*A, K)``, padded with probability 0): the inner loop has a
+    fixed length and no row pointers to read, which is what a model whose rows hold the same
+    number of next states (a random MDP, a slippery grid) makes possible."""
+    S, A = r.shape
+    K = idx.shape[1]
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            best = 0.0
+            if nonterminal[s]:
+                best = -np.inf
+                for a in range(A):
+                    row = s * A + a
+                    acc = 0.0
+                    for j in range(K):
+                        acc += prob[row, j] * v[idx[row, j]]
+                    q = r[s, a] + gamma * acc
+                    if q > best:
+                        best = q
+            v_new[s] = best
+            e = best - v[s]
+            d = abs(e)
+            if d > m:
+                m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
+@njit(cache=True, fastmath=False)
+def optimality_gs_sweep_ell(
+    idx: Any, prob: Any, r: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_gs_sweep` over the fixed-width rows of :func:`optimality_sweep_ell`."""
+    S, A = r.shape
+    K = idx.shape[1]
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        best = 0.0
+        if nonterminal[s]:
+            best = -np.inf
+            for a in range(A):
+                row = s * A + a
+                acc = 0.0
+                for j in range(K):
+                    acc += prob[row, j] * v[idx[row, j]]
+                q = r[s, a] + gamma * acc
+                if q > best:
+                    best = q
+        d = abs(best - v[s])
+        if d > m:
+            m = d
+        v[s] = best
+    return m
 
 
 @njit(parallel=True, cache=True, fastmath=False)

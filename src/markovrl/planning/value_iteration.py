@@ -206,6 +206,7 @@ def _total_result(
 
 
 JACOBI: Final = "jacobi"
+JACOBI_SPAN: Final = "jacobi-span"
 GAUSS_SEIDEL: Final = "gauss-seidel"
 
 
@@ -217,15 +218,18 @@ def iterate_certified(
     gamma: float,
     max_iter: int | None,
     callback: Callback | None,
+    span_met: Callable[[], bool] | None = None,
 ) -> tuple[list[float], list[str], bool]:
-    """Sweep until a JACOBI change is below ``thr`` (see the module docstring).
+    """Sweep until a JACOBI sweep meets the stopping rule (see the module docstring).
 
     ``jacobi()`` applies ``L`` (its iterate becomes ``L V``) and returns ``||L V - V||_inf``;
     ``gauss_seidel(forward)`` applies one in-place sweep and returns its largest change.
     With ``gauss_seidel`` given, Gauss-Seidel sweeps (alternating order) run until their
     change is below ``thr``; then a Jacobi sweep certifies, and if it fails Gauss-Seidel resumes
-    with a tighter threshold. Returns the changes, the kind of each sweep and whether the rule
-    was met (False only when ``max_iter`` ran out).
+    with a tighter threshold. ``span_met()``, when given, says after a Jacobi sweep whether the
+    span rule holds (module docstring); it then also stops the iteration, its sweep marked
+    ``"jacobi-span"``. Returns the changes, the kind of each sweep and whether a
+    rule was met (False only when ``max_iter`` ran out).
     """
     res: list[float] = []
     kinds: list[str] = []
@@ -250,6 +254,9 @@ def iterate_certified(
             raise ConvergenceError(f"{name} diverged (non-finite values)")
         if kind == JACOBI:
             if d < thr:
+                return res, kinds, True
+            if span_met is not None and span_met():
+                kinds[-1] = JACOBI_SPAN
                 return res, kinds, True
             if gauss_seidel is not None:  # not certified: back to Gauss-Seidel, tighter
                 use_gs = True
@@ -316,7 +323,7 @@ def value_iteration(
     tol = check_tol(tol)
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
-    kind = resolve_sweep(sweep, be)
+    kind = resolve_sweep(sweep, be, mdp)
     v_init = _initial_v(mdp, v0)
 
     def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
@@ -352,33 +359,47 @@ def value_iteration_sweeps(
     g = mdp.gamma
     thr = stop_threshold(tol, g)
     state = {"v": v_init.copy()}
+    bounds = np.zeros(2)  # min and max of L V - V after each Jacobi sweep
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model(mdp)
         blocks = _kernels.n_blocks(m.S)
         spare = np.empty_like(state["v"])
+        ell = m.ell
 
         def jacobi() -> float:
             nonlocal spare
             v = state["v"]
-            d = _kernels.optimality_sweep(
-                m.indptr,
-                m.indices,
-                m.data,
-                m.r,
-                m.nonterminal,
-                g,
-                v,
-                spare,
-                blocks,
-                m.deterministic,
-            )
+            if ell is not None:
+                d = _kernels.optimality_sweep_ell(
+                    ell[0], ell[1], m.r, m.nonterminal, g, v, spare, blocks, bounds
+                )
+            else:
+                d = _kernels.optimality_sweep(
+                    m.indptr,
+                    m.indices,
+                    m.data,
+                    m.r,
+                    m.nonterminal,
+                    g,
+                    v,
+                    spare,
+                    blocks,
+                    m.deterministic,
+                    bounds,
+                )
             state["v"], spare = spare, v
             return float(d)
 
         if kind == GAUSS_SEIDEL:
 
             def gauss_seidel(forward: bool) -> float:
+                if ell is not None:
+                    return float(
+                        _kernels.optimality_gs_sweep_ell(
+                            ell[0], ell[1], m.r, m.nonterminal, g, state["v"], forward
+                        )
+                    )
                 return float(
                     _kernels.optimality_gs_sweep(
                         m.indptr,
@@ -400,7 +421,15 @@ def value_iteration_sweeps(
             nxt = bellman.bellman_optimality_v(mdp.r, g, mdp.P, v, mdp.terminal)
             nxt = np.where(mdp.terminal, 0.0, nxt)
             state["v"] = nxt
+            bounds[:] = (np.min(nxt - v), np.max(nxt - v))
             return float(np.max(np.abs(nxt - v)))
+
+    span_met: Callable[[], bool] | None = None
+    if project is None and 0.0 < g < 1.0 and not mdp.terminal.any():
+        span_thr = tol * (1.0 - g) / g
+
+        def span_met() -> bool:
+            return bool(bounds[1] - bounds[0] < span_thr)
 
     res, kinds, converged = iterate_certified(
         "value iteration",
@@ -410,7 +439,10 @@ def value_iteration_sweeps(
         g,
         max_iter,
         callback,
+        span_met,
     )
+    if kinds and kinds[-1] == JACOBI_SPAN:  # the MacQueen bounds' midpoint
+        state["v"] = state["v"] + g / (1.0 - g) * 0.5 * (bounds[0] + bounds[1])
     return state["v"], res, kinds, converged
 
 
