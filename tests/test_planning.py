@@ -492,6 +492,33 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
         m.indices[np.arange(n * n) * 8 + acts], mdp.r[np.arange(n * n), acts], m.nonterminal, gamma
     )
     np.testing.assert_allclose(v, planning.evaluate_policy(mdp, np.eye(8)[acts]), atol=1e-9)
+    # the compact copy (int16 moves, float32 rewards) sweeps to the same bits as the CSR one
+    assert m.compact is not None
+    w = np.where(mdp.terminal, 0.0, np.random.default_rng(1).normal(size=n * n))
+    out_a, out_b, ba, bb = np.empty(n * n), np.empty(n * n), np.zeros(2), np.zeros(2)
+    blocks = _kernels.n_blocks(n * n)
+    da = _kernels.optimality_sweep(
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, w, out_a, blocks, True, ba
+    )
+    db = _kernels.optimality_sweep_offsets(
+        m.compact[0], m.compact[1], m.nonterminal, gamma, w, out_b, blocks, bb
+    )
+    np.testing.assert_array_equal(out_a, out_b)
+    assert da == db and np.array_equal(ba, bb)
+    ref_v = np.where(mdp.terminal, 0.0, bellman.bellman_optimality_v(mdp.r, gamma, mdp.P, w))
+    np.testing.assert_allclose(out_a, ref_v, rtol=1e-14, atol=1e-14)
+    wa, wb = w.copy(), w.copy()
+    for forward in (True, False):
+        ga = _kernels.optimality_gs_sweep(
+            m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, wa, forward, True
+        )
+        gb = _kernels.optimality_gs_sweep_offsets(
+            m.compact[0], m.compact[1], m.nonterminal, gamma, wb, forward
+        )
+        assert ga == gb
+    np.testing.assert_array_equal(wa, wb)
+    # rewards that float32 cannot hold exactly keep the CSR path
+    assert Model(TabularMDP(mdp.P, mdp.r + 1e-9, gamma, terminal=mdp.terminal)).compact is None
 
 
 def test_gauss_seidel_crosses_a_row_major_grid_in_a_few_sweeps() -> None:

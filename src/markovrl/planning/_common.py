@@ -126,6 +126,14 @@ class Model:
         # one entry per row (probability 1): the compiled sweeps take a shorter path
         lengths = np.diff(P.indptr)
         self.deterministic = bool(P.nnz == self.S * self.A and np.all(lengths == 1))
+        # a deterministic model whose moves are short and whose rewards are float32 numbers:
+        # a compact copy (int16 offsets, float32 rewards) for the *_offsets sweeps
+        self.compact: tuple[np.ndarray, np.ndarray] | None = None
+        if self.deterministic and self.S > 1:
+            off = self.indices.astype(np.int64) - np.repeat(np.arange(self.S), self.A)
+            r32 = self.r.astype(np.float32)
+            if np.abs(off).max() < 2**15 and np.array_equal(r32.astype(np.float64), self.r):
+                self.compact = (off.astype(np.int16), r32)
         # rows of (nearly) one length: a fixed-width copy for the *_ell sweeps, padded with
         # probability 0 (pointing at the row's own state), when it costs at most 25% more
         self.ell: tuple[np.ndarray, np.ndarray] | None = None

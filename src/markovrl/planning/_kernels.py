@@ -28,10 +28,12 @@ __all__ = [
     "n_blocks",
     "optimality_gs_sweep",
     "optimality_gs_sweep_ell",
+    "optimality_gs_sweep_offsets",
     "optimality_q_gs_sweep",
     "optimality_q_sweep",
     "optimality_sweep",
     "optimality_sweep_ell",
+    "optimality_sweep_offsets",
     "policy_gs_sweep",
     "policy_sweep",
     "q_from_v",
@@ -182,6 +184,81 @@ def optimality_sweep_ell(
     bounds[0] = los.min()
     bounds[1] = his.max()
     return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_sweep_offsets(
+    offset: Any,
+    r32: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+    bounds: Any,
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_sweep` of a deterministic model stored compactly: the next state of
+    row ``s*A + a`` is ``s + offset[s*A + a]`` (``int16``) and the rewards are ``float32``
+    (used only where that is exact, so the sums are the same to the bit). A sweep of a large
+    grid reads half the bytes, and a sweep there is bound by memory traffic."""
+    S, A = r32.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            best = 0.0
+            if nonterminal[s]:
+                best = -np.inf
+                base = s * A
+                for a in range(A):
+                    q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+                    if q > best:
+                        best = q
+            v_new[s] = best
+            e = best - v[s]
+            d = abs(e)
+            if d > m:
+                m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
+@njit(cache=True, fastmath=False)
+def optimality_gs_sweep_offsets(
+    offset: Any, r32: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_gs_sweep` over the compact deterministic model of
+    :func:`optimality_sweep_offsets`."""
+    S, A = r32.shape
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        best = 0.0
+        if nonterminal[s]:
+            best = -np.inf
+            base = s * A
+            for a in range(A):
+                q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+                if q > best:
+                    best = q
+        d = abs(best - v[s])
+        if d > m:
+            m = d
+        v[s] = best
+    return m
 
 
 @njit(cache=True, fastmath=False)

@@ -366,11 +366,16 @@ def value_iteration_sweeps(
         blocks = _kernels.n_blocks(m.S)
         spare = np.empty_like(state["v"])
         ell = m.ell
+        compact = m.compact
 
         def jacobi() -> float:
             nonlocal spare
             v = state["v"]
-            if ell is not None:
+            if compact is not None:
+                d = _kernels.optimality_sweep_offsets(
+                    compact[0], compact[1], m.nonterminal, g, v, spare, blocks, bounds
+                )
+            elif ell is not None:
                 d = _kernels.optimality_sweep_ell(
                     ell[0], ell[1], m.r, m.nonterminal, g, v, spare, blocks, bounds
                 )
@@ -394,6 +399,12 @@ def value_iteration_sweeps(
         if kind == GAUSS_SEIDEL:
 
             def gauss_seidel(forward: bool) -> float:
+                if compact is not None:
+                    return float(
+                        _kernels.optimality_gs_sweep_offsets(
+                            compact[0], compact[1], m.nonterminal, g, state["v"], forward
+                        )
+                    )
                 if ell is not None:
                     return float(
                         _kernels.optimality_gs_sweep_ell(
