@@ -4,15 +4,17 @@ Cases: a random sparse MDP (10^4 states, 4 actions, 5 successors each), and mark
 with 8 moves at 100x100 and 1000x1000 (10^6 states, 8x10^6 state-actions; default layout:
 bombs, walls, a goal), each at gamma 0.9 and 0.99, tolerance epsilon = 1e-6 for everyone.
 
-markovrl and QuantEcon guarantee the same accuracy, ``||V - V*||_inf < eps / 2``. QuantEcon stops
-on the rule ``||V_{k+1} - V_k||_inf < eps (1 - gamma) / (2
-gamma)`` for a Jacobi step; markovrl stops on it too, or, on a model without terminal states
-(the random MDP), on the span rule ``span(L V - V) < eps (1 - gamma) / gamma`` and returns the
-midpoint of MacQueen's bounds, which is within ``eps / 2`` of V* as well. QuantEcon sweeps Jacobi; markovrl's default sweeps Gauss-Seidel (in
-place, alternating order) and certifies the stop with a Jacobi sweep (same guarantee, fewer
-sweeps); its Jacobi sweeps are timed too ("markovrl-jacobi", skipped at 10^6 states, gamma 0.99,
-for the time budget). Policy iteration ("markovrl-pi") starts from the greedy policy of 20
-Gauss-Seidel sweeps and evaluates each policy exactly; pymdptoolbox stops on the span of the change with
+markovrl and QuantEcon guarantee the same accuracy, ``||V - V*||_inf < eps / 2``. QuantEcon
+stops on the rule ``||V_{k+1} - V_k||_inf < eps (1 - gamma) / (2 gamma)`` for a Jacobi step;
+markovrl stops on it too, or, on a model without terminal states (the random MDP), on the span
+rule ``span(L V - V) < eps (1 - gamma) / gamma`` and returns the midpoint of MacQueen's bounds,
+which is within ``eps / 2`` of V* as well. QuantEcon sweeps Jacobi; markovrl's default
+("auto") sweeps Gauss-Seidel on the grids (in place, alternating order, the stop certified by a
+Jacobi sweep: same guarantee, fewer sweeps) and Jacobi on the random MDP; its Jacobi sweeps are
+timed too ("markovrl-jacobi", skipped at 10^6 states, gamma 0.99, for the time budget). Policy
+iteration ("markovrl-pi") starts from the greedy policy of 20 value-iteration sweeps and
+evaluates each policy exactly, as QuantEcon's ("quantecon-pi", with a time limit) does;
+pymdptoolbox stops on the span of the change with
 threshold ``eps (1 - gamma) / gamma``, which is weaker (it stops earlier, with values
 further from V*): its sweeps and its error against markovrl's V are reported beside its time.
 
@@ -101,6 +103,7 @@ def prepare(solver: str, case: str, gamma: float) -> tuple[dict[str, Any], Any]:
         tw = time.perf_counter()
         planning.value_iteration(tiny, tol=1e-2)
         planning.value_iteration(tiny, tol=1e-2, sweep="jacobi")
+        planning.value_iteration(build_model("random10k", gamma), tol=1e-2)  # the span path
         planning.policy_iteration(tiny)
         warm = time.perf_counter() - tw
 
@@ -109,7 +112,7 @@ def prepare(solver: str, case: str, gamma: float) -> tuple[dict[str, Any], Any]:
             if solver == "markovrl-pi":
                 res = planning.policy_iteration(mdp)
             else:
-                sweep = "jacobi" if solver == "markovrl-jacobi" else "gauss-seidel"
+                sweep = "jacobi" if solver == "markovrl-jacobi" else "auto"
                 res = planning.value_iteration(mdp, tol=TOL, sweep=sweep)  # type: ignore[arg-type]
             secs = time.perf_counter() - t
             assert res.converged

@@ -143,6 +143,20 @@ def test_average_criterion_and_lp(capsys: pytest.CaptureFixture[str]) -> None:
     assert "one method of its own" in capsys.readouterr().err
 
 
+def test_auto_picks_policy_iteration_on_a_large_model_and_says_so(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    kw = '{"size": 120, "moves": 8}'  # 14,400 states x 8 moves: 115,200 state-action pairs
+    assert main(["solve", "markovrl/Grid-v0", "--env-kwargs", kw, "--gamma", "0.9"]) == 0
+    captured = capsys.readouterr()
+    assert "method: policy-iteration (auto, 115,200 state-action pairs" in captured.err
+    assert "policy stable after" in captured.out
+    obj = solve_json(capsys, "markovrl/Grid-v0", "--env-kwargs", kw, "--gamma", "0.9")
+    assert obj["method"] == "policy-iteration"
+    assert main(["solve", "FrozenLake-v1", "--gamma", "0.9"]) == 0
+    assert "method: value-iteration (auto, 64 state-action pairs" in capsys.readouterr().err
+
+
 def test_unknown_method_lists_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["solve", "FrozenLake-v1", "--method", "magic"])

@@ -28,7 +28,12 @@ from markovrl.planning import PlanningResult
 from markovrl.policies import uniform
 from markovrl.runs import progress
 
-METHODS: tuple[str, ...] = (*planning.METHODS, "lp", "evaluate-uniform")
+METHODS: tuple[str, ...] = ("auto", *planning.METHODS, "lp", "evaluate-uniform")
+#: ``--method auto`` (the default) runs policy iteration on a model of at least this many
+#: state-action pairs: it is exact (its policy is optimal, V its exact value) and the fastest
+#: planner of benchmarks/planning.py on the large grids. On a smaller model it runs value
+#: iteration, whose sweeps (and their plot) are the lesson and take no time.
+AUTO_PI_MIN_PAIRS = 100_000
 #: Short names of the command line.
 ALIASES = {"lp": "linear-programming"}
 CRITERIA: tuple[str, ...] = ("discounted", "average")
@@ -53,9 +58,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")
     p.add_argument(
         "--method",
-        default="value-iteration",
+        default="auto",
         choices=METHODS,
-        help="planner (default %(default)s; lp = linear-programming, scipy's HiGHS, exact)",
+        help="planner (default %(default)s: policy-iteration, exact and the fastest in the "
+        f"planning benchmark, on models of >= {AUTO_PI_MIN_PAIRS:,} state-action pairs, "
+        "value-iteration below; lp = linear-programming, scipy's HiGHS, exact)",
     )
     p.add_argument(
         "--gamma",
@@ -226,11 +233,12 @@ def run(args: argparse.Namespace) -> int:
             "(no sweeps); use value-iteration"
         )
     args.method = ALIASES.get(args.method, args.method)
+    chosen = args.method != "auto"
     if args.horizon is not None or args.criterion == "average":
         what = f"--horizon {args.horizon}" if args.horizon is not None else "--criterion average"
         if args.horizon is not None and args.criterion == "average":
             raise ValidationError("--horizon and --criterion average are two different problems")
-        if args.method != "value-iteration" or args.plot is not None or args.out is not None:
+        if chosen or args.plot is not None or args.out is not None:
             raise ValidationError(
                 f"{what} has one method of its own; drop --method, --plot and --out"
             )
@@ -240,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
     env = env_from_args(args.env_id, args.env_kwargs)
     try:
         mdp = TabularMDP.from_gymnasium(env, args.gamma)
+        if not chosen:
+            args.method = _auto_method(mdp, args)
         res = _solve(mdp, args)
     finally:
         env.close()
@@ -271,6 +281,22 @@ def run(args: argparse.Namespace) -> int:
         return 0
     _print_text(env, mdp, res, args, actions)
     return 0
+
+
+def _auto_method(mdp: TabularMDP, args: argparse.Namespace) -> str:
+    """What ``--method auto`` runs on ``mdp`` (see :data:`AUTO_PI_MIN_PAIRS`), said on stderr."""
+    if mdp.n_state_actions >= AUTO_PI_MIN_PAIRS and args.plot is None:
+        method = "policy-iteration"
+        why = (
+            f"{mdp.n_state_actions:,} state-action pairs: policy iteration is exact and the "
+            "fastest planner here"
+        )
+    else:
+        method = "value-iteration"
+        why = f"{mdp.n_state_actions:,} state-action pairs: value iteration's sweeps are instant"
+    if not args.json and not args.quiet:
+        print(f"method: {method} (auto, {why}; choose one with --method)", file=sys.stderr)
+    return method
 
 
 def _run_other(args: argparse.Namespace) -> int:
