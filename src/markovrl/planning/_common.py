@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import weakref
 from collections.abc import Callable
 from typing import Any, Literal, ParamSpec, TypeVar
 
@@ -102,16 +103,30 @@ def sweep_budget(first_residual: float, threshold: float, gamma: float) -> int:
     return math.ceil(k) + 100
 
 
+_MODELS: weakref.WeakKeyDictionary[TabularMDP, Model] = weakref.WeakKeyDictionary()
+
 #: Widest row that the fixed-width (ELL) sweeps take.
 ELL_MAX_WIDTH = 32
 
 
 class Model:
-    """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`."""
+    """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`.
+
+    :meth:`of` keeps one per model (a :class:`TabularMDP` is not changed once built), so the
+    planners called on the same model do not lay its arrays out again.
+    """
+
+    @classmethod
+    def of(cls, mdp: TabularMDP) -> Model:
+        """The :class:`Model` of ``mdp``, built on first use and then kept with it."""
+        model = _MODELS.get(mdp)
+        if model is None:
+            model = cls(mdp)
+            _MODELS[mdp] = model
+        return model
 
     def __init__(self, mdp: TabularMDP) -> None:
         P = mdp.P
-        self.mdp = mdp
         self.S = mdp.n_states
         self.A = mdp.n_actions
         # one index dtype (int32 when it fits) so the compiled kernels have one signature

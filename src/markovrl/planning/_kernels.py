@@ -8,8 +8,17 @@ theorem of :mod:`markovrl.planning`; the ``*_gs_sweep`` kernels are single-threa
 Gauss-Seidel sweeps in a forward or backward state order (Puterman 1994, section 6.3.3), used
 to get near ``V*`` in fewer sweeps, after which a Jacobi sweep certifies the stop. Each Jacobi sweep
 fuses the backup, the max over actions and the sup-norm change ``||v_new - v||_inf`` into one
-pass, parallel over blocks of states. Terminal states keep value 0, so a terminal
-successor contributes 0 exactly as ``discount = gamma * (1 - terminal[s'])`` says.
+pass, parallel over blocks of states, and also reports ``min`` and ``max`` of ``v_new - v`` for
+the span rule. Terminal states keep value 0, so a terminal successor contributes 0 exactly as
+``discount = gamma * (1 - terminal[s'])`` says. An infeasible action has reward ``-inf``, which
+no maximum picks.
+
+Three layouts of the optimality sweep, each tested equal to the bit to the CSR one: CSR (any
+model); ``*_ell``, a fixed-width copy of ``P`` for rows of nearly one length (a random MDP with
+``k`` successors each: the inner loop has a fixed trip count and no row pointers to load, which
+is where the CSR sweep loses time on short rows); ``*_offsets``, a deterministic model with
+short moves as ``int16`` offsets and ``float32`` rewards where those are exact (a large grid:
+a sweep there is bound by memory traffic, and this layout reads half the bytes).
 """
 
 from __future__ import annotations

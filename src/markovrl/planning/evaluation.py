@@ -115,7 +115,7 @@ def _iterate(
     v = np.zeros(mdp.n_states)
     res: list[float] = []
     budget = max_iter
-    m = Model(mdp)
+    m = Model.of(mdp)
     blocks = _kernels.n_blocks(m.S)
     v_new = np.empty_like(v)
     while True:

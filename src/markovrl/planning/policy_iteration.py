@@ -133,7 +133,7 @@ def policy_iteration(
     else:
         actions = np.asarray(actions0, dtype=np.int64)
     cap = max_iter if max_iter is not None else 10_000
-    mo = Model(mdp)
+    mo = Model.of(mdp)
     res: list[float] = []
     converged = False
     new_actions = np.empty_like(actions)
@@ -358,7 +358,7 @@ def _mpi_sweeps(
     g = mdp.gamma
     thr = stop_threshold(tol, g)
     S = mdp.n_states
-    mo = Model(mdp)
+    mo = Model.of(mdp)
     v = v.copy()
     cap = max_iter if max_iter is not None else 1_000_000
     res: list[float] = []

@@ -20,7 +20,8 @@ class PlanningResult:
     """What a planner found.
 
     Attributes:
-        V: state values ``(S,)``; terminal states hold 0.
+        V: state values ``(S,)``; terminal states hold 0 (at ``gamma = 1``, ``-inf`` where
+            every policy is worth minus infinity).
         Q: action values ``(S, A)``, ``Q = r + gamma P V`` (:func:`markovrl.bellman.q_backup`).
         policy: the greedy (or evaluated) policy as ``(S, A)`` probabilities.
         actions: ``argmax_a policy[s, a]`` per state.
@@ -32,7 +33,8 @@ class PlanningResult:
         gamma: the discount used.
         tol: the requested accuracy ``epsilon``.
         sweeps: for the sweeping planners, the kind of each entry of ``residuals``
-            (``"gauss-seidel"`` or ``"jacobi"``); empty for policy iteration.
+            (``"gauss-seidel"`` or ``"jacobi"``; ``"jacobi-span"`` for a last sweep that met
+            the span rule); empty for policy iteration.
     """
 
     V: np.ndarray

@@ -7,12 +7,27 @@ contraction. The stopping rule has a guarantee (Puterman 1994, Theorem 6.3.1; Wi
 Baird 1993): once ``||V_{k+1} - V_k||_inf < tol (1 - gamma) / (2 gamma)``,
 ``||V_{k+1} - V*||_inf < tol / 2`` and the greedy policy of ``V_{k+1}`` is tol-optimal,
 ``||V^pi - V*||_inf < tol``. (pymdptoolbox stops on the span of the change without this
-correction and can return values far from ``V*``; markovrl does not.) At ``gamma = 1`` the
-MDP must be episodic with every policy terminating (checked first, on the model's graph);
-the sweeps then stop when the change is below ``tol``.
+correction and can return values far from ``V*``; markovrl does not.)
 
-Gauss-Seidel (``sweep="gauss-seidel"``, the default on the compiled backend; Puterman 1994,
-section 6.3.3): the backup is applied in place, state by state, each state reading the values
+The span rule (Puterman 1994, section 6.6.3; MacQueen 1966): for any ``V``, ``V*`` lies
+between ``L V + gamma / (1 - gamma) min_s (L V - V)(s)`` and ``L V + gamma / (1 - gamma) max_s
+(L V - V)(s)``. So once ``span(L V - V) = max - min < tol (1 - gamma) / gamma``, the midpoint of
+the bounds is within ``tol / 2`` of ``V*`` (the sup-norm rule's guarantee) and the greedy policy
+of ``L V`` is tol-optimal (``V* - V^pi <= gamma span(L V - V) / (1 - gamma)``). markovrl applies
+it on a model without terminal states (there it returns the midpoint; its last sweep is marked
+``"jacobi-span"``): where the chain mixes, the span shrinks much faster than the sup-norm change
+(by ``gamma`` times the chain's second eigenvalue each sweep, not by ``gamma``), so far fewer
+sweeps are needed for the same guarantee. A terminal state pins ``L V - V`` at 0 there, so the
+span cannot beat the sup-norm change and only the sup-norm rule is used.
+
+At ``gamma = 1`` (an episodic MDP; :mod:`markovrl.planning.total_reward`) there is no
+contraction: the sweeps stop when the change is below ``tol``, and the greedy policy is then
+evaluated exactly and certified by Bellman's equation, which makes it optimal and ``V = V*``
+up to the linear solve's rounding; otherwise the sweeps resume with ``tol / 10``.
+
+Gauss-Seidel (``sweep="gauss-seidel"``, the default on the compiled backend, except on a model
+without terminal states at ``gamma < 1``, where the default is Jacobi for the span rule, which
+in-place sweeps do not serve; Puterman 1994, section 6.3.3): the backup is applied in place, state by state, each state reading the values
 already updated in the same sweep, with the order alternating forward ``0..S-1`` and backward
 ``S-1..0``. On a row-major grid a forward sweep carries values down and right across the whole
 grid and a backward one up and left (the "fast sweeping" idea), so far fewer sweeps reach
@@ -62,7 +77,7 @@ Callback = Callable[[int, float], None]
 
 def _q_of(mdp: TabularMDP, v: np.ndarray, backend: str) -> np.ndarray:
     if backend == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         q = np.empty((m.S, m.A))
         _kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, m.gamma, v, q)
         return q
@@ -301,13 +316,16 @@ def value_iteration(
         callback: called as ``callback(k, change)`` after each sweep.
         sweep: ``"gauss-seidel"`` (in place, alternating order, certified by a Jacobi
             sweep before stopping: see the module docstring), ``"jacobi"``, or ``"auto"``
-            (Gauss-Seidel with numba, Jacobi with numpy). Both return a ``tol``-optimal
+            (Gauss-Seidel with numba, Jacobi with numpy or on a model without terminal
+            states). Both return a ``tol``-optimal
             greedy policy and ``V`` within ``tol / 2`` of ``V*``.
 
     Raises:
         ValidationError: a non-positive ``tol`` or ``max_iter``, an unknown backend or
             sweep, Gauss-Seidel with the numpy backend.
-        ConvergenceError: ``gamma = 1`` and some policy never terminates.
+        ConvergenceError: ``gamma = 1`` and a policy can loop forever collecting a
+            positive reward (``V*`` infinite or undefined; see
+            :mod:`markovrl.planning.total_reward`).
 
     Example:
         >>> import numpy as np
@@ -362,7 +380,7 @@ def value_iteration_sweeps(
     bounds = np.zeros(2)  # min and max of L V - V after each Jacobi sweep
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         blocks = _kernels.n_blocks(m.S)
         spare = np.empty_like(state["v"])
         ell = m.ell
@@ -549,7 +567,7 @@ def q_value_iteration_sweeps(
     state = {"q": q}
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         blocks = _kernels.n_blocks(S)
         spare = np.empty_like(q)
         v_cur = np.empty(S)
