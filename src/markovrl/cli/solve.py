@@ -51,8 +51,11 @@ def register(subparsers: Any) -> None:
         help="dynamic programming: optimal values and policy of an environment's exact model",
         description="Solve an environment with an exact model (markovrl/GridMaze-v0, "
         "markovrl/Grid-v0, FrozenLake-v1, CliffWalking-v1, Taxi-v3) by value or policy "
-        "iteration, or evaluate the uniform policy. The greedy policy of value iteration is "
-        "tol-optimal: it stops when ||V_k+1 - V_k|| < tol (1 - gamma) / (2 gamma).",
+        "iteration or linear programming, or evaluate the uniform policy; or solve it over a "
+        "finite horizon (--horizon T) or for the long-run average reward (--criterion "
+        "average). The greedy policy of value iteration is tol-optimal: it stops when "
+        "||V_k+1 - V_k|| < tol (1 - gamma) / (2 gamma). At --gamma 1 an episodic MDP is solved "
+        "as a stochastic shortest path (refused only where V* is infinite or undefined).",
     )
     p.add_argument("env_id", metavar="ENV_ID", help="environment id, e.g. markovrl/GridMaze-v0")
     p.add_argument("--env-kwargs", default=None, metavar="JSON", help="env keyword arguments")

@@ -18,6 +18,11 @@ value-iteration sweeps (``warm_start``): every step after it is still an exact e
 a greedy improvement, so the result is the same optimal policy, reached in far fewer
 improvement steps (on a 1000x1000 grid a handful instead of hundreds, each of which costs a
 full evaluation and a greedy sweep).
+
+At ``gamma = 1`` (:mod:`markovrl.planning.total_reward`) policy iteration evaluates each policy's
+total reward exactly (``-inf`` where it loops at a loss) and modified policy iteration sweeps as
+value iteration does; both end on the same certificate, Bellman's equation for the returned
+policy's exact values.
 """
 
 from __future__ import annotations
