@@ -264,7 +264,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", nargs="+", choices=CASES, default=None, help="cases to run")
     ap.add_argument("--gammas", nargs="+", type=float, default=list(GAMMAS), help="discounts")
     ap.add_argument("--serve", nargs=4, metavar=("SOLVER", "CASE", "GAMMA", "V_DIR"))
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        default=None,
+        help="write results/planning.json and .md from these results files, a later file's row "
+        "replacing an earlier one's for the same case and gamma (no solver runs)",
+    )
     args = ap.parse_args(argv)
+    if args.merge:
+        return _merge(args.merge)
     if args.serve:
         solver, case, gamma, v_dir = args.serve
         serve(solver, case, float(gamma), v_dir)
@@ -342,6 +352,42 @@ def main(argv: list[str] | None = None) -> int:
     if args.cases:
         name += "_" + "_".join(args.cases)
     jp, mp = write_results(name, data, table)
+    print(table)
+    print(f"wrote {jp} and {mp}")
+    return 0
+
+
+def _merge(paths: list[str]) -> int:
+    """Merge results files (see ``--merge``) into results/planning.json and .md."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    rows: dict[tuple[str, float], dict[str, Any]] = {}
+    for data in runs:
+        for row in data["rows"]:
+            row = dict(row)
+            row["from_run"] = data.get("uptime_start", "")
+            rows[(row["case"], row["gamma"])] = row
+    merged = dict(runs[0])
+    merged["rows"] = list(rows.values())
+    merged["merged_from"] = [
+        {
+            "file": Path(p).name,
+            "uptime_start": d.get("uptime_start"),
+            "uptime_end": d.get("uptime_end"),
+        }
+        for p, d in zip(paths, runs, strict=True)
+    ]
+    table = _table(merged["rows"])
+    table += (
+        "Runs merged (a later run's row replaces an earlier one's): "
+        + "; ".join(
+            f"{m['file']} (start: {m['uptime_start']}; end: {m['uptime_end']})"
+            for m in merged["merged_from"]
+        )
+        + ". Rounds: "
+        + ", ".join(f"{r['case']} gamma {r['gamma']}: {r['rounds']}" for r in merged["rows"])
+        + ".\n"
+    )
+    jp, mp = write_results("planning", merged, table)
     print(table)
     print(f"wrote {jp} and {mp}")
     return 0
@@ -433,8 +479,16 @@ def _targets(r: dict[str, Any]) -> str:
                 f"{name} >=10x: "
                 + ("met" if x >= 10 else f"missed ({x:.3g}x, {10 / x:.3g}x short)")
             )
-        elif isinstance(x, str):
-            notes.append(f"{name} >=10x: met ({x}x, the peer timed out)")
+        elif isinstance(x, str):  # "> b": the peer timed out, b is a lower bound
+            b = float(x.split()[-1])
+            notes.append(
+                f"{name} >=10x: "
+                + (
+                    f"met ({x}x, the peer timed out)"
+                    if b >= 10
+                    else f"not measured ({x}x: the peer timed out)"
+                )
+            )
     x = r.get("speedup_vs_quantecon")
     ours, qe = r.get("markovrl") or {}, r.get("quantecon") or {}
     if isinstance(x, float) and x < 10 and "ms_per_sweep" in ours and "ms_per_sweep" in qe:
