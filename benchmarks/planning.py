@@ -263,6 +263,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--cases", nargs="+", choices=CASES, default=None, help="cases to run")
     ap.add_argument("--gammas", nargs="+", type=float, default=list(GAMMAS), help="discounts")
+    ap.add_argument(
+        "--solvers",
+        nargs="+",
+        choices=[*SOLVERS, *OURS],
+        default=None,
+        help="run only these solvers (markovrl, the reference of the differences, always runs)",
+    )
     ap.add_argument("--serve", nargs=4, metavar=("SOLVER", "CASE", "GAMMA", "V_DIR"))
     ap.add_argument(
         "--merge",
@@ -294,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
                 solvers = [*SOLVERS, *OURS]
                 if big and gamma == 0.99:
                     solvers.remove("markovrl-jacobi")
+                if args.solvers:
+                    solvers = [x for x in solvers if x in args.solvers or x == "markovrl"]
                 runs: dict[str, list[dict[str, Any]]] = {s: [] for s in solvers}
                 load = os.getloadavg()
                 workers = {s: Worker(s, case, gamma, tmp) for s in solvers}
@@ -549,10 +558,10 @@ def _table(rows: list[dict[str, Any]]) -> str:
                 r["case"],
                 r["gamma"],
                 _fmt_solver(r["markovrl"]),
-                _fmt_solver(r["quantecon"]),
-                _fmt_solver(r["mdptoolbox"]),
+                _fmt_solver(r.get("quantecon")),
+                _fmt_solver(r.get("mdptoolbox")),
                 _fmt_solver(r.get("markovrl-jacobi")),
-                _fmt_solver(r["markovrl-pi"], "steps"),
+                _fmt_solver(r.get("markovrl-pi"), "steps"),
                 _fmt_solver(r.get("quantecon-pi"), "steps"),
                 *[f"{x:.3g}x" if isinstance(x, float) else str(x) for x in sp],
                 diffs,
