@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from itertools import product
 
 import gymnasium as gym
@@ -14,7 +13,6 @@ from hypothesis import strategies as st
 
 from markovrl import bellman, planning
 from markovrl.errors import (
-    ConvergenceError,
     InvalidMDP,
     InvalidPolicy,
     NoModelError,
@@ -144,9 +142,13 @@ def test_value_and_policy_iteration_agree(
         np.testing.assert_allclose(res.V, pi.V, atol=tol / 2)
     np.testing.assert_allclose(pi_cold.V, pi.V, atol=1e-8)
     # Gauss-Seidel stops only on a certified Jacobi change
-    for res in (vi, qvi):
-        assert res.sweeps[-1] == "jacobi" and res.residuals[-1] < planning_threshold(tol, gamma)
-    assert set(vi_j.sweeps) == {"jacobi"}
+    assert qvi.sweeps[-1] == "jacobi" and qvi.residuals[-1] < planning_threshold(tol, gamma)
+    assert vi.sweeps[-1] == "jacobi-span" or (
+        vi.sweeps[-1] == "jacobi" and vi.residuals[-1] < planning_threshold(tol, gamma)
+    )
+    assert set(vi_j.sweeps) <= {"jacobi", "jacobi-span"}
+    if mdp.terminal.any():  # the span rule is for models without terminal states
+        assert "jacobi-span" not in vi.sweeps + vi_j.sweeps
     # every greedy policy found is tol-optimal
     for res in (vi, vi_j, mpi, qvi, qvi_j):
         assert np.all(planning.evaluate_policy(mdp, res.policy) >= pi.V - tol)
@@ -300,6 +302,23 @@ def test_gridmaze_greedy_policy_reaches_goal() -> None:
     np.testing.assert_allclose(pi.V, res.V, atol=1e-6)
 
 
+@pytest.mark.parametrize("gamma", [0.9, 0.99])
+def test_span_rule_stops_early_with_the_same_guarantee(gamma: float) -> None:
+    # MacQueen's bounds: min(LV - V) and max(LV - V) bracket V* - LV within gamma / (1 - gamma);
+    # on a fast-mixing random MDP their span shrinks far faster than the sup-norm change
+    mdp = random_mdp(4, 300, 3, gamma, branching=5)
+    tol = 1e-6
+    star = planning.policy_iteration(mdp, tol=1e-12)
+    sup_sweeps = np.log(planning_threshold(tol, gamma) / 10) / np.log(gamma)
+    for sweep in ("jacobi", "auto"):  # auto: Jacobi, the model has no terminal state
+        res = planning.value_iteration(mdp, tol=tol, sweep=sweep)  # type: ignore[arg-type]
+        assert res.sweeps[-1] == "jacobi-span" and res.iterations < sup_sweeps / 3
+        assert set(res.sweeps[:-1]) == {"jacobi"}
+        assert np.abs(res.V - star.V).max() < tol / 2
+        assert np.all(planning.evaluate_policy(mdp, res.policy) >= star.V - tol)
+    assert planning.value_iteration(mdp, backend="numpy", tol=tol).sweeps[-1] == "jacobi-span"
+
+
 # --------------------------------------------------------------------------- kernels
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
@@ -311,12 +330,33 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     nt = ~mdp.terminal
 
     out = np.empty(40)
+    bounds = np.zeros(2)
     d = _kernels.optimality_sweep(
-        m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, out, blocks, False
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, out, blocks, False, bounds
     )
     ref = np.where(nt, bellman.bellman_optimality_v(mdp.r, 0.9, mdp.P, v, mdp.terminal), 0.0)
     np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13)
     assert d == pytest.approx(np.max(np.abs(ref - v)), rel=1e-12)
+    np.testing.assert_allclose(bounds, [np.min(ref - v), np.max(ref - v)], rtol=1e-12)
+    # the fixed-width (ELL) copy of P: the same sums, bit for bit
+    assert m.ell is not None and m.ell[0].shape == (120, 4)
+    out_ell = np.empty(40)
+    bounds_ell = np.zeros(2)
+    d_ell = _kernels.optimality_sweep_ell(
+        m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v, out_ell, blocks, bounds_ell
+    )
+    np.testing.assert_array_equal(out_ell, out)
+    assert d_ell == d and np.array_equal(bounds_ell, bounds)
+    v_gs, v_gs_ell = v.copy(), v.copy()
+    for forward in (True, False):
+        a = _kernels.optimality_gs_sweep(
+            m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v_gs, forward, False
+        )
+        b = _kernels.optimality_gs_sweep_ell(
+            m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v_gs_ell, forward
+        )
+        assert a == b
+    np.testing.assert_array_equal(v_gs, v_gs_ell)
 
     pi = rng.dirichlet(np.ones(3), size=40)
     _kernels.expectation_sweep(
@@ -452,6 +492,33 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
         m.indices[np.arange(n * n) * 8 + acts], mdp.r[np.arange(n * n), acts], m.nonterminal, gamma
     )
     np.testing.assert_allclose(v, planning.evaluate_policy(mdp, np.eye(8)[acts]), atol=1e-9)
+    # the compact copy (int16 moves, float32 rewards) sweeps to the same bits as the CSR one
+    assert m.compact is not None
+    w = np.where(mdp.terminal, 0.0, np.random.default_rng(1).normal(size=n * n))
+    out_a, out_b, ba, bb = np.empty(n * n), np.empty(n * n), np.zeros(2), np.zeros(2)
+    blocks = _kernels.n_blocks(n * n)
+    da = _kernels.optimality_sweep(
+        m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, w, out_a, blocks, True, ba
+    )
+    db = _kernels.optimality_sweep_offsets(
+        m.compact[0], m.compact[1], m.nonterminal, gamma, w, out_b, blocks, bb
+    )
+    np.testing.assert_array_equal(out_a, out_b)
+    assert da == db and np.array_equal(ba, bb)
+    ref_v = np.where(mdp.terminal, 0.0, bellman.bellman_optimality_v(mdp.r, gamma, mdp.P, w))
+    np.testing.assert_allclose(out_a, ref_v, rtol=1e-14, atol=1e-14)
+    wa, wb = w.copy(), w.copy()
+    for forward in (True, False):
+        ga = _kernels.optimality_gs_sweep(
+            m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, wa, forward, True
+        )
+        gb = _kernels.optimality_gs_sweep_offsets(
+            m.compact[0], m.compact[1], m.nonterminal, gamma, wb, forward
+        )
+        assert ga == gb
+    np.testing.assert_array_equal(wa, wb)
+    # rewards that float32 cannot hold exactly keep the CSR path
+    assert Model(TabularMDP(mdp.P, mdp.r + 1e-9, gamma, terminal=mdp.terminal)).compact is None
 
 
 def test_gauss_seidel_crosses_a_row_major_grid_in_a_few_sweeps() -> None:
@@ -484,7 +551,9 @@ def test_max_iter_stops_and_says_not_converged() -> None:
 
 
 def test_residuals_contract_by_gamma() -> None:
-    res = planning.value_iteration(random_mdp(1, 20, 3, 0.8), tol=1e-8, sweep="jacobi")
+    # (a terminal state: the sup-norm rule, not the span rule, stops it)
+    mdp = random_mdp(1, 20, 3, 0.8, n_terminal=1)
+    res = planning.value_iteration(mdp, tol=1e-8, sweep="jacobi")
     r = res.residuals
     assert np.all(r[1:] <= 0.8 * r[:-1] + 1e-12)
     assert r[-1] < 1e-8 * (1 - 0.8) / (2 * 0.8) <= r[-2]
@@ -520,29 +589,25 @@ def test_bad_arguments_are_refused() -> None:
         planning.value_iteration(np.zeros((3, 2, 3)))  # type: ignore[arg-type]
 
 
-def test_gamma_one_with_a_non_terminating_policy_fails_fast() -> None:
-    env = gym.make("FrozenLake-v1", map_name="8x8")
-    mdp = TabularMDP.from_gymnasium(env, 1.0)
-    t0 = time.perf_counter()
-    for fn in (planning.value_iteration, planning.policy_iteration, planning.q_value_iteration):
-        with pytest.raises(ConvergenceError, match="never reaches a terminal"):
-            fn(mdp)
-    # no terminal state at all
-    with pytest.raises(ConvergenceError, match="terminal"):
-        planning.value_iteration(random_mdp(0, 4, 2, 1.0))
-    # a policy that loops forever cannot be evaluated at gamma = 1
+def test_gamma_one_corridor_policy_values() -> None:
+    # a policy that loops forever at reward 0 is worth 0, one that walks to the end -1
     corridor = TabularMDP(
         np.array([[[1.0, 0.0], [0.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]]]),
         np.array([[0.0, -1.0], [0.0, 0.0]]),
         1.0,
         terminal=[1],
     )
-    with pytest.raises(ConvergenceError, match="never reaches"):
-        planning.evaluate_policy(corridor, np.array([[1.0, 0.0], [1.0, 0.0]]))
+    np.testing.assert_allclose(
+        planning.evaluate_policy(corridor, np.array([[1.0, 0.0], [1.0, 0.0]])), [0.0, 0.0]
+    )
     np.testing.assert_allclose(
         planning.evaluate_policy(corridor, np.array([[0.0, 1.0], [1.0, 0.0]])), [-1.0, 0.0]
     )
-    assert time.perf_counter() - t0 < 30
+    # and V* = 0: staying forever beats paying 1 to leave
+    for fn in (planning.value_iteration, planning.policy_iteration, planning.q_value_iteration):
+        res = fn(corridor)
+        np.testing.assert_allclose(res.V, [0.0, 0.0])
+        assert res.actions[0] == 0
 
 
 def test_env_without_a_model_is_a_named_error() -> None:

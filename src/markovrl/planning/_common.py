@@ -3,22 +3,22 @@
 The stopping rule (Puterman 1994, Theorem 6.3.1; Williams & Baird 1993): if
 ``||V_{k+1} - V_k||_inf < epsilon (1 - gamma) / (2 gamma)`` then ``||V_{k+1} - V*||_inf <
 epsilon / 2`` and the policy greedy with respect to ``V_{k+1}`` is epsilon-optimal,
-``||V^pi - V*||_inf < epsilon``. At ``gamma = 1`` the contraction argument is gone; markovrl
-then requires every policy to terminate (checked on the graph of the model, before any
-sweep) and stops when the change is below ``epsilon``.
+``||V^pi - V*||_inf < epsilon``. At ``gamma = 1`` the contraction argument is gone: the
+sweeps stop when the change is below ``epsilon`` and the greedy policy is then certified
+exactly (:mod:`markovrl.planning.total_reward`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import weakref
 from collections.abc import Callable
 from typing import Any, Literal, ParamSpec, TypeVar
 
 import numpy as np
-import scipy.sparse as sp
 
-from markovrl.errors import ConvergenceError, InvalidMDP, ValidationError
+from markovrl.errors import InvalidMDP, ValidationError
 from markovrl.mdp import TabularMDP
 
 _P = ParamSpec("_P")
@@ -65,10 +65,19 @@ def resolve_backend(backend: str) -> Backend:
     return "numba" if backend == "auto" else backend  # type: ignore[return-value]
 
 
-def resolve_sweep(sweep: str, backend: Backend) -> Literal["gauss-seidel", "jacobi"]:
-    """``"auto"`` is Gauss-Seidel on the compiled backend and Jacobi on the numpy reference."""
+def resolve_sweep(
+    sweep: str, backend: Backend, mdp: TabularMDP | None = None
+) -> Literal["gauss-seidel", "jacobi"]:
+    """``"auto"`` is Gauss-Seidel on the compiled backend and Jacobi on the numpy reference.
+
+    Given ``mdp``, value iteration's ``"auto"`` is Jacobi for a model without terminal states
+    at ``gamma < 1``: there the span rule (:mod:`markovrl.planning.value_iteration`) stops
+    Jacobi sweeps early, while in-place sweeps do not shrink that span.
+    """
     check_choice("sweep", sweep, SWEEPS)
     if sweep == "auto":
+        if mdp is not None and 0.0 < mdp.gamma < 1.0 and not mdp.terminal.any():
+            return "jacobi"
         return "gauss-seidel" if backend == "numba" else "jacobi"
     if sweep == "gauss-seidel" and backend != "numba":
         raise ValidationError(
@@ -94,12 +103,30 @@ def sweep_budget(first_residual: float, threshold: float, gamma: float) -> int:
     return math.ceil(k) + 100
 
 
+_MODELS: weakref.WeakKeyDictionary[TabularMDP, Model] = weakref.WeakKeyDictionary()
+
+#: Widest row that the fixed-width (ELL) sweeps take.
+ELL_MAX_WIDTH = 32
+
+
 class Model:
-    """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`."""
+    """The arrays a compiled sweep reads, taken once from a :class:`TabularMDP`.
+
+    :meth:`of` keeps one per model (a :class:`TabularMDP` is not changed once built), so the
+    planners called on the same model do not lay its arrays out again.
+    """
+
+    @classmethod
+    def of(cls, mdp: TabularMDP) -> Model:
+        """The :class:`Model` of ``mdp``, built on first use and then kept with it."""
+        model = _MODELS.get(mdp)
+        if model is None:
+            model = cls(mdp)
+            _MODELS[mdp] = model
+        return model
 
     def __init__(self, mdp: TabularMDP) -> None:
         P = mdp.P
-        self.mdp = mdp
         self.S = mdp.n_states
         self.A = mdp.n_actions
         # one index dtype (int32 when it fits) so the compiled kernels have one signature
@@ -112,47 +139,33 @@ class Model:
         self.nonterminal = ~self.terminal
         self.gamma = mdp.gamma
         # one entry per row (probability 1): the compiled sweeps take a shorter path
-        self.deterministic = bool(P.nnz == self.S * self.A and np.all(np.diff(P.indptr) == 1))
-
-
-def check_terminates(mdp: TabularMDP) -> None:
-    """Refuse ``gamma = 1`` when some policy can avoid the terminal states forever."""
-    from markovrl.planning import _kernels
-
-    if mdp.gamma < 1.0:
-        return
-    if not mdp.terminal.any():
-        raise ConvergenceError(
-            "gamma=1 needs terminal states (an episodic MDP): this MDP has none, so no "
-            "value is finite; use gamma < 1"
-        )
-    PT = sp.csr_matrix(mdp.P.T)
-    closed = _kernels.closed_nonterminal_set(
-        mdp.P.indptr, mdp.P.indices, PT.indptr, PT.indices, mdp.n_actions, mdp.terminal
-    )
-    if closed.any():
-        s = int(np.flatnonzero(closed)[0])
-        raise ConvergenceError(
-            f"gamma=1 needs every policy to terminate, but from state {s} (and "
-            f"{int(closed.sum()) - 1} others) some policy never reaches a terminal state; "
-            "use gamma < 1"
-        )
-
-
-def check_policy_terminates(mdp: TabularMDP, P_pi: sp.csr_matrix) -> None:
-    """Refuse evaluating a policy at ``gamma = 1`` when it cannot reach a terminal state."""
-    from markovrl.planning import _kernels
-
-    if mdp.gamma < 1.0:
-        return
-    T = sp.csr_matrix(P_pi.T)
-    reach = _kernels.states_reaching(T.indptr, T.indices, mdp.terminal.copy())
-    if not reach.all():
-        s = int(np.flatnonzero(~reach)[0])
-        raise ConvergenceError(
-            f"gamma=1: under this policy state {s} (and {int((~reach).sum()) - 1} others) never "
-            "reaches a terminal state, so its value is not finite; use gamma < 1"
-        )
+        lengths = np.diff(P.indptr)
+        self.deterministic = bool(P.nnz == self.S * self.A and np.all(lengths == 1))
+        # a deterministic model whose moves are short and whose rewards are float32 numbers:
+        # a compact copy (int16 offsets, float32 rewards) for the *_offsets sweeps
+        self.compact: tuple[np.ndarray, np.ndarray] | None = None
+        if self.deterministic and self.S > 1:
+            off = self.indices.astype(np.int64) - np.repeat(np.arange(self.S), self.A)
+            r32 = self.r.astype(np.float32)
+            if np.abs(off).max() < 2**15 and np.array_equal(r32.astype(np.float64), self.r):
+                self.compact = (off.astype(np.int16), r32)
+        # rows of (nearly) one length: a fixed-width copy for the *_ell sweeps, padded with
+        # probability 0 (pointing at the row's own state), when it costs at most 25% more
+        self.ell: tuple[np.ndarray, np.ndarray] | None = None
+        width = int(lengths.max()) if lengths.size else 0
+        if (
+            not self.deterministic
+            and 1 < width <= ELL_MAX_WIDTH
+            and width * P.shape[0] <= 1.25 * P.nnz
+        ):
+            rows = P.shape[0]
+            idx2 = np.repeat((np.arange(rows) // self.A).astype(idx)[:, None], width, axis=1)
+            prob2 = np.zeros((rows, width))
+            pos = np.arange(P.nnz) - np.repeat(P.indptr[:-1], lengths)
+            row_of = np.repeat(np.arange(rows), lengths)
+            idx2[row_of, pos] = self.indices
+            prob2[row_of, pos] = self.data
+            self.ell = (idx2, prob2)
 
 
 def sized_threads(fn: Callable[_P, _T]) -> Callable[_P, _T]:

@@ -7,12 +7,27 @@ contraction. The stopping rule has a guarantee (Puterman 1994, Theorem 6.3.1; Wi
 Baird 1993): once ``||V_{k+1} - V_k||_inf < tol (1 - gamma) / (2 gamma)``,
 ``||V_{k+1} - V*||_inf < tol / 2`` and the greedy policy of ``V_{k+1}`` is tol-optimal,
 ``||V^pi - V*||_inf < tol``. (pymdptoolbox stops on the span of the change without this
-correction and can return values far from ``V*``; markovrl does not.) At ``gamma = 1`` the
-MDP must be episodic with every policy terminating (checked first, on the model's graph);
-the sweeps then stop when the change is below ``tol``.
+correction and can return values far from ``V*``; markovrl does not.)
 
-Gauss-Seidel (``sweep="gauss-seidel"``, the default on the compiled backend; Puterman 1994,
-section 6.3.3): the backup is applied in place, state by state, each state reading the values
+The span rule (Puterman 1994, section 6.6.3; MacQueen 1966): for any ``V``, ``V*`` lies
+between ``L V + gamma / (1 - gamma) min_s (L V - V)(s)`` and ``L V + gamma / (1 - gamma) max_s
+(L V - V)(s)``. So once ``span(L V - V) = max - min < tol (1 - gamma) / gamma``, the midpoint of
+the bounds is within ``tol / 2`` of ``V*`` (the sup-norm rule's guarantee) and the greedy policy
+of ``L V`` is tol-optimal (``V* - V^pi <= gamma span(L V - V) / (1 - gamma)``). markovrl applies
+it on a model without terminal states (there it returns the midpoint; its last sweep is marked
+``"jacobi-span"``): where the chain mixes, the span shrinks much faster than the sup-norm change
+(by ``gamma`` times the chain's second eigenvalue each sweep, not by ``gamma``), so far fewer
+sweeps are needed for the same guarantee. A terminal state pins ``L V - V`` at 0 there, so the
+span cannot beat the sup-norm change and only the sup-norm rule is used.
+
+At ``gamma = 1`` (an episodic MDP; :mod:`markovrl.planning.total_reward`) there is no
+contraction: the sweeps stop when the change is below ``tol``, and the greedy policy is then
+evaluated exactly and certified by Bellman's equation, which makes it optimal and ``V = V*``
+up to the linear solve's rounding; otherwise the sweeps resume with ``tol / 10``.
+
+Gauss-Seidel (``sweep="gauss-seidel"``, the default on the compiled backend, except on a model
+without terminal states at ``gamma < 1``, where the default is Jacobi for the span rule, which
+in-place sweeps do not serve; Puterman 1994, section 6.3.3): the backup is applied in place, state by state, each state reading the values
 already updated in the same sweep, with the order alternating forward ``0..S-1`` and backward
 ``S-1..0``. On a row-major grid a forward sweep carries values down and right across the whole
 grid and a backward one up and left (the "fast sweeping" idea), so far fewer sweeps reach
@@ -39,14 +54,13 @@ import numpy as np
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
+from markovrl.planning import _kernels, total_reward
 from markovrl.planning._common import (
     Backend,
     Model,
     Sweep,
     check_max_iter,
     check_mdp,
-    check_terminates,
     check_tol,
     resolve_backend,
     resolve_sweep,
@@ -63,7 +77,7 @@ Callback = Callable[[int, float], None]
 
 def _q_of(mdp: TabularMDP, v: np.ndarray, backend: str) -> np.ndarray:
     if backend == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         q = np.empty((m.S, m.A))
         _kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, m.gamma, v, q)
         return q
@@ -128,7 +142,86 @@ def _initial_v(mdp: TabularMDP, v0: np.ndarray | None) -> np.ndarray:
     return v
 
 
+#: At gamma = 1, how many times the sweeps resume with tol / 10 before giving up.
+CERTIFY_ROUNDS: Final = 8
+
+
+def solve_total_reward(
+    mdp: TabularMDP,
+    run: Callable[[TabularMDP, float, np.ndarray, Any], Round],
+    v_init: np.ndarray,
+    tol: float,
+    backend: Backend,
+    t0: float,
+    method: str,
+) -> PlanningResult:
+    """The ``gamma = 1`` path of a sweeping planner (:mod:`markovrl.planning.total_reward`).
+
+    ``run(model, tol, v, project)`` sweeps ``model`` from ``v`` until its change is below
+    ``tol``; then the greedy policy (ties towards termination) is evaluated exactly and
+    certified by Bellman's equation, or the sweeps resume with ``tol / 10``.
+    """
+    from markovrl.planning.evaluation import total_reward_solver
+
+    st = total_reward.episodic_structure(mdp)
+    m = st.model
+    solve = total_reward_solver(m, tol)
+    v = np.where(m.terminal, 0.0, v_init)
+    res: list[float] = []
+    kinds: list[str] = []
+    t = tol
+    for _ in range(CERTIFY_ROUNDS):
+        v, r_k, k_k, converged = run(m, t, v, st.project)
+        res += r_k
+        kinds += k_k
+        q, _, _ = greedy_from_v(m, v, backend)
+        if not converged:  # max_iter ran out: the sweeps' values, uncertified
+            v_out = np.where(st.minus_inf, -np.inf, v)
+            q[st.minus_inf] = -np.inf
+            return _total_result(v_out, q, np.argmax(q, axis=1), res, kinds, False, t0, method, tol)
+        actions = total_reward.proper_greedy_actions(m, st, q, max(t, 1e-12))
+        cert = total_reward.certified_values(st, actions, solve)
+        if cert is not None:
+            return _total_result(cert[0], cert[1], actions, res, kinds, True, t0, method, tol)
+        t /= 10.0
+    raise ConvergenceError(
+        f"{method} at gamma=1: the greedy policy failed Bellman's equation after "
+        f"{CERTIFY_ROUNDS} rounds down to tol={t * 10:.3g}; the model is not numerically sound"
+    )
+
+
+def _total_result(
+    v: np.ndarray,
+    q: np.ndarray,
+    actions: np.ndarray,
+    res: list[float],
+    kinds: list[str],
+    converged: bool,
+    t0: float,
+    method: str,
+    tol: float,
+) -> PlanningResult:
+    actions = np.asarray(actions, dtype=np.int64)
+    pi = np.zeros_like(q)
+    pi[np.arange(q.shape[0]), actions] = 1.0
+    return PlanningResult(
+        V=v,
+        Q=q,
+        policy=pi,
+        actions=actions,
+        iterations=len(res),
+        residuals=np.asarray(res, dtype=np.float64),
+        converged=converged,
+        seconds=time.perf_counter() - t0,
+        method=method,
+        gamma=1.0,
+        tol=tol,
+        sweeps=tuple(kinds),
+    )
+
+
 JACOBI: Final = "jacobi"
+JACOBI_SPAN: Final = "jacobi-span"
 GAUSS_SEIDEL: Final = "gauss-seidel"
 
 
@@ -140,15 +233,18 @@ def iterate_certified(
     gamma: float,
     max_iter: int | None,
     callback: Callback | None,
+    span_met: Callable[[], bool] | None = None,
 ) -> tuple[list[float], list[str], bool]:
-    """Sweep until a JACOBI change is below ``thr`` (see the module docstring).
+    """Sweep until a JACOBI sweep meets the stopping rule (see the module docstring).
 
     ``jacobi()`` applies ``L`` (its iterate becomes ``L V``) and returns ``||L V - V||_inf``;
     ``gauss_seidel(forward)`` applies one in-place sweep and returns its largest change.
     With ``gauss_seidel`` given, Gauss-Seidel sweeps (alternating order) run until their
     change is below ``thr``; then a Jacobi sweep certifies, and if it fails Gauss-Seidel resumes
-    with a tighter threshold. Returns the changes, the kind of each sweep and whether the rule
-    was met (False only when ``max_iter`` ran out).
+    with a tighter threshold. ``span_met()``, when given, says after a Jacobi sweep whether the
+    span rule holds (module docstring); it then also stops the iteration, its sweep marked
+    ``"jacobi-span"``. Returns the changes, the kind of each sweep and whether a
+    rule was met (False only when ``max_iter`` ran out).
     """
     res: list[float] = []
     kinds: list[str] = []
@@ -173,6 +269,9 @@ def iterate_certified(
             raise ConvergenceError(f"{name} diverged (non-finite values)")
         if kind == JACOBI:
             if d < thr:
+                return res, kinds, True
+            if span_met is not None and span_met():
+                kinds[-1] = JACOBI_SPAN
                 return res, kinds, True
             if gauss_seidel is not None:  # not certified: back to Gauss-Seidel, tighter
                 use_gs = True
@@ -217,13 +316,16 @@ def value_iteration(
         callback: called as ``callback(k, change)`` after each sweep.
         sweep: ``"gauss-seidel"`` (in place, alternating order, certified by a Jacobi
             sweep before stopping: see the module docstring), ``"jacobi"``, or ``"auto"``
-            (Gauss-Seidel with numba, Jacobi with numpy). Both return a ``tol``-optimal
+            (Gauss-Seidel with numba, Jacobi with numpy or on a model without terminal
+            states). Both return a ``tol``-optimal
             greedy policy and ``V`` within ``tol / 2`` of ``V*``.
 
     Raises:
         ValidationError: a non-positive ``tol`` or ``max_iter``, an unknown backend or
             sweep, Gauss-Seidel with the numpy backend.
-        ConvergenceError: ``gamma = 1`` and some policy never terminates.
+        ConvergenceError: ``gamma = 1`` and a policy can loop forever collecting a
+            positive reward (``V*`` infinite or undefined; see
+            :mod:`markovrl.planning.total_reward`).
 
     Example:
         >>> import numpy as np
@@ -239,38 +341,94 @@ def value_iteration(
     tol = check_tol(tol)
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
-    kind = resolve_sweep(sweep, be)
-    check_terminates(mdp)
+    kind = resolve_sweep(sweep, be, mdp)
+    v_init = _initial_v(mdp, v0)
+
+    def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
+        return value_iteration_sweeps(model, t, max_iter, be, kind, v, callback, project)
+
+    if mdp.gamma >= 1.0:
+        return solve_total_reward(mdp, run, v_init, tol, be, t0, "value-iteration")
+    v, res, kinds, converged = run(mdp, tol, v_init, None)
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "value-iteration", mdp.gamma, tol, sweeps=tuple(kinds)
+    )
+
+
+Project = Callable[[np.ndarray], None]
+Round = tuple[np.ndarray, list[float], list[str], bool]
+
+
+def value_iteration_sweeps(
+    mdp: TabularMDP,
+    tol: float,
+    max_iter: int | None,
+    be: Backend,
+    kind: str,
+    v_init: np.ndarray,
+    callback: Callback | None,
+    project: Project | None,
+) -> Round:
+    """Value iteration's sweeps from ``v_init`` until the stopping rule (or ``max_iter``).
+
+    ``project`` (at ``gamma = 1``) is applied to ``V`` after each sweep, and the change it
+    makes counts in the sweep's change.
+    """
     g = mdp.gamma
     thr = stop_threshold(tol, g)
-    state = {"v": _initial_v(mdp, v0)}
+    state = {"v": v_init.copy()}
+    bounds = np.zeros(2)  # min and max of L V - V after each Jacobi sweep
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         blocks = _kernels.n_blocks(m.S)
         spare = np.empty_like(state["v"])
+        ell = m.ell
+        compact = m.compact
 
         def jacobi() -> float:
             nonlocal spare
             v = state["v"]
-            d = _kernels.optimality_sweep(
-                m.indptr,
-                m.indices,
-                m.data,
-                m.r,
-                m.nonterminal,
-                g,
-                v,
-                spare,
-                blocks,
-                m.deterministic,
-            )
+            if compact is not None:
+                d = _kernels.optimality_sweep_offsets(
+                    compact[0], compact[1], m.nonterminal, g, v, spare, blocks, bounds
+                )
+            elif ell is not None:
+                d = _kernels.optimality_sweep_ell(
+                    ell[0], ell[1], m.r, m.nonterminal, g, v, spare, blocks, bounds
+                )
+            else:
+                d = _kernels.optimality_sweep(
+                    m.indptr,
+                    m.indices,
+                    m.data,
+                    m.r,
+                    m.nonterminal,
+                    g,
+                    v,
+                    spare,
+                    blocks,
+                    m.deterministic,
+                    bounds,
+                )
             state["v"], spare = spare, v
             return float(d)
 
         if kind == GAUSS_SEIDEL:
 
             def gauss_seidel(forward: bool) -> float:
+                if compact is not None:
+                    return float(
+                        _kernels.optimality_gs_sweep_offsets(
+                            compact[0], compact[1], m.nonterminal, g, state["v"], forward
+                        )
+                    )
+                if ell is not None:
+                    return float(
+                        _kernels.optimality_gs_sweep_ell(
+                            ell[0], ell[1], m.r, m.nonterminal, g, state["v"], forward
+                        )
+                    )
                 return float(
                     _kernels.optimality_gs_sweep(
                         m.indptr,
@@ -292,14 +450,45 @@ def value_iteration(
             nxt = bellman.bellman_optimality_v(mdp.r, g, mdp.P, v, mdp.terminal)
             nxt = np.where(mdp.terminal, 0.0, nxt)
             state["v"] = nxt
+            bounds[:] = (np.min(nxt - v), np.max(nxt - v))
             return float(np.max(np.abs(nxt - v)))
 
+    span_met: Callable[[], bool] | None = None
+    if project is None and 0.0 < g < 1.0 and not mdp.terminal.any():
+        span_thr = tol * (1.0 - g) / g
+
+        def span_met() -> bool:
+            return bool(bounds[1] - bounds[0] < span_thr)
+
     res, kinds, converged = iterate_certified(
-        "value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
+        "value iteration",
+        _projected(jacobi, state, project),
+        None if gauss_seidel is None else _projected(gauss_seidel, state, project),
+        thr,
+        g,
+        max_iter,
+        callback,
+        span_met,
     )
-    return greedy_result(
-        mdp, state["v"], be, res, converged, t0, "value-iteration", g, tol, sweeps=tuple(kinds)
-    )
+    if kinds and kinds[-1] == JACOBI_SPAN:  # the MacQueen bounds' midpoint
+        state["v"] = state["v"] + g / (1.0 - g) * 0.5 * (bounds[0] + bounds[1])
+    return state["v"], res, kinds, converged
+
+
+def _projected(
+    sweep: Callable[..., float], state: dict[str, np.ndarray], project: Project | None
+) -> Callable[..., float]:
+    """``sweep`` followed by ``project(state["v"])``, its change including the projection's."""
+    if project is None:
+        return sweep
+
+    def run(*args: Any) -> float:
+        before = state["v"].copy()
+        sweep(*args)
+        project(state["v"])
+        return float(np.max(np.abs(state["v"] - before), initial=0.0))
+
+    return run
 
 
 @sized_threads
@@ -327,9 +516,6 @@ def q_value_iteration(
     max_iter = check_max_iter(max_iter)
     be = resolve_backend(backend)
     kind = resolve_sweep(sweep, be)
-    check_terminates(mdp)
-    g = mdp.gamma
-    thr = stop_threshold(tol, g)
     S, A = mdp.n_states, mdp.n_actions
     if q0 is None:
         q = np.zeros((S, A))
@@ -337,10 +523,51 @@ def q_value_iteration(
         q = np.array(q0, dtype=np.float64)
         if q.shape != (S, A) or not np.all(np.isfinite(q)):
             raise ValidationError(f"q0 must be a finite array of shape ({S}, {A}); got {q.shape}")
+    q = np.where(mdp.feasible, q, -np.inf)
+    if mdp.gamma >= 1.0:
+
+        def run(model: TabularMDP, t: float, v: np.ndarray, project: Project | None) -> Round:
+            qq = np.where(model.feasible, q, -np.inf) if not res_v else _q_of(model, v, be)
+            res_v.append(True)
+            qq, res, kinds, ok = q_value_iteration_sweeps(
+                model, t, max_iter, be, kind, qq, callback, project
+            )
+            v_end = np.where(model.terminal, 0.0, np.asarray(bellman.greedy_value(qq)))
+            if project is not None:
+                project(v_end)
+            return v_end, res, kinds, ok
+
+        res_v: list[bool] = []
+        v_init = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
+        return solve_total_reward(mdp, run, v_init, tol, be, t0, "q-value-iteration")
+    q, res, kinds, converged = q_value_iteration_sweeps(
+        mdp, tol, max_iter, be, kind, q, callback, None
+    )
+    v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
+    return greedy_result(
+        mdp, v, be, res, converged, t0, "q-value-iteration", mdp.gamma, tol, sweeps=tuple(kinds)
+    )
+
+
+def q_value_iteration_sweeps(
+    mdp: TabularMDP,
+    tol: float,
+    max_iter: int | None,
+    be: Backend,
+    kind: str,
+    q: np.ndarray,
+    callback: Callback | None,
+    project: Project | None,
+) -> tuple[np.ndarray, list[float], list[str], bool]:
+    """Q-value iteration's sweeps from ``q`` until the stopping rule (or ``max_iter``);
+    ``project`` (at ``gamma = 1``) is applied to ``max_a Q`` before each Jacobi backup."""
+    g = mdp.gamma
+    thr = stop_threshold(tol, g)
+    S = mdp.n_states
     state = {"q": q}
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
-        m = Model(mdp)
+        m = Model.of(mdp)
         blocks = _kernels.n_blocks(S)
         spare = np.empty_like(q)
         v_cur = np.empty(S)
@@ -350,6 +577,8 @@ def q_value_iteration(
             nonlocal spare
             qq = state["q"]
             v = qq.max(axis=1)
+            if project is not None:
+                project(v)
             d = _kernels.optimality_q_sweep(
                 m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, qq, spare, blocks
             )
@@ -374,15 +603,16 @@ def q_value_iteration(
 
         def jacobi() -> float:
             qq = state["q"]
-            nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, qq, mdp.terminal))
+            if project is None:
+                nxt = np.asarray(bellman.bellman_optimality_q(mdp.r, g, mdp.P, qq, mdp.terminal))
+            else:
+                v = np.asarray(bellman.greedy_value(qq))
+                project(v)
+                nxt = np.asarray(bellman.q_backup(mdp.r, g, mdp.P, v, mdp.terminal))
             state["q"] = nxt
-            return float(np.max(np.abs(nxt - qq)))
+            return float(np.max(np.abs(nxt - qq), where=mdp.feasible, initial=0.0))
 
     res, kinds, converged = iterate_certified(
         "Q-value iteration", jacobi, gauss_seidel, thr, g, max_iter, callback
     )
-    q = state["q"]
-    v = np.where(mdp.terminal, 0.0, np.asarray(bellman.greedy_value(q)))
-    return greedy_result(
-        mdp, v, be, res, converged, t0, "q-value-iteration", g, tol, sweeps=tuple(kinds)
-    )
+    return state["q"], res, kinds, converged
