@@ -377,6 +377,7 @@ def test_out_on_a_file_is_refused_before_any_work(
         [*TRAIN, "--episodes", "100000000", "--out", str(f)],
         [*TRAIN, "--episodes", "100000000", "--out", str(f / "run")],
         ["sweep", str(sweep_file), "--out", str(f / "sw"), "--quiet"],
+        ["solve", GRIDMAZE, "--out", str(f / "solved")],
     ):
         t0 = time.perf_counter()
         assert main(argv) == 2
@@ -563,3 +564,29 @@ def test_an_address_that_speaks_grpc_but_is_no_ray_fails_fast(
     assert code == 2 and seconds < 5.0
     assert "not as a Ray GCS" in one_error(capsys)
     assert not (tmp_path / "sw").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "says"),
+    [
+        ("config.toml", b"[run]\nalgo = '\xff'\n", "is not UTF-8 text (byte 0xff"),
+        ("summary.json", b"{not json", "is not a JSON summary"),
+        ("summary.json", b"[1, 2]", "is not a JSON object"),
+    ],
+)
+def test_a_damaged_run_folder_file_is_named(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    run_folder: Path,
+    name: str,
+    data: bytes,
+    says: str,
+) -> None:
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(run_folder, run)
+    (run / name).write_bytes(data)
+    assert main(["train", "q-learning", "--resume", str(run), "--episodes", "5", "--quiet"]) == 2
+    err = one_error(capsys)
+    assert str(run / name) in err and says in err, err

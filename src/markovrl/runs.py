@@ -353,6 +353,10 @@ class Run:
             raise CheckpointError(f"{self.path} has no config.toml") from None
         except tomllib.TOMLDecodeError as exc:
             raise CheckpointError(f"{p} is not valid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise CheckpointError(
+                f"{p} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
+            ) from None
 
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         return atomic_write_json(self.path / "summary.json", summary)
@@ -361,7 +365,13 @@ class Run:
         p = self.path / "summary.json"
         if not p.exists():
             return {}
-        return dict(json.loads(p.read_text(encoding="utf-8")))
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise CheckpointError(f"{p} is not a JSON summary: {exc}") from None
+        if not isinstance(data, dict):
+            raise CheckpointError(f"{p} is not a JSON object")
+        return data
 
     def close(self) -> None:
         if self._metrics is not None:

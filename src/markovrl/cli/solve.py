@@ -21,7 +21,12 @@ from typing import Any
 import numpy as np
 
 from markovrl import planning
-from markovrl.cli._common import add_output_arguments, env_from_args, print_json
+from markovrl.cli._common import (
+    add_output_arguments,
+    check_out_dir,
+    env_from_args,
+    print_json,
+)
 from markovrl.errors import ValidationError
 from markovrl.mdp import TabularMDP
 from markovrl.planning import PlanningResult
@@ -228,6 +233,7 @@ def solution_figure(env: Any, res: PlanningResult) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_out_dir(args.out)  # before any planning runs
     if not np.isfinite(args.gamma) or not 0.0 <= args.gamma <= 1.0:
         raise ValidationError(f"--gamma {args.gamma} is outside [0, 1]")
     if args.plot is not None and args.method == "evaluate-uniform":
