@@ -76,7 +76,7 @@ def test_the_target_network_is_copied_every_c_updates() -> None:
     c = algo.init()
     theta0 = c.params
     learner = (c.params, c.target, c.opt_state, c.updates)
-    update = jax.jit(algo._update)
+    update = jax.jit(algo.update)
     b = random_batch(2)
     for n in range(1, 7):
         learner, loss = update(learner, b)

@@ -221,7 +221,7 @@ class ScanDQN:
         # every leaf its own buffer: the carry is donated to each chunk
         return jax.tree.map(jnp.copy, carry)
 
-    def _update(self, learner: tuple[Any, Any, Any, Any], batch: Replay) -> Any:
+    def update(self, learner: tuple[Any, Any, Any, Any], batch: Replay) -> Any:
         """One gradient step on ``batch``; theta- follows every ``target_update_interval``."""
         c = self.config
         params, target, opt_state, n = learner
@@ -282,7 +282,7 @@ class ScanDQN:
         learner = (carry.params, carry.target, carry.opt_state, carry.updates)
         learner, loss = jax.lax.cond(
             learn,
-            self._update,
+            self.update,
             lambda lr, _b: (lr, jnp.float32(jnp.nan)),
             learner,
             batch,
