@@ -167,7 +167,8 @@ def step(
     ``action`` indexes the full set of six (or, with ``minimal_action_set``, the three
     that act); with probability ``sticky_action_prob`` (drawn from ``key``) the previous
     executed action is repeated instead. A finished game is returned unchanged with
-    reward 0 and ``terminated`` true, as the numpy env does.
+    reward 0 and ``terminated`` true, as the numpy env does. The action is not checked
+    (a compiled function cannot raise): the numpy env is the checked interface.
     """
     a = jnp.asarray(action, dtype=jnp.int32)
     executed = _MINIMAL[a] if minimal_action_set else a
