@@ -8,8 +8,17 @@ theorem of :mod:`markovrl.planning`; the ``*_gs_sweep`` kernels are single-threa
 Gauss-Seidel sweeps in a forward or backward state order (Puterman 1994, section 6.3.3), used
 to get near ``V*`` in fewer sweeps, after which a Jacobi sweep certifies the stop. Each Jacobi sweep
 fuses the backup, the max over actions and the sup-norm change ``||v_new - v||_inf`` into one
-pass, parallel over blocks of states. Terminal states keep value 0, so a terminal
-successor contributes 0 exactly as ``discount = gamma * (1 - terminal[s'])`` says.
+pass, parallel over blocks of states, and also reports ``min`` and ``max`` of ``v_new - v`` for
+the span rule. Terminal states keep value 0, so a terminal successor contributes 0 exactly as
+``discount = gamma * (1 - terminal[s'])`` says. An infeasible action has reward ``-inf``, which
+no maximum picks.
+
+Three layouts of the optimality sweep, each tested equal to the bit to the CSR one: CSR (any
+model); ``*_ell``, a fixed-width copy of ``P`` for rows of nearly one length (a random MDP with
+``k`` successors each: the inner loop has a fixed trip count and no row pointers to load, which
+is where the CSR sweep loses time on short rows); ``*_offsets``, a deterministic model with
+short moves as ``int16`` offsets and ``float32`` rewards where those are exact (a large grid:
+a sweep there is bound by memory traffic, and this layout reads half the bytes).
 """
 
 from __future__ import annotations
@@ -22,19 +31,21 @@ import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
 __all__ = [
-    "closed_nonterminal_set",
     "evaluate_functional",
     "expectation_sweep",
     "improve",
     "n_blocks",
     "optimality_gs_sweep",
+    "optimality_gs_sweep_ell",
+    "optimality_gs_sweep_offsets",
     "optimality_q_gs_sweep",
     "optimality_q_sweep",
     "optimality_sweep",
+    "optimality_sweep_ell",
+    "optimality_sweep_offsets",
     "policy_gs_sweep",
     "policy_sweep",
     "q_from_v",
-    "states_reaching",
     "threads_for",
 ]
 
@@ -75,20 +86,26 @@ def optimality_sweep(
     v_new: Any,
     blocks: int,
     deterministic: bool,
+    bounds: Any,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = max_a [r + gamma P v]`` (0 at terminal states); return ``||v_new - v||_inf``.
 
     ``deterministic`` says every row of ``P`` holds one entry (probability 1), so the
     next state of row ``s*A + a`` is ``indices[s*A + a]``: the same sum, read with less
-    memory traffic.
+    memory traffic. ``bounds`` receives ``min_s`` and ``max_s`` of ``v_new - v`` (the
+    MacQueen bounds' ingredients).
     """
     S, A = r.shape
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
     for b in prange(blocks):
         lo = b * size
         hi = min(S, lo + size)
         m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
         for s in range(lo, hi):
             if not nonterminal[s]:
                 best = 0.0
@@ -109,11 +126,176 @@ def optimality_sweep(
                     if q > best:
                         best = q
             v_new[s] = best
-            d = abs(best - v[s])
+            e = best - v[s]
+            d = abs(e)
             if d > m:
                 m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
         res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
     return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_sweep_ell(
+    idx: Any,
+    prob: Any,
+    r: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+    bounds: Any,
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_sweep` over ``P`` stored with a fixed number ``K`` of entries per
+    row (``idx``, ``prob``: ``(S*A, K)``, padded with probability 0): the inner loop has a
+    fixed length and no row pointers to read, which is what a model whose rows hold the same
+    number of next states (a random MDP, a slippery grid) makes possible."""
+    S, A = r.shape
+    K = idx.shape[1]
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            best = 0.0
+            if nonterminal[s]:
+                best = -np.inf
+                for a in range(A):
+                    row = s * A + a
+                    acc = 0.0
+                    for j in range(K):
+                        acc += prob[row, j] * v[idx[row, j]]
+                    q = r[s, a] + gamma * acc
+                    if q > best:
+                        best = q
+            v_new[s] = best
+            e = best - v[s]
+            d = abs(e)
+            if d > m:
+                m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
+@njit(parallel=True, cache=True, fastmath=False)
+def optimality_sweep_offsets(
+    offset: Any,
+    r32: Any,
+    nonterminal: Any,
+    gamma: float,
+    v: Any,
+    v_new: Any,
+    blocks: int,
+    bounds: Any,
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_sweep` of a deterministic model stored compactly: the next state of
+    row ``s*A + a`` is ``s + offset[s*A + a]`` (``int16``) and the rewards are ``float32``
+    (used only where that is exact, so the sums are the same to the bit). A sweep of a large
+    grid reads half the bytes, and a sweep there is bound by memory traffic."""
+    S, A = r32.shape
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            best = 0.0
+            if nonterminal[s]:
+                best = -np.inf
+                base = s * A
+                for a in range(A):
+                    q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+                    if q > best:
+                        best = q
+            v_new[s] = best
+            e = best - v[s]
+            d = abs(e)
+            if d > m:
+                m = d
+            dlo = min(dlo, e)
+            dhi = max(dhi, e)
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
+@njit(cache=True, fastmath=False)
+def optimality_gs_sweep_offsets(
+    offset: Any, r32: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_gs_sweep` over the compact deterministic model of
+    :func:`optimality_sweep_offsets`."""
+    S, A = r32.shape
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        best = 0.0
+        if nonterminal[s]:
+            best = -np.inf
+            base = s * A
+            for a in range(A):
+                q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+                if q > best:
+                    best = q
+        d = abs(best - v[s])
+        if d > m:
+            m = d
+        v[s] = best
+    return m
+
+
+@njit(cache=True, fastmath=False)
+def optimality_gs_sweep_ell(
+    idx: Any, prob: Any, r: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
+) -> float:  # pragma: no cover - compiled
+    """:func:`optimality_gs_sweep` over the fixed-width rows of :func:`optimality_sweep_ell`."""
+    S, A = r.shape
+    K = idx.shape[1]
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        best = 0.0
+        if nonterminal[s]:
+            best = -np.inf
+            for a in range(A):
+                row = s * A + a
+                acc = 0.0
+                for j in range(K):
+                    acc += prob[row, j] * v[idx[row, j]]
+                q = r[s, a] + gamma * acc
+                if q > best:
+                    best = q
+        d = abs(best - v[s])
+        if d > m:
+            m = d
+        v[s] = best
+    return m
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -352,77 +534,6 @@ def q_from_v(
                 if nonterminal[j]:
                     acc += data[k] * v[j]
             q[s, a] = r[s, a] + gamma * acc
-
-
-@njit(cache=True)
-def closed_nonterminal_set(
-    indptr: Any, indices: Any, t_indptr: Any, t_indices: Any, n_actions: int, terminal: Any
-) -> Any:  # pragma: no cover - compiled
-    """The largest set C of non-terminal states in which some policy can stay forever.
-
-    ``s`` is in C when some action ``a`` keeps every successor of ``(s, a)`` in C. The
-    fixed point is peeled in linear time from the terminal states backwards, using the
-    transpose (``t_indptr``, ``t_indices``: for each state, the rows ``s*A + a`` that can
-    reach it). C is empty exactly when every stationary policy terminates with probability 1.
-    """
-    S = terminal.shape[0]
-    A = n_actions
-    in_c = ~terminal
-    # escaping[row]: successors of row outside C; closed_count[s]: rows of s with none
-    escaping = np.zeros(S * A, dtype=np.int64)
-    closed_count = np.zeros(S, dtype=np.int64)
-    for row in range(S * A):
-        c = 0
-        for k in range(indptr[row], indptr[row + 1]):
-            if not in_c[indices[k]]:
-                c += 1
-        escaping[row] = c
-        if c == 0:
-            closed_count[row // A] += 1
-    stack = np.empty(S, dtype=np.int64)
-    top = 0
-    for s in range(S):
-        if in_c[s] and closed_count[s] == 0:
-            in_c[s] = False
-            stack[top] = s
-            top += 1
-    while top > 0:
-        top -= 1
-        x = stack[top]
-        for k in range(t_indptr[x], t_indptr[x + 1]):
-            row = t_indices[k]
-            escaping[row] += 1
-            if escaping[row] == 1:
-                s = row // A
-                closed_count[s] -= 1
-                if in_c[s] and closed_count[s] == 0:
-                    in_c[s] = False
-                    stack[top] = s
-                    top += 1
-    return in_c
-
-
-@njit(cache=True)
-def states_reaching(t_indptr: Any, t_indices: Any, targets: Any) -> Any:  # pragma: no cover
-    """States from which some path (in a state-to-state graph given by its transpose) reaches ``targets``."""
-    S = targets.shape[0]
-    seen = targets.copy()
-    stack = np.empty(S, dtype=np.int64)
-    top = 0
-    for s in range(S):
-        if seen[s]:
-            stack[top] = s
-            top += 1
-    while top > 0:
-        top -= 1
-        x = stack[top]
-        for k in range(t_indptr[x], t_indptr[x + 1]):
-            y = t_indices[k]
-            if not seen[y]:
-                seen[y] = True
-                stack[top] = y
-                top += 1
-    return seen
 
 
 # ----------------------------------------------------------------- Gauss-Seidel sweeps

@@ -1,11 +1,16 @@
 """The speed work, behind one switch, each trick tested equal to the reference path.
 
 The algorithm files (:mod:`markovrl.deep.dqn` and its peers) are written to be read in
-the text's order. What makes them fast on XLA:CPU and a small host lives here, used
-only when the agent's config has ``fast=True`` (the default): :mod:`.dqn` holds DQN's
-greedy action computed on the host and its targets ``Q(s', . ; theta^-)`` computed for a
-whole training phase at once. With ``fast=False`` the agent runs the plain path, and
-each trick is tested against it on fixed inputs.
+the text's order: a Python loop over env steps around jitted updates. What makes them
+fast on XLA:CPU and a small host lives here, used when the agent's config has
+``fast=True`` (the default): :mod:`.dqn` (DQN's greedy action on the host, a training
+phase's targets ``Q(s', . ; theta^-)`` at once), :mod:`.actor_critic` (separate torsos
+as one block-diagonal MLP) and :mod:`.host` (the networks' forward pass in numpy, for
+acting). With ``fast=False`` the agents run the plain path, and each trick is tested
+against it on fixed inputs. :mod:`.minatar_scan` holds DQN (Mnih et al. 2015) on the
+JAX-native MinAtar Breakout (:mod:`markovrl.envs.minatar_jax`) with acting, env step,
+replay and update in one compiled ``lax.scan``, tested against the facts the reference
+path is tested on (the env's own dynamics, the replay's contents, the DQN target).
 """
 
 from __future__ import annotations
