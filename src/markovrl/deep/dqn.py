@@ -402,6 +402,38 @@ def _check_spaces(env: Any) -> tuple[tuple[int, ...], Any, int, int]:
     raise EnvironmentMismatch(f"DQN needs a Box or Discrete observation space; {name} has {obs}")
 
 
+def _replay_buffer(cfg: DQNConfig, obs_shape: tuple[int, ...], obs_dtype: Any, atari: bool) -> Any:
+    """The replay memory D: transitions, or (Atari) frames stored once."""
+    if not (cfg.replay == "frames" or (cfg.replay == "auto" and atari)):
+        return ReplayBuffer(
+            cfg.buffer_size,
+            obs_shape,
+            obs_dtype,
+            gamma=cfg.gamma,
+            n_envs=cfg.n_envs,
+            n_step=cfg.n_step,
+            prioritized=cfg.prioritized,
+            alpha=cfg.priority_alpha,
+            beta=cfg.priority_beta,
+        )
+    from markovrl.deep.frame_replay import FrameReplayBuffer
+
+    if cfg.prioritized:
+        raise ConfigError("replay='frames' samples uniformly; set prioritized=false")
+    if len(obs_shape) != 3 or obs_dtype != np.uint8:
+        raise ConfigError(
+            f"replay='frames' needs (H, W, stack) uint8 observations; got {obs_shape}"
+        )
+    return FrameReplayBuffer(
+        cfg.buffer_size,
+        obs_shape[:-1],
+        obs_shape[-1],
+        gamma=cfg.gamma,
+        n_envs=cfg.n_envs,
+        n_step=cfg.n_step,
+    )
+
+
 def _env_id(env: Any) -> str | None:
     spec = getattr(env, "spec", None)
     return getattr(spec, "id", None)
@@ -550,37 +582,9 @@ class DQN(Predictor):
         self.params = self.net.init(init_key, x)
         self.target_params = jax.tree.map(lambda a: a, self.params)
         self.opt_state = self._fns["opt"].init(self.params)
-        self.buffer: Any
-        frames = cfg.replay == "frames" or (cfg.replay == "auto" and self._atari is not None)
-        if frames:
-            from markovrl.deep.frame_replay import FrameReplayBuffer
-
-            if cfg.prioritized:
-                raise ConfigError("replay='frames' samples uniformly; set prioritized=false")
-            if len(self.obs_shape) != 3 or self.obs_dtype != np.uint8:
-                raise ConfigError(
-                    f"replay='frames' needs (H, W, stack) uint8 observations; got {self.obs_shape}"
-                )
-            self.buffer = FrameReplayBuffer(
-                cfg.buffer_size,
-                self.obs_shape[:-1],
-                self.obs_shape[-1],
-                gamma=cfg.gamma,
-                n_envs=cfg.n_envs,
-                n_step=cfg.n_step,
-            )
-        else:
-            self.buffer = ReplayBuffer(
-                cfg.buffer_size,
-                self.obs_shape,
-                self.obs_dtype,
-                gamma=cfg.gamma,
-                n_envs=cfg.n_envs,
-                n_step=cfg.n_step,
-                prioritized=cfg.prioritized,
-                alpha=cfg.priority_alpha,
-                beta=cfg.priority_beta,
-            )
+        self.buffer: Any = _replay_buffer(
+            cfg, self.obs_shape, self.obs_dtype, atari=self._atari is not None
+        )
         # counters
         self.num_timesteps = 0  # env steps, summed over envs
         self.n_calls = 0  # collection iterations (one step of every env)
