@@ -23,10 +23,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from markovrl.deep.memory import available_memory, check_fits, gigabytes
 from markovrl.deep.replay import ReplaySample
 from markovrl.errors import CheckpointError, ConfigError, ValidationError
 
-__all__ = ["FrameReplayBuffer", "available_memory", "frame_replay_bytes"]
+__all__ = ["FrameReplayBuffer", "frame_replay_bytes"]
 
 Padding = Literal["reset", "zero"]
 
@@ -38,28 +39,6 @@ _META_BYTES = 4 + 4 + 4
 def frame_replay_bytes(capacity: int, frame_shape: tuple[int, ...] = (84, 84)) -> int:
     """Bytes a :class:`FrameReplayBuffer` of ``capacity`` slots allocates."""
     return int(capacity) * (int(np.prod(frame_shape)) + _META_BYTES)
-
-
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation (psutil, else ``/proc/meminfo``)."""
-    try:
-        import psutil
-
-        return int(psutil.virtual_memory().available)
-    except ImportError:  # pragma: no cover - psutil is a dependency of the deep extra
-        pass
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:  # pragma: no cover
-        pass
-    return 1 << 62  # unknown: do not refuse
-
-
-def _gb(n: float) -> str:
-    return f"{n / 1e9:.2f} GB"
 
 
 class FrameReplayBuffer:
@@ -126,15 +105,7 @@ class FrameReplayBuffer:
         self.bytes_per_slot = int(np.prod(self.frame_shape)) + _META_BYTES
         self.nbytes = self.capacity * self.bytes_per_slot
         if check_memory:
-            avail = available_memory()
-            if self.nbytes > avail:
-                fits = int(0.8 * avail) // self.bytes_per_slot
-                raise ConfigError(
-                    f"a frame replay buffer of {self.capacity:,} transitions needs "
-                    f"{_gb(self.nbytes)} ({self.bytes_per_slot:,} bytes each) but only "
-                    f"{_gb(avail)} of memory is available; lower buffer_size "
-                    f"(about {fits:,} would fit)"
-                )
+            check_fits(self.capacity, self.bytes_per_slot, "a frame replay buffer")
         shape = (self.rows, self.n_envs)
         # np.zeros maps pages lazily: memory is used as the ring fills, not up front
         self.frames = np.zeros(shape + self.frame_shape, dtype=np.uint8)
@@ -167,7 +138,7 @@ class FrameReplayBuffer:
         """One line for a log: capacity, bytes per transition, total."""
         return (
             f"frame replay: {self.capacity:,} transitions x {self.bytes_per_slot:,} bytes "
-            f"= {_gb(self.nbytes)} (one {'x'.join(map(str, self.frame_shape))} uint8 "
+            f"= {gigabytes(self.nbytes)} (one {'x'.join(map(str, self.frame_shape))} uint8 "
             f"frame per step, {self.stack}-frame stacks rebuilt at sample time)"
         )
 

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from markovrl.deep.memory import check_fits
 from markovrl.errors import CheckpointError, ConfigError
 
 __all__ = ["ReplayBuffer", "ReplaySample", "SumTree"]
@@ -105,6 +106,7 @@ class ReplayBuffer:
         alpha, beta, priority_eps: prioritized replay's exponent, importance-sampling
             exponent (pass ``beta`` to :meth:`sample` to anneal it) and the floor added to
             ``|delta|``.
+        check_memory: refuse a capacity larger than the memory available now.
     """
 
     def __init__(
@@ -119,6 +121,7 @@ class ReplayBuffer:
         alpha: float = 0.6,
         beta: float = 0.4,
         priority_eps: float = 1e-6,
+        check_memory: bool = True,
     ) -> None:
         if capacity < 1:
             raise ConfigError(f"buffer_size must be >= 1; got {capacity}")
@@ -136,6 +139,12 @@ class ReplayBuffer:
         self.alpha = float(alpha)
         self.beta = float(beta)
         self.priority_eps = float(priority_eps)
+        obs_bytes = int(np.prod(self.obs_shape, dtype=np.int64)) * np.dtype(obs_dtype).itemsize
+        # s and s' stored apart, the action (int32), reward (float32) and two flags; the
+        # sum tree of prioritized replay holds two float64 nodes per transition
+        self.bytes_per_transition = 2 * obs_bytes + 10 + (16 if self.prioritized else 0)
+        if check_memory:
+            check_fits(self.capacity, self.bytes_per_transition, "a replay buffer")
         shape = (self.rows, self.n_envs)
         self.obs = np.zeros(shape + self.obs_shape, dtype=obs_dtype)
         self.next_obs = np.zeros(shape + self.obs_shape, dtype=obs_dtype)

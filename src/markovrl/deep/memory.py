@@ -1,0 +1,52 @@
+"""The memory a replay buffer D (text section 5) needs, checked before it is allocated.
+
+DQN's replay buffer is preallocated arrays, and numpy maps their pages lazily: a capacity
+that cannot fit would be accepted, then fail (or push the machine into swap) hours later as
+the ring fills. Every buffer therefore computes its bytes up front and :func:`check_fits`
+refuses a capacity larger than the memory available now, naming the largest that would fit.
+"""
+
+from __future__ import annotations
+
+from markovrl.errors import ConfigError
+
+__all__ = ["available_memory", "check_fits", "gigabytes"]
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (psutil, else ``/proc/meminfo``)."""
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except ImportError:  # pragma: no cover - psutil comes with the deep extra's packages
+        pass
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:  # pragma: no cover
+        pass
+    return 1 << 62  # unknown: do not refuse
+
+
+def gigabytes(n: float) -> str:
+    return f"{n / 1e9:.2f} GB"
+
+
+def check_fits(n_items: int, bytes_per_item: int, what: str, setting: str = "buffer_size") -> None:
+    """Raise :class:`ConfigError` when ``n_items * bytes_per_item`` exceeds available memory.
+
+    The message names the buffer, its size, what is available and the largest ``setting``
+    that would fit (80% of what is available, leaving room for everything else).
+    """
+    need = int(n_items) * int(bytes_per_item)
+    avail = available_memory()
+    if need > avail:
+        fits = int(0.8 * avail) // max(int(bytes_per_item), 1)
+        raise ConfigError(
+            f"{what} of {n_items:,} transitions needs {gigabytes(need)} "
+            f"({bytes_per_item:,} bytes each) but only {gigabytes(avail)} of memory is "
+            f"available; lower {setting} (about {fits:,} would fit)"
+        )
