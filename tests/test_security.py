@@ -266,12 +266,12 @@ def test_eval_inside_a_downloaded_run_folder_runs_no_shipped_code(
 def test_python_m_inside_a_run_folder_does_not_import_its_files(
     tmp_path: Path, run_folder: Path
 ) -> None:
-    """A shipped ``safetensors.py`` or ``rich.py`` must not stand in for the library."""
+    """A shipped ``numpy.py``, ``safetensors.py`` or ``rich.py`` must not stand in for a library."""
     import shutil
 
     folder = tmp_path / "downloaded"
     shutil.copytree(run_folder, folder)
-    for name in ("safetensors", "rich"):
+    for name in ("numpy", "safetensors", "rich"):
         (folder / f"{name}.py").write_text(f"open({str(tmp_path / name)!r}, 'w').write('ran')\n")
     proc = subprocess.run(
         [*PYTHON_M, "eval", ".", "--episodes", "2", "--json"],
@@ -282,7 +282,7 @@ def test_python_m_inside_a_run_folder_does_not_import_its_files(
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["episodes"] == 2
-    assert not (tmp_path / "safetensors").exists() and not (tmp_path / "rich").exists()
+    assert not [n for n in ("numpy", "safetensors", "rich") if (tmp_path / n).exists()]
 
 
 # --------------------------------------------------------------------------- the CLI frame

@@ -14,6 +14,21 @@ and needs no JAX.
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
+# ``python -m markovrl`` puts the current directory first on sys.path and imports this
+# package while sys.argv[0] is still "-m": take the directory off before any import, so
+# that a numpy.py (or any .py) shipped in a downloaded run folder is never imported in
+# place of a library when ``python -m markovrl eval .`` runs inside it.
+if (
+    _sys.argv[:1] == ["-m"]
+    and _sys.path
+    and not _sys.flags.safe_path
+    and _sys.path[0] in ("", _os.getcwd())
+):
+    del _sys.path[0]
+
 from typing import Any
 
 __version__ = "0.1.0"
