@@ -26,6 +26,29 @@ from markovrl.deep.dqn import DQN, DQNConfig
 from markovrl.deep.ppo import PPO, PPOConfig
 from markovrl.envs.make import make_env
 
+#: where the digests were computed: XLA:CPU's rounding depends on the CPU and XLA's version
+PINNED_ON = ("AMD EPYC", "0.10.2")
+
+
+def _machine() -> tuple[str, str]:
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next(
+                (ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), ""
+            )
+    except OSError:
+        pass
+    return model, jax.__version__
+
+
+if _machine() != PINNED_ON:
+    pytest.skip(
+        f"the digests were computed on {PINNED_ON[0]} with jax {PINNED_ON[1]}, this is "
+        f"{_machine()[0] or 'an unknown CPU'} with jax {_machine()[1]}: recompute them on main",
+        allow_module_level=True,
+    )
+
 
 def digest(params: Any) -> str:
     arrays = flatten_tree(jax.device_get(params), "params")
