@@ -186,12 +186,7 @@ def _train(algo, env, steps, out, **overrides):
 def test_deep_runs_plot(algo, overrides, loss, tmp_path):
     pytest.importorskip("jax")
     run = tmp_path / algo
-    try:
-        _train(algo, "CartPole-v1", 800, run, **overrides)
-    except Exception as exc:  # an unknown override of a learner still being written
-        if "config" in str(exc) and "unknown" in str(exc).lower():
-            pytest.skip(f"{algo}: {exc}")
-        raise
+    _train(algo, "CartPole-v1", 800, run, **overrides)  # every override is a config field
     figs = {p.name: f for p, f in draw([str(run)], tmp_path / "figs").items()}
     assert set(figs) >= {"learning_curve.png", "metrics.png"}
     assert "values.png" not in figs  # no Q-table, no grid
