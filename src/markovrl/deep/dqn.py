@@ -47,6 +47,7 @@ from markovrl.checkpoint import (
 from markovrl.config import config_from_mapping, config_to_dict, described
 from markovrl.deep.fast.dqn import host_greedy
 from markovrl.deep.replay import ReplayBuffer, ReplaySample
+from markovrl.engine import CHECKPOINT
 from markovrl.errors import (
     CheckpointError,
     ConfigError,
@@ -60,7 +61,6 @@ if TYPE_CHECKING:
 
 __all__ = ["DQN", "DQNConfig"]
 
-CHECKPOINT = "checkpoint"
 _STATE_SCHEMA: dict[str, Any] = {
     "config": dict,
     "counters": dict,
