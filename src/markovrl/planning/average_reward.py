@@ -24,6 +24,7 @@ from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
 from markovrl.planning._common import check_max_iter, check_mdp, check_tol
 from markovrl.planning.results import AverageRewardResult
+from markovrl.policies import deterministic
 
 __all__ = ["relative_value_iteration"]
 
@@ -96,8 +97,7 @@ def relative_value_iteration(
     g = 0.5 * (lo + hi)
     q = _undiscounted_q(mdp, h) - g
     actions = np.argmax(q, axis=1).astype(np.int64)
-    pi = np.zeros_like(q)
-    pi[np.arange(q.shape[0]), actions] = 1.0
+    pi = deterministic(actions, q.shape[1])
     return AverageRewardResult(
         gain=g,
         gain_bounds=(lo, hi),

@@ -26,6 +26,7 @@ from markovrl.planning import total_reward
 from markovrl.planning._common import check_mdp
 from markovrl.planning.results import PlanningResult
 from markovrl.planning.value_iteration import greedy_from_v, greedy_result
+from markovrl.policies import deterministic
 
 __all__ = ["linear_programming"]
 
@@ -92,8 +93,7 @@ def linear_programming(mdp: TabularMDP, weights: Any = None) -> PlanningResult:
             "the linear program's greedy policy fails Bellman's equation at gamma=1; the "
             "model is not numerically sound"
         )
-    pi = np.zeros((S, mdp.n_actions))
-    pi[np.arange(S), actions] = 1.0
+    pi = deterministic(actions, mdp.n_actions)
     return PlanningResult(
         V=cert[0],
         Q=cert[1],

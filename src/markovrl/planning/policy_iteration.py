@@ -61,6 +61,7 @@ from markovrl.planning.value_iteration import (
     value_iteration,
     value_iteration_sweeps,
 )
+from markovrl.policies import deterministic
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
 
@@ -182,8 +183,7 @@ def policy_iteration(
     if not converged and max_iter is None:
         raise ConvergenceError(f"policy iteration did not settle in {cap} improvement steps")
     q, _, _ = greedy_from_v(mdp, v, be)
-    pi = np.zeros((S, A))
-    pi[np.arange(S), actions] = 1.0
+    pi = deterministic(actions, A)
     return PlanningResult(
         V=v,
         Q=q,
@@ -287,8 +287,7 @@ def _policy_iteration_total(
             "the model is not numerically sound"
         )
     v_out, q_out = cert if cert is not None else (np.where(st.minus_inf, -np.inf, v), q)
-    pi = np.zeros((S, A))
-    pi[np.arange(S), actions] = 1.0
+    pi = deterministic(actions, A)
     return PlanningResult(
         V=v_out,
         Q=q_out,

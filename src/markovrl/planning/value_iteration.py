@@ -69,6 +69,7 @@ from markovrl.planning._common import (
     sweep_budget,
 )
 from markovrl.planning.results import PlanningResult
+from markovrl.policies import deterministic
 
 __all__ = ["greedy_from_v", "q_value_iteration", "value_iteration"]
 
@@ -95,8 +96,7 @@ def greedy_from_v(
     q = _q_of(mdp, np.asarray(v, dtype=np.float64), resolve_backend(backend))
     q[mdp.terminal] = 0.0  # a terminal state has no future: Q(s, .) = 0 there
     actions = np.argmax(q, axis=1).astype(np.int64)
-    pi = np.zeros_like(q)
-    pi[np.arange(q.shape[0]), actions] = 1.0
+    pi = deterministic(actions, q.shape[1])
     return q, pi, actions
 
 
@@ -202,8 +202,7 @@ def _total_result(
     tol: float,
 ) -> PlanningResult:
     actions = np.asarray(actions, dtype=np.int64)
-    pi = np.zeros_like(q)
-    pi[np.arange(q.shape[0]), actions] = 1.0
+    pi = deterministic(actions, q.shape[1])
     return PlanningResult(
         V=v,
         Q=q,
