@@ -179,7 +179,9 @@ def test_a_signal_at_a_random_point_ends_consistent_and_resumes_exactly(
         signal.signal(sig, old)
     if not summary["interrupted"]:  # the run ended before the signal: nothing to resume
         return
-    assert summary["signal"] == signal.Signals(sig).name and not summary["finished"]
+    assert summary["signal"] == signal.Signals(sig).name
+    if summary["finished"]:  # the signal came as the last chunk ended: the budget is done
+        return
     resume(root / "split", eval_episodes=0)
     a, sa = ck.load_checkpoint(root / "whole" / "checkpoint")
     b, sb = ck.load_checkpoint(root / "split" / "checkpoint")
