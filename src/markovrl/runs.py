@@ -2,7 +2,7 @@
 
 One directory per run, ``runs/<algo>-<env>-<YYYYmmdd-HHMMSS>/`` unless ``out`` names
 another, holding the resolved ``config.toml``, ``metrics.csv`` (and TensorBoard event
-files when tensorboardX is installed), checkpoints and a ``summary.json``. Nothing
+files, :mod:`markovrl.events`), checkpoints and a ``summary.json``. Nothing
 outside it is written. Every file is written atomically (a temporary file in the same
 folder, fsync, rename), so a killed run never leaves a half-written config or summary.
 Signals, budgets and checkpoints are :mod:`markovrl.engine`'s.
@@ -26,6 +26,7 @@ from typing import Any
 import tomli_w
 
 from markovrl.errors import CheckpointError
+from markovrl.events import EventWriter
 
 __all__ = [
     "TIMING_COLUMNS",
@@ -172,12 +173,7 @@ class MetricsLogger:
         self._fixed = columns is not None
         self.rows = 0  # data rows in the file (those of earlier sessions of the run too)
         if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter
-
-                self._tb = SummaryWriter(logdir=str(directory / "tensorboard"))
-            except ImportError:
-                self._tb = None
+            self._tb = EventWriter(directory / "tensorboard")
         if columns is not None:
             self._open_fixed(["step", *columns])
 
@@ -235,6 +231,7 @@ class MetricsLogger:
             for k, v in row.items():
                 if k != "step" and isinstance(v, int | float) and not isinstance(v, bool):
                     self._tb.add_scalar(k, v, global_step=int(step))
+            self._tb.flush()
 
     def _reopen(self) -> None:
         if self._fh is not None:
