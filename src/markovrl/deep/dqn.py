@@ -86,6 +86,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "loss": ("huber", "squared"),
     "optimizer": ("adam", "rmsprop", "rmsprop_torch"),
     "target_update_unit": ("updates", "env_steps"),
+    "lr_schedule": ("constant", "linear"),
 }
 
 
@@ -97,6 +98,12 @@ class DQNConfig:
         default=0, metadata=described("random seed (networks, exploration, sampling, envs)")
     )
     learning_rate: float = field(default=1e-4, metadata=described("optimiser step size"))
+    lr_schedule: Literal["constant", "linear"] = field(
+        default="constant",
+        metadata=described(
+            "constant, or linear: learning_rate x (1 - t/T) at each training phase (SB3's lin_)"
+        ),
+    )
     buffer_size: int = field(default=1_000_000, metadata=described("replay buffer capacity |D|"))
     learning_starts: int = field(
         default=100, metadata=described("env steps of random actions before learning")
@@ -334,12 +341,14 @@ def _functions(
     def polyak(target: Any, params: Any) -> Any:
         return losses.polyak_update(target, params, tau)
 
-    def one_update(state: Any, xs: tuple[ReplaySample, Any]) -> Any:
+    def one_update(state: Any, xs: tuple[ReplaySample, Any], lr_scale: Any = None) -> Any:
         """One optimiser step on one minibatch; every C updates theta- <- theta."""
         b, q_next = xs
         params, target, opt_state, n = state
         (loss, delta), grads = grad_fn(params, target if target_network else params, b, q_next)
         updates, opt_state = opt.update(grads, opt_state, params)
+        if lr_scale is not None:  # a scheduled step size: Adam's and RMSProp's steps scale with it
+            updates = jax.tree.map(lambda u: u * lr_scale, updates)
         params = optax.apply_updates(params, updates)
         n = n + 1
         if target_network and per_update_target:
@@ -352,17 +361,24 @@ def _functions(
     at_once = own and net.torso == "mlp" and target_network and not per_update_target
 
     @jax.jit
-    def train_phase(state: Any, batches: ReplaySample) -> Any:
-        """The phase's ``gradient_steps`` updates, one per minibatch, as one compiled call."""
+    def train_phase(state: Any, batches: ReplaySample, lr_scale: Any = None) -> Any:
+        """The phase's ``gradient_steps`` updates, one per minibatch, as one compiled call.
+
+        ``lr_scale`` (None: 1) multiplies the step size for the whole phase."""
         # XLA:CPU runs a convolution's gradient inside a loop ~10x slower: one update of
         # a phase (Atari's train every 4 steps) is called directly, short phases unrolled
         g = batches.rewards.shape[0]
         if g == 1:
             b = jax.tree.map(lambda x: x[0], batches)
-            state, out = one_update(state, (b, None))
+            state, out = one_update(state, (b, None), lr_scale)
             return state, jax.tree.map(lambda x: x[None], out)
         q_next = targets_at_once(q_values, state[1], batches.next_obs) if at_once else None
-        return jax.lax.scan(one_update, state, (batches, q_next), unroll=True if g <= 8 else 1)
+        return jax.lax.scan(
+            functools.partial(one_update, lr_scale=lr_scale),
+            state,
+            (batches, q_next),
+            unroll=True if g <= 8 else 1,
+        )
 
     @jax.jit
     def greedy(params: Any, obs: Any) -> Any:
@@ -934,7 +950,11 @@ class DQN(Predictor):
                 1.0, self.num_timesteps / total
             )
         batch = buf.sample(self.rng, cfg.batch_size, n_batches=cfg.gradient_steps, beta=beta)
-        state, (losses, deltas) = self._fns["train_phase"](self._state, batch)
+        # SB3's linear schedule: lr x (1 - t/T), T the run's total steps, fixed within a phase
+        scale = None
+        if cfg.lr_schedule == "linear":
+            scale = np.float32(max(0.0, 1.0 - self.num_timesteps / total))
+        state, (losses, deltas) = self._fns["train_phase"](self._state, batch, scale)
         self._set_state(state)
         if buf.prioritized:
             buf.update_priorities(batch.indices, np.asarray(deltas))
