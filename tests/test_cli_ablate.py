@@ -72,3 +72,29 @@ def test_ablate_refuses_learning_starts_beyond_the_run(capsys) -> None:
     assert (
         rc == 2 and "learning_starts 1000 is beyond the run of 500 steps" in capsys.readouterr().err
     )
+
+
+TINY = ["--seeds", "1", "--steps", "300", "--set", "learning_starts=100", "--set", "train_freq=50"]
+TINY += ["--set", "gradient_steps=5", "--set", "net_arch=[8]", "--eval-episodes", "1", "--quiet"]
+
+
+def test_an_earlier_ablation_is_kept_unless_forced(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "abl"
+    argv = ["ablate", "dqn", "--env", "CartPole-v1", *TINY, "--out", str(out)]
+    assert main(argv) == 0
+    first = (out / "ablation.json").read_bytes()
+    capsys.readouterr()
+    assert main(argv) == 2  # refused before any training: the first results stay
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "already holds a markovrl ablation" in err and "--force" in err
+    assert (out / "ablation.json").read_bytes() == first
+    assert main([*argv, "--force"]) == 0
+    assert json.loads((out / "ablation.json").read_text())["variants"]
+
+
+def test_a_folder_of_something_else_is_never_replaced(tmp_path: Path, capsys) -> None:
+    (tmp_path / "notes.txt").write_text("mine")
+    argv = ["ablate", "dqn", "--env", "CartPole-v1", *TINY, "--out", str(tmp_path), "--force"]
+    assert main(argv) == 2
+    assert "is not a markovrl ablation folder" in capsys.readouterr().err
+    assert (tmp_path / "notes.txt").read_text() == "mine"

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import re
+
+import pytest
+
 from markovrl.cli import main
 
 
@@ -13,3 +17,15 @@ def test_demo_tour_without_dqn(capsys, tmp_path):
     assert "the text's numbers: 0.5, -50, 0.75" in out.out
     assert "success rate 100%" in out.out
     assert (tmp_path / "q-learning" / "checkpoint").is_dir()
+
+
+@pytest.mark.slow
+def test_demo_dqn_delivers_a_solved_cartpole(capsys, tmp_path):
+    # the tour's DQN rung as `make demo` runs it: --preset cartpole, 50k steps, seed 0;
+    # `markovrl eval` on the run evaluates its best/ checkpoint, which must solve CartPole
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("dqn on CartPole-v1: mean return"))
+    assert float(re.search(r"mean return ([0-9.]+)", line).group(1)) >= 475.0
+    assert "evaluating best/" in out
+    assert "best periodic evaluation: mean return" in out

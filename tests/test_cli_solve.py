@@ -90,6 +90,27 @@ def test_out_writes_a_run_directory(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert (run_dir / "metrics.csv").read_text().count("\n") == obj["iterations"] + 1
 
 
+def test_an_existing_run_is_kept_unless_forced(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_dir = tmp_path / "run"
+    solve_json(capsys, "FrozenLake-v1", "--gamma", "0.9", "--out", str(run_dir))
+    first = (run_dir / "summary.json").read_bytes()
+    assert main(["solve", "FrozenLake-v1", "--gamma", "0.5", "--out", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "already holds a markovrl run" in err
+    assert "--resume" not in err  # solving has nothing to continue
+    assert (run_dir / "summary.json").read_bytes() == first
+    solve_json(capsys, "FrozenLake-v1", "--gamma", "0.5", "--out", str(run_dir), "--force")
+    assert "gamma = 0.5" in (run_dir / "config.toml").read_text()
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("kept")
+    assert main(["solve", "FrozenLake-v1", "--out", str(other), "--force"]) == 2
+    assert "is not a markovrl run folder" in capsys.readouterr().err
+    assert (other / "notes.txt").read_text() == "kept"
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

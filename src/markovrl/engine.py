@@ -39,6 +39,7 @@ __all__ = [
     "BestCheckpoint",
     "Budget",
     "StopOnSignal",
+    "check_new_out",
     "counters",
     "new_run",
     "read_best",
@@ -105,8 +106,38 @@ class StopOnSignal:
 
 
 # --------------------------------------------------------------------------- run folders
-def _is_run_dir(path: Path) -> bool:
-    return (path / "config.toml").exists()
+def check_new_out(
+    out: str | os.PathLike[str] | None,
+    *,
+    force: bool = False,
+    marker: str = "config.toml",
+    what: str = "run",
+    resumable: bool = True,
+) -> None:
+    """Refuse, before any work, an existing ``out`` that this command may not replace.
+
+    An empty or missing folder is always fine. A folder holding ``marker`` (this command's
+    own output: a run's ``config.toml``) may be replaced with ``force``; a folder holding
+    anything else is never replaced. ``resumable``: the message offers ``--resume``.
+
+    Raises:
+        CheckpointError: ``out`` exists (the message says how to continue or replace it).
+    """
+    if out is None:
+        return
+    p = Path(out)
+    if not p.exists() or (p.is_dir() and not any(p.iterdir())):
+        return
+    if not p.is_dir() or not (p / marker).exists():
+        raise CheckpointError(
+            f"{p} exists and is not a markovrl {what} folder; choose another --out"
+        )
+    if not force:
+        resume = f"continue it with --resume {p}, " if resumable else ""
+        raise CheckpointError(
+            f"{p} already holds a markovrl {what}; {resume}replace it with --force, "
+            "or choose another --out"
+        )
 
 
 def new_run(
@@ -126,19 +157,9 @@ def new_run(
     Raises:
         CheckpointError: ``out`` exists (the message says to ``--resume`` or ``--force``).
     """
-    if out is not None:
-        p = Path(out)
-        if p.exists() and (not p.is_dir() or any(p.iterdir())):
-            if not p.is_dir() or not _is_run_dir(p):
-                raise CheckpointError(
-                    f"{p} exists and is not a markovrl run folder; choose another --out"
-                )
-            if not force:
-                raise CheckpointError(
-                    f"{p} already holds a run; continue it with --resume {p}, "
-                    f"replace it with --force, or choose another --out"
-                )
-            shutil.rmtree(p)
+    check_new_out(out, force=force)
+    if out is not None and Path(out).is_dir() and any(Path(out).iterdir()):
+        shutil.rmtree(out)
     return Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
 
 

@@ -91,6 +91,7 @@ def add_output_arguments(parser: argparse.ArgumentParser, out: bool = True) -> N
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     if out:
         parser.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
+        parser.add_argument("--force", action="store_true", help="replace the run already at --out")
 
 
 def env_from_args(env_id: str, env_kwargs: str | None, **extra: Any) -> Any:

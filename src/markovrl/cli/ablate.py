@@ -12,14 +12,17 @@ the shipped preset whose environment is ``--env``, if there is one), then ``--se
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import tomllib
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 from markovrl.cli._common import bounded_int, print_json, seed_int
 from markovrl.cli.helptext import plain_text
 from markovrl.config import known_presets, parse_set
+from markovrl.engine import check_new_out
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
 from markovrl.runs import Run, atomic_write_json, atomic_write_text
@@ -55,6 +58,7 @@ def register(sub: Any) -> None:
         help="episodes per greedy evaluation (default: 10)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="directory for table, JSON, plot")
+    p.add_argument("--force", action="store_true", help="replace the ablation already at --out")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no per-run lines")
     p.set_defaults(func=run)
@@ -97,7 +101,9 @@ def run(args: argparse.Namespace) -> int:
         )
     env_kwargs = dict(spec.env_kwargs)
     make_env(args.env, **env_kwargs).close()  # an unknown id fails here, before training
-    out = Run.create("ablate-dqn", args.env, out=args.out, tensorboard=False)
+    check_new_out(
+        args.out, force=args.force, marker="ablation.json", what="ablation", resumable=False
+    )
 
     def progress_line(variant: str, seed: int, r: dict[str, Any]) -> None:
         if not args.quiet:
@@ -119,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
     result["env"] = args.env
     result["preset"] = preset
     table = ablation_table(result, args.env)
+    if args.out is not None and Path(args.out).is_dir() and args.force:
+        shutil.rmtree(args.out)  # an earlier ablation, replaced once this one is done
+    out = Run.create("ablate-dqn", args.env, out=args.out, tensorboard=False)
     paths = {
         "table": atomic_write_text(out.path / "ablation.md", table),
         "json": atomic_write_json(out.path / "ablation.json", result),

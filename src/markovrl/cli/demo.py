@@ -2,8 +2,9 @@
 
 Markov chain (1.2: the text's matrix refused, a corrected one walked and solved), the
 maze solved by value iteration (2.3), the text's Q-learning numbers (4.3), Q-learning
-trained on the maze and evaluated (4), a short DQN run (5) and the taxonomy (3.4). Files
-go to a temporary folder (or ``--out DIR``).
+trained on the maze and evaluated (4), DQN trained on CartPole with its delivered (best)
+policy evaluated (5) and the taxonomy (3.4). Files go to a temporary folder (or
+``--out DIR``).
 """
 
 from __future__ import annotations
@@ -122,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
                 ],
                 0,
             )
+        )
+        steps.append(
+            ("5    Evaluating DQN's delivered policy (best/)", ["eval", str(root / "dqn")], 0)
         )
     steps.append(("3.4  Where each algorithm sits in the text's taxonomy", ["algorithms"], 0))
     failures = 0

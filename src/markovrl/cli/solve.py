@@ -27,6 +27,7 @@ from markovrl.cli._common import (
     env_from_args,
     print_json,
 )
+from markovrl.engine import check_new_out, new_run
 from markovrl.errors import ValidationError
 from markovrl.mdp import TabularMDP
 from markovrl.planning import PlanningResult
@@ -234,6 +235,7 @@ def solution_figure(env: Any, res: PlanningResult) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)  # before any planning runs
+    check_new_out(args.out, force=args.force, resumable=False)
     if not np.isfinite(args.gamma) or not 0.0 <= args.gamma <= 1.0:
         raise ValidationError(f"--gamma {args.gamma} is outside [0, 1]")
     if args.plot is not None and args.method == "evaluate-uniform":
@@ -403,9 +405,10 @@ def _write_run(
     args: argparse.Namespace, mdp: TabularMDP, res: PlanningResult, summary: dict[str, Any]
 ) -> None:
     from markovrl.checkpoint import save_checkpoint
-    from markovrl.runs import Run
 
-    with Run.create(args.method, args.env_id, out=args.out, tensorboard=False) as run:
+    with new_run(
+        args.method, args.env_id, out=args.out, force=args.force, tensorboard=False
+    ) as run:
         run.write_config(
             {
                 "command": "solve",

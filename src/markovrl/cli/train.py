@@ -203,3 +203,10 @@ def report(summary: dict[str, Any], as_json: bool) -> None:
             "evaluation of the learned policy: "
             + format_eval(EvalResult(**{**ev, "returns": tuple(ev["returns"])}))
         )
+    best = summary.get("best")
+    if best is not None:
+        print(
+            f"best periodic evaluation: mean return {best['mean_return']:.2f} at step "
+            f"{best['step']}, kept in {best['checkpoint']} (what `markovrl eval "
+            f"{summary['run_dir']}` evaluates; --final for the last)"
+        )
