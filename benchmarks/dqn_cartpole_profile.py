@@ -133,7 +133,7 @@ def main() -> None:
         warm = profile_command(args.seed, args.preset, args.steps, cache)
     text = table(cold, warm, bare, imports)
     data = {
-        "benchmark": args.name,
+        "benchmark": "dqn_cartpole_profile",
         "settings": {"seed": args.seed, "preset": args.preset, "steps": args.steps},
         "interpreter_seconds": bare,
         "import_seconds": imports,

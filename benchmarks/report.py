@@ -6,6 +6,7 @@ own script wrote, so the page reads in the order of the ladder.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from benchmarks._common import RESULTS
@@ -31,11 +32,24 @@ def rank(p: Path) -> tuple[int, str]:
     return len(ORDER), p.stem
 
 
+def script(p: Path) -> str:
+    """The script that wrote a table: its JSON's ``benchmark`` field (a ``--name`` run of a
+    benchmark keeps its script's name there), else the table's own name."""
+    try:
+        name = json.loads(p.with_suffix(".json").read_text()).get("benchmark")
+    except (OSError, ValueError, AttributeError):
+        name = None
+    if isinstance(name, str) and (Path(__file__).parent / f"{name}.py").is_file():
+        return name
+    return p.stem
+
+
 def main() -> None:
     parts = [INTRO]
     for p in sorted(RESULTS.glob("*.md"), key=rank):
         parts.append(
-            f"\n## {p.stem}\n\n_Script: `benchmarks/{p.stem}.py`; data: `benchmarks/results/{p.stem}.json`._\n"
+            f"\n## {p.stem}\n\n_Script: `benchmarks/{script(p)}.py`; data: "
+            f"`benchmarks/results/{p.stem}.json`._\n"
         )
         parts.append(p.read_text().strip() + "\n")
     DOCS.parent.mkdir(parents=True, exist_ok=True)
