@@ -105,7 +105,7 @@ def test_dqn_predict_is_the_argmax_of_q_and_survives_save_load(tmp_path) -> None
 
     agent = DQN("CartPole-v1", preset="cartpole")
     assert agent.config.learning_rate == pytest.approx(2.3e-3)
-    assert tuple(agent.config.net_arch) == (256, 256)
+    assert tuple(agent.config.net_arch) == (512,)
     agent.learn(1_500)  # past learning_starts (1000): some updates happened
     obs, _ = agent.env.reset(seed=0)
     action, _ = agent.predict(obs, deterministic=True)

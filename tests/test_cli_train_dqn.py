@@ -95,11 +95,12 @@ def test_preset_cartpole_zoo_is_the_rl_zoo_setting() -> None:
     assert "double_q" not in p
 
 
-def test_preset_cartpole_departs_from_the_zoo_in_double_q_and_final_epsilon() -> None:
+def test_preset_cartpole_departs_from_the_zoo_in_double_q_final_epsilon_and_network() -> None:
     from markovrl.config import load_preset
 
     p = load_preset("dqn", "cartpole")
     zoo = load_preset("dqn", "cartpole-zoo")
     changed = {k for k in p.keys() | zoo.keys() if p.get(k) != zoo.get(k)}
-    assert changed == {"double_q", "exploration_final_eps"}
+    assert changed == {"double_q", "exploration_final_eps", "net_arch"}
     assert p["double_q"] is True and p["exploration_final_eps"] == 0.0
+    assert p["net_arch"] == [512] and zoo["net_arch"] == [256, 256]
