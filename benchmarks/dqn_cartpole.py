@@ -19,8 +19,11 @@ Quality is reported as Agarwal et al. (2021) recommend: per-seed scores, the cou
 seeds at >= 475, and IQM and mean with 95% stratified bootstrap intervals
 (:mod:`markovrl.stats`).
 
-    .venv/bin/python -m benchmarks.dqn_cartpole [--seeds 0-9] [--libs markovrl,sbx,sb3]
-        [--preset cartpole] [--quick]
+    .venv/bin/python -m benchmarks.dqn_cartpole [--seeds 0-9]
+        [--libs markovrl,markovrl:cartpole-zoo,sbx,sb3] [--preset cartpole] [--quick]
+
+``markovrl:PRESET`` in ``--libs`` runs the command with that preset beside the default
+one (``cartpole-zoo``: the Zoo's settings exactly, the like-for-like comparison).
 """
 
 from __future__ import annotations
@@ -77,6 +80,11 @@ def run_markovrl(seed: int, steps: int, preset: str) -> dict[str, Any]:
         "first_solved_step": first,
         "evals": evals,
     }
+
+
+def _preset(lib: str, default: str) -> str:
+    """``markovrl`` runs ``--preset``'s preset; ``markovrl:NAME`` runs preset NAME."""
+    return lib.partition(":")[2] or default
 
 
 def _eval_rows(path: Path) -> list[tuple[int, float]]:
@@ -198,28 +206,35 @@ def table(runs: dict[str, list[dict[str, Any]]], preset: str, steps: int) -> str
         f = _quality(rows, "final")
         per = ", ".join(f"{r['delivered']:.0f}/{r['final']:.0f}" for r in rows)
         wall = statistics.median(r["wall_seconds"] for r in rows)
-        name = f"markovrl (--preset {preset}, whole command)" if lib == "markovrl" else lib
+        name = lib
+        if lib.startswith("markovrl"):
+            name = f"markovrl (--preset {_preset(lib, preset)}, whole command)"
         body.append([name, d[0], d[1], d[2], f[0], f[1], f[2], f"{wall:.1f}", per])
     text = md_table(head, body)
     notes = []
-    if "markovrl" in runs:
-        ours = {r["seed"]: r["wall_seconds"] for r in runs["markovrl"]}
-        for peer, target in (("sbx", 0.5), ("sb3", 0.25)):
-            if peer not in runs:
-                continue
-            pairs = [ours[r["seed"]] / r["wall_seconds"] for r in runs[peer] if r["seed"] in ours]
-            first5 = [
-                ours[r["seed"]] / r["wall_seconds"]
-                for r in runs[peer]
-                if r["seed"] in ours and r["seed"] <= 4
-            ]
-            med = statistics.median(first5 or pairs)
-            notes.append(
-                f"markovrl's whole command / {peer} learn(): median {med:.2f} over seeds 0-4 "
-                f"(all seeds: {statistics.median(pairs):.2f}; target <= {target}: "
-                f"{'met' if med <= target else 'MISSED'})"
-            )
-    text += "\n\n" + "; ".join(notes) + (". " if notes else "")
+    if any(k.startswith("markovrl") for k in runs):
+        for lib in [k for k in runs if k.startswith("markovrl")]:
+            ours = {r["seed"]: r["wall_seconds"] for r in runs[lib]}
+            which = f"--preset {_preset(lib, preset)}"
+            for peer, target in (("sbx", 0.5), ("sb3", 0.25)):
+                if peer not in runs:
+                    continue
+                pairs = [
+                    ours[r["seed"]] / r["wall_seconds"] for r in runs[peer] if r["seed"] in ours
+                ]
+                first5 = [
+                    ours[r["seed"]] / r["wall_seconds"]
+                    for r in runs[peer]
+                    if r["seed"] in ours and r["seed"] <= 4
+                ]
+                med = statistics.median(first5 or pairs)
+                verdict = f"target <= {target}: {'met' if med <= target else 'MISSED'}; "
+                notes.append(
+                    f"markovrl's whole command ({which}) / {peer} learn(): median {med:.2f} "
+                    f"over seeds 0-4 ({verdict if lib == 'markovrl' else ''}"
+                    f"all seeds: {statistics.median(pairs):.2f})"
+                )
+    text += "\n\n" + "".join(f"- {n}\n" for n in notes) + ("\n" if notes else "")
     text += (
         f"CartPole-v1, {steps} steps per seed, greedy evaluation of {EPISODES} episodes "
         f"(reset seeds {EVAL_SEED}..) every {EVERY} steps; delivered = the best evaluation's "
@@ -289,8 +304,8 @@ def main() -> None:
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in libs}
     for seed in seeds:
         for lib in libs:
-            if lib == "markovrl":
-                r = run_markovrl(seed, steps, args.preset)
+            if lib.startswith("markovrl"):
+                r = run_markovrl(seed, steps, _preset(lib, args.preset))
             else:
                 r = _peer_in_process(lib, seed, steps)
             r["seed"] = seed
