@@ -10,6 +10,8 @@ learners and DQN log them as ``q_error_inf``, ``v_greedy_s0``, ``v_star_s0`` and
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from markovrl.errors import ConvergenceError
@@ -57,9 +59,12 @@ class GroundTruth:
         err = float(np.max(np.abs(q[nonterm] - self.q_star[nonterm]))) if nonterm.any() else 0.0
         v_star0 = float(self.initial @ self.v_star)
         try:
-            v_g = greedy_policy_value(self.mdp, greedy_actions(q))
-            v_g0 = float(self.initial @ v_g)
+            # undiscounted, a greedy policy that never ends has no finite value: nan, quietly
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                v_g0 = float(self.initial @ greedy_policy_value(self.mdp, greedy_actions(q)))
         except ConvergenceError:
+            v_g0 = float("nan")
+        if not math.isfinite(v_g0):
             v_g0 = float("nan")
         return {
             "q_error_inf": err,
