@@ -112,7 +112,7 @@ def _run_peer(lib: str, seed: int, steps: int) -> dict[str, Any]:
         torch.set_num_threads(1)
         extra: dict[str, Any] = {"device": "cpu"}
     else:
-        from sbx import DQN  # type: ignore[no-redef]
+        from sbx import DQN  # type: ignore[no-redef,assignment]
 
         extra = {}
     model = DQN(
@@ -296,14 +296,24 @@ def main() -> None:
     ap.add_argument("--preset", default="cartpole", help="markovrl's preset (default: cartpole)")
     ap.add_argument("--steps", type=int, default=50_000)
     ap.add_argument("--quick", action="store_true", help="seeds 0,1 at 10k steps")
+    ap.add_argument(
+        "--lib-seeds",
+        action="append",
+        default=[],
+        metavar="LIB=SEEDS",
+        help="run LIB on these of the seeds only (e.g. sb3=0-4: SB3 takes the longest)",
+    )
     ap.add_argument("--name", default="dqn_cartpole", help="results file name")
     args = ap.parse_args()
     seeds = [0, 1] if args.quick else _seeds(args.seeds)
     steps = 10_000 if args.quick else args.steps
     libs = [x for x in args.libs.split(",") if x]
+    only = {k: set(_seeds(v)) for k, _, v in (x.partition("=") for x in args.lib_seeds)}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in libs}
     for seed in seeds:
         for lib in libs:
+            if lib in only and seed not in only[lib]:
+                continue
             if lib.startswith("markovrl"):
                 r = run_markovrl(seed, steps, _preset(lib, args.preset))
             else:
@@ -331,6 +341,7 @@ def main() -> None:
             "eval_seed": EVAL_SEED,
             "peers": {**ZOO, "net_arch": [256, 256]},
             "threads": {"markovrl": "XLA default", "sbx": "XLA default", "sb3": "torch 1"},
+            "lib_seeds": {k: sorted(v) for k, v in only.items()},
         },
         "runs": runs,
         "load_average": os.getloadavg(),
