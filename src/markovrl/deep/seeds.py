@@ -1,0 +1,207 @@
+"""Deep Q-Learning (text section 5) for N independent agents, trained as one batched program.
+
+Each seed is an ordinary :class:`~markovrl.deep.dqn.DQN` agent built from its own seed, as a
+lone run builds it: its own online and target networks theta and theta-, optimiser state,
+replay memory D, environment copies (each reset from its own seed) and RNG streams, so a
+seed draws the same random numbers (initial key, exploration draws, minibatch indices,
+environment seeds) alone and in a batch. The seeds' host work (epsilon-greedy acting,
+environment steps, storing and sampling minibatches) runs in one thread per seed
+(:func:`side_by_side`); their training phases meet in :class:`UpdateBatch`, which stacks
+the seeds' device tuples ``(theta, theta-, optimiser state, updates)`` and minibatches
+along a leading seed axis and takes every seed's phase in one compiled call of
+``jax.vmap`` over the one-seed update of :mod:`markovrl.deep.dqn_update`. A stop request
+(:meth:`UpdateBatch.request_stop`, which the batched run engine calls on SIGINT/SIGTERM)
+stops every seed after the same training phase, so a batch's checkpoints all hold the same
+step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, TypeVar
+
+from markovrl.deep.dqn_update import TrainPhase, train_phase, use_train_phase
+from markovrl.errors import ConfigError
+
+__all__ = ["UpdateBatch", "batchable", "learn_together", "seed_agents", "side_by_side"]
+
+T = TypeVar("T")
+
+
+def batchable(agent: Any) -> bool:
+    """Whether ``agent`` has a training phase :class:`UpdateBatch` can batch (DQN's)."""
+    from markovrl.deep.dqn import DQN
+
+    return isinstance(agent, DQN)
+
+
+def _vmapped(fn: TrainPhase) -> Callable[[tuple[Any, ...], tuple[Any, ...]], tuple[Any, ...]]:
+    """One compiled call: stack N seeds' inputs, ``vmap(fn)`` over the seed axis, unstack."""
+    import jax
+    import jax.numpy as jnp
+
+    over_seeds = jax.vmap(fn)
+
+    def stack(*xs: Any) -> Any:
+        return jnp.stack(xs)
+
+    @jax.jit
+    def call(states: tuple[Any, ...], batches: tuple[Any, ...]) -> tuple[Any, ...]:
+        new, out = over_seeds(jax.tree.map(stack, *states), jax.tree.map(stack, *batches))
+        return tuple(
+            jax.tree.map(lambda x, i=i: x[i], (new, out))  # type: ignore[misc]
+            for i in range(len(states))
+        )
+
+    return call
+
+
+class UpdateBatch:
+    """The meeting point of N agents' training phases: one ``vmap``-ed call for all of them.
+
+    Each agent's ``train_phase`` is replaced by a member function that hands in the
+    seed's ``(state, batches)`` and waits; once every member still learning has handed
+    its phase in, the last to arrive runs them all as one call and each gets its own
+    result back. A member that stops learning :meth:`leave` s, so the others never wait
+    for it. Agents must share one network and update rule (one seed's config apart).
+
+    Raises:
+        ConfigError: no agents, an agent that cannot be batched, or agents whose
+            updates differ.
+    """
+
+    def __init__(self, agents: Sequence[Any]) -> None:
+        if not agents:
+            raise ConfigError("a batch of seeds needs at least one agent")
+        for a in agents:
+            if not batchable(a):
+                raise ConfigError(f"{type(a).__name__} has no batched update; DQN has")
+        fn = train_phase(agents[0])
+        if any(train_phase(a) is not fn for a in agents):
+            raise ConfigError("the seeds of a batch must share one network and update rule")
+        self.agents = list(agents)
+        self._call = _vmapped(fn)
+        self._cond = threading.Condition()
+        self._active = set(range(len(agents)))
+        self._queue: dict[int, tuple[Any, Any]] = {}
+        self._results: dict[int, tuple[bool, Any]] = {}
+        self.stop_requested = False
+        self.phases = 0  # batched calls made
+        for i, a in enumerate(agents):
+            use_train_phase(a, self._member(i))
+
+    def _member(self, i: int) -> TrainPhase:
+        def phase(state: Any, batches: Any) -> Any:
+            return self._submit(i, state, batches)
+
+        return phase
+
+    def _submit(self, i: int, state: Any, batches: Any) -> Any:
+        with self._cond:
+            self._queue[i] = (state, batches)
+            self._run_when_complete()
+            while i not in self._results:
+                self._cond.wait()
+            ok, value = self._results.pop(i)
+        if not ok:
+            raise value
+        return value
+
+    def _run_when_complete(self) -> None:
+        """(Lock held.) Run the queued phases once every active member has handed one in."""
+        if not self._queue or set(self._queue) != self._active:
+            return
+        members = sorted(self._queue)
+        queued, self._queue = self._queue, {}
+        try:
+            outs = self._call(
+                tuple(queued[m][0] for m in members), tuple(queued[m][1] for m in members)
+            )
+            for m, out in zip(members, outs, strict=True):
+                self._results[m] = (True, out)
+        except Exception as exc:  # every waiting member raises the batch's error
+            for m in members:
+                self._results[m] = (False, exc)
+        self.phases += 1
+        if self.stop_requested:  # every seed stops after this same phase
+            for m in members:
+                self.agents[m]._stop = True
+        self._cond.notify_all()
+
+    def leave(self, i: int) -> None:
+        """Member ``i`` takes no more training phases (its learning ended or failed)."""
+        with self._cond:
+            self._active.discard(i)
+            self._run_when_complete()
+            self._cond.notify_all()
+
+    def request_stop(self) -> None:
+        """Stop every seed after the next training phase (at once if none has run yet)."""
+        with self._cond:
+            self.stop_requested = True
+            if self.phases == 0:
+                for a in self.agents:
+                    a._stop = True
+
+
+def side_by_side(batch: UpdateBatch, works: Sequence[Callable[[], T]]) -> list[T]:
+    """Run ``works[i]`` (member ``i``'s whole job) in one thread each; their results in order.
+
+    The calling thread only waits (in short slices, so that signal handlers installed in
+    it run). A work that raises leaves the batch, the others go on to their end, and the
+    first error is raised once all have ended.
+    """
+    if len(works) != len(batch.agents):
+        raise ConfigError(f"{len(works)} jobs for a batch of {len(batch.agents)} seeds")
+    results: list[Any] = [None] * len(works)
+    errors: list[BaseException | None] = [None] * len(works)
+
+    def target(i: int) -> None:
+        try:
+            results[i] = works[i]()
+        except BaseException as exc:
+            errors[i] = exc
+        finally:
+            batch.leave(i)
+
+    threads = [
+        threading.Thread(target=target, args=(i,), name=f"seed-{i}", daemon=True)
+        for i in range(len(works))
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        while t.is_alive():
+            t.join(0.1)
+    for e in errors:
+        if e is not None:
+            raise e
+    return results
+
+
+def seed_agents(
+    env_id: str,
+    config: Any,
+    seeds: Iterable[int],
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> list[Any]:
+    """One DQN per seed, each built as a lone run with that seed builds it."""
+    from markovrl.deep.dqn import DQN
+    from markovrl.envs.make import make_env
+
+    return [
+        DQN(make_env(env_id, **dict(env_kwargs or {})), dataclasses.replace(config, seed=int(s)))
+        for s in seeds
+    ]
+
+
+def learn_together(agents: Sequence[Any], total_steps: int) -> list[dict[str, Any]]:
+    """``agent.learn(total_steps)`` for every agent, their training phases batched."""
+    batch = UpdateBatch(agents)
+
+    def job(agent: Any) -> Callable[[], dict[str, Any]]:
+        return lambda: agent.learn(total_steps)  # type: ignore[no-any-return]
+
+    return side_by_side(batch, [job(a) for a in agents])
