@@ -81,12 +81,13 @@ class StopOnSignal:
     A repeated signal does the same (it never raises mid-update, so the checkpoint that
     follows is always consistent). :attr:`received` holds the signals seen. Handlers are
     installed only in the main thread and restored on exit; entering twice is harmless.
+    Guards given one ``received`` list share it (the runs of a batch of seeds).
     """
 
-    def __init__(self, agent: Any) -> None:
+    def __init__(self, agent: Any, received: list[int] | None = None) -> None:
         self.agent = agent
         self.old: dict[int, Any] = {}
-        self.received: list[int] = []
+        self.received: list[int] = [] if received is None else received
 
     def _handler(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
@@ -212,6 +213,7 @@ def run_learner(
     resumed: bool = False,
     callbacks: list[Any] | None = None,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
+    guard: StopOnSignal | None = None,
 ) -> dict[str, Any]:
     """Train ``agent`` in ``run`` up to the totals of ``budget``; checkpoint, evaluate, summarise.
 
@@ -224,7 +226,8 @@ def run_learner(
     written at the learner's next callback (a point where its state is consistent), so
     a run killed outright (SIGKILL, a crash) resumes from at most that long ago. A
     resumed run whose budget is already used up is not trained
-    again: the previous summary comes back with ``already_finished`` true.
+    again: the previous summary comes back with ``already_finished`` true. ``guard``
+    replaces the run's own :class:`StopOnSignal` (a batch of seeds shares its signals).
 
     Raises:
         ConfigError: a fresh run's budget is already used up.
@@ -236,7 +239,7 @@ def run_learner(
             budget_dict = {"steps": budget.steps, "episodes": budget.episodes}
             return {**prev, "budget": budget_dict, "already_finished": True}
         raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")
-    guard = StopOnSignal(agent)
+    guard = StopOnSignal(agent) if guard is None else guard
     t0 = time.perf_counter()
     run.start_metrics(agent.metric_columns())
     cadence = PeriodicCheckpoint(agent, run.path / CHECKPOINT, checkpoint_seconds)

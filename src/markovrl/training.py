@@ -11,7 +11,7 @@ run from its checkpoint. The command line and the sweep runner both call these.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,17 @@ from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
 
-__all__ = ["CHECKPOINT", "TrainSpec", "resolve", "resume", "set_device", "train"]
+__all__ = [
+    "CHECKPOINT",
+    "TrainSpec",
+    "build_agent",
+    "reopen",
+    "resolve",
+    "resume",
+    "set_device",
+    "start_run",
+    "train",
+]
 
 
 def set_device(device: str | None) -> None:
@@ -153,14 +163,47 @@ def train(
     base: str | os.PathLike[str] = "runs",
     force: bool = False,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
+    seeds: Iterable[int] | None = None,
 ) -> dict[str, Any]:
     """Train ``spec`` into a fresh run directory; return the summary (also in ``summary.json``).
+
+    With ``seeds`` (``range(10)``), every seed is trained side by side as one batched
+    program into ``out/seed-<s>/``, a run folder each (:func:`markovrl.batch_runs.train_seeds`).
 
     Raises:
         CheckpointError: ``out`` already holds a run and ``force`` is not set.
     """
+    if seeds is not None:
+        from markovrl.batch_runs import train_seeds
+
+        return train_seeds(
+            spec, seeds, out, show_progress, eval_episodes, base, force, checkpoint_seconds
+        )
+    agent = build_agent(spec)  # before --force removes anything
+    run = start_run(spec, out=out, base=base, force=force)
+    return run_learner(
+        agent,
+        run,
+        Budget(spec.steps, spec.episodes),
+        show_progress=show_progress,
+        eval_episodes=eval_episodes,
+        checkpoint_seconds=checkpoint_seconds,
+    )
+
+
+def build_agent(spec: TrainSpec) -> Any:
+    """The agent of ``spec`` on a fresh environment, before any training."""
     env = make_env(spec.env_id, **dict(spec.env_kwargs))
-    agent = spec.agent_cls(env, spec.config)  # before --force removes anything
+    return spec.agent_cls(env, spec.config)
+
+
+def start_run(
+    spec: TrainSpec,
+    out: str | os.PathLike[str] | None = None,
+    base: str | os.PathLike[str] = "runs",
+    force: bool = False,
+) -> Run:
+    """A fresh run folder for ``spec`` holding its ``config.toml`` (see :func:`new_run`)."""
     run = new_run(spec.info.name, spec.env_id, out=out, base=base, force=force)
     run.write_config(
         {
@@ -176,15 +219,7 @@ def train(
             "agent": config_to_dict(spec.config),
         }
     )
-    budget = Budget(spec.steps, spec.episodes)
-    return run_learner(
-        agent,
-        run,
-        budget,
-        show_progress=show_progress,
-        eval_episodes=eval_episodes,
-        checkpoint_seconds=checkpoint_seconds,
-    )
+    return run
 
 
 def resume(
@@ -201,11 +236,42 @@ def resume(
     The budget is the run's total: a run whose budget is used up is not trained again
     (the summary comes back with ``already_finished`` true); a new total at or below
     what is done is refused. A larger total is written to the run's ``config.toml``.
+    A batch of seeds (a folder with ``seeds.json``) continues every seed together
+    (:func:`markovrl.batch_runs.resume_seeds`).
 
     Raises:
         CheckpointError: ``run_dir`` is not a run folder, or its checkpoint is missing or bad.
         ConfigError: ``algo`` is not the run's algorithm, or the new total is not above
             what is done.
+    """
+    from markovrl.batch_runs import is_batch, resume_seeds
+
+    if is_batch(run_dir):
+        return resume_seeds(
+            run_dir, algo, steps, episodes, show_progress, eval_episodes, checkpoint_seconds
+        )
+    agent, run, budget = reopen(run_dir, algo, steps, episodes)
+    return run_learner(
+        agent,
+        run,
+        budget,
+        show_progress=show_progress,
+        eval_episodes=eval_episodes,
+        resumed=True,
+        checkpoint_seconds=checkpoint_seconds,
+    )
+
+
+def reopen(
+    run_dir: str | os.PathLike[str],
+    algo: str | None = None,
+    steps: int | None = None,
+    episodes: int | None = None,
+) -> tuple[Any, Run, Budget]:
+    """``(agent, run, budget)`` of a run to continue: :func:`resume` before the training.
+
+    Raises:
+        CheckpointError, ConfigError: as :func:`resume`.
     """
     run = Run.open(run_dir)
     conf = run.read_config()
@@ -236,12 +302,4 @@ def resume(
             run.write_config(conf)
     else:
         budget = Budget(r.get("steps"), r.get("episodes"))
-    return run_learner(
-        agent,
-        run,
-        budget,
-        show_progress=show_progress,
-        eval_episodes=eval_episodes,
-        resumed=True,
-        checkpoint_seconds=checkpoint_seconds,
-    )
+    return agent, run, budget
