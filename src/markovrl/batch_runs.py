@@ -281,4 +281,5 @@ def _train_batch(
         "interrupted": any(bool(s.get("interrupted")) for s in summaries),
         "finished": all(bool(s.get("finished")) for s in summaries),
         "already_finished": all(bool(s.get("already_finished")) for s in summaries),
+        "budget": summaries[0].get("budget"),
     }

@@ -16,6 +16,7 @@ from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
 from markovrl.api import presets
+from markovrl.batch_runs import parse_seeds
 from markovrl.cli._common import (
     Parser,
     add_env_arguments,
@@ -66,6 +67,13 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--episodes", type=bounded_int(1), default=None, help="the run's total episodes")
     p.add_argument("--seed", type=seed_int, default=None, help="random seed")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        metavar="LIST",
+        help="train these seeds side by side as one batched program (0-9, 0,3,5): "
+        "OUT/seed-<s>/ is a run each (dqn)",
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
     p.add_argument("--force", action="store_true", help="replace the run already at --out")
@@ -105,6 +113,9 @@ def run(args: argparse.Namespace) -> int:
     cls = info.load()
     ns = algorithm_parser(info, cls).parse_args(rest)
     check_out_dir(ns.out)
+    seeds = None if ns.seeds is None else parse_seeds(ns.seeds)
+    if seeds is not None and ns.seed is not None:
+        raise ConfigError("give --seed N or --seeds LIST, not both")
     if ns.resume:
         refuse_changes_on_resume(ns)
         summary = resume(
@@ -148,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
             eval_episodes=ns.eval_episodes,
             force=ns.force,
             checkpoint_seconds=ns.checkpoint_seconds,
+            seeds=seeds,
         )
     report(summary, ns.json)
     return 130 if summary.get("interrupted") else 0
@@ -167,6 +179,7 @@ def refuse_changes_on_resume(ns: argparse.Namespace) -> None:
             ("preset", ns.preset),
             ("config", ns.config),
             ("seed", ns.seed),
+            ("seeds", ns.seeds),
             ("set", ns.set or None),
         )
         if value is not None
@@ -194,6 +207,16 @@ def report(summary: dict[str, Any], as_json: bool) -> None:
         return
     from markovrl.agent import EvalResult, format_eval
 
+    if "seeds" in summary:  # a batch of seeds: one line per seed's run
+        n = len(summary["seeds"])
+        print(f"batch of {n} seeds: {summary['run_dir']} (markovrl report {summary['run_dir']})")
+        for s in summary["runs"]:
+            ev = s.get("eval")
+            print(f"  {s['run_dir']}: " + (f"final {ev['mean_return']:.1f}" if ev else "no eval"))
+        seconds = max((s.get("train_seconds", 0.0) for s in summary["runs"]), default=0.0)
+        note = " (interrupted; checkpoints saved)" if summary.get("interrupted") else ""
+        print(f"trained for {seconds:.1f} s{note}")
+        return
     print(f"run directory: {summary['run_dir']}")
     note = " (interrupted; checkpoint saved)" if summary.get("interrupted") else ""
     print(f"trained for {summary['train_seconds']:.1f} s{note}")
