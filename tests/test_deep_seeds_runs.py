@@ -99,7 +99,7 @@ def test_eval_plot_and_resume_take_a_seed_folder_as_a_lone_run(runs, capsys, tmp
         outs.append(json.loads(capsys.readouterr().out))
     assert outs[0]["returns"] == outs[1]["returns"]
     figs = tmp_path / "figs"
-    assert main(["plot", str(root / "batch" / "seed-3"), str(seed1), "--out", str(figs)]) == 0
+    assert main(["plot", str(root / "batch"), "--out", str(figs)]) == 0  # both seeds, one band
     assert (figs / "learning_curve.png").stat().st_size > 0
     for d in (seed1, lone_dir):  # a seed of the batch goes on alone, as the lone run does
         assert main(["train", "dqn", "--resume", str(d), "--steps", "800", "--quiet"]) == 0

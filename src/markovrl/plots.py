@@ -30,6 +30,7 @@ __all__ = [
     "learning_curves",
     "mean_and_band",
     "metric_panels",
+    "performance_profiles",
     "q_table_heatmaps",
     "residual_and_values",
     "returns_along_trajectories",
@@ -707,6 +708,32 @@ def returns_along_trajectories(
         ax.set_title(f"{title} (gamma = {gamma:g}, G_0 = {g[0]:.4g})", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
+    if out is not None:
+        save_figure(fig, out)
+    return fig
+
+
+def performance_profiles(
+    taus: np.ndarray,
+    curves: Mapping[str, np.ndarray],
+    out: str | Path | None = None,
+    title: str = "",
+) -> Any:
+    """Performance profiles (Agarwal et al. 2021): the fraction of runs scoring above tau.
+
+    ``curves`` maps a label (``final``, ``best``) to the fractions at each of ``taus``
+    (:func:`markovrl.stats.performance_profile`).
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for label, y in curves.items():
+        ax.step(taus, y, where="post", label=label)
+    ax.set_xlabel("greedy return tau")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title or "performance profile", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend()
     if out is not None:
         save_figure(fig, out)
     return fig

@@ -35,6 +35,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "algorithms",
     "presets",
     "plot",
+    "report",
     "sweep",
     "demo",
 )

@@ -154,14 +154,19 @@ def pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> s
 
 
 def expand(paths: list[str]) -> list[Path]:
-    """Run directories named by ``paths``: a sweep directory stands for its trials."""
+    """Run directories named by ``paths``: a sweep directory stands for its trials, a batch
+    of seeds (``train --seeds``) for its seeds' runs."""
+    from markovrl.batch_runs import is_batch, seed_dirs
+
     found: list[Path] = []
     for d in paths:
         path = Path(d)
         if not path.is_dir():
             raise CheckpointError(f"{d} is not a folder")
         trials = path / "trials"
-        if (path / "sweep.json").exists() and trials.is_dir():
+        if is_batch(path):
+            found.extend(seed_dirs(path))
+        elif (path / "sweep.json").exists() and trials.is_dir():
             kids = sorted(p for p in trials.iterdir() if (p / "config.toml").exists())
             if not kids:
                 raise CheckpointError(f"{d} is a sweep with no trial run directories yet")

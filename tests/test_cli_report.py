@@ -1,0 +1,121 @@
+"""``markovrl report RUN...``: the per-seed table and the statistics of Agarwal et al. (2021),
+checked against numbers worked out by hand on run folders holding fixed evaluations."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from markovrl.cli import main
+from markovrl.report import profiles, read_scores
+from markovrl.runs import Run, atomic_write_json
+
+FINAL = [10.0, 20.0, 30.0, 40.0, 500.0, 60.0, 70.0, 80.0]
+
+
+def _run(path: Path, env: str, seed: int, final: float | None, best: float | None) -> Path:
+    """A run folder as markovrl train leaves it: config.toml and summary.json."""
+    run = Run.create("dqn", env, out=path, tensorboard=False)
+    run.write_config({"run": {"algo": "dqn", "env": env, "steps": 1000}, "agent": {"seed": seed}})
+    ev = None if final is None else {"mean_return": final, "std_return": 0.0, "episodes": 10}
+    rec = None if best is None else {"step": 500, "mean_return": best, "episodes": 10}
+    run.write_summary({"steps_done": 1000, "interrupted": final is None, "eval": ev, "best": rec})
+    return path
+
+
+def _batch(root: Path, env: str, finals, bests) -> Path:
+    """A batch of seeds as train --seeds leaves it: seeds.json and seed-<s>/ run folders."""
+    atomic_write_json(
+        root / "seeds.json", {"algo": "dqn", "env": env, "seeds": list(range(len(finals)))}
+    )
+    for s, (f, b) in enumerate(zip(finals, bests, strict=True)):
+        _run(root / f"seed-{s}", env, s, f, b)
+    return root
+
+
+def _report(capsys, *argv) -> dict:
+    assert main(["report", *map(str, argv), "--json", "--reps", "2000"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_iqm_mean_and_median_of_a_batch_are_the_hand_computed_ones(tmp_path, capsys):
+    batch = _batch(tmp_path / "b", "CartPole-v1", FINAL, [500.0] * 8)
+    rep = _report(capsys, batch)
+    assert [r["seed"] for r in rep["runs"]] == list(range(8))
+    assert [r["final"] for r in rep["runs"]] == FINAL
+    # sorted 10 20 30 40 60 70 80 500: IQM drops 2 each end -> (30+40+60+70)/4 = 50
+    assert rep["final"]["iqm"]["value"] == 50.0
+    assert rep["final"]["mean"]["value"] == 810.0 / 8
+    assert rep["final"]["median"]["value"] == (40.0 + 60.0) / 2
+    for k in ("iqm", "mean", "median"):
+        i = rep["final"][k]
+        assert i["low"] <= i["value"] <= i["high"] and i["confidence"] == 0.95 and i["runs"] == 8
+        assert rep["best"][k] == {**rep["best"][k], "value": 500.0, "low": 500.0, "high": 500.0}
+    # the mean's interval reaches up only in resamples holding the outlier 500
+    assert rep["final"]["mean"]["high"] > 150 and rep["final"]["mean"]["low"] < 60
+
+
+def test_two_runs_give_the_whole_range_as_the_interval(tmp_path, capsys):
+    # resampled means of {0, 1} are 0, 1/2, 1 with probabilities 1/4, 1/2, 1/4: the 2.5%
+    # and 97.5% quantiles are 0 and 1
+    a, b = (
+        _run(tmp_path / "a", "CartPole-v1", 0, 0.0, None),
+        _run(tmp_path / "b", "CartPole-v1", 1, 1.0, None),
+    )
+    rep = _report(capsys, a, b)
+    for k in ("iqm", "mean", "median"):
+        assert (rep["final"][k]["value"], rep["final"][k]["low"], rep["final"][k]["high"]) == (
+            0.5,
+            0.0,
+            1.0,
+        )
+    assert rep["best"] is None  # no periodic evaluation: no best score to report
+
+
+def test_the_bootstrap_is_stratified_by_environment(tmp_path, capsys):
+    # task A scores 0, 0 and task B 10, 10: a stratified resample keeps two runs of each, so
+    # every statistic is 5 in every resample (an unstratified one would range over 0..10)
+    paths = [_run(tmp_path / f"{e}{s}", env, s, v, None)
+             for e, env, v in (("a", "CartPole-v1", 0.0), ("b", "Acrobot-v1", 10.0)) for s in (0, 1)]  # fmt: skip
+    rep = _report(capsys, *paths)
+    for k in ("iqm", "mean", "median"):
+        assert (rep["final"][k]["value"], rep["final"][k]["low"], rep["final"][k]["high"]) == (
+            5.0,
+            5.0,
+            5.0,
+        )
+    assert main(["report", *map(str, paths[:3])]) == 2  # 2 runs of one task, 1 of the other
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "as many runs" in err[0] and "Acrobot-v1: 1" in err[0]
+
+
+def test_the_table_and_the_performance_profile(tmp_path, capsys):
+    batch = _batch(tmp_path / "b", "CartPole-v1", FINAL, [500.0] * 8)
+    fig = tmp_path / "figs" / "profile.png"
+    assert main(["report", str(batch), "--figure", str(fig), "--reps", "500"]) == 0
+    out = capsys.readouterr().out
+    assert f"{batch / 'seed-4'}       4       1000     500.0     500.0" in out
+    assert "final (8 runs, 95% stratified bootstrap): iqm 50.0 [" in out
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    prof = profiles(read_scores([batch]))
+    taus = prof["taus"]
+    # above 45: 60, 70, 80, 500 -> 4 of 8; above 490: only 500 -> 1/8; best: all 500
+    assert prof["final"][np.searchsorted(taus, 45.0)] == 0.5
+    assert prof["final"][np.searchsorted(taus, 490.0)] == 1 / 8
+    assert prof["best"][np.searchsorted(taus, 490.0)] == 1.0
+    assert taus[0] < 10.0 and taus[-1] > 500.0
+
+
+@pytest.mark.parametrize("make", ["missing", "plain", "unfinished"])
+def test_a_folder_that_is_no_finished_run_is_one_error_line(make, tmp_path, capsys):
+    p = tmp_path / "x"
+    if make == "plain":
+        p.mkdir()
+    if make == "unfinished":
+        Run.create("dqn", "CartPole-v1", out=p, tensorboard=False).write_config({"run": {}})
+    assert main(["report", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(p) in err[0]
