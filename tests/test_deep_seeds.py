@@ -1,4 +1,4 @@
-"""Batched DQN seeds (markovrl.deep.seeds): a seed inside a batch is the seed trained alone.
+"""Batched seeds (markovrl.deep.seeds): a seed inside a batch is the seed trained alone.
 
 The batch changes only how the update is computed (``jax.vmap`` over a seed axis); every
 random number a seed draws comes from its own streams. So after 1,000 updates each batched
@@ -46,7 +46,7 @@ def _leaves(tree):
 
 @pytest.fixture(scope="module")
 def batched_and_alone():
-    agents = seed_agents("CartPole-v1", TINY, [0, 1, 2])
+    agents = seed_agents(DQN, "CartPole-v1", TINY, [0, 1, 2])
     learn_together(agents, STEPS)
     alone = []
     for s in (0, 1, 2):
@@ -80,8 +80,29 @@ def test_each_batched_seed_draws_its_lone_runs_random_numbers(batched_and_alone)
             assert np.array_equal(b.buffer.state_arrays()[name], arr), name
 
 
+@pytest.mark.parametrize("algo", ["ppo", "a2c"])
+def test_each_batched_actor_critic_seed_ends_with_its_lone_runs_parameters(algo):
+    from markovrl.deep.a2c import A2C, A2CConfig
+    from markovrl.deep.ppo import PPO, PPOConfig
+
+    cls, cfg = {
+        "ppo": (PPO, PPOConfig(net_arch=(16,), n_envs=2, n_steps=32, batch_size=32, n_epochs=2)),
+        "a2c": (A2C, A2CConfig(net_arch=(16,), n_envs=2, n_steps=8)),
+    }[algo]
+    batched = seed_agents(cls, "CartPole-v1", cfg, [0, 1, 2])
+    learn_together(batched, 4096)  # PPO: 64 updates of 4 minibatch steps; A2C: 256 updates
+    for b in batched:
+        a = cls(make_env("CartPole-v1"), b.config)
+        a.learn(4096)
+        assert b.updates == a.updates and b._episodes_done == a._episodes_done
+        np.testing.assert_allclose(np.asarray(b._theta), np.asarray(a._theta), rtol=RTOL, atol=ATOL)
+        assert np.array_equal(np.asarray(b._key), np.asarray(a._key))  # actions, minibatches
+    thetas = [np.asarray(b._theta) for b in batched]
+    assert np.abs(thetas[0] - thetas[1]).max() > 0.1  # and the seeds are not one another
+
+
 def test_a_batch_refuses_agents_with_different_updates():
-    a = seed_agents("CartPole-v1", TINY, [0])[0]
+    a = seed_agents(DQN, "CartPole-v1", TINY, [0])[0]
     b = DQN(make_env("CartPole-v1"), dataclasses.replace(TINY, learning_rate=5e-4))
     with pytest.raises(ConfigError, match="share one network"):
         UpdateBatch([a, b])

@@ -58,7 +58,7 @@ def _same_checkpoint(a: Path, b: Path) -> None:
             np.testing.assert_allclose(xa[k], xb[k], rtol=RTOL, atol=ATOL, err_msg=k)
         else:
             assert np.array_equal(xa[k], xb[k]), k  # replay actions, env episodes, keys
-    loss_a, loss_b = sa.pop("last_loss"), sb.pop("last_loss")
+    loss_a, loss_b = sa.pop("last_loss", None), sb.pop("last_loss", None)  # DQN's
     assert loss_a == loss_b if loss_b is None else loss_a == pytest.approx(loss_b, rel=1e-3)
     assert sa == sb  # counters, config, every RNG state, episodes, evaluations
 
@@ -118,5 +118,22 @@ def test_a_batch_refuses_bad_seeds_and_an_occupied_folder(runs, tmp_path):
         train(_spec(), out=root / "batch", seeds=[0])
     with pytest.raises(CheckpointError, match="not a markovrl batch"):
         train(_spec(), out=root / "lone", seeds=[0], force=True)
-    with pytest.raises(ConfigError, match="no batched path"):
-        train(resolve("ppo", "CartPole-v1", steps=100), out=tmp_path / "p", seeds=[0, 1])
+    with pytest.raises(ConfigError, match="q-learning has no batched path"):
+        train(resolve("q-learning", "FrozenLake-v1", episodes=10), out=tmp_path / "q", seeds=[0])
+    assert not (tmp_path / "q").exists()
+
+
+def test_a_ppo_batch_writes_each_seed_as_a_lone_ppo_run(tmp_path, capsys):
+    ov = {"net_arch": (16,), "n_envs": 2, "n_steps": 32, "batch_size": 32, "n_epochs": 2,
+          "log_interval": 128, "eval_every": 1024, "periodic_eval_episodes": 2}  # fmt: skip
+    argv = ["train", "ppo", "--env", "CartPole-v1", "--steps", "2048", "--quiet"]
+    argv += [f"--set={k}={list(v) if isinstance(v, tuple) else v}" for k, v in ov.items()]
+    assert main([*argv, "--seeds", "0-1", "--out", str(tmp_path / "batch")]) == 0
+    assert main([*argv, "--seed", "1", "--out", str(tmp_path / "lone")]) == 0
+    capsys.readouterr()
+    seed1, lone = tmp_path / "batch" / "seed-1", tmp_path / "lone"
+    assert _files(seed1) == _files(lone)
+    _same_checkpoint(seed1 / "checkpoint", lone / "checkpoint")
+    _same_checkpoint(seed1 / "best", lone / "best")
+    s_b, s_l = (json.loads((d / "summary.json").read_text()) for d in (seed1, lone))
+    assert s_b["eval"] == s_l["eval"] and s_b["steps_done"] == 2048

@@ -220,8 +220,9 @@ def _batch_of(agents: list[Any], algo: str) -> Any:
 
     if not all(batchable(a) for a in agents):
         raise ConfigError(
-            f"--seeds trains DQN's seeds as one batched program; {algo} has no batched "
-            "path (train one seed per command, or use markovrl sweep)"
+            f"--seeds trains the seeds of dqn, a2c and ppo (on an MLP) as one batched "
+            f"program; {algo} has no batched path (train one seed per command, or use "
+            "markovrl sweep)"
         )
     return UpdateBatch(agents)
 

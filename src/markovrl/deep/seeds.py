@@ -1,18 +1,20 @@
-"""Deep Q-Learning (text section 5) for N independent agents, trained as one batched program.
+"""Deep RL (text section 5: DQN, and the actor-critic methods A2C and PPO) for N independent
+agents, trained as one batched program.
 
-Each seed is an ordinary :class:`~markovrl.deep.dqn.DQN` agent built from its own seed, as a
-lone run builds it: its own online and target networks theta and theta-, optimiser state,
-replay memory D, environment copies (each reset from its own seed) and RNG streams, so a
-seed draws the same random numbers (initial key, exploration draws, minibatch indices,
-environment seeds) alone and in a batch. The seeds' host work (epsilon-greedy acting,
-environment steps, storing and sampling minibatches) runs in one thread per seed
-(:func:`side_by_side`); their training phases meet in :class:`UpdateBatch`, which stacks
-the seeds' device tuples ``(theta, theta-, optimiser state, updates)`` and minibatches
-along a leading seed axis and takes every seed's phase in one compiled call of
-``jax.vmap`` over the one-seed update of :mod:`markovrl.deep.dqn_update`. A stop request
-(:meth:`UpdateBatch.request_stop`, which the batched run engine calls on SIGINT/SIGTERM)
-stops every seed after the same training phase, so a batch's checkpoints all hold the same
-step.
+Each seed is an ordinary agent built from its own seed, as a lone run builds it: its own
+networks (DQN's theta and theta-, an actor-critic's theta), optimiser state, replay memory
+D or rollout, environment copies (each reset from its own seed) and RNG streams, so a seed
+draws the same random numbers (initial key, exploration or action draws, minibatch
+indices, environment seeds) alone and in a batch. The seeds' host work (acting, stepping
+the environments, storing and sampling minibatches, GAE) runs in one thread per seed
+(:func:`side_by_side`); their updates meet in :class:`UpdateBatch`, which stacks the seeds'
+inputs (DQN's device tuple ``(theta, theta-, optimiser state, updates)`` and minibatches, an
+actor-critic's theta, optimiser state, key and rollout batch) along a leading seed axis and
+takes every seed's update in one compiled call of ``jax.vmap`` over the one-seed update
+(:mod:`markovrl.deep.dqn_update`, :mod:`markovrl.deep.actor_critic_update`). A stop
+request (:meth:`UpdateBatch.request_stop`, which the batched run engine calls on
+SIGINT/SIGTERM) stops every seed after the same update, so a batch's checkpoints all hold
+the same step.
 """
 
 from __future__ import annotations
@@ -22,23 +24,35 @@ import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, TypeVar
 
-from markovrl.deep.dqn_update import TrainPhase, train_phase, use_train_phase
+from markovrl.deep import actor_critic_update, dqn_update
 from markovrl.errors import ConfigError
 
 __all__ = ["UpdateBatch", "batchable", "learn_together", "seed_agents", "side_by_side"]
 
 T = TypeVar("T")
+Update = Callable[..., Any]
+
+
+def _hooks(agent: Any) -> tuple[Callable[[Any], Update], Callable[[Any, Update], None]] | None:
+    """How to take ``agent``'s one-seed update out and put another in; ``None``: no way."""
+    from markovrl.deep.actor_critic import OnPolicyAgent
+    from markovrl.deep.dqn import DQN
+
+    if isinstance(agent, DQN):
+        return dqn_update.train_phase, dqn_update.use_train_phase
+    # the Nature CNN's PPO update loops in Python over jitted minibatch steps: no vmap
+    if isinstance(agent, OnPolicyAgent) and agent.config.torso == "mlp":
+        return actor_critic_update.train_step, actor_critic_update.use_train_step
+    return None
 
 
 def batchable(agent: Any) -> bool:
-    """Whether ``agent`` has a training phase :class:`UpdateBatch` can batch (DQN's)."""
-    from markovrl.deep.dqn import DQN
-
-    return isinstance(agent, DQN)
+    """Whether ``agent`` has an update :class:`UpdateBatch` can batch (DQN; A2C, PPO on an MLP)."""
+    return _hooks(agent) is not None
 
 
-def _vmapped(fn: TrainPhase) -> Callable[[tuple[Any, ...], tuple[Any, ...]], tuple[Any, ...]]:
-    """One compiled call: stack N seeds' inputs, ``vmap(fn)`` over the seed axis, unstack."""
+def _vmapped(fn: Update) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, ...]]:
+    """One compiled call: stack N seeds' arguments, ``vmap(fn)`` over the seed axis, unstack."""
     import jax
     import jax.numpy as jnp
 
@@ -48,11 +62,12 @@ def _vmapped(fn: TrainPhase) -> Callable[[tuple[Any, ...], tuple[Any, ...]], tup
         return jnp.stack(xs)
 
     @jax.jit
-    def call(states: tuple[Any, ...], batches: tuple[Any, ...]) -> tuple[Any, ...]:
-        new, out = over_seeds(jax.tree.map(stack, *states), jax.tree.map(stack, *batches))
+    def call(members: tuple[tuple[Any, ...], ...]) -> tuple[Any, ...]:
+        args = [jax.tree.map(stack, *column) for column in zip(*members, strict=True)]
+        out = over_seeds(*args)
         return tuple(
-            jax.tree.map(lambda x, i=i: x[i], (new, out))  # type: ignore[misc]
-            for i in range(len(states))
+            jax.tree.map(lambda x, i=i: x[i], out)  # type: ignore[misc]
+            for i in range(len(members))
         )
 
     return call
@@ -61,11 +76,11 @@ def _vmapped(fn: TrainPhase) -> Callable[[tuple[Any, ...], tuple[Any, ...]], tup
 class UpdateBatch:
     """The meeting point of N agents' training phases: one ``vmap``-ed call for all of them.
 
-    Each agent's ``train_phase`` is replaced by a member function that hands in the
-    seed's ``(state, batches)`` and waits; once every member still learning has handed
-    its phase in, the last to arrive runs them all as one call and each gets its own
-    result back. A member that stops learning :meth:`leave` s, so the others never wait
-    for it. Agents must share one network and update rule (one seed's config apart).
+    Each agent's one-seed update is replaced by a member function that hands in the
+    seed's arguments and waits; once every member still learning has handed its update
+    in, the last to arrive runs them all as one call and each gets its own result back. A
+    member that stops learning :meth:`leave` s, so the others never wait for it. Agents
+    must be of one class and share one network and update rule (one seed's config apart).
 
     Raises:
         ConfigError: no agents, an agent that cannot be batched, or agents whose
@@ -75,32 +90,35 @@ class UpdateBatch:
     def __init__(self, agents: Sequence[Any]) -> None:
         if not agents:
             raise ConfigError("a batch of seeds needs at least one agent")
-        for a in agents:
-            if not batchable(a):
-                raise ConfigError(f"{type(a).__name__} has no batched update; DQN has")
-        fn = train_phase(agents[0])
-        if any(train_phase(a) is not fn for a in agents):
+        hooks = _hooks(agents[0])
+        if hooks is None:
+            raise ConfigError(
+                f"{type(agents[0]).__name__} has no batched update; DQN, A2C and PPO on an MLP have"
+            )
+        take, put = hooks
+        fn = take(agents[0])
+        if any(type(a) is not type(agents[0]) or take(a) is not fn for a in agents):
             raise ConfigError("the seeds of a batch must share one network and update rule")
         self.agents = list(agents)
         self._call = _vmapped(fn)
         self._cond = threading.Condition()
         self._active = set(range(len(agents)))
-        self._queue: dict[int, tuple[Any, Any]] = {}
+        self._queue: dict[int, tuple[Any, ...]] = {}
         self._results: dict[int, tuple[bool, Any]] = {}
         self.stop_requested = False
         self.phases = 0  # batched calls made
         for i, a in enumerate(agents):
-            use_train_phase(a, self._member(i))
+            put(a, self._member(i))
 
-    def _member(self, i: int) -> TrainPhase:
-        def phase(state: Any, batches: Any) -> Any:
-            return self._submit(i, state, batches)
+    def _member(self, i: int) -> Update:
+        def update(*args: Any) -> Any:
+            return self._submit(i, args)
 
-        return phase
+        return update
 
-    def _submit(self, i: int, state: Any, batches: Any) -> Any:
+    def _submit(self, i: int, args: tuple[Any, ...]) -> Any:
         with self._cond:
-            self._queue[i] = (state, batches)
+            self._queue[i] = args
             self._run_when_complete()
             while i not in self._results:
                 self._cond.wait()
@@ -116,16 +134,14 @@ class UpdateBatch:
         members = sorted(self._queue)
         queued, self._queue = self._queue, {}
         try:
-            outs = self._call(
-                tuple(queued[m][0] for m in members), tuple(queued[m][1] for m in members)
-            )
+            outs = self._call(tuple(queued[m] for m in members))
             for m, out in zip(members, outs, strict=True):
                 self._results[m] = (True, out)
         except Exception as exc:  # every waiting member raises the batch's error
             for m in members:
                 self._results[m] = (False, exc)
         self.phases += 1
-        if self.stop_requested:  # every seed stops after this same phase
+        if self.stop_requested:  # every seed stops after this same update
             for m in members:
                 self.agents[m]._stop = True
         self._cond.notify_all()
@@ -138,7 +154,7 @@ class UpdateBatch:
             self._cond.notify_all()
 
     def request_stop(self) -> None:
-        """Stop every seed after the next training phase (at once if none has run yet)."""
+        """Stop every seed after the next batched update (at once if none has run yet)."""
         with self._cond:
             self.stop_requested = True
             if self.phases == 0:
@@ -182,23 +198,25 @@ def side_by_side(batch: UpdateBatch, works: Sequence[Callable[[], T]]) -> list[T
 
 
 def seed_agents(
+    agent_cls: Any,
     env_id: str,
     config: Any,
     seeds: Iterable[int],
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> list[Any]:
-    """One DQN per seed, each built as a lone run with that seed builds it."""
-    from markovrl.deep.dqn import DQN
+    """One ``agent_cls`` per seed, each built as a lone run with that seed builds it."""
     from markovrl.envs.make import make_env
 
     return [
-        DQN(make_env(env_id, **dict(env_kwargs or {})), dataclasses.replace(config, seed=int(s)))
+        agent_cls(
+            make_env(env_id, **dict(env_kwargs or {})), dataclasses.replace(config, seed=int(s))
+        )
         for s in seeds
     ]
 
 
 def learn_together(agents: Sequence[Any], total_steps: int) -> list[dict[str, Any]]:
-    """``agent.learn(total_steps)`` for every agent, their training phases batched."""
+    """``agent.learn(total_steps)`` for every agent, their updates batched."""
     batch = UpdateBatch(agents)
 
     def job(agent: Any) -> Callable[[], dict[str, Any]]:
