@@ -1,22 +1,26 @@
-"""Ten DQN seeds on CartPole-v1 in one command (``--seeds``) against one seed and against SBX.
+"""Ten seeds on CartPole-v1 in one command (``--seeds``) against one seed and against SBX.
 
 What is measured is what a user waits for: the whole command
-``markovrl train dqn --env CartPole-v1 --preset cartpole --seeds 0-9 --out DIR`` in a fresh
-process (start-up, imports, JIT compilation, periodic and final evaluations, checkpoints
-and metrics of every seed included), beside the whole command of one seed
-(``--seed 0``, :func:`benchmarks.dqn_cartpole.run_markovrl`) and beside SBX training the
-same seeds one after another at the RL Zoo settings with the same periodic evaluation
-(``benchmarks.dqn_cartpole --libs sbx``: each seed's ``learn()`` alone, in its own process;
-SBX's start-up is not counted, ours is). The three alternate round by round. Targets
-(issue "Ten seeds at the price of one"): the batch in at most 2x one seed's wall time and at
-least 5x faster than SBX's seeds in sequence.
+``markovrl train ALGO --env CartPole-v1 --preset cartpole --seeds 0-9 --out DIR`` (ALGO
+``dqn`` or ``ppo``) in a fresh process (start-up, imports, JIT compilation, periodic and
+final evaluations, checkpoints and metrics of every seed included), beside the whole
+command of one seed (``--seed 0``) and beside SBX training the same seeds one after
+another at the same settings with the same periodic evaluation (10 greedy episodes, reset
+seeds 10000..10009, every 5000 steps, through :func:`markovrl.agent.evaluate_policy_in_env`):
+for DQN ``benchmarks.dqn_cartpole --libs sbx`` (the RL Zoo settings), for PPO
+:func:`sbx_ppo` (the RL Zoo settings of ``--preset cartpole``), each seed's ``learn()``
+alone in its own process (SBX's start-up is not counted, ours is). The three alternate
+round by round. Targets (issue "Ten seeds at the price of one"): the batch in at most 2x
+one seed's wall time and at least 5x faster than SBX's seeds in sequence.
 
 Quality is each seed's delivered (``best/``) and final greedy evaluation, read back from the
-batch's run folders by :mod:`markovrl.report` (IQM and mean with 95% stratified bootstrap
-intervals), beside SBX's. Threads: XLA's default (both cores) for markovrl and SBX.
+run folders by :mod:`markovrl.report` (IQM and mean with 95% stratified bootstrap
+intervals), beside SBX's. With ``--lone`` every seed is also trained alone (one command
+each), and the table says how many seeds' outcomes equal their batched twin's and gives a
+Mann-Whitney U test of the two sets of final scores. Threads: XLA's default (both cores).
 
-    .venv/bin/python -m benchmarks.seeds_cartpole [--seeds 0-9] [--steps 50000] [--rounds 3]
-        [--quick]
+    .venv/bin/python -m benchmarks.seeds_cartpole [--algo dqn|ppo] [--seeds 0-9]
+        [--steps N] [--rounds 3] [--lone] [--quick]
 """
 
 from __future__ import annotations
@@ -32,25 +36,27 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks._common import machine, md_table, ratio_median, summary, write_results
-from benchmarks.dqn_cartpole import SOLVED, run_markovrl
 
 NAME = "seeds_cartpole"
+SOLVED, EVERY, EPISODES, EVAL_SEED = 475.0, 5_000, 10, 10_000
+STEPS = {"dqn": 50_000, "ppo": 100_000}  # the cartpole preset's budgets
+QUICK_STEPS = {"dqn": 6_000, "ppo": 10_240}
 
 
-def run_batch(seeds: str, steps: int, preset: str) -> dict[str, Any]:
-    """The whole ``markovrl train dqn --seeds`` command, timed from outside; per-seed scores."""
+def run_command(algo: str, steps: int, preset: str, which: list[str]) -> dict[str, Any]:
+    """The whole ``markovrl train`` command (``which``: ``--seeds L`` or ``--seed S``), timed
+    from outside; each seed's scores read back from its run folder."""
     from markovrl.report import read_scores
 
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "batch"
-        cmd = [sys.executable, "-m", "markovrl", "train", "dqn", "--env", "CartPole-v1"]
-        cmd += ["--preset", preset, "--seeds", seeds, "--steps", str(steps)]
-        cmd += ["--out", str(out), "--quiet"]
+        out = Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "markovrl", "train", algo, "--env", "CartPole-v1"]
+        cmd += ["--preset", preset, *which, "--steps", str(steps), "--out", str(out), "--quiet"]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
-            raise RuntimeError(f"markovrl train --seeds failed: {proc.stderr[-2000:]}")
+            raise RuntimeError(f"markovrl train {' '.join(which)} failed: {proc.stderr[-2000:]}")
         scores = read_scores([out])
     return {
         "wall_seconds": wall,
@@ -61,31 +67,89 @@ def run_batch(seeds: str, steps: int, preset: str) -> dict[str, Any]:
     }
 
 
-def run_sbx(seeds: str, steps: int, name: str) -> dict[str, Any]:
-    """SBX's seeds one after another (benchmarks.dqn_cartpole's peer runs, one process each)."""
-    cmd = [sys.executable, "-m", "benchmarks.dqn_cartpole", "--libs", "sbx"]
-    cmd += ["--seeds", seeds, "--steps", str(steps), "--name", name]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), *sys.path])}
+def sbx_ppo(seed: int, steps: int) -> dict[str, Any]:
+    """SBX's PPO at ``--preset cartpole``'s settings, ``learn()`` timed, evaluated as ours."""
+    import gymnasium
+    from sbx import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from markovrl.agent import evaluate_policy_in_env
+
+    model = PPO(
+        "MlpPolicy",
+        make_vec_env("CartPole-v1", n_envs=8, seed=seed),
+        n_steps=32,
+        batch_size=256,
+        gae_lambda=0.8,
+        gamma=0.98,
+        n_epochs=20,
+        ent_coef=0.0,
+        learning_rate=lambda p: 1e-3 * p,
+        clip_range=lambda p: 0.2 * p,
+        seed=seed,
+        verbose=0,
+    )
+    eval_env = gymnasium.make("CartPole-v1")
+    evals: list[tuple[int, float]] = []
+    due = [EVERY]
+
+    def act(o: Any) -> int:
+        return int(model.predict(o, deterministic=True)[0])
+
+    class Eval(BaseCallback):
+        def _on_rollout_start(self) -> None:  # after each update, as markovrl's periodic eval
+            if self.num_timesteps >= due[0]:
+                due[0] += EVERY
+                res = evaluate_policy_in_env(eval_env, act, episodes=EPISODES, seed=EVAL_SEED)
+                evals.append((self.num_timesteps, res.mean_return))
+
+        def _on_step(self) -> bool:
+            return True
+
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
+    model.learn(steps, callback=Eval())
     wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f"sbx failed: {proc.stderr[-2000:]}")
-    rows = json.loads((Path(__file__).resolve().parent / "results" / f"{name}.json").read_text())
-    per = rows["runs"]["sbx"]
+    final = evaluate_policy_in_env(eval_env, act, episodes=EPISODES, seed=EVAL_SEED).mean_return
+    return {
+        "seed": seed,
+        "wall_seconds": wall,
+        "final": final,
+        "delivered": max([r for _, r in evals], default=final),
+        "evals": evals,
+    }
+
+
+def run_sbx(algo: str, seeds: list[int], seeds_text: str, steps: int, name: str) -> dict[str, Any]:
+    """SBX's seeds one after another, each in its own process; the sum of their learn() times."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), *sys.path])}
+    if algo == "dqn":
+        cmd = [sys.executable, "-m", "benchmarks.dqn_cartpole", "--libs", "sbx"]
+        cmd += ["--seeds", seeds_text, "--steps", str(steps), "--name", name]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
+        if proc.returncode != 0:
+            raise RuntimeError(f"sbx failed: {proc.stderr[-2000:]}")
+        results = Path(__file__).resolve().parent / "results" / f"{name}.json"
+        per = json.loads(results.read_text())["runs"]["sbx"]
+    else:
+        per = []
+        for s in seeds:
+            code = (
+                "import json; from benchmarks.seeds_cartpole import sbx_ppo; "
+                f"print(json.dumps(sbx_ppo({s}, {steps})))"
+            )
+            proc = subprocess.run(
+                [sys.executable, "-c", code], capture_output=True, text=True, check=False, env=env
+            )
+            if proc.returncode != 0:
+                raise RuntimeError(f"sbx ppo failed: {proc.stderr[-2000:]}")
+            per.append(json.loads(proc.stdout.strip().splitlines()[-1]))
     return {
         "wall_seconds": sum(r["wall_seconds"] for r in per),  # learn() alone, seed after seed
-        "wall_seconds_with_processes": wall,
         "per_seed": [
             {"seed": r["seed"], "final": r["final"], "delivered": r["delivered"]} for r in per
         ],
     }
-
-
-def _seeds(text: str) -> list[int]:
-    from markovrl.batch_runs import parse_seeds
-
-    return list(parse_seeds(text))
 
 
 def _quality(per_seed: list[dict[str, Any]], key: str) -> tuple[str, str, str]:
@@ -98,109 +162,129 @@ def _quality(per_seed: list[dict[str, Any]], key: str) -> tuple[str, str, str]:
     return f"{sum(x >= SOLVED for x in xs)}/{len(xs)}", str(agg["iqm"]), str(agg["mean"])
 
 
-def table(res: dict[str, Any], seeds: list[int], steps: int, preset: str) -> str:
-    batch, one, sbx = res["batch"], res["one_seed"], res["sbx"]
+def _n(x: float | None) -> str:
+    return "-" if x is None else f"{x:.0f}"
+
+
+def lone_comparison(batched: list[dict[str, Any]], lone: list[dict[str, Any]]) -> dict[str, Any]:
+    """How many seeds' outcomes equal their twin's, and a Mann-Whitney U test of the finals."""
+    from scipy.stats import mannwhitneyu
+
+    by_seed = {r["seed"]: r for r in lone}
+    same = [
+        r["seed"]
+        for r in batched
+        if r["seed"] in by_seed
+        and (r["final"], r["delivered"])
+        == (by_seed[r["seed"]]["final"], by_seed[r["seed"]]["delivered"])
+    ]
+    a = [r["final"] for r in batched]
+    b = [r["final"] for r in lone]
+    p = float(mannwhitneyu(a, b).pvalue) if a != b else 1.0
+    return {"seeds_equal": same, "n": len(batched), "mann_whitney_p_final": p}
+
+
+def table(res: dict[str, Any], algo: str, seeds: list[int], steps: int, preset: str) -> str:
     n = len(seeds)
     head = ["command", "wall s (median [min, max])", "per seed s"]
     rows = []
     for label, walls, k in (
-        (f"markovrl train dqn --preset {preset} --seeds ({n} seeds, whole command)", batch, n),
-        (
-            f"markovrl train dqn --preset {preset} --seed {seeds[0]} (one seed, whole command)",
-            one,
-            1,
-        ),
-        (f"SBX DQN learn(), {n} seeds one after another", sbx, n),
-    ):
+        (f"markovrl train {algo} --preset {preset} --seeds ({n} seeds, whole command)",
+         res["batch"], n),
+        (f"markovrl train {algo} --preset {preset} --seed {seeds[0]} (one seed, whole command)",
+         res["one_seed"], 1),
+        (f"SBX {algo.upper()} learn(), {n} seeds one after another", res["sbx"], n),
+    ):  # fmt: skip
         s = summary(walls)
         rows.append(
             [label, f"{s['median']:.1f} [{s['min']:.1f}, {s['max']:.1f}]", f"{s['median'] / k:.1f}"]
         )
     text = md_table(head, rows)
-    vs_one = ratio_median(batch, one)
-    vs_sbx = ratio_median(sbx, batch)
+    vs_one = ratio_median(res["batch"], res["one_seed"])
+    vs_sbx = ratio_median(res["sbx"], res["batch"])
     text += (
         f"\n\n{n} seeds batched / one seed: median ratio {vs_one:.2f} (target <= 2: "
         f"{'met' if vs_one <= 2 else 'MISSED'}); SBX's {n} seeds in sequence / the batch: "
         f"{vs_sbx:.2f}x (target >= 5: {'met' if vs_sbx >= 5 else 'MISSED'}). Ratios are "
         "medians of round-by-round ratios.\n\n"
     )
-    qhead = [
-        "library",
-        "delivered >= 475",
-        "delivered IQM [95% CI]",
-        "delivered mean [95% CI]",
-        "final >= 475",
-        "final IQM [95% CI]",
-        "final mean [95% CI]",
-        "per-seed delivered / final",
-    ]
+    qhead = ["library", "delivered >= 475", "delivered IQM [95% CI]", "delivered mean [95% CI]",
+             "final >= 475", "final IQM [95% CI]", "final mean [95% CI]",
+             "per-seed delivered / final"]  # fmt: skip
     qrows = []
-    for lib, per in (
-        ("markovrl --seeds (batched)", res["quality"]["markovrl"]),
-        ("SBX", res["quality"]["sbx"]),
-    ):
+    sides = [("markovrl --seeds (batched)", res["quality"]["markovrl"])]
+    if "lone" in res["quality"]:
+        sides.append(("markovrl, each seed alone", res["quality"]["lone"]))
+    sides.append(("SBX", res["quality"]["sbx"]))
+    for lib, per in sides:
         d, f = _quality(per, "delivered"), _quality(per, "final")
         cells = ", ".join(f"{_n(r['delivered'])}/{_n(r['final'])}" for r in per)
         qrows.append([lib, *d, *f, cells])
     text += md_table(qhead, qrows)
+    if "lone_comparison" in res:
+        c = res["lone_comparison"]
+        text += (
+            f"\n\nBatched against alone: {len(c['seeds_equal'])} of {c['n']} seeds end with "
+            f"the same delivered and final evaluation; Mann-Whitney U on the final scores: "
+            f"p = {c['mann_whitney_p_final']:.3g}."
+        )
     text += (
         f"\n\nCartPole-v1, {steps} steps per seed, seeds {seeds[0]}..{seeds[-1]}; greedy "
-        "evaluation of 10 episodes every 5000 steps; delivered = best/ (the best evaluation's "
-        "policy), final = the last. Quality from the first round.\n"
+        f"evaluation of {EPISODES} episodes every {EVERY} steps; delivered = best/ (the best "
+        "evaluation's policy), final = the last. Quality from the first round.\n"
     )
     return text
 
 
-def _n(x: float | None) -> str:
-    return "-" if x is None else f"{x:.0f}"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--algo", choices=("dqn", "ppo"), default="dqn")
     ap.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 0,3,5 (default: 0-9)")
-    ap.add_argument("--steps", type=int, default=50_000)
+    ap.add_argument("--steps", type=int, default=None, help="default: the preset's budget")
     ap.add_argument("--preset", default="cartpole")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds (default: 3)")
-    ap.add_argument("--quick", action="store_true", help="seeds 0-2 at 6000 steps, one round")
+    ap.add_argument("--lone", action="store_true", help="also train every seed alone")
+    ap.add_argument("--quick", action="store_true", help="seeds 0-2, a few thousand steps, 1 round")
     args = ap.parse_args()
+    from markovrl.batch_runs import parse_seeds
+
+    algo = args.algo
     seeds_text = "0-2" if args.quick else args.seeds
-    steps = 6000 if args.quick else args.steps
+    steps = QUICK_STEPS[algo] if args.quick else (args.steps or STEPS[algo])
     rounds = 1 if args.quick else args.rounds
-    name = f"{NAME}_quick" if args.quick else NAME
-    seeds = _seeds(seeds_text)
+    name = f"{NAME}_{algo}" + ("_quick" if args.quick else "")
+    seeds = list(parse_seeds(seeds_text))
     walls: dict[str, list[float]] = {"batch": [], "one_seed": [], "sbx": []}
-    quality: dict[str, Any] = {}
+    res: dict[str, Any] = {}
     runs: list[dict[str, Any]] = []
     for k in range(rounds):
-        b = run_batch(seeds_text, steps, args.preset)
-        o = run_markovrl(seeds[0], steps, args.preset)
-        s = run_sbx(seeds_text, steps, f"{name}_sbx")
+        b = run_command(algo, steps, args.preset, ["--seeds", seeds_text])
+        o = run_command(algo, steps, args.preset, ["--seed", str(seeds[0])])
+        s = run_sbx(algo, seeds, seeds_text, steps, f"{name}_sbx")
         walls["batch"].append(b["wall_seconds"])
         walls["one_seed"].append(o["wall_seconds"])
         walls["sbx"].append(s["wall_seconds"])
         if k == 0:
-            quality = {"markovrl": b["per_seed"], "sbx": s["per_seed"]}
-        runs.append(
-            {
-                "batch": b,
-                "one_seed": {x: o[x] for x in ("wall_seconds", "final", "delivered")},
-                "sbx": s,
-            }
-        )
-        print(
-            f"round {k}: batch {b['wall_seconds']:.1f} s, one seed {o['wall_seconds']:.1f} s, "
-            f"sbx {s['wall_seconds']:.1f} s",
-            flush=True,
-        )
-    text = table({**walls, "quality": quality}, seeds, steps, args.preset)
+            res["quality"] = {"markovrl": b["per_seed"], "sbx": s["per_seed"]}
+        runs.append({"batch": b, "one_seed": o, "sbx": s})
+        print(f"round {k}: batch {b['wall_seconds']:.1f} s, one seed {o['wall_seconds']:.1f} s, "
+              f"sbx {s['wall_seconds']:.1f} s", flush=True)  # fmt: skip
+    if args.lone:
+        lone = [run_command(algo, steps, args.preset, ["--seed", str(x)]) for x in seeds]
+        res["quality"]["lone"] = [r["per_seed"][0] for r in lone]
+        res["lone_comparison"] = lone_comparison(res["quality"]["markovrl"], res["quality"]["lone"])
+    text = table({**walls, **res}, algo, seeds, steps, args.preset)
     data = {
         "benchmark": NAME,
         "settings": {
+            "algo": algo,
             "seeds": seeds,
             "steps": steps,
             "preset": args.preset,
             "rounds": rounds,
+            "every": EVERY,
+            "episodes": EPISODES,
+            "eval_seed": EVAL_SEED,
             "threads": {"markovrl": "XLA default", "sbx": "XLA default"},
         },
         "walls": {k: {"seconds": v, **summary(v)} for k, v in walls.items()},
@@ -208,10 +292,10 @@ def main() -> None:
             "batch_over_one_seed": ratio_median(walls["batch"], walls["one_seed"]),
             "sbx_sequence_over_batch": ratio_median(walls["sbx"], walls["batch"]),
         },
-        "quality": quality,
+        **res,
         "runs": runs,
         "load_average": os.getloadavg(),
-        "machine": machine(["jax", "flax", "optax", "gymnasium", "sbx-rl"]),
+        "machine": machine(["jax", "flax", "optax", "gymnasium", "sbx-rl", "scipy"]),
     }
     write_results(name, data, text)
     print(text)
