@@ -33,6 +33,7 @@ TINY = DQNConfig(
     learning_rate=1e-3,
     exploration_fraction=0.5,
     double_q=True,
+    lr_schedule="linear",  # a per-phase step size, batched with the rest
 )
 STEPS = 1100
 # float32 reassociation: the batched matmuls may sum in another order (~1e-7 relative per
