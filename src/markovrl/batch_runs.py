@@ -8,8 +8,8 @@ own run folder ``OUT/seed-<s>/`` (``config.toml``, ``metrics.csv``, ``checkpoint
 exactly as a lone run is, so that ``markovrl eval``, ``plot`` and ``--resume`` take a
 seed's folder like any run's. The seeds' updates run as one batched program
 (:mod:`markovrl.deep.seeds`). ``OUT/seeds.json`` lists the batch; SIGINT/SIGTERM stop every
-seed after the same training phase, each with its checkpoint and a summary marked
-interrupted, and :func:`resume_seeds` continues them all.
+seed after the same update, each with its checkpoint and a summary marked interrupted, and
+:func:`resume_seeds` continues them all.
 """
 
 from __future__ import annotations
@@ -189,8 +189,9 @@ def train_seeds(
     atomic_write_json(root / SEEDS_FILE, record)
     runs = [start_run(sp, out=root / f"seed-{s}") for sp, s in zip(specs, seeds, strict=True)]
     budgets = [Budget(spec.steps, spec.episodes)] * len(seeds)
-    return _train_batch(root, seeds, batch, runs, budgets, False, show_progress, eval_episodes,
-                        checkpoint_seconds)  # fmt: skip
+    return _train_batch(
+        root, seeds, batch, runs, budgets, False, show_progress, eval_episodes, checkpoint_seconds
+    )
 
 
 def resume_seeds(
@@ -210,9 +211,11 @@ def resume_seeds(
     seeds = tuple(rec["seeds"])
     opened = [reopen(d, algo, steps, episodes) for d in seed_dirs(root)]
     batch = _batch_of([a for a, _, _ in opened], str(rec.get("algo", algo)))
-    return _train_batch(root, seeds, batch, [r for _, r, _ in opened],
-                        [b for _, _, b in opened], True, show_progress, eval_episodes,
-                        checkpoint_seconds)  # fmt: skip
+    runs = [r for _, r, _ in opened]
+    budgets = [b for _, _, b in opened]
+    return _train_batch(
+        root, seeds, batch, runs, budgets, True, show_progress, eval_episodes, checkpoint_seconds
+    )
 
 
 def _batch_of(agents: list[Any], algo: str) -> Any:
@@ -228,7 +231,7 @@ def _batch_of(agents: list[Any], algo: str) -> Any:
 
 
 class _StopAll:
-    """What the batch's signal guard stops: every seed, after the same training phase."""
+    """What the batch's signal guard stops: every seed, after the same batched update."""
 
     def __init__(self, batch: Any) -> None:
         self.batch = batch

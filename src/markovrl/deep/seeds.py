@@ -74,7 +74,7 @@ def _vmapped(fn: Update) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, .
 
 
 class UpdateBatch:
-    """The meeting point of N agents' training phases: one ``vmap``-ed call for all of them.
+    """The meeting point of N agents' updates: one ``vmap``-ed call for all of them.
 
     Each agent's one-seed update is replaced by a member function that hands in the
     seed's arguments and waits; once every member still learning has handed its update
@@ -128,7 +128,7 @@ class UpdateBatch:
         return value
 
     def _run_when_complete(self) -> None:
-        """(Lock held.) Run the queued phases once every active member has handed one in."""
+        """(Lock held.) Run the queued updates once every active member has handed one in."""
         if not self._queue or set(self._queue) != self._active:
             return
         members = sorted(self._queue)
@@ -147,7 +147,7 @@ class UpdateBatch:
         self._cond.notify_all()
 
     def leave(self, i: int) -> None:
-        """Member ``i`` takes no more training phases (its learning ended or failed)."""
+        """Member ``i`` takes no more updates (its learning ended or failed)."""
         with self._cond:
             self._active.discard(i)
             self._run_when_complete()
