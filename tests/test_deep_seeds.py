@@ -17,7 +17,7 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from markovrl.deep.dqn import DQN, DQNConfig  # noqa: E402
-from markovrl.deep.seeds import UpdateBatch, learn_together, seed_agents  # noqa: E402
+from markovrl.deep.seeds import UpdateBatch, learn_together, seed_agents, update_mode  # noqa: E402
 from markovrl.envs.make import make_env  # noqa: E402
 from markovrl.errors import ConfigError  # noqa: E402
 
@@ -48,7 +48,7 @@ def _leaves(tree):
 @pytest.fixture(scope="module")
 def batched_and_alone():
     agents = seed_agents(DQN, "CartPole-v1", TINY, [0, 1, 2])
-    learn_together(agents, STEPS)
+    learn_together(agents, STEPS, update="vmap")
     alone = []
     for s in (0, 1, 2):
         a = DQN(make_env("CartPole-v1"), dataclasses.replace(TINY, seed=s))
@@ -91,7 +91,8 @@ def test_each_batched_actor_critic_seed_ends_with_its_lone_runs_parameters(algo)
         "a2c": (A2C, A2CConfig(net_arch=(16,), n_envs=2, n_steps=8)),
     }[algo]
     batched = seed_agents(cls, "CartPole-v1", cfg, [0, 1, 2])
-    learn_together(batched, 4096)  # PPO: 64 updates of 4 minibatch steps; A2C: 256 updates
+    # PPO: 64 updates of 4 minibatch steps; A2C: 256 updates
+    learn_together(batched, 4096, update="vmap")
     for b in batched:
         a = cls(make_env("CartPole-v1"), b.config)
         a.learn(4096)
@@ -102,6 +103,17 @@ def test_each_batched_actor_critic_seed_ends_with_its_lone_runs_parameters(algo)
     assert np.abs(thetas[0] - thetas[1]).max() > 0.1  # and the seeds are not one another
 
 
+def test_separate_updates_are_the_lone_runs_bit_for_bit(batched_and_alone):
+    _, alone = batched_and_alone
+    batched = seed_agents(DQN, "CartPole-v1", TINY, [0, 1, 2])
+    assert update_mode("auto") == ("separate" if jax.default_backend() == "cpu" else "vmap")
+    learn_together(batched, STEPS, update="separate")
+    for b, a in zip(batched, alone, strict=True):
+        for tree in ("params", "target_params", "opt_state"):
+            for x, y in zip(_leaves(getattr(b, tree)), _leaves(getattr(a, tree)), strict=True):
+                assert np.array_equal(x, y), tree
+
+
 def test_a_batch_refuses_agents_with_different_updates():
     a = seed_agents(DQN, "CartPole-v1", TINY, [0])[0]
     b = DQN(make_env("CartPole-v1"), dataclasses.replace(TINY, learning_rate=5e-4))
@@ -109,3 +121,5 @@ def test_a_batch_refuses_agents_with_different_updates():
         UpdateBatch([a, b])
     with pytest.raises(ConfigError, match="at least one"):
         UpdateBatch([])
+    with pytest.raises(ConfigError, match="seed updates must be one of auto, vmap, separate"):
+        UpdateBatch([a], "fused")

@@ -65,7 +65,7 @@ def _rows(path: Path) -> int:
 def test_a_signal_stops_every_seed_at_one_step_and_resume_finishes_the_batch(tmp_path):
     out = tmp_path / "batch"
     cmd = [sys.executable, "-m", "markovrl", "train", "dqn", *ARGV, "--seeds", "0,1,2",
-           "--out", str(out)]  # fmt: skip
+           "--seed-updates", "vmap", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ)
     try:
         deadline = time.time() + 120
@@ -89,7 +89,7 @@ def test_a_signal_stops_every_seed_at_one_step_and_resume_finishes_the_batch(tmp
         _, state = load_checkpoint(Path(s["checkpoint"]))
         assert state["counters"]["num_timesteps"] == s["steps_done"]
 
-    assert main(["train", "dqn", "--resume", str(out), "--quiet"]) == 0
+    assert main(["train", "dqn", "--resume", str(out), "--quiet", "--seed-updates", "vmap"]) == 0
     lone = train(resolve("dqn", "CartPole-v1", steps=2000, overrides=SET, seed=1),
                  out=tmp_path / "lone", eval_episodes=10)  # fmt: skip
     for s in (0, 1, 2):
@@ -98,7 +98,8 @@ def test_a_signal_stops_every_seed_at_one_step_and_resume_finishes_the_batch(tmp
         with open(out / f"seed-{s}" / "metrics.csv", newline="") as f:
             steps_logged = [int(r["step"]) for r in csv.DictReader(f)]
         assert steps_logged == list(range(100, 2001, 100))  # appended on resume, no gap
-    # the interrupted and resumed seed 1 ends where the lone uninterrupted seed 1 ends
+    # the interrupted and resumed seed 1 ends where the lone uninterrupted seed 1 ends (to
+    # float32 reassociation: the vmap-ed update)
     xa, sa = load_checkpoint(out / "seed-1" / "checkpoint")
     xb, sb = load_checkpoint(tmp_path / "lone" / "checkpoint")
     for k in xb:

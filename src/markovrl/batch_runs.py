@@ -160,12 +160,14 @@ def train_seeds(
     base: str | os.PathLike[str] = "runs",
     force: bool = False,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
+    update: str = "auto",
 ) -> dict[str, Any]:
     """Train ``spec`` once per seed, side by side, into ``out/seed-<s>/``; the batch's summary.
 
     The summary holds ``run_dir`` (``out``), ``seeds``, ``runs`` (each seed's own summary,
     as ``summary.json`` in its folder), ``interrupted`` (any seed) and ``finished``
-    (every seed).
+    (every seed). ``update``: how the seeds' updates run
+    (:func:`markovrl.deep.seeds.update_mode`).
 
     Raises:
         ConfigError: bad seeds, or an algorithm without a batched update.
@@ -178,7 +180,7 @@ def train_seeds(
         dataclasses.replace(spec, config=dataclasses.replace(spec.config, seed=s)) for s in seeds
     ]
     agents = [build_agent(sp) for sp in specs]  # before --force removes anything
-    batch = _batch_of(agents, spec.info.name)
+    batch = _batch_of(agents, spec.info.name, update)
     if out is None:
         root = Run.create(spec.info.name, f"{spec.env_id}-seeds", base=base).path
     else:
@@ -202,6 +204,7 @@ def resume_seeds(
     show_progress: bool = False,
     eval_episodes: int = 10,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
+    update: str = "auto",
 ) -> dict[str, Any]:
     """Continue every seed of the batch at ``out`` (see :func:`markovrl.training.resume`)."""
     from markovrl.training import reopen
@@ -210,7 +213,7 @@ def resume_seeds(
     rec = _read_record(root)
     seeds = tuple(rec["seeds"])
     opened = [reopen(d, algo, steps, episodes) for d in seed_dirs(root)]
-    batch = _batch_of([a for a, _, _ in opened], str(rec.get("algo", algo)))
+    batch = _batch_of([a for a, _, _ in opened], str(rec.get("algo", algo)), update)
     runs = [r for _, r, _ in opened]
     budgets = [b for _, _, b in opened]
     return _train_batch(
@@ -218,7 +221,7 @@ def resume_seeds(
     )
 
 
-def _batch_of(agents: list[Any], algo: str) -> Any:
+def _batch_of(agents: list[Any], algo: str, update: str) -> Any:
     from markovrl.deep.seeds import UpdateBatch, batchable
 
     if not all(batchable(a) for a in agents):
@@ -227,7 +230,7 @@ def _batch_of(agents: list[Any], algo: str) -> Any:
             f"program; {algo} has no batched path (train one seed per command, or use "
             "markovrl sweep)"
         )
-    return UpdateBatch(agents)
+    return UpdateBatch(agents, update)
 
 
 class _StopAll:

@@ -164,11 +164,13 @@ def train(
     force: bool = False,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
     seeds: Iterable[int] | None = None,
+    seed_updates: str = "auto",
 ) -> dict[str, Any]:
     """Train ``spec`` into a fresh run directory; return the summary (also in ``summary.json``).
 
     With ``seeds`` (``range(10)``), every seed is trained side by side as one batched
-    program into ``out/seed-<s>/``, a run folder each (:func:`markovrl.batch_runs.train_seeds`).
+    program into ``out/seed-<s>/``, a run folder each (:func:`markovrl.batch_runs.train_seeds`;
+    ``seed_updates``: ``auto``, ``vmap`` or ``separate``).
 
     Raises:
         CheckpointError: ``out`` already holds a run and ``force`` is not set.
@@ -177,8 +179,9 @@ def train(
         from markovrl.batch_runs import train_seeds
 
         return train_seeds(
-            spec, seeds, out, show_progress, eval_episodes, base, force, checkpoint_seconds
-        )
+            spec, seeds, out, show_progress, eval_episodes, base, force, checkpoint_seconds,
+            seed_updates,
+        )  # fmt: skip
     agent = build_agent(spec)  # before --force removes anything
     run = start_run(spec, out=out, base=base, force=force)
     return run_learner(
@@ -230,6 +233,7 @@ def resume(
     show_progress: bool = False,
     eval_episodes: int = 10,
     checkpoint_seconds: float = CHECKPOINT_SECONDS,
+    seed_updates: str = "auto",
 ) -> dict[str, Any]:
     """Continue ``run_dir`` from its checkpoint up to its budget (or a new total ``steps``/``episodes``).
 
@@ -248,8 +252,9 @@ def resume(
 
     if is_batch(run_dir):
         return resume_seeds(
-            run_dir, algo, steps, episodes, show_progress, eval_episodes, checkpoint_seconds
-        )
+            run_dir, algo, steps, episodes, show_progress, eval_episodes, checkpoint_seconds,
+            seed_updates,
+        )  # fmt: skip
     agent, run, budget = reopen(run_dir, algo, steps, episodes)
     return run_learner(
         agent,

@@ -72,7 +72,14 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
         default=None,
         metavar="LIST",
         help="train these seeds side by side as one batched program (0-9, 0,3,5): "
-        "OUT/seed-<s>/ is a run each (dqn)",
+        "OUT/seed-<s>/ is a run each (dqn, a2c, ppo)",
+    )
+    p.add_argument(
+        "--seed-updates",
+        choices=("auto", "vmap", "separate"),
+        default="auto",
+        help="with --seeds: one vmap-ed update for all seeds, or each seed's own "
+        "(auto: separate on a CPU, vmap on a GPU)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
@@ -126,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             not ns.quiet,
             ns.eval_episodes,
             checkpoint_seconds=ns.checkpoint_seconds,
+            seed_updates=ns.seed_updates,
         )
         if summary.get("already_finished"):
             b = summary.get("budget") or {}
@@ -160,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
             force=ns.force,
             checkpoint_seconds=ns.checkpoint_seconds,
             seeds=seeds,
+            seed_updates=ns.seed_updates,
         )
     report(summary, ns.json)
     return 130 if summary.get("interrupted") else 0

@@ -11,7 +11,12 @@ the environments, storing and sampling minibatches, GAE) runs in one thread per 
 inputs (DQN's device tuple ``(theta, theta-, optimiser state, updates)`` and minibatches, an
 actor-critic's theta, optimiser state, key and rollout batch) along a leading seed axis and
 takes every seed's update in one compiled call of ``jax.vmap`` over the one-seed update
-(:mod:`markovrl.deep.dqn_update`, :mod:`markovrl.deep.actor_critic_update`). A stop
+(:mod:`markovrl.deep.dqn_update`, :mod:`markovrl.deep.actor_critic_update`), equal to the
+lone update up to float32 reassociation. On XLA:CPU a vmapped update of MLPs this size has
+measured slower than the seeds' own compiled updates called one after another
+(``benchmarks/seeds_cartpole.py``), so there ``update="auto"`` calls each seed's own update
+at the meeting point instead (``"separate"``: bit for bit the lone run's numbers), and
+vmaps on a GPU. A stop
 request (:meth:`UpdateBatch.request_stop`, which the batched run engine calls on
 SIGINT/SIGTERM) stops every seed after the same update, so a batch's checkpoints all hold
 the same step.
@@ -27,7 +32,15 @@ from typing import Any, TypeVar
 from markovrl.deep import actor_critic_update, dqn_update
 from markovrl.errors import ConfigError
 
-__all__ = ["UpdateBatch", "batchable", "learn_together", "seed_agents", "side_by_side"]
+__all__ = [
+    "UPDATE_MODES",
+    "UpdateBatch",
+    "batchable",
+    "learn_together",
+    "seed_agents",
+    "side_by_side",
+    "update_mode",
+]
 
 T = TypeVar("T")
 Update = Callable[..., Any]
@@ -49,6 +62,33 @@ def _hooks(agent: Any) -> tuple[Callable[[Any], Update], Callable[[Any, Update],
 def batchable(agent: Any) -> bool:
     """Whether ``agent`` has an update :class:`UpdateBatch` can batch (DQN; A2C, PPO on an MLP)."""
     return _hooks(agent) is not None
+
+
+UPDATE_MODES = ("auto", "vmap", "separate")
+
+
+def update_mode(mode: str) -> str:
+    """``vmap`` or ``separate`` for ``mode`` (``auto``: separate on XLA:CPU, else vmap).
+
+    Raises:
+        ConfigError: ``mode`` is not one of :data:`UPDATE_MODES`.
+    """
+    if mode not in UPDATE_MODES:
+        raise ConfigError(f"seed updates must be one of {', '.join(UPDATE_MODES)}; got {mode!r}")
+    if mode != "auto":
+        return mode
+    import jax
+
+    return "separate" if jax.default_backend() == "cpu" else "vmap"
+
+
+def _separately(fn: Update) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, ...]]:
+    """Each seed's own compiled update, dispatched one after another (bit for bit a lone run's)."""
+
+    def call(members: tuple[tuple[Any, ...], ...]) -> tuple[Any, ...]:
+        return tuple(fn(*args) for args in members)
+
+    return call
 
 
 def _vmapped(fn: Update) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, ...]]:
@@ -81,13 +121,16 @@ class UpdateBatch:
     in, the last to arrive runs them all as one call and each gets its own result back. A
     member that stops learning :meth:`leave` s, so the others never wait for it. Agents
     must be of one class and share one network and update rule (one seed's config apart).
+    ``update`` says how the met updates run (:func:`update_mode`): one ``vmap``-ed call,
+    or each seed's own update (``separate``).
 
     Raises:
-        ConfigError: no agents, an agent that cannot be batched, or agents whose
-            updates differ.
+        ConfigError: no agents, an agent that cannot be batched, agents whose updates
+            differ, or an unknown ``update``.
     """
 
-    def __init__(self, agents: Sequence[Any]) -> None:
+    def __init__(self, agents: Sequence[Any], update: str = "auto") -> None:
+        self.mode = update_mode(update)
         if not agents:
             raise ConfigError("a batch of seeds needs at least one agent")
         hooks = _hooks(agents[0])
@@ -100,7 +143,7 @@ class UpdateBatch:
         if any(type(a) is not type(agents[0]) or take(a) is not fn for a in agents):
             raise ConfigError("the seeds of a batch must share one network and update rule")
         self.agents = list(agents)
-        self._call = _vmapped(fn)
+        self._call = _vmapped(fn) if self.mode == "vmap" else _separately(fn)
         self._cond = threading.Condition()
         self._active = set(range(len(agents)))
         self._queue: dict[int, tuple[Any, ...]] = {}
@@ -215,9 +258,11 @@ def seed_agents(
     ]
 
 
-def learn_together(agents: Sequence[Any], total_steps: int) -> list[dict[str, Any]]:
-    """``agent.learn(total_steps)`` for every agent, their updates batched."""
-    batch = UpdateBatch(agents)
+def learn_together(
+    agents: Sequence[Any], total_steps: int, update: str = "auto"
+) -> list[dict[str, Any]]:
+    """``agent.learn(total_steps)`` for every agent, their updates met (see :class:`UpdateBatch`)."""
+    batch = UpdateBatch(agents, update)
 
     def job(agent: Any) -> Callable[[], dict[str, Any]]:
         return lambda: agent.learn(total_steps)  # type: ignore[no-any-return]
