@@ -9,8 +9,9 @@ another at the same settings with the same periodic evaluation (10 greedy episod
 seeds 10000..10009, every 5000 steps, through :func:`markovrl.agent.evaluate_policy_in_env`):
 for DQN ``benchmarks.dqn_cartpole --libs sbx`` (the RL Zoo settings), for PPO
 :func:`sbx_ppo` (the RL Zoo settings of ``--preset cartpole``), each seed's ``learn()``
-alone in its own process (SBX's start-up is not counted, ours is). The three alternate
-round by round. Targets (issue "Ten seeds at the price of one"): the batch in at most 2x
+alone in its own process (SBX's start-up is not counted, ours is). The batch runs once per
+``--seed-updates`` mode (``separate``: each seed's own compiled update in turn, the CPU
+default; ``vmap``: one vmap-ed update of all seeds); everything alternates round by round. Targets (issue "Ten seeds at the price of one"): the batch in at most 2x
 one seed's wall time and at least 5x faster than SBX's seeds in sequence.
 
 Quality is each seed's delivered (``best/``) and final greedy evaluation, read back from the
@@ -20,7 +21,8 @@ each), and the table says how many seeds' outcomes equal their batched twin's an
 Mann-Whitney U test of the two sets of final scores. Threads: XLA's default (both cores).
 
     .venv/bin/python -m benchmarks.seeds_cartpole [--algo dqn|ppo] [--seeds 0-9]
-        [--steps N] [--rounds 3] [--lone] [--quick]
+        [--steps N] [--rounds 3] [--modes separate,vmap] [--lone] [--quick]
+    .venv/bin/python -m benchmarks.seeds_cartpole --updates     # one training phase only
 """
 
 from __future__ import annotations
@@ -188,31 +190,36 @@ def table(res: dict[str, Any], algo: str, seeds: list[int], steps: int, preset: 
     n = len(seeds)
     head = ["command", "wall s (median [min, max])", "per seed s"]
     rows = []
-    for label, walls, k in (
-        (f"markovrl train {algo} --preset {preset} --seeds ({n} seeds, whole command)",
-         res["batch"], n),
+    sides = [
+        (f"markovrl train {algo} --preset {preset} --seeds --seed-updates {m} "
+         f"({n} seeds, whole command)", res[f"batch_{m}"], n)
+        for m in res["modes"]
+    ]  # fmt: skip
+    sides += [
         (f"markovrl train {algo} --preset {preset} --seed {seeds[0]} (one seed, whole command)",
          res["one_seed"], 1),
         (f"SBX {algo.upper()} learn(), {n} seeds one after another", res["sbx"], n),
-    ):  # fmt: skip
+    ]  # fmt: skip
+    for label, walls, k in sides:
         s = summary(walls)
         rows.append(
             [label, f"{s['median']:.1f} [{s['min']:.1f}, {s['max']:.1f}]", f"{s['median'] / k:.1f}"]
         )
-    text = md_table(head, rows)
-    vs_one = ratio_median(res["batch"], res["one_seed"])
-    vs_sbx = ratio_median(res["sbx"], res["batch"])
-    text += (
-        f"\n\n{n} seeds batched / one seed: median ratio {vs_one:.2f} (target <= 2: "
-        f"{'met' if vs_one <= 2 else 'MISSED'}); SBX's {n} seeds in sequence / the batch: "
-        f"{vs_sbx:.2f}x (target >= 5: {'met' if vs_sbx >= 5 else 'MISSED'}). Ratios are "
-        "medians of round-by-round ratios.\n\n"
-    )
+    text = md_table(head, rows) + "\n\n"
+    for m in res["modes"]:
+        vs_one = ratio_median(res[f"batch_{m}"], res["one_seed"])
+        vs_sbx = ratio_median(res["sbx"], res[f"batch_{m}"])
+        text += (
+            f"{n} seeds batched ({m}) / one seed: median ratio {vs_one:.2f} (target <= 2: "
+            f"{'met' if vs_one <= 2 else 'MISSED'}); SBX's {n} seeds in sequence / the batch: "
+            f"{vs_sbx:.2f}x (target >= 5: {'met' if vs_sbx >= 5 else 'MISSED'}). "
+        )
+    text += "Ratios are medians of round-by-round ratios.\n\n"
     qhead = ["library", "delivered >= 475", "delivered IQM [95% CI]", "delivered mean [95% CI]",
              "final >= 475", "final IQM [95% CI]", "final mean [95% CI]",
              "per-seed delivered / final"]  # fmt: skip
     qrows = []
-    sides = [("markovrl --seeds (batched)", res["quality"]["markovrl"])]
+    sides = [(f"markovrl --seeds ({m})", res["quality"][f"markovrl_{m}"]) for m in res["modes"]]
     if "lone" in res["quality"]:
         sides.append(("markovrl, each seed alone", res["quality"]["lone"]))
     sides.append(("SBX", res["quality"]["sbx"]))
@@ -221,11 +228,10 @@ def table(res: dict[str, Any], algo: str, seeds: list[int], steps: int, preset: 
         cells = ", ".join(f"{_n(r['delivered'])}/{_n(r['final'])}" for r in per)
         qrows.append([lib, *d, *f, cells])
     text += md_table(qhead, qrows)
-    if "lone_comparison" in res:
-        c = res["lone_comparison"]
+    for m, c in res.get("lone_comparison", {}).items():
         text += (
-            f"\n\nBatched against alone: {len(c['seeds_equal'])} of {c['n']} seeds end with "
-            f"the same delivered and final evaluation; Mann-Whitney U on the final scores: "
+            f"\n\nBatched ({m}) against alone: {len(c['seeds_equal'])} of {c['n']} seeds end "
+            "with the same delivered and final evaluation; Mann-Whitney U on the final scores: "
             f"p = {c['mann_whitney_p_final']:.3g}."
         )
     text += (
@@ -236,6 +242,60 @@ def table(res: dict[str, Any], algo: str, seeds: list[int], steps: int, preset: 
     return text
 
 
+def time_updates(counts: list[int], rounds: int) -> dict[str, Any]:
+    """Training only: one DQN training phase of ``--preset cartpole`` (128 updates) for N seeds,
+    each seed's own compiled update in turn against one vmap-ed call, alternating."""
+    import jax
+    import jax.numpy as jnp
+
+    from markovrl.deep.dqn import DQN
+    from markovrl.deep.dqn_update import train_phase
+    from markovrl.deep.seeds import batched_call, seed_agents
+    from markovrl.training import resolve
+
+    cfg = resolve("dqn", "CartPole-v1", preset="cartpole", steps=50_000).config
+    out: dict[str, Any] = {}
+    for n in counts:
+        agents = seed_agents(DQN, "CartPole-v1", cfg, range(n))
+        members = []
+        for a in agents:
+            a.learn(cfg.learning_starts + 1)  # the replay memory filled, nothing learned yet
+            batch = a.buffer.sample(a.rng, cfg.batch_size, n_batches=cfg.gradient_steps)
+            state = (a.params, a.target_params, a.opt_state, jnp.asarray(0, jnp.int32))
+            members.append((state, batch, None))
+        calls = {m: batched_call(train_phase(agents[0]), m) for m in ("separate", "vmap")}
+        seconds: dict[str, list[float]] = {m: [] for m in calls}
+        for call in calls.values():
+            jax.block_until_ready(call(tuple(members)))  # compile
+        for _ in range(rounds):
+            for m, call in calls.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(call(tuple(members)))
+                seconds[m].append(time.perf_counter() - t0)
+        out[str(n)] = {m: summary(v) for m, v in seconds.items()}
+        out[str(n)]["vmap_over_separate"] = ratio_median(seconds["vmap"], seconds["separate"])
+        print(f"{n} seeds: " + ", ".join(f"{m} {summary(v)['median'] * 1e3:.0f} ms"
+                                         for m, v in seconds.items()), flush=True)  # fmt: skip
+    return out
+
+
+def main_updates(rounds: int) -> None:
+    res = time_updates([1, 3, 10], rounds)
+    head = ["seeds", "separate ms (median)", "vmap ms (median)", "vmap / separate"]
+    rows = [[n, f"{r['separate']['median'] * 1e3:.0f}", f"{r['vmap']['median'] * 1e3:.0f}",
+             f"{r['vmap_over_separate']:.2f}"] for n, r in res.items()]  # fmt: skip
+    text = md_table(head, rows) + (
+        "\n\nTraining only (labelled so): one training phase of DQN at --preset cartpole "
+        "(128 updates of the 256x256 MLP on minibatches of 64) for N seeds, on XLA:CPU; "
+        f"median of {rounds} alternating calls. `--seed-updates auto` takes separate on a CPU.\n"
+    )
+    data = {"benchmark": NAME, "settings": {"rounds": rounds, "threads": "XLA default"},
+            "updates": res, "load_average": os.getloadavg(),
+            "machine": machine(["jax", "flax", "optax"])}  # fmt: skip
+    write_results(f"{NAME}_updates", data, text)
+    print(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--algo", choices=("dqn", "ppo"), default="dqn")
@@ -244,8 +304,13 @@ def main() -> None:
     ap.add_argument("--preset", default="cartpole")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds (default: 3)")
     ap.add_argument("--lone", action="store_true", help="also train every seed alone")
+    ap.add_argument("--modes", default="separate,vmap", help="--seed-updates modes to time")
     ap.add_argument("--quick", action="store_true", help="seeds 0-2, a few thousand steps, 1 round")
+    ap.add_argument("--updates", action="store_true", help="time one training phase only")
     args = ap.parse_args()
+    if args.updates:
+        main_updates(3 if args.quick else 5)
+        return
     from markovrl.batch_runs import parse_seeds
 
     algo = args.algo
@@ -254,25 +319,33 @@ def main() -> None:
     rounds = 1 if args.quick else args.rounds
     name = f"{NAME}_{algo}" + ("_quick" if args.quick else "")
     seeds = list(parse_seeds(seeds_text))
-    walls: dict[str, list[float]] = {"batch": [], "one_seed": [], "sbx": []}
-    res: dict[str, Any] = {}
+    modes = [m for m in args.modes.split(",") if m]
+    walls: dict[str, list[float]] = {f"batch_{m}": [] for m in modes}
+    walls.update({"one_seed": [], "sbx": []})
+    res: dict[str, Any] = {"modes": modes, "quality": {}}
     runs: list[dict[str, Any]] = []
     for k in range(rounds):
-        b = run_command(algo, steps, args.preset, ["--seeds", seeds_text])
-        o = run_command(algo, steps, args.preset, ["--seed", str(seeds[0])])
-        s = run_sbx(algo, seeds, seeds_text, steps, f"{name}_sbx")
-        walls["batch"].append(b["wall_seconds"])
-        walls["one_seed"].append(o["wall_seconds"])
-        walls["sbx"].append(s["wall_seconds"])
+        r: dict[str, Any] = {}
+        for m in modes:
+            flags = ["--seeds", seeds_text, "--seed-updates", m]
+            r[f"batch_{m}"] = run_command(algo, steps, args.preset, flags)
+        r["one_seed"] = run_command(algo, steps, args.preset, ["--seed", str(seeds[0])])
+        r["sbx"] = run_sbx(algo, seeds, seeds_text, steps, f"{name}_sbx")
+        for key, v in r.items():
+            walls[key].append(v["wall_seconds"])
         if k == 0:
-            res["quality"] = {"markovrl": b["per_seed"], "sbx": s["per_seed"]}
-        runs.append({"batch": b, "one_seed": o, "sbx": s})
-        print(f"round {k}: batch {b['wall_seconds']:.1f} s, one seed {o['wall_seconds']:.1f} s, "
-              f"sbx {s['wall_seconds']:.1f} s", flush=True)  # fmt: skip
+            res["quality"] = {f"markovrl_{m}": r[f"batch_{m}"]["per_seed"] for m in modes}
+            res["quality"]["sbx"] = r["sbx"]["per_seed"]
+        runs.append(r)
+        print(f"round {k}: " + ", ".join(f"{key} {v['wall_seconds']:.1f} s" for key, v in r.items()),
+              flush=True)  # fmt: skip
     if args.lone:
         lone = [run_command(algo, steps, args.preset, ["--seed", str(x)]) for x in seeds]
         res["quality"]["lone"] = [r["per_seed"][0] for r in lone]
-        res["lone_comparison"] = lone_comparison(res["quality"]["markovrl"], res["quality"]["lone"])
+        res["lone_comparison"] = {
+            m: lone_comparison(res["quality"][f"markovrl_{m}"], res["quality"]["lone"])
+            for m in modes
+        }
     text = table({**walls, **res}, algo, seeds, steps, args.preset)
     data = {
         "benchmark": NAME,
@@ -289,8 +362,11 @@ def main() -> None:
         },
         "walls": {k: {"seconds": v, **summary(v)} for k, v in walls.items()},
         "ratios": {
-            "batch_over_one_seed": ratio_median(walls["batch"], walls["one_seed"]),
-            "sbx_sequence_over_batch": ratio_median(walls["sbx"], walls["batch"]),
+            m: {
+                "batch_over_one_seed": ratio_median(walls[f"batch_{m}"], walls["one_seed"]),
+                "sbx_sequence_over_batch": ratio_median(walls["sbx"], walls[f"batch_{m}"]),
+            }
+            for m in modes
         },
         **res,
         "runs": runs,

@@ -12,11 +12,11 @@ inputs (DQN's device tuple ``(theta, theta-, optimiser state, updates)`` and min
 actor-critic's theta, optimiser state, key and rollout batch) along a leading seed axis and
 takes every seed's update in one compiled call of ``jax.vmap`` over the one-seed update
 (:mod:`markovrl.deep.dqn_update`, :mod:`markovrl.deep.actor_critic_update`), equal to the
-lone update up to float32 reassociation. On XLA:CPU a vmapped update of MLPs this size has
-measured slower than the seeds' own compiled updates called one after another
-(``benchmarks/seeds_cartpole.py``), so there ``update="auto"`` calls each seed's own update
-at the meeting point instead (``"separate"``: bit for bit the lone run's numbers), and
-vmaps on a GPU. A stop
+lone update up to float32 reassociation. On XLA:CPU a vmapped update of the presets' MLPs
+has measured no faster than the seeds' own compiled updates called one after another
+(``benchmarks/seeds_cartpole.py --updates``), so there ``update="auto"`` calls each seed's
+own update at the meeting point instead (``"separate"``: bit for bit the lone run's
+numbers), and vmaps on a GPU. A stop
 request (:meth:`UpdateBatch.request_stop`, which the batched run engine calls on
 SIGINT/SIGTERM) stops every seed after the same update, so a batch's checkpoints all hold
 the same step.
@@ -36,6 +36,7 @@ __all__ = [
     "UPDATE_MODES",
     "UpdateBatch",
     "batchable",
+    "batched_call",
     "learn_together",
     "seed_agents",
     "side_by_side",
@@ -113,6 +114,14 @@ def _vmapped(fn: Update) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, .
     return call
 
 
+def batched_call(
+    fn: Update, update: str = "auto"
+) -> Callable[[tuple[tuple[Any, ...], ...]], tuple[Any, ...]]:
+    """``members -> results``: ``fn`` on each member's arguments, as ``update`` says
+    (one ``vmap``-ed call, or ``fn`` on each in turn; see :func:`update_mode`)."""
+    return _vmapped(fn) if update_mode(update) == "vmap" else _separately(fn)
+
+
 class UpdateBatch:
     """The meeting point of N agents' updates: one ``vmap``-ed call for all of them.
 
@@ -143,7 +152,7 @@ class UpdateBatch:
         if any(type(a) is not type(agents[0]) or take(a) is not fn for a in agents):
             raise ConfigError("the seeds of a batch must share one network and update rule")
         self.agents = list(agents)
-        self._call = _vmapped(fn) if self.mode == "vmap" else _separately(fn)
+        self._call = batched_call(fn, self.mode)
         self._cond = threading.Condition()
         self._active = set(range(len(agents)))
         self._queue: dict[int, tuple[Any, ...]] = {}
