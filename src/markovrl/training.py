@@ -179,9 +179,16 @@ def train(
         from markovrl.batch_runs import train_seeds
 
         return train_seeds(
-            spec, seeds, out, show_progress, eval_episodes, base, force, checkpoint_seconds,
-            seed_updates,
-        )  # fmt: skip
+            spec,
+            seeds,
+            out,
+            show_progress=show_progress,
+            eval_episodes=eval_episodes,
+            base=base,
+            force=force,
+            checkpoint_seconds=checkpoint_seconds,
+            update=seed_updates,
+        )
     agent = build_agent(spec)  # before --force removes anything
     run = start_run(spec, out=out, base=base, force=force)
     return run_learner(
@@ -252,9 +259,15 @@ def resume(
 
     if is_batch(run_dir):
         return resume_seeds(
-            run_dir, algo, steps, episodes, show_progress, eval_episodes, checkpoint_seconds,
-            seed_updates,
-        )  # fmt: skip
+            run_dir,
+            algo,
+            steps,
+            episodes,
+            show_progress=show_progress,
+            eval_episodes=eval_episodes,
+            checkpoint_seconds=checkpoint_seconds,
+            update=seed_updates,
+        )
     agent, run, budget = reopen(run_dir, algo, steps, episodes)
     return run_learner(
         agent,

@@ -79,7 +79,7 @@ def algorithm_parser(info: AlgorithmInfo, cls: Any) -> argparse.ArgumentParser:
         choices=("auto", "vmap", "separate"),
         default="auto",
         help="with --seeds: one vmap-ed update for all seeds, or each seed's own "
-        "(auto: separate on a CPU, vmap on a GPU)",
+        "(default: auto, separate on a CPU and vmap on a GPU)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="run directory to write")
     p.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue this run")
@@ -220,8 +220,11 @@ def report(summary: dict[str, Any], as_json: bool) -> None:
         n = len(summary["seeds"])
         print(f"batch of {n} seeds: {summary['run_dir']} (markovrl report {summary['run_dir']})")
         for s in summary["runs"]:
-            ev = s.get("eval")
-            print(f"  {s['run_dir']}: " + (f"final {ev['mean_return']:.1f}" if ev else "no eval"))
+            ev, best = s.get("eval"), s.get("best")
+            line = f"final {ev['mean_return']:.1f}" if ev else "no final evaluation"
+            if best:
+                line += f", best {best['mean_return']:.1f} (step {best['step']})"
+            print(f"  {s['run_dir']}: {line}")
         seconds = max((s.get("train_seconds", 0.0) for s in summary["runs"]), default=0.0)
         note = " (interrupted; checkpoints saved)" if summary.get("interrupted") else ""
         print(f"trained for {seconds:.1f} s{note}")
