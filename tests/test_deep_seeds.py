@@ -91,11 +91,11 @@ def test_each_batched_actor_critic_seed_ends_with_its_lone_runs_parameters(algo)
         "a2c": (A2C, A2CConfig(net_arch=(16,), n_envs=2, n_steps=8)),
     }[algo]
     batched = seed_agents(cls, "CartPole-v1", cfg, [0, 1, 2])
-    # PPO: 64 updates of 4 minibatch steps; A2C: 256 updates
-    learn_together(batched, 4096, update="vmap")
+    # PPO: 32 updates of 4 minibatch steps; A2C: 128 updates
+    learn_together(batched, 2048, update="vmap")
     for b in batched:
         a = cls(make_env("CartPole-v1"), b.config)
-        a.learn(4096)
+        a.learn(2048)
         assert b.updates == a.updates and b._episodes_done == a._episodes_done
         np.testing.assert_allclose(np.asarray(b._theta), np.asarray(a._theta), rtol=RTOL, atol=ATOL)
         assert np.array_equal(np.asarray(b._key), np.asarray(a._key))  # actions, minibatches

@@ -16,10 +16,9 @@ lone update up to float32 reassociation. On XLA:CPU a vmapped update of the pres
 has measured no faster than the seeds' own compiled updates called one after another
 (``benchmarks/seeds_cartpole.py --updates``), so there ``update="auto"`` calls each seed's
 own update at the meeting point instead (``"separate"``: bit for bit the lone run's
-numbers), and vmaps on a GPU. A stop
-request (:meth:`UpdateBatch.request_stop`, which the batched run engine calls on
-SIGINT/SIGTERM) stops every seed after the same update, so a batch's checkpoints all hold
-the same step.
+numbers), and vmaps on a GPU. A stop request (:meth:`UpdateBatch.request_stop`, which the
+batched run engine calls on SIGINT/SIGTERM) stops every seed after the same update, so a
+batch's checkpoints all hold the same step.
 """
 
 from __future__ import annotations
