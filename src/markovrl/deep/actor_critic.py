@@ -19,8 +19,8 @@ holds what the two algorithms share:
   (:class:`markovrl.deep.fast.host.HostActorCritic`, sampling from a numpy generator kept in
   the checkpoint); GAE runs in numpy on the host, and the update (loss, gradient,
   optimiser) as one jitted function of the flat parameter vector ``theta``;
-- :class:`EpisodeRecorder`, around each copy of the environment, which remembers how its
-  current episode began (reset seed, or generator state) and the actions since;
+- :class:`~markovrl.deep.collector.EpisodeRecorder` (shared with DQN), around each copy
+  of the environment, which remembers how its current episode began and the actions since;
 - :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
   :class:`~markovrl.deep.a2c.A2C` and :class:`~markovrl.deep.ppo.PPO` fill in with their
   own losses.
@@ -67,6 +67,7 @@ from markovrl.config import config_from_mapping, config_to_dict, described
 from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.advantages import gae
+from markovrl.deep.collector import EpisodeRecorder
 from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
 from markovrl.deep.fast.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN, dense, mlp_layers
@@ -257,60 +258,6 @@ def _encoder(space: spaces.Space[Any]) -> tuple[Callable[[Any], np.ndarray], tup
 
 
 # --------------------------------------------------------------------------- vector envs
-class EpisodeRecorder(gymnasium.Wrapper[Any, Any, Any, Any]):
-    """Remembers how the current episode began and every action since, to rebuild it.
-
-    ``start`` is ``{"seed": s}`` after ``reset(seed=s)``, or ``{"rng": state}``, the bit
-    generator state of ``env.unwrapped.np_random`` just before a ``reset()`` without a
-    seed (the vector env's autoreset); ``actions`` are the actions the episode has taken.
-    :meth:`replay` starts the same episode again in this env and steps the same actions,
-    which rebuilds the env exactly when its randomness all comes from that generator
-    (Gymnasium's convention; true of every markovrl and Gymnasium classic-control env).
-    """
-
-    def __init__(self, env: Any) -> None:
-        super().__init__(env)
-        self.start: dict[str, Any] | None = None
-        self.actions: list[Any] = []
-
-    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[Any, Any]:
-        if seed is not None:
-            self.start = {"seed": int(seed)}
-        else:
-            self.start = {"rng": self.env.unwrapped.np_random.bit_generator.state}
-        if options is not None:
-            self.start["options"] = options
-        self.actions = []
-        return self.env.reset(seed=seed, options=options)  # type: ignore[no-any-return]
-
-    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
-        # (a Box action is a row of the batch array: copied; a Discrete one is a scalar)
-        self.actions.append(action.copy() if isinstance(action, np.ndarray) else action)
-        return self.env.step(action)  # type: ignore[no-any-return]
-
-    def action_array(self) -> np.ndarray:
-        """The episode's actions stacked, shaped ``(steps, ...)``."""
-        if not self.actions:
-            shape = self.action_space.shape or ()
-            return np.zeros((0, *shape), self.action_space.dtype)
-        return np.stack(self.actions)
-
-    def replay(self, start: dict[str, Any], actions: np.ndarray) -> tuple[Any, float]:
-        """Begin the episode ``start`` again and take ``actions``: ``(last obs, summed reward)``."""
-        options = start.get("options")
-        if "seed" in start:
-            obs, _ = self.reset(seed=int(start["seed"]), options=options)
-        else:
-            self.env.reset(seed=0)  # (an env must be reset once before its state is set)
-            self.env.unwrapped.np_random.bit_generator.state = start["rng"]
-            obs, _ = self.reset(options=options)
-        ret = 0.0
-        for a in actions:
-            obs, r, _, _, _ = self.step(a)
-            ret += float(r)
-        return obs, ret
-
-
 def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
     """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
 

@@ -1,0 +1,473 @@
+"""DQN's run-facing half: evaluation, metrics rows, the divergence check, checkpoints.
+
+None of this is the text's algorithm (that is :mod:`markovrl.deep.dqn`); it is what a
+run needs around it. :class:`DQNBookkeeping` is the part of :class:`~markovrl.deep.dqn.DQN`
+that evaluates the greedy policy (periodically during ``learn`` and on demand), writes
+GIFs of it, fills ``metrics.csv`` rows in the vocabulary of :mod:`markovrl.runs`
+(with ``||Q - Q*||_inf`` where the env has an exact model), watches the loss for NaN,
+and saves and loads checkpoints: the parameters, optimiser state, replay memory,
+counters, every RNG state and the episodes under way, so a resumed run continues bit
+for bit. :class:`Due` is when each periodic task of a ``learn`` call is next due.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.checkpoint import (
+    COUNTER,
+    check_arrays,
+    check_state,
+    flatten_tree,
+    load_checkpoint,
+    restore_rng,
+    save_checkpoint,
+)
+from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.deep.collector import StepCollector, copy_env
+from markovrl.deep.dqn_config import DQNConfig
+from markovrl.engine import CHECKPOINT
+from markovrl.errors import CheckpointError, ConfigError, MarkovRLError, TrainingDiverged
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from markovrl.runs import Run
+
+__all__ = ["DQNBookkeeping", "Due"]
+
+_STATE_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "counters": dict,
+    "rng": dict,
+    "act_rng": dict,
+    "replay": dict,
+    "envs": list,
+    "recent_returns": list,
+    "last_loss": (float, int, type(None)),
+    "eval_history": list,
+}
+_COUNTERS_SCHEMA: dict[str, Any] = {
+    "num_timesteps": COUNTER,
+    "n_calls": COUNTER,
+    "n_updates": COUNTER,
+    "episodes": COUNTER,
+    "target_dirty": bool,
+}
+
+
+@dataclass
+class Due:
+    """The env step at which each periodic task of a ``learn`` call is next due (inf: never)."""
+
+    log: float
+    checkpoint: float
+    eval: float
+    bar: int
+    t_start: float
+    steps_start: int
+
+    @classmethod
+    def after(cls, now: int, cfg: DQNConfig) -> Due:
+        def next_due(every: int) -> float:
+            return (now // every + 1) * every if every else math.inf
+
+        return cls(
+            next_due(cfg.log_interval),
+            next_due(cfg.checkpoint_every),
+            next_due(cfg.eval_every),
+            now + 1000,
+            time.perf_counter(),
+            now,
+        )
+
+
+def _tree_from(like: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
+    """``like``'s tree with each leaf taken from ``arrays`` under its flattened name."""
+    import jax
+    import jax.numpy as jnp
+
+    def leaf(path: Any, _: Any) -> Any:
+        return jnp.asarray(arrays["/".join([prefix, *(str(k.key) for k in path)])])
+
+    return jax.tree_util.tree_map_with_path(leaf, like)
+
+
+class DQNBookkeeping:
+    """Evaluation, metrics, the loss check and checkpoints of :class:`~markovrl.deep.dqn.DQN`."""
+
+    # the agent's attributes this half reads and writes (set by DQN.__init__)
+    config: DQNConfig
+    env: Any
+    net: Any
+    params: Any
+    target_params: Any
+    opt_state: Any
+    buffer: Any
+    collector: StepCollector
+    rng: np.random.Generator
+    num_timesteps: int
+    n_calls: int
+    n_updates: int
+    one_hot: int
+    obs_dtype: Any
+    on_eval: Callable[[int, EvalResult], None] | None
+    _act_rng: np.random.Generator
+    _key: Any
+    _atari: Any
+    _eval_env: Any
+    _target_dirty: bool
+    _last_loss: float | None
+    _last_finite: tuple[int, float] | None
+    _pending: list[tuple[int, int, Any]]
+    _row_episodes: int
+    _truth: Any
+    _stop: bool
+    last_eval: dict[str, Any] | None
+    eval_history: list[tuple[int, float]]
+
+    def _greedy_fn(self, params: Any) -> Any:  # pragma: no cover - DQN defines it
+        raise NotImplementedError
+
+    def q_values(self, obs: Any) -> np.ndarray:  # pragma: no cover - DQN defines it
+        raise NotImplementedError
+
+    def epsilon(self, t: int, total: int) -> float:  # pragma: no cover - DQN defines it
+        raise NotImplementedError
+
+    def _start_envs(self) -> None:  # pragma: no cover - DQN defines it
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ evaluation
+    def _evaluation_env(self) -> Any:
+        if self._eval_env is None and self._atari is not None:
+            self._eval_env = self._atari.make_eval()
+        if self._eval_env is None:
+            try:
+                self._eval_env = copy_env(self.env)
+            except ConfigError:
+                self._eval_env = self.env  # no spec: the training episode restarts after
+        return self._eval_env
+
+    def evaluate(
+        self, episodes: int = 10, seed: int = 0, epsilon: float | None = None
+    ) -> EvalResult:
+        """Greedy return over ``episodes`` episodes (seeds ``seed .. seed+episodes-1``)."""
+        env = self._evaluation_env()
+        greedy = self._greedy_fn(self.params)
+        dtype = self.obs_dtype
+
+        def act(o: Any) -> int:
+            return int(greedy(np.asarray(o, dtype=dtype)[None])[0])
+
+        if epsilon is None:  # Atari: the Nature protocol's epsilon 0.05; else greedy
+            from markovrl.deep.atari import EVAL_EPSILON
+
+            epsilon = EVAL_EPSILON if self._atari is not None else 0.0
+        result = evaluate_policy_in_env(
+            env,
+            act,
+            episodes=episodes,
+            seed=seed,
+            epsilon=epsilon,
+            rng=np.random.default_rng(seed),
+        )
+        if env is self.env:
+            self.collector.obs = None
+        return result
+
+    def record(
+        self, path: str | Path, seed: int = 0, epsilon: float | None = None
+    ) -> dict[str, Any]:
+        """Write one evaluation episode as a GIF (``markovrl eval RUN --record FILE.gif``)."""
+        from markovrl.deep.atari import EVAL_EPSILON, greedy_actor, record_episode, render_env
+
+        if self._atari is not None:
+            env = self._atari.make_eval(render_mode="rgb_array")
+            eps = EVAL_EPSILON if epsilon is None else epsilon
+        else:
+            env = render_env(self.env)
+            eps = 0.0 if epsilon is None else epsilon
+        act = greedy_actor(self._greedy_fn(self.params), self.obs_dtype)
+        try:
+            return record_episode(env, act, str(path), seed=seed, epsilon=eps)
+        finally:
+            env.close()
+
+    # ------------------------------------------------------------------ periodic tasks
+    def _report(self, due: Due, total: int, run: Run | None, callbacks: list[Callback]) -> bool:
+        """Periodic evaluation, metrics, checkpoint and callbacks; True when a callback stops."""
+        cfg, now = self.config, self.num_timesteps
+        if now >= due.eval:
+            due.eval += cfg.eval_every
+            self._periodic_eval(now, run)
+        if now >= due.log:
+            due.log += cfg.log_interval
+            self._check_losses()
+            if run is not None:
+                seconds = time.perf_counter() - due.t_start
+                run.log(now, **self._metrics(total, seconds, now - due.steps_start))
+        if now >= due.checkpoint:
+            due.checkpoint += cfg.checkpoint_every
+            if run is not None:
+                self._check_losses()
+                self.save(Path(run.path) / CHECKPOINT)
+        if callbacks:
+            m = {"episodes": self.collector.episodes, "n_updates": self.n_updates}
+            return any(cb(now, m) is False for cb in callbacks)
+        return False
+
+    def _periodic_eval(self, now: int, run: Run | None) -> None:
+        res = self.evaluate(self.config.periodic_eval_episodes, seed=10_000)
+        self.last_eval = {"step": now, **res.as_dict()}
+        self.eval_history.append((now, res.mean_return))
+        if self.collector.obs is None:  # evaluated in the training env itself
+            self._start_envs()
+        if run is not None:
+            run.log(now, **{"eval/mean_return": res.mean_return, "eval/std_return": res.std_return})
+        if self.on_eval is not None:
+            self.on_eval(now, res)
+
+    def _summary(
+        self, due: Due, total: int, run: Run | None, stopped_by_callback: bool
+    ) -> dict[str, Any]:
+        self._check_losses()
+        if run is not None and run.metrics.rows == 0 and not self._stop:
+            # a run (budget) shorter than its log interval
+            run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
+        seconds = time.perf_counter() - due.t_start
+        steps = self.num_timesteps - due.steps_start
+        returns = self.collector.recent_returns
+        out: dict[str, Any] = {
+            "steps": self.num_timesteps,
+            "episodes": self.collector.episodes,
+            "n_updates": self.n_updates,
+            "steps_per_second": steps / seconds if seconds > 0 else None,
+            "mean_return_last_100": float(np.mean(returns)) if returns else None,
+            "last_loss": self._last_loss,
+            "stopped_early": stopped_by_callback,
+        }
+        if self.last_eval is not None:
+            out["last_eval"] = self.last_eval
+        return out
+
+    def _check_losses(self) -> None:
+        """Raise :class:`TrainingDiverged` if a loss since the last check was NaN or infinite."""
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        for step, first_update, dev in pending:
+            losses = np.asarray(dev)
+            bad = ~np.isfinite(losses)
+            if bad.any():
+                k = int(np.argmax(bad))
+                last = self._last_finite if k == 0 else (step, float(losses[k - 1]))
+                tail = (
+                    f"; the last finite loss was {last[1]:.6g} (at step {last[0]})"
+                    if last is not None
+                    else "; no finite loss was seen"
+                )
+                raise TrainingDiverged(
+                    f"DQN loss became {losses[k]} at step {step} (update {first_update + k + 1})"
+                    f"{tail}; the last good checkpoint (if any) is kept. Try a smaller learning_rate."
+                )
+            self._last_loss = float(losses.mean())
+            self._last_finite = (step, self._last_loss)
+
+    # ------------------------------------------------------------------ metrics
+    def metric_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
+        cols = [
+            "train/episodes",
+            "train/episode_return",
+            "train/episode_length",
+            "train/episode_return_100",
+            "train/epsilon",
+            "train/n_updates",
+            "train/loss",
+            "train/mean_q",
+        ]
+        if self._ground_truth():
+            cols += [
+                "truth/q_error_inf",
+                "truth/v_greedy_s0",
+                "truth/v_star_s0",
+                "truth/greedy_gap",
+            ]
+        if self.config.eval_every:
+            cols += ["eval/mean_return", "eval/std_return"]
+        return (*cols, "time/steps_per_second")
+
+    def _metrics(self, total: int, seconds: float, steps: int) -> dict[str, Any]:
+        c = self.collector
+        m: dict[str, Any] = {
+            "train/epsilon": self.epsilon(self.num_timesteps, total)
+            if self.num_timesteps >= self.config.learning_starts
+            else 1.0,
+            "train/episodes": c.episodes,
+            "train/n_updates": self.n_updates,
+            "time/steps_per_second": steps / seconds if seconds > 0 else 0.0,
+        }
+        if self._last_loss is not None:
+            m["train/loss"] = self._last_loss
+        # the episodes that ended since the last row (at most the last 100 are kept)
+        k = min(c.episodes - self._row_episodes, len(c.recent_returns))
+        self._row_episodes = c.episodes
+        if k > 0:
+            m["train/episode_return"] = float(np.mean(list(c.recent_returns)[-k:]))
+            m["train/episode_length"] = float(np.mean(list(c.recent_lengths)[-k:]))
+        if c.recent_returns:
+            m["train/episode_return_100"] = float(np.mean(c.recent_returns))
+        m.update(self._q_metrics())
+        return m
+
+    def _ground_truth(self) -> Any:
+        """``(GroundTruth, every state's observation)`` where the env has an exact model, else False."""
+        if self._truth is None:
+            self._truth = False
+            try:
+                from markovrl.mdp import TabularMDP
+                from markovrl.planning.truth import GroundTruth
+
+                mdp = TabularMDP.from_gymnasium(self.env, self.config.gamma)
+                u = self.env.unwrapped
+                if hasattr(u, "observations"):
+                    all_obs = np.asarray(u.observations())
+                elif self.one_hot:
+                    all_obs = np.arange(mdp.n_states)
+                else:
+                    all_obs = None
+                if all_obs is not None and len(all_obs) == mdp.n_states and mdp.n_states <= 100_000:
+                    self._truth = (GroundTruth(mdp), all_obs)
+            except (MarkovRLError, ValueError, TypeError, AttributeError, RuntimeError):
+                self._truth = False
+        return self._truth
+
+    def _q_metrics(self) -> dict[str, float]:
+        """Mean Q, and with an exact model ``||Q - Q*||_inf`` and the greedy policy's value.
+
+        With a model (markovrl's grids, toy-text envs) the network is evaluated at every
+        state and measured by :class:`markovrl.planning.truth.GroundTruth`; otherwise mean Q
+        is taken over the current observations. Nothing here draws from a training RNG.
+        """
+        if self._ground_truth():
+            truth, all_obs = self._truth
+            q = np.asarray(self.q_values(all_obs), dtype=np.float64)
+            out = {"train/mean_q": float(np.mean(q.max(axis=1)[~truth.mdp.terminal]))}
+            out.update({f"truth/{k}": v for k, v in truth.measure(q).items()})
+            return out
+        if self.collector.obs is not None:
+            q = self.q_values(self.collector.obs)
+            return {"train/mean_q": float(np.mean(np.max(q, axis=-1)))}
+        return {}
+
+    # ------------------------------------------------------------------ checkpoints
+    def _model_arrays(self) -> dict[str, np.ndarray]:
+        """The network, target network, optimiser state and JAX key as named host arrays."""
+        import jax
+
+        arrays: dict[str, np.ndarray] = {}
+        arrays.update(flatten_tree(jax.device_get(self.params), "params"))
+        arrays.update(flatten_tree(jax.device_get(self.target_params), "target"))
+        for i, leaf in enumerate(jax.tree.leaves(jax.device_get(self.opt_state))):
+            arrays[f"opt/{i}"] = np.asarray(leaf)
+        arrays["jax_key"] = np.asarray(self._key)
+        return arrays
+
+    def save(self, directory: str | Path) -> Path:
+        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` restores exactly."""
+        import jax
+
+        c = self.collector
+        arrays = self._model_arrays()
+        arrays.update(self.buffer.state_arrays())
+        starts, env_arrays = c.episode_state()
+        arrays.update(env_arrays)
+        state = {
+            "algo": "dqn",
+            "env_id": getattr(getattr(self.env, "spec", None), "id", None),
+            "config": config_to_dict(self.config),
+            "counters": {
+                "num_timesteps": self.num_timesteps,
+                "n_calls": self.n_calls,
+                "n_updates": self.n_updates,
+                "episodes": c.episodes,
+                "target_dirty": self._target_dirty,
+                "row_episodes": self._row_episodes,
+            },
+            "rng": self.rng.bit_generator.state,
+            "act_rng": self._act_rng.bit_generator.state,
+            "replay": self.buffer.state_dict(),
+            "envs": starts,
+            "recent_returns": list(c.recent_returns),
+            "recent_lengths": list(c.recent_lengths),
+            "last_loss": self._last_loss,
+            "last_eval": self.last_eval,
+            "eval_history": self.eval_history,
+            "n_opt_leaves": len(jax.tree.leaves(self.opt_state)),
+        }
+        return save_checkpoint(directory, arrays, state)
+
+    @classmethod
+    def load(cls, directory: str | Path, env: Any = None) -> Any:
+        """Rebuild an agent from :meth:`save`'s checkpoint (``env`` defaults to the saved id)."""
+        arrays, state = load_checkpoint(directory)
+        if state.get("algo") != "dqn":
+            raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
+        check_state(state, _STATE_SCHEMA, directory)
+        check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
+        cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
+        if env is None:
+            if not state.get("env_id"):
+                raise CheckpointError(f"checkpoint {directory} names no environment; pass env=")
+            from markovrl.envs.make import make_env
+
+            env = make_env(state["env_id"])
+        agent = cls(env, cfg)  # type: ignore[call-arg]
+        # every array as this agent's own, exactly: nothing is reshaped or cast
+        check_arrays(arrays, agent._model_arrays(), directory)
+        try:
+            agent._restore_model(arrays)
+            agent._restore_run(arrays, state, directory)
+        except KeyError as exc:
+            raise CheckpointError(f"checkpoint {directory} is missing {exc}") from None
+        return agent
+
+    def _restore_model(self, arrays: dict[str, np.ndarray]) -> None:
+        import jax
+        import jax.numpy as jnp
+
+        self.params = _tree_from(self.params, arrays, "params")
+        self.target_params = _tree_from(self.target_params, arrays, "target")
+        treedef: Any = jax.tree.structure(self.opt_state)
+        leaves = [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
+        self.opt_state = jax.tree.unflatten(treedef, leaves)
+        self._key = jnp.asarray(arrays["jax_key"])
+
+    def _restore_run(
+        self, arrays: dict[str, np.ndarray], state: dict[str, Any], directory: str | Path
+    ) -> None:
+        c = state["counters"]
+        self.num_timesteps = int(c["num_timesteps"])
+        self.n_calls = int(c["n_calls"])
+        self.n_updates = int(c["n_updates"])
+        self.collector.episodes = int(c["episodes"])
+        self._target_dirty = bool(c["target_dirty"])
+        restore_rng(self.rng, state["rng"], "rng", directory)
+        restore_rng(self._act_rng, state["act_rng"], "act_rng", directory)
+        self.buffer.load_state(arrays, state["replay"])
+        self.collector.recent_returns.extend(float(x) for x in state.get("recent_returns", []))
+        self.collector.recent_lengths.extend(int(x) for x in state.get("recent_lengths", []))
+        self._row_episodes = int(c.get("row_episodes", self.collector.episodes))
+        self._last_loss = state.get("last_loss")
+        self.last_eval = state.get("last_eval")
+        self.eval_history = [(int(a), float(b)) for a, b in state.get("eval_history", [])]
+        if state.get("envs"):
+            self.collector.restore(state["envs"], arrays)
