@@ -109,3 +109,49 @@ def test_actor_critic_split_by_a_stop_is_bit_identical(algo, stop, tmp_path_fact
     if algo == "ppo":
         overrides.update(batch_size=32, n_epochs=2)
     _stop_then_resume(algo, 640, overrides, stop, tmp_path_factory.mktemp(algo))
+
+
+# deep learners: schedules (epsilon, step size, clip range) span the run's horizon,
+# ``schedule_steps``, fixed when the run is created; so a run created for N steps with a
+# first budget of k, resumed to N, is the run trained to N at once
+DQN_SMALL = {"net_arch": (16,), "learning_starts": 100, "log_interval": 100, "eval_every": 250,
+             "periodic_eval_episodes": 2, "buffer_size": 1000, "batch_size": 16,
+             "exploration_fraction": 0.5}  # fmt: skip
+PPO_SMALL = {"net_arch": (16,), "n_envs": 2, "n_steps": 32, "batch_size": 32, "n_epochs": 2,
+             "log_interval": 128, "eval_every": 256, "periodic_eval_episodes": 2,
+             "lr_schedule": "linear", "clip_schedule": "linear"}  # fmt: skip
+
+
+def _split_by_budget(algo, horizon, first, overrides, root):
+    whole = resolve(algo, "CartPole-v1", steps=horizon, seed=3, overrides=overrides)
+    train(whole, out=root / "whole", eval_episodes=0)
+    part = resolve(algo, "CartPole-v1", steps=first, seed=3,
+                   overrides={**overrides, "schedule_steps": horizon})  # fmt: skip
+    train(part, out=root / "split", eval_episodes=0)
+    resume(root / "split", steps=horizon, eval_episodes=0)
+    _same_runs(root / "whole", root / "split")
+
+
+@FEW
+@given(first=st.integers(100, 599))  # (a first budget under log_interval logs a row of its own)
+def test_dqn_split_by_budget_is_bit_identical(first, tmp_path_factory):
+    pytest.importorskip("jax")
+    _split_by_budget("dqn", 600, first, DQN_SMALL, tmp_path_factory.mktemp("dqn"))
+
+
+@FEW
+@given(rollouts=st.integers(2, 9))  # a budget of whole rollouts (64 steps), 2 for a first row
+def test_ppo_split_by_budget_is_bit_identical(rollouts, tmp_path_factory):
+    pytest.importorskip("jax")
+    _split_by_budget("ppo", 640, 64 * rollouts, PPO_SMALL, tmp_path_factory.mktemp("ppo"))
+
+
+def test_a_fresh_deep_run_fixes_its_horizon_at_its_budget(tmp_path):
+    pytest.importorskip("jax")
+    from markovrl.runs import Run
+
+    spec = resolve("ppo", "CartPole-v1", steps=256, seed=3, overrides=PPO_SMALL)
+    train(spec, out=tmp_path / "r", eval_episodes=0)
+    assert Run.open(tmp_path / "r").read_config()["agent"]["schedule_steps"] == 256
+    _, state = load_checkpoint(tmp_path / "r" / "checkpoint")
+    assert state["config"]["schedule_steps"] == 256  # and a resume keeps it

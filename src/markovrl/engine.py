@@ -162,7 +162,8 @@ class BestCheckpoint:
 
     The learner calls it (``agent.on_eval(step, result)``) after each periodic
     evaluation, at a point where its state is consistent (as RL Zoo's ``EvalCallback``
-    keeps ``best_model``). ``best.json`` beside it records the step and evaluation; a
+    keeps ``best_model``). A learner with ``save_policy`` writes only what evaluating
+    its policy needs there (DQN: theta, not its replay memory); the others, ``save``. ``best.json`` beside it records the step and evaluation; a
     resumed run goes on from that record, so ``best/`` is the best of the whole run.
     """
 
@@ -175,7 +176,8 @@ class BestCheckpoint:
     def __call__(self, step: int, result: Any) -> None:
         if self.record is not None and not result.mean_return > self.record["mean_return"]:
             return
-        self.agent.save(self.path)
+        # what evaluation needs (a deep learner's parameters), else the learner's checkpoint
+        getattr(self.agent, "save_policy", self.agent.save)(self.path)
         self.record = {
             "step": int(step),
             "mean_return": float(result.mean_return),

@@ -10,6 +10,7 @@ run from its checkpoint. The command line and the sweep runner both call these.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -110,7 +111,12 @@ def resolve(
     seed: int | None = None,
     device: str = "auto",
 ) -> TrainSpec:
-    """Merge preset < config file < overrides (< seed) into a validated :class:`TrainSpec`."""
+    """Merge preset < config file < overrides (< seed) into a validated :class:`TrainSpec`.
+
+    A learner whose schedules span the run (``schedule_steps``: DQN's epsilon, A2C's and
+    PPO's linear step size and clip range) gets the step budget as their horizon unless
+    one is set.
+    """
     info = get_algorithm(algo)
     if info.model == "model-based":
         raise ConfigError(f"{info.name} plans with a model: use `markovrl solve ENV_ID`")
@@ -142,6 +148,10 @@ def resolve(
         steps, episodes = budget.get("steps"), budget.get("episodes")
     if steps is None and episodes is None:
         raise ConfigError("give a budget: --steps N or --episodes N")
+    if getattr(cfg, "schedule_steps", None) == 0 and steps is not None:
+        # the schedules' horizon, fixed as the run is created and kept on resume: a run
+        # trained to k steps and resumed to its horizon N is the run trained to N at once
+        cfg = dataclasses.replace(cfg, schedule_steps=steps)
     return TrainSpec(info, cls, cfg, env_id, kwargs, steps, episodes, preset, device)
 
 

@@ -514,8 +514,17 @@ class OnPolicyConfig:
             "the speed work of markovrl.deep.fast (false: the plain path, same maths)"
         ),
     )
+    schedule_steps: int = field(
+        default=0,
+        metadata=described(
+            "env steps the linear schedules span (0: the budget; a run fixes it when"
+            " created and keeps it on resume)"
+        ),
+    )
 
     def __post_init__(self) -> None:
+        if self.schedule_steps < 0:
+            raise ConfigError(f"schedule_steps must be >= 0; got {self.schedule_steps}")
         for name in ("n_envs", "n_steps", "log_interval", "periodic_eval_episodes"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
@@ -787,7 +796,12 @@ class OnPolicyAgent(Predictor):
         cache_key = (
             type(self),
             dataclasses.replace(
-                self.config, seed=0, log_interval=1, eval_every=0, periodic_eval_episodes=1
+                self.config,
+                seed=0,
+                log_interval=1,
+                eval_every=0,
+                periodic_eval_episodes=1,
+                schedule_steps=0,
             ),
             self.discrete,
             self.action_dim,
@@ -971,6 +985,7 @@ class OnPolicyAgent(Predictor):
 
         cfg = self.config
         collector = self._ensure_collector()
+        horizon = max(cfg.schedule_steps, total_steps)  # the steps the schedules span
         log_every = max(1, cfg.log_interval // (cfg.n_envs * cfg.n_steps))
         eval_every = cfg.eval_every
         row = _Row(
@@ -984,13 +999,18 @@ class OnPolicyAgent(Predictor):
         with progress(total_steps, f"{self.algo} steps", show_progress) as bar:
             bar.update(self.steps)
             while self.steps < total_steps and not stopped:
-                rollout, self._key = collector.collect(cfg.n_steps, self._key)  # n_envs x n_steps
+                # n_envs x n_steps (the last rollout shorter: the run ends at its budget)
+                n_steps = min(cfg.n_steps, -(-(total_steps - self.steps) // cfg.n_envs))
+                rollout, self._key = collector.collect(n_steps, self._key)
                 self._count_episodes(rollout)
-                m, batch, lr = self._update(rollout, total_steps)  # GAE, then the loss's step
+                m, batch, lr = self._update(rollout, horizon)  # GAE, then the loss's step
                 bar.update(self.steps, f"return {np.mean(recent):.1f}" if recent else None)
                 evaluated = self._periodic_eval(row, run) if self.steps >= row.next_eval else {}
-                short = self.steps >= total_steps and run is not None and run.metrics.rows == 0
-                if self.updates % log_every == 0 or short:  # rows on a grid of updates
+                # rows on a grid of updates, and the last, partial interval's at the end
+                # (not where the budget ends before the horizon: a run meant to go on)
+                last = self.steps >= total_steps and run is not None
+                last = last and (total_steps >= horizon or run.metrics.rows == 0)
+                if self.updates % log_every == 0 or last:
                     metrics = self._log_row(m, batch, lr, row, run)
                 for cb in callbacks or []:
                     info = {
@@ -1014,8 +1034,7 @@ class OnPolicyAgent(Predictor):
         return out
 
     def _count_episodes(self, rollout: Rollout) -> None:
-        cfg = self.config
-        self.steps += cfg.n_envs * cfg.n_steps
+        self.steps += rollout.rewards.size  # n_envs x the rollout's steps
         self._episodes_done += len(rollout.episode_returns)
         self._recent[:] = (self._recent + rollout.episode_returns)[-100:]
         self._row_returns += rollout.episode_returns  # episodes ended since the last log row

@@ -28,9 +28,7 @@ agent's run-facing half, :class:`~markovrl.deep.dqn_bookkeeping.DQNBookkeeping`.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import warnings
 from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -246,11 +244,15 @@ class DQN(DQNBookkeeping, Predictor):
         from markovrl.deep.networks import QNetwork
 
         cfg = self.config
-        self.net = network if network is not None else QNetwork(
-            n_actions=self.n_actions,
-            torso=cfg.network,
-            features=tuple(cfg.net_arch),
-            dueling=cfg.dueling,
+        self.net = (
+            network
+            if network is not None
+            else QNetwork(
+                n_actions=self.n_actions,
+                torso=cfg.network,
+                features=tuple(cfg.net_arch),
+                dueling=cfg.dueling,
+            )
         )
         self._fns = _functions(
             self.net,
@@ -297,7 +299,7 @@ class DQN(DQNBookkeeping, Predictor):
         return self.collector.recent_returns
 
     def epsilon(self, t: int, total: int) -> float:
-        """The exploration rate at env step ``t`` of a run of ``total`` steps."""
+        """The exploration rate at env step ``t`` of schedules spanning ``total`` steps."""
         c = self.config  # linear from the initial to the final value over the decay's span
         span = max(c.exploration_steps or c.exploration_fraction * total, 1e-12)
         eps0, eps1 = c.exploration_initial_eps, c.exploration_final_eps
@@ -358,7 +360,6 @@ class DQN(DQNBookkeeping, Predictor):
         :mod:`markovrl.engine` sets on SIGINT/SIGTERM) ends it after the env step under
         way, where :meth:`save` takes everything a resumed run needs.
         """
-        cfg = self.config
         if total_steps is None:
             raise ConfigError(
                 "DQN needs a step budget (--steps N): its epsilon schedule spans the run"
@@ -366,20 +367,7 @@ class DQN(DQNBookkeeping, Predictor):
         total = int(total_steps)
         if total < 1:
             raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
-        if cfg.learning_starts >= total and cfg.short_runs == "shrink":
-            lowered = max(total // 10, cfg.batch_size)
-            if lowered < total:
-                warnings.warn(
-                    f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps; "
-                    f"learning starts after {lowered} steps instead (short_runs='shrink')",
-                    UserWarning,
-                    stacklevel=2,
-                )
-                self.config = cfg = dataclasses.replace(cfg, learning_starts=lowered)
-        if cfg.learning_starts >= total:
-            raise ConfigError(
-                f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
-            )
+        self.config = self.config.for_run(self.config.horizon(total))
         return self._learn(total, episodes, run, callbacks or [], show_progress)
 
     def _learn(
@@ -394,6 +382,7 @@ class DQN(DQNBookkeeping, Predictor):
         from markovrl.runs import progress
 
         cfg, envs = self.config, self.collector
+        horizon = cfg.horizon(total)  # the steps epsilon's (and beta's) schedule spans
         if envs.obs is None:
             self._start_envs()
         self._set_state(self._device_state())
@@ -404,15 +393,15 @@ class DQN(DQNBookkeeping, Predictor):
             while self.num_timesteps < total:
                 if episodes is not None and envs.episodes >= episodes:
                     break
-                actions = self._epsilon_greedy(total)  # a_t, epsilon-greedy in Q(s_t, . ; theta)
+                actions = self._epsilon_greedy(horizon)  # a_t, epsilon-greedy in Q(s_t, . ; theta)
                 self.buffer.add(*envs.step(actions))  # r_t, s_t+1; (s, a, r, s') into D
                 self.num_timesteps += len(actions)
                 self.n_calls += 1
                 if self._target_due():  # theta- <- theta every C env steps (SB3's unit)
                     self._update_target()
                 if self.n_calls % cfg.train_freq == 0 and self.num_timesteps > cfg.learning_starts:
-                    self._train(total)  # minibatch from D, y, L(theta), optimiser step
-                if self._report(due, total, run, callbacks):
+                    self._train(horizon)  # minibatch from D, y, L(theta), optimiser step
+                if self._report(due, horizon, run, callbacks):
                     stopped_by_callback = True
                     break
                 if self.num_timesteps >= due.bar:
@@ -422,7 +411,7 @@ class DQN(DQNBookkeeping, Predictor):
                 if self._stop:
                     break
             bar.update(self.num_timesteps)
-        return self._summary(due, total, run, stopped_by_callback)
+        return self._summary(due, total, horizon, run, stopped_by_callback)
 
     def _start_envs(self) -> None:
         """First reset (env i seeded ``seed * 1000 + i``), or rebuild the saved episodes."""
@@ -431,7 +420,7 @@ class DQN(DQNBookkeeping, Predictor):
         if sync is not None:  # frame replay: an episode cut here has no next frame
             sync(obs)
 
-    def _epsilon_greedy(self, total: int) -> list[int]:
+    def _epsilon_greedy(self, horizon: int) -> list[int]:
         """Each env's action: uniform with probability epsilon (always before learning), else greedy."""
         n, n_actions = len(self.collector.envs), self.n_actions
         # one draw per env for "explore?", one for the random action: uniform on
@@ -441,7 +430,7 @@ class DQN(DQNBookkeeping, Predictor):
         uniform = [min(int(draws[n + i] * n_actions), n_actions - 1) for i in range(n)]
         if self.num_timesteps < self.config.learning_starts:
             return uniform
-        eps = self.epsilon(self.num_timesteps, total)
+        eps = self.epsilon(self.num_timesteps, horizon)
         explore = [draws[i] < eps for i in range(n)]
         if all(explore):
             return uniform
@@ -462,13 +451,13 @@ class DQN(DQNBookkeeping, Predictor):
         self._set_state((params, self._fns["polyak"](target, params), opt_state, n))
         self._target_dirty = False
 
-    def _train(self, total: int) -> None:
+    def _train(self, horizon: int) -> None:
         """``gradient_steps`` minibatches from D, each one optimiser step on L(theta)."""
         cfg, buf = self.config, self.buffer
         beta = None
         if buf.prioritized:  # importance-sampling exponent, annealed to 1 over the run
             beta = cfg.priority_beta + (1.0 - cfg.priority_beta) * min(
-                1.0, self.num_timesteps / total
+                1.0, self.num_timesteps / horizon
             )
         batch = buf.sample(self.rng, cfg.batch_size, n_batches=cfg.gradient_steps, beta=beta)
         state, (losses, deltas) = self._fns["train_phase"](self._state, batch)

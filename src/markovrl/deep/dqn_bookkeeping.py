@@ -54,6 +54,7 @@ _STATE_SCHEMA: dict[str, Any] = {
     "last_loss": (float, int, type(None)),
     "eval_history": list,
 }
+_POLICY_SCHEMA: dict[str, Any] = {"config": dict, "counters": dict}
 _COUNTERS_SCHEMA: dict[str, Any] = {
     "num_timesteps": COUNTER,
     "n_calls": COUNTER,
@@ -73,6 +74,7 @@ class Due:
     bar: int
     t_start: float
     steps_start: int
+    logged: int = -1  # the env step of the last metrics row this call logged
 
     @classmethod
     def after(cls, now: int, cfg: DQNConfig) -> Due:
@@ -202,7 +204,7 @@ class DQNBookkeeping:
             env.close()
 
     # ------------------------------------------------------------------ periodic tasks
-    def _report(self, due: Due, total: int, run: Run | None, callbacks: list[Callback]) -> bool:
+    def _report(self, due: Due, horizon: int, run: Run | None, callbacks: list[Callback]) -> bool:
         """Periodic evaluation, metrics, checkpoint and callbacks; True when a callback stops."""
         cfg, now = self.config, self.num_timesteps
         if now >= due.eval:
@@ -213,7 +215,8 @@ class DQNBookkeeping:
             self._check_losses()
             if run is not None:
                 seconds = time.perf_counter() - due.t_start
-                run.log(now, **self._metrics(total, seconds, now - due.steps_start))
+                run.log(now, **self._metrics(horizon, seconds, now - due.steps_start))
+                due.logged = now
         if now >= due.checkpoint:
             due.checkpoint += cfg.checkpoint_every
             if run is not None:
@@ -236,14 +239,13 @@ class DQNBookkeeping:
             self.on_eval(now, res)
 
     def _summary(
-        self, due: Due, total: int, run: Run | None, stopped_by_callback: bool
+        self, due: Due, total: int, horizon: int, run: Run | None, stopped_by_callback: bool
     ) -> dict[str, Any]:
         self._check_losses()
-        if run is not None and run.metrics.rows == 0 and not self._stop:
-            # a run (budget) shorter than its log interval
-            run.log(self.num_timesteps, **self._metrics(total, 0.0, 0))
         seconds = time.perf_counter() - due.t_start
         steps = self.num_timesteps - due.steps_start
+        if run is not None and self._last_row_due(due, total, horizon, run):
+            run.log(self.num_timesteps, **self._metrics(horizon, seconds, steps))
         returns = self.collector.recent_returns
         out: dict[str, Any] = {
             "steps": self.num_timesteps,
@@ -257,6 +259,19 @@ class DQNBookkeeping:
         if self.last_eval is not None:
             out["last_eval"] = self.last_eval
         return out
+
+    def _last_row_due(self, due: Due, total: int, horizon: int, run: Run) -> bool:
+        """Whether the run's end logs the last, partial interval's row.
+
+        Every run that ends (its budget used up, an episode budget reached, a callback's
+        stop) logs one, unless its last row is at this step already; a stop request
+        (SIGINT/SIGTERM) does not, nor does a run whose budget ends before its schedules'
+        horizon (one meant to be resumed: its rows stay those of the unbroken run), unless
+        it has logged no row at all.
+        """
+        if (self._stop and self.num_timesteps < total) or due.logged == self.num_timesteps:
+            return False
+        return run.metrics.rows == 0 or total >= horizon
 
     def _check_losses(self) -> None:
         """Raise :class:`TrainingDiverged` if a loss since the last check was NaN or infinite."""
@@ -305,10 +320,10 @@ class DQNBookkeeping:
             cols += ["eval/mean_return", "eval/std_return"]
         return (*cols, "time/steps_per_second")
 
-    def _metrics(self, total: int, seconds: float, steps: int) -> dict[str, Any]:
+    def _metrics(self, horizon: int, seconds: float, steps: int) -> dict[str, Any]:
         c = self.collector
         m: dict[str, Any] = {
-            "train/epsilon": self.epsilon(self.num_timesteps, total)
+            "train/epsilon": self.epsilon(self.num_timesteps, horizon)
             if self.num_timesteps >= self.config.learning_starts
             else 1.0,
             "train/episodes": c.episodes,
@@ -394,14 +409,7 @@ class DQNBookkeeping:
             "algo": "dqn",
             "env_id": getattr(getattr(self.env, "spec", None), "id", None),
             "config": config_to_dict(self.config),
-            "counters": {
-                "num_timesteps": self.num_timesteps,
-                "n_calls": self.n_calls,
-                "n_updates": self.n_updates,
-                "episodes": c.episodes,
-                "target_dirty": self._target_dirty,
-                "row_episodes": self._row_episodes,
-            },
+            "counters": self._counters(),
             "rng": self.rng.bit_generator.state,
             "act_rng": self._act_rng.bit_generator.state,
             "replay": self.buffer.state_dict(),
@@ -415,13 +423,47 @@ class DQNBookkeeping:
         }
         return save_checkpoint(directory, arrays, state)
 
+    def _counters(self) -> dict[str, Any]:
+        return {
+            "num_timesteps": self.num_timesteps,
+            "n_calls": self.n_calls,
+            "n_updates": self.n_updates,
+            "episodes": self.collector.episodes,
+            "target_dirty": self._target_dirty,
+            "row_episodes": self._row_episodes,
+        }
+
+    def save_policy(self, directory: str | Path) -> Path:
+        """Write what evaluating the greedy policy needs: theta, the settings and the counters.
+
+        The engine's ``best/`` is such a checkpoint (no theta-minus, optimiser state,
+        replay memory, RNG states or episodes): :meth:`load` gives an agent that acts
+        and evaluates as this one; training it again starts those afresh.
+        """
+        import jax
+
+        arrays = flatten_tree(jax.device_get(self.params), "params")
+        state = {
+            "algo": "dqn",
+            "policy_only": True,
+            "env_id": getattr(getattr(self.env, "spec", None), "id", None),
+            "config": config_to_dict(self.config),
+            "counters": self._counters(),
+            "last_eval": self.last_eval,
+        }
+        return save_checkpoint(directory, arrays, state)
+
     @classmethod
     def load(cls, directory: str | Path, env: Any = None) -> Any:
-        """Rebuild an agent from :meth:`save`'s checkpoint (``env`` defaults to the saved id)."""
+        """Rebuild an agent from :meth:`save`'s (or :meth:`save_policy`'s) checkpoint.
+
+        ``env`` defaults to the environment id the checkpoint names.
+        """
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != "dqn":
             raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
-        check_state(state, _STATE_SCHEMA, directory)
+        policy_only = state.get("policy_only") is True
+        check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
         if env is None:
@@ -431,6 +473,9 @@ class DQNBookkeeping:
 
             env = make_env(state["env_id"])
         agent = cls(env, cfg)  # type: ignore[call-arg]
+        if policy_only:
+            agent._restore_policy(arrays, state, directory)
+            return agent
         # every array as this agent's own, exactly: nothing is reshaped or cast
         check_arrays(arrays, agent._model_arrays(), directory)
         try:
@@ -439,6 +484,18 @@ class DQNBookkeeping:
         except KeyError as exc:
             raise CheckpointError(f"checkpoint {directory} is missing {exc}") from None
         return agent
+
+    def _restore_policy(
+        self, arrays: dict[str, np.ndarray], state: dict[str, Any], directory: str | Path
+    ) -> None:
+        import jax
+
+        check_arrays(arrays, flatten_tree(jax.device_get(self.params), "params"), directory)
+        self.params = self.target_params = _tree_from(self.params, arrays, "params")
+        c = state["counters"]
+        self.num_timesteps, self.n_calls = int(c["num_timesteps"]), int(c["n_calls"])
+        self.n_updates, self.collector.episodes = int(c["n_updates"]), int(c["episodes"])
+        self.last_eval = state.get("last_eval")
 
     def _restore_model(self, arrays: dict[str, np.ndarray]) -> None:
         import jax

@@ -12,7 +12,9 @@ config asks for.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -149,6 +151,13 @@ class DQNConfig:
             "learning_starts beyond the run: refuse, or learn after 10% of it (warns)"
         ),
     )
+    schedule_steps: int = field(
+        default=0,
+        metadata=described(
+            "env steps the schedules (epsilon, beta) span (0: the budget; a run fixes it"
+            " when created and keeps it on resume)"
+        ),
+    )
 
     def __post_init__(self) -> None:
         def need(ok: bool, key: str, what: str) -> None:
@@ -201,11 +210,41 @@ class DQNConfig:
             "must be auto, transitions or frames",
         )
         need(self.short_runs in ("refuse", "shrink"), "short_runs", "must be refuse or shrink")
+        need(self.schedule_steps >= 0, "schedule_steps", "must be >= 0")
         for key, allowed in _CHOICES.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(
                     f"{key} must be one of {', '.join(allowed)}; got {getattr(self, key)!r}"
                 )
+
+    def horizon(self, total: int) -> int:
+        """The env steps the schedules span in a run of ``total``: ``schedule_steps``, or the
+        budget when that is larger (a run extended past its horizon stretches them to it)."""
+        return max(self.schedule_steps, int(total))
+
+    def for_run(self, total: int) -> DQNConfig:
+        """These settings for a run whose schedules span ``total`` steps: learning must
+        start within it (``short_runs="shrink"`` lowers ``learning_starts`` to 10%, warning).
+
+        Raises:
+            ConfigError: ``learning_starts`` is at or beyond ``total``.
+        """
+        cfg = self
+        if cfg.learning_starts >= total and cfg.short_runs == "shrink":
+            lowered = max(total // 10, cfg.batch_size)
+            if lowered < total:
+                warnings.warn(
+                    f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps; "
+                    f"learning starts after {lowered} steps instead (short_runs='shrink')",
+                    UserWarning,
+                    stacklevel=3,
+                )
+                cfg = dataclasses.replace(cfg, learning_starts=lowered)
+        if cfg.learning_starts >= total:
+            raise ConfigError(
+                f"learning_starts {cfg.learning_starts} is beyond the run of {total} steps"
+            )
+        return cfg
 
 
 def q_spaces(env: Any) -> tuple[tuple[int, ...], Any, int, int]:

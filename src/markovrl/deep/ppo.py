@@ -27,6 +27,7 @@ of an uninterrupted one on the same machine
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
@@ -123,8 +124,6 @@ class PPO(OnPolicyAgent):
     def _make_update(self) -> Any:
         cfg = self.config
         tx = self.tx
-        n = cfg.n_envs * cfg.n_steps
-        n_mb = n // cfg.batch_size
         net, discrete = self.net, self.discrete
         target_kl = cfg.target_kl
         clip_vf = cfg.clip_range_vf
@@ -166,12 +165,13 @@ class PPO(OnPolicyAgent):
             theta: Any, opt_state: Any, batch: dict[str, Any], key: Any, lr: Any, extra: Any
         ) -> tuple[Any, Any, dict[str, Any]]:
             clip = extra["clip_range"]
+            n, n_mb, size = _minibatches(batch["advantages"].shape[0], cfg.batch_size)
 
             def epoch(carry: Any, k: Any) -> tuple[Any, dict[str, Any]]:
                 if n_mb == 1:  # one minibatch is the whole rollout: its order cannot matter
                     carry, aux = minibatch_step(carry, batch, None, clip, lr)
                     return carry, jax.tree_util.tree_map(lambda x: x[None], aux)
-                perm = jax.random.permutation(k, n).reshape(n_mb, cfg.batch_size)
+                perm = jax.random.permutation(k, n)[: n_mb * size].reshape(n_mb, size)
                 return jax.lax.scan(
                     lambda c, idx: minibatch_step(c, batch, idx, clip, lr), carry, perm
                 )
@@ -199,20 +199,19 @@ class PPO(OnPolicyAgent):
     def _looped_train_step(self) -> Any:
         """``train_step`` with the same key use and metrics as the scanned one, looped here."""
         cfg = self.config
-        n = cfg.n_envs * cfg.n_steps
-        n_mb = n // cfg.batch_size
         uses_key = self._update_uses_key()
         step = jax.jit(self._minibatch_step)
 
-        @jax.jit
-        def permutations(key: Any) -> tuple[Any, Any]:
+        @functools.partial(jax.jit, static_argnums=1)
+        def permutations(key: Any, rows: int) -> tuple[Any, Any]:
+            n, n_mb, size = _minibatches(rows, cfg.batch_size)
             if uses_key:
                 key, sub = jax.random.split(key)
             else:
                 sub = key
             keys = jax.random.split(sub, cfg.n_epochs)
             perm = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)
-            return key, perm.reshape(cfg.n_epochs, n_mb, cfg.batch_size)
+            return key, perm[:, : n_mb * size].reshape(cfg.n_epochs, n_mb, size)
 
         @jax.jit
         def metrics(aux: dict[str, Any], clip: Any) -> dict[str, Any]:
@@ -223,7 +222,9 @@ class PPO(OnPolicyAgent):
         ) -> tuple[Any, Any, Any, Any]:
             clip = extra["clip_range"]
             batch = jax.device_put(batch)
-            key, perms = permutations(key)
+            rows = int(batch["advantages"].shape[0])
+            n_mb = _minibatches(rows, cfg.batch_size)[1]
+            key, perms = permutations(key, rows)
             carry = (theta, opt_state, jnp.bool_(True))
             auxs = []
             for e in range(cfg.n_epochs):
@@ -235,6 +236,17 @@ class PPO(OnPolicyAgent):
             return carry[0], carry[1], key, metrics(stacked, clip)
 
         return train_step
+
+
+def _minibatches(n: int, batch_size: int) -> tuple[int, int, int]:
+    """``(rows, minibatches, their size)`` of an epoch over a rollout of ``n`` rows.
+
+    A whole rollout has ``n / batch_size`` minibatches of ``batch_size`` (the config
+    checks it divides); a run's last, shorter rollout has as many whole minibatches of
+    at least ``batch_size`` rows as fit (at least one), its few leftover rows unused.
+    """
+    n_mb = max(1, n // batch_size)
+    return n, n_mb, n // n_mb
 
 
 def _epoch_metrics(aux: dict[str, Any], clip: Any) -> dict[str, Any]:
