@@ -12,15 +12,13 @@ holds what the two algorithms share:
   :mod:`markovrl.deep.networks` for pixels), and :func:`forward`, which evaluates it
   inside the jitted functions (MLPs without flax's module machinery);
 - the two distributions as pure functions (log-probability, entropy, sample, mode);
-- :class:`RolloutCollector`, which steps a Gymnasium vector environment (same-step
-  autoreset) for ``n_steps`` and returns arrays with, per step, the value of the
-  observation each action actually led to, so truncated episodes bootstrap correctly in
-  :func:`markovrl.deep.advantages.gae`. MLP policies act on the host
-  (:class:`markovrl.deep.fast.host.HostActorCritic`, sampling from a numpy generator kept in
-  the checkpoint); GAE runs in numpy on the host, and the update (loss, gradient,
+- rollouts from :class:`~markovrl.deep.collector.RolloutCollector` (the shared collector
+  module, whose :class:`~markovrl.deep.collector.EpisodeRecorder` DQN uses too): per step,
+  the value of the observation each action actually led to, so truncated episodes
+  bootstrap correctly in :func:`markovrl.deep.advantages.gae`. MLP policies act on the
+  host (:class:`markovrl.deep.fast.host.HostActorCritic`, sampling from a numpy generator
+  kept in the checkpoint); GAE runs in numpy on the host, and the update (loss, gradient,
   optimiser) as one jitted function of the flat parameter vector ``theta``;
-- :class:`~markovrl.deep.collector.EpisodeRecorder` (shared with DQN), around each copy
-  of the environment, which remembers how its current episode began and the actions since;
 - :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
   :class:`~markovrl.deep.a2c.A2C` and :class:`~markovrl.deep.ppo.PPO` fill in with their
   own losses.
@@ -35,43 +33,37 @@ more steps give the weights of 2N steps in one go, bit for bit
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import flax.linen as nn
-import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from gymnasium import spaces
 
-from markovrl.agent import Callback, EvalResult, Predictor, evaluate_policy_in_env, preset_settings
-from markovrl.checkpoint import (
-    COUNTER,
-    check_arrays,
-    check_state,
-    flatten_tree,
-    load_checkpoint,
-    restore_rng,
-    save_checkpoint,
-    unflatten_tree,
-)
-from markovrl.config import config_from_mapping, config_to_dict, described
+from markovrl.agent import Callback, EvalResult, Predictor, preset_settings
+from markovrl.config import described
 from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
+from markovrl.deep.actor_critic_bookkeeping import OnPolicyBookkeeping, Row, explained_variance
 from markovrl.deep.advantages import gae
-from markovrl.deep.collector import EpisodeRecorder
+from markovrl.deep.collector import (
+    EpisodeRecorder,
+    Rollout,
+    RolloutCollector,
+    RunningMeanStd,
+    make_vector_env,
+)
 from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
 from markovrl.deep.fast.host import HostActorCritic
 from markovrl.deep.networks import NatureCNN, dense, mlp_layers
-from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, TrainingDiverged
+from markovrl.errors import ConfigError, EnvironmentMismatch
 
 __all__ = [
     "ActorCritic",
@@ -80,26 +72,11 @@ __all__ = [
     "OnPolicyConfig",
     "RolloutCollector",
     "RunningMeanStd",
+    "explained_variance",
     "make_vector_env",
 ]
 
-_STATE_SCHEMA: dict[str, Any] = {
-    "config": dict,
-    "steps": COUNTER,
-    "updates": COUNTER,
-    "episodes": COUNTER,
-    "envs": (list, type(None)),
-    "recent_returns": list,
-    "act_rng": (dict, type(None)),
-}
-
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
-
-
-def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
-    """``1 - Var(G - V) / Var(G)``: how much of the returns' variance the critic explains."""
-    var = float(np.var(returns))
-    return float(1.0 - np.var(returns - values) / (var + 1e-8))
 
 
 # --------------------------------------------------------------------------- networks
@@ -220,29 +197,6 @@ def dist_terms(
     return logp, ent, value
 
 
-# --------------------------------------------------------------------------- observations
-class RunningMeanStd:
-    """Running mean and variance of observations (parallel algorithm of Chan et al.)."""
-
-    def __init__(self, shape: tuple[int, ...]) -> None:
-        self.mean = np.zeros(shape, np.float64)
-        self.var = np.ones(shape, np.float64)
-        self.count = 1e-4
-
-    def update(self, x: np.ndarray) -> None:
-        bm, bv, bc = x.mean(0), x.var(0), x.shape[0]
-        delta = bm - self.mean
-        tot = self.count + bc
-        self.mean = self.mean + delta * bc / tot
-        m2 = self.var * self.count + bv * bc + delta**2 * self.count * bc / tot
-        self.var = m2 / tot
-        self.count = tot
-
-    def normalize(self, x: np.ndarray, clip: float = 10.0) -> np.ndarray:
-        out = (x - self.mean) / np.sqrt(self.var + 1e-8)
-        return np.clip(out, -clip, clip).astype(np.float32)
-
-
 def _encoder(space: spaces.Space[Any]) -> tuple[Callable[[Any], np.ndarray], tuple[int, ...]]:
     """How raw observations become network inputs: one-hot for Discrete, arrays for Box."""
     if isinstance(space, spaces.Discrete):
@@ -255,206 +209,6 @@ def _encoder(space: spaces.Space[Any]) -> tuple[Callable[[Any], np.ndarray], tup
     raise EnvironmentMismatch(
         f"actor-critic agents need a Box or Discrete observation space; got {space}"
     )
-
-
-# --------------------------------------------------------------------------- vector envs
-def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
-    """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
-
-    Autoreset is same-step: when an episode ends, ``step`` returns the first observation
-    of the next one and puts the last one in ``info["final_obs"]``. Each copy is wrapped
-    in an :class:`EpisodeRecorder` (``venv.envs[i]``), so a checkpoint can hold the
-    episodes under way and a resumed agent can rebuild them.
-    """
-    from gymnasium.vector import AutoresetMode, SyncVectorEnv
-
-    from markovrl.envs.make import make_env
-
-    fns: list[Callable[[], Any]]
-    if isinstance(env, str):
-        fns = [lambda: EpisodeRecorder(make_env(env)) for _ in range(n_envs)]
-    elif getattr(env, "spec", None) is not None:
-        spec = env.spec
-        fns = [lambda: EpisodeRecorder(gymnasium.make(spec)) for _ in range(n_envs)]
-    else:
-        fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
-    return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
-
-
-@dataclass
-class Rollout:
-    """One rollout, arrays shaped ``(n_steps, n_envs, ...)`` (numpy)."""
-
-    obs: np.ndarray
-    actions: np.ndarray
-    log_probs: np.ndarray
-    values: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    next_values: np.ndarray
-    episode_returns: list[float] = field(default_factory=list)
-    episode_lengths: list[int] = field(default_factory=list)
-
-
-class RolloutCollector:
-    """Steps a vector env with a policy and records what GAE needs, truncations included."""
-
-    def __init__(
-        self,
-        venv: Any,
-        encode: Callable[[Any], np.ndarray],
-        policy_step: Callable[[Any, Any], tuple[Any, Any]],
-        value_fn: Callable[[Any], Any],
-        to_env: Callable[[np.ndarray], np.ndarray] = lambda a: a,
-        obs_rms: RunningMeanStd | None = None,
-        continuous: bool = False,
-    ) -> None:
-        self.venv = venv
-        self.n_envs = int(venv.num_envs)
-        self.encode = encode
-        self.policy_step = policy_step  # (obs, key) -> ([action..., log_prob, value], key)
-        self.continuous = continuous
-        self.value_fn = value_fn  # obs -> value
-        self.to_env = to_env  # the policy's actions as the env takes them (offset, clipped)
-        self.obs_rms = obs_rms
-        self.obs: np.ndarray | None = None
-        self._ep_ret = np.zeros(self.n_envs)
-        self._ep_len = np.zeros(self.n_envs, np.int64)
-
-    def reset(self, seed: int) -> None:
-        obs, _ = self.venv.reset(seed=[seed + i for i in range(self.n_envs)])
-        self.obs = self.encode(obs)
-        self._ep_ret[:] = 0.0
-        self._ep_len[:] = 0
-
-    def _recorders(self) -> list[EpisodeRecorder] | None:
-        envs = getattr(self.venv, "envs", None)
-        if envs is None or not all(isinstance(e, EpisodeRecorder) for e in envs):
-            return None
-        return list(envs)
-
-    def episode_state(self) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None:
-        """The episodes under way: each env's start (JSON) and arrays (actions, obs, sums).
-
-        ``None`` when the vector env's copies are not :class:`EpisodeRecorder` s (a vector
-        env not built by :func:`make_vector_env`) or the collector was never reset.
-        """
-        recs = self._recorders()
-        if recs is None or self.obs is None or any(r.start is None for r in recs):
-            return None
-        starts = [dict(r.start or {}) for r in recs]
-        arrays = {f"env/{i}/actions": r.action_array() for i, r in enumerate(recs)}
-        arrays["env/obs"] = np.asarray(self.obs)
-        arrays["env/episode_return"] = self._ep_ret.copy()
-        arrays["env/episode_length"] = self._ep_len.copy()
-        return starts, arrays
-
-    def restore(self, starts: list[dict[str, Any]], arrays: dict[str, np.ndarray]) -> None:
-        """Rebuild the episodes :meth:`episode_state` saved by replaying their actions.
-
-        Each env is checked against the saved observation; one that does not replay to it
-        (its randomness is not all in ``np_random``, or the env differs) warns and starts a
-        new episode instead, as a fresh reset would.
-        """
-        import warnings
-
-        recs = self._recorders()
-        if recs is None or len(starts) != self.n_envs:
-            raise CheckpointError(
-                f"the checkpoint holds {len(starts)} episodes under way; this agent steps "
-                f"{self.n_envs} environments"
-            )
-        saved = np.asarray(arrays["env/obs"])
-        obs = np.empty_like(saved)
-        self._ep_ret[:] = np.asarray(arrays["env/episode_return"], np.float64)
-        self._ep_len[:] = np.asarray(arrays["env/episode_length"], np.int64)
-        for i, rec in enumerate(recs):
-            actions = np.asarray(arrays[f"env/{i}/actions"])
-            o, _ = rec.replay(starts[i], actions)
-            x = self.encode(np.asarray(o)[None])[0]
-            if x.shape != saved[i].shape or not np.array_equal(x, saved[i]):
-                warnings.warn(
-                    f"environment {i} did not replay to its saved observation; "
-                    "it starts a new episode (the resumed run is no longer an exact replay)",
-                    RuntimeWarning,
-                    stacklevel=3,
-                )
-                o, _ = rec.reset()
-                x = self.encode(np.asarray(o)[None])[0]
-                self._ep_ret[i], self._ep_len[i] = 0.0, 0
-            obs[i] = x
-        self.obs = obs
-
-    def _prep(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
-        if self.obs_rms is None:
-            return obs
-        if update:
-            self.obs_rms.update(obs)
-        return self.obs_rms.normalize(obs)
-
-    def collect(self, n_steps: int, key: Any) -> tuple[Rollout, Any]:
-        """``n_steps`` steps of every env; returns the rollout and the advanced key."""
-        assert self.obs is not None, "call reset(seed) first"
-        n = self.n_envs
-        obs_buf: list[np.ndarray] = []
-        act_buf, logp_buf, val_buf, rew_buf = [], [], [], []
-        term_buf = np.zeros((n_steps, n), bool)
-        trunc_buf = np.zeros((n_steps, n), bool)
-        next_vals = np.zeros((n_steps, n), np.float32)
-        final_fix: list[tuple[int, np.ndarray, np.ndarray]] = []
-        ep_returns: list[float] = []
-        ep_lengths: list[int] = []
-        for t in range(n_steps):
-            x = self._prep(self.obs, update=True)
-            packed, key = self.policy_step(x, key)
-            packed = np.asarray(packed)  # one transfer: [action..., log_prob, value]
-            action = packed[:, :-2] if self.continuous else packed[:, 0].astype(np.int64)
-            logp, value = packed[:, -2], packed[:, -1]
-            obs, r, term, trunc, info = self.venv.step(self.to_env(action))
-            obs_buf.append(x)
-            act_buf.append(action)
-            logp_buf.append(np.asarray(logp))
-            val_buf.append(np.asarray(value))
-            rew_buf.append(np.asarray(r, np.float32))
-            term = np.asarray(term, bool)
-            trunc = np.asarray(trunc, bool) & ~term
-            term_buf[t], trunc_buf[t] = term, trunc
-            self._ep_ret += r
-            self._ep_len += 1
-            done = term | np.asarray(trunc, bool)
-            if done.any():
-                if trunc.any():
-                    idx = np.flatnonzero(trunc)
-                    finals = np.stack([np.asarray(info["final_obs"][i]) for i in idx])
-                    final_fix.append((t, idx, self.encode(finals)))
-                for i in np.flatnonzero(done):
-                    ep_returns.append(float(self._ep_ret[i]))
-                    ep_lengths.append(int(self._ep_len[i]))
-                self._ep_ret[done] = 0.0
-                self._ep_len[done] = 0
-            self.obs = self.encode(obs)
-        values = np.stack(val_buf).astype(np.float32)
-        next_vals[:-1] = values[1:]
-        next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
-        for t, idx, finals in final_fix:
-            # padded to n_envs rows, so the value function compiles for one shape only
-            padded = np.zeros((n, *finals.shape[1:]), finals.dtype)
-            padded[: len(idx)] = finals
-            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(padded)))[: len(idx)]
-        rollout = Rollout(
-            obs=np.stack(obs_buf),
-            actions=np.stack(act_buf),
-            log_probs=np.stack(logp_buf).astype(np.float32),
-            values=values,
-            rewards=np.stack(rew_buf),
-            terminated=term_buf,
-            truncated=trunc_buf,
-            next_values=next_vals,
-            episode_returns=ep_returns,
-            episode_lengths=ep_lengths,
-        )
-        return rollout, key
 
 
 # --------------------------------------------------------------------------- config
@@ -619,17 +373,7 @@ class FlatParams:
 _COMPILED: dict[Any, tuple[Any, ...]] = {}
 
 
-@dataclass
-class _Row:
-    """When the next periodic evaluation is due, and the clock of the current metrics row."""
-
-    next_eval: float
-    t_start: float
-    steps_start: int
-    eval_seconds: float = 0.0
-
-
-class OnPolicyAgent(Predictor):
+class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
     """The agent contract for on-policy actor-critic learners; subclasses add the loss."""
 
     Config: ClassVar[type] = OnPolicyConfig
@@ -660,7 +404,30 @@ class OnPolicyAgent(Predictor):
                 )
         self.env = env
         self._check_config(cfg)
-        space = env.action_space
+        self._action_space(env.action_space)
+        self._encode, obs_shape = _encoder(env.observation_space)
+        self._obs_shape = obs_shape
+        if cfg.torso == "nature_cnn" and len(obs_shape) != 3:
+            raise EnvironmentMismatch(
+                f"torso nature_cnn needs image observations (H, W, C); got shape {obs_shape}"
+            )
+        self.obs_rms = RunningMeanStd(obs_shape) if cfg.normalize_obs else None
+        self._networks(obs_shape)
+        self.steps = 0
+        self.updates = 0
+        self._episodes_done = 0
+        self.last_eval: dict[str, Any] | None = None
+        self._venv: Any = None
+        self._collector: RolloutCollector | None = None
+        self._restore: tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None = None
+        self._recent: list[float] = []  # returns of the last 100 episodes
+        self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
+        self._row_returns: list[float] = []  # episodes ended since the last metrics row
+        self._row_lengths: list[int] = []
+        self._build_functions()
+
+    def _action_space(self, space: Any) -> None:
+        """Categorical actions for a ``Discrete`` space, Gaussian ones for a 1-D ``Box``."""
         if isinstance(space, spaces.Discrete):
             self.discrete, self.action_dim = True, int(space.n)
             self._action_start = int(space.start)
@@ -673,13 +440,10 @@ class OnPolicyAgent(Predictor):
             raise EnvironmentMismatch(
                 f"{self.algo.upper()} needs a Discrete or 1-D Box action space; got {space}"
             )
-        self._encode, obs_shape = _encoder(env.observation_space)
-        self._obs_shape = obs_shape
-        if cfg.torso == "nature_cnn" and len(obs_shape) != 3:
-            raise EnvironmentMismatch(
-                f"torso nature_cnn needs image observations (H, W, C); got shape {obs_shape}"
-            )
-        self.obs_rms = RunningMeanStd(obs_shape) if cfg.normalize_obs else None
+
+    def _networks(self, obs_shape: tuple[int, ...]) -> None:
+        """The actor-critic network, theta from the seed, the optimiser and the keys."""
+        cfg: Any = self.config
         self.net = ActorCritic(
             self.action_dim,
             self.discrete,
@@ -711,18 +475,6 @@ class OnPolicyAgent(Predictor):
         self.opt_state: Any = jax.tree_util.tree_map(
             lambda x: jax.device_put(np.zeros(x.shape, x.dtype)), shapes
         )
-        self.steps = 0
-        self.updates = 0
-        self._episodes_done = 0
-        self.last_eval: dict[str, Any] | None = None
-        self._venv: Any = None
-        self._collector: RolloutCollector | None = None
-        self._restore: tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None = None
-        self._recent: list[float] = []  # returns of the last 100 episodes
-        self._stop = False  # set by SIGINT/SIGTERM during learn: stop after this update
-        self._row_returns: list[float] = []  # episodes ended since the last metrics row
-        self._row_lengths: list[int] = []
-        self._build_functions()
 
     @property
     def params(self) -> Any:
@@ -745,21 +497,6 @@ class OnPolicyAgent(Predictor):
     # -- hooks for subclasses
     update_metrics: ClassVar[tuple[str, ...]] = ("policy_loss", "value_loss", "entropy", "loss")
     """What the update step reports (logged as ``train/<name>``)."""
-
-    def metric_columns(self) -> tuple[str, ...]:
-        """The ``metrics.csv`` columns ``learn`` fills (names of :data:`markovrl.runs.VOCABULARY`)."""
-        cols = [f"train/{k}" for k in self.update_metrics]
-        cols += [
-            "train/explained_variance",
-            "train/learning_rate",
-            "train/episodes",
-            "train/episode_return",
-            "train/episode_length",
-            "train/episode_return_100",
-        ]
-        if self.config.eval_every:
-            cols += ["eval/mean_return", "eval/std_return"]
-        return (*cols, "time/steps_per_second")
 
     @property
     def steps_done(self) -> int:
@@ -988,7 +725,7 @@ class OnPolicyAgent(Predictor):
         horizon = max(cfg.schedule_steps, total_steps)  # the steps the schedules span
         log_every = max(1, cfg.log_interval // (cfg.n_envs * cfg.n_steps))
         eval_every = cfg.eval_every
-        row = _Row(
+        row = Row(
             next_eval=(self.steps // eval_every + 1) * eval_every if eval_every else math.inf,
             t_start=time.perf_counter(),
             steps_start=self.steps,
@@ -1058,50 +795,6 @@ class OnPolicyAgent(Predictor):
         self.updates += 1
         return m, batch, lr
 
-    def _periodic_eval(self, row: _Row, run: Any) -> dict[str, float]:
-        while row.next_eval <= self.steps:
-            row.next_eval += self.config.eval_every
-        t_eval = time.perf_counter()
-        res = self.evaluate(self.config.periodic_eval_episodes, seed=10_000)
-        row.eval_seconds += time.perf_counter() - t_eval
-        evaluated = {"eval/mean_return": res.mean_return, "eval/std_return": res.std_return}
-        self.last_eval = {"step": self.steps, **res.as_dict()}
-        if run is not None:
-            run.log(self.steps, **evaluated)
-        if self.on_eval is not None:
-            self.on_eval(self.steps, res)
-        return evaluated
-
-    def _log_row(
-        self, m: dict[str, Any], batch: dict[str, np.ndarray], lr: float, row: _Row, run: Any
-    ) -> dict[str, Any]:
-        """The update's metrics as a ``metrics.csv`` row; a non-finite one is divergence."""
-        metrics = {f"train/{k}": float(v) for k, v in m.items()}
-        metrics["train/explained_variance"] = explained_variance(batch["values"], batch["returns"])
-        if not all(math.isfinite(v) for v in metrics.values()):
-            bad = [k for k, v in metrics.items() if not math.isfinite(v)]
-            raise TrainingDiverged(
-                f"{self.algo} diverged at step {self.steps}: {', '.join(bad)} not finite"
-            )
-        now = time.perf_counter()
-        busy = now - row.t_start - row.eval_seconds
-        metrics["train/learning_rate"] = lr
-        metrics["train/episodes"] = self._episodes_done
-        metrics["time/steps_per_second"] = (
-            (self.steps - row.steps_start) / busy if busy > 0 else 0.0
-        )
-        row.t_start, row.steps_start, row.eval_seconds = now, self.steps, 0.0
-        if self._row_returns:
-            metrics["train/episode_return"] = float(np.mean(self._row_returns))
-            metrics["train/episode_length"] = float(np.mean(self._row_lengths))
-            self._row_returns.clear()
-            self._row_lengths.clear()
-        if self._recent:
-            metrics["train/episode_return_100"] = float(np.mean(self._recent))
-        if run is not None:
-            run.log(self.steps, **metrics)
-        return metrics
-
     def _obs_batch(self, obs: Any) -> np.ndarray:
         x = self._encode(np.asarray(obs)[None] if not np.isscalar(obs) else np.asarray([obs]))
         if self.obs_rms is not None:
@@ -1122,137 +815,6 @@ class OnPolicyAgent(Predictor):
             return int(a) + self._action_start
         assert self._clip is not None
         return np.clip(a, *self._clip)
-
-    def evaluate(self, episodes: int = 10, seed: int = 0) -> EvalResult:
-        """Greedy (mode) evaluation in a copy of the environment.
-
-        An Atari agent plays whole games with raw scores and the Nature protocol's
-        epsilon 0.05 (:data:`markovrl.deep.atari.EVAL_EPSILON`).
-        """
-        if self._eval_env is None:
-            if self._atari is not None:
-                self._eval_env = self._atari.make_eval()
-            elif getattr(self.env, "spec", None) is not None:
-                self._eval_env = gymnasium.make(self.env.spec)
-        env = self._eval_env if self._eval_env is not None else self.env
-        if self._atari is None:
-            return evaluate_policy_in_env(env, self.act, episodes=episodes, seed=seed)
-        from markovrl.deep.atari import EVAL_EPSILON
-
-        # the Nature protocol's epsilon: a mode that never presses FIRE would stall a game
-        return evaluate_policy_in_env(
-            env,
-            self.act,
-            episodes=episodes,
-            seed=seed,
-            epsilon=EVAL_EPSILON,
-            rng=np.random.default_rng(seed),
-        )
-
-    # -- checkpoints
-    def _model_arrays(self) -> dict[str, np.ndarray]:
-        """Parameters, optimiser state, JAX key and observation statistics as named arrays."""
-        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
-        for i, leaf in enumerate(jax.tree_util.tree_leaves(self.opt_state)):
-            arrays[f"opt/{i}"] = np.asarray(leaf)
-        arrays["rng/key"] = np.asarray(self._key)
-        if self.obs_rms is not None:
-            arrays["obs_rms/mean"] = self.obs_rms.mean
-            arrays["obs_rms/var"] = self.obs_rms.var
-        return arrays
-
-    def save(self, directory: str | Path) -> Path:
-        """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
-
-        It holds the parameters, the optimiser state, the JAX key, the acting generator,
-        the observation statistics, the counters (the step count is the schedules'
-        progress), the last 100 episode returns and, once training has started, the
-        episodes under way in each environment: how each began (its reset seed, or its env's generator state
-        before an autoreset) and the actions taken since. :meth:`load` followed by
-        ``learn`` rebuilds those episodes by replaying the actions and goes on from there,
-        so on one machine (CPU, same versions) N steps, save, load and N more steps give
-        bit for bit the weights of 2N steps in one go, when the learn target (and so the
-        linear schedules) is the same and the env's randomness is all in its
-        ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
-        """
-        arrays: dict[str, Any] = self._model_arrays()
-        episodes = None
-        if self._collector is not None:
-            episodes = self._collector.episode_state()
-        elif self._restore is not None:  # loaded, not yet trained: keep what was loaded
-            episodes = self._restore
-        starts: list[dict[str, Any]] | None = None
-        if episodes is not None:
-            starts, env_arrays = episodes
-            arrays.update(env_arrays)
-        spec = getattr(self.env, "spec", None)
-        state = {
-            "algo": self.algo,
-            "config": config_to_dict(self.config),
-            "steps": self.steps,
-            "updates": self.updates,
-            "episodes": self._episodes_done,
-            "obs_rms_count": self.obs_rms.count if self.obs_rms is not None else None,
-            "env_id": spec.id if spec is not None else None,
-            "envs": starts,
-            "recent_returns": list(self._recent),
-            "row_returns": list(self._row_returns),
-            "row_lengths": list(self._row_lengths),
-            "act_rng": self._act_rng.bit_generator.state,
-            "last_eval": self.last_eval,
-        }
-        return save_checkpoint(directory, arrays, state)
-
-    @classmethod
-    def load(cls, directory: str | Path, env: Any = None) -> Any:
-        """Rebuild an agent from :meth:`save`'s directory (``env`` defaults to the saved id).
-
-        The saved episodes under way are rebuilt, by replaying their actions, when the
-        agent next trains; a checkpoint without them (saved before training began) starts
-        new episodes, seeded by the step count.
-        """
-        arrays, state = load_checkpoint(directory)
-        if state.get("algo") != cls.algo:
-            raise CheckpointError(
-                f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
-            )
-        check_state(state, _STATE_SCHEMA, directory)
-        cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
-        if env is None:
-            if not state.get("env_id"):
-                raise CheckpointError(f"{directory} does not name its environment; pass env=")
-            env = state["env_id"]
-        agent = cls(env, cfg)
-        # every array as this agent's own, exactly: nothing is reshaped or cast
-        check_arrays(arrays, agent._model_arrays(), directory)
-        agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
-        treedef: Any = jax.tree_util.tree_structure(agent.opt_state)
-        agent.opt_state = jax.tree_util.tree_unflatten(
-            treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
-        )
-        agent._key = jnp.asarray(arrays["rng/key"])
-        if state.get("act_rng") is not None:
-            restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
-        if agent.obs_rms is not None:
-            agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
-            agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
-            agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)
-        agent.steps = int(state["steps"])
-        agent.updates = int(state["updates"])
-        agent._episodes_done = int(state.get("episodes", 0))
-        agent._recent = [float(x) for x in state.get("recent_returns", [])]
-        agent._row_returns = [float(x) for x in state.get("row_returns", [])]
-        agent._row_lengths = [int(x) for x in state.get("row_lengths", [])]
-        agent.last_eval = state.get("last_eval")
-        if state.get("envs"):
-            starts = list(state["envs"])
-            names = [f"env/{i}/actions" for i in range(len(starts))]
-            names += ["env/obs", "env/episode_return", "env/episode_length"]
-            missing = [k for k in names if k not in arrays]
-            if missing:
-                raise CheckpointError(f"{directory} is missing {', '.join(missing)}")
-            agent._restore = (starts, {k: arrays[k] for k in names})
-        return agent
 
     def close(self) -> None:
         if self._venv is not None:

@@ -8,20 +8,37 @@ agents both wrap their envs in it). :class:`StepCollector` steps a list of envs 
 lockstep one step at a time, as DQN's loop does: it returns each step's transitions
 ``(s, a, r, s', terminated, truncated)`` with the true ``s'`` of an episode that ended,
 resets those envs, and keeps the returns and lengths of the episodes that ended.
+:class:`RolloutCollector` steps a Gymnasium vector env (same-step autoreset) for A2C's
+and PPO's rollouts of ``n_steps``, recording, per step, the value of the observation each
+action actually led to, so truncated episodes bootstrap correctly in GAE
+(:func:`markovrl.deep.advantages.gae`); :class:`RunningMeanStd` standardises its
+observations when asked.
 """
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import gymnasium
 import numpy as np
 
-from markovrl.errors import ConfigError
+from markovrl.errors import CheckpointError, ConfigError
 
-__all__ = ["EpisodeRecorder", "StepCollector", "Transitions", "copy_env"]
+__all__ = [
+    "EpisodeRecorder",
+    "Rollout",
+    "RolloutCollector",
+    "RunningMeanStd",
+    "StepCollector",
+    "Transitions",
+    "copy_env",
+    "make_vector_env",
+]
 
 
 class EpisodeRecorder(gymnasium.Wrapper[Any, Any, Any, Any]):
@@ -197,3 +214,225 @@ class StepCollector:
             [arrays[f"env/{i}/actions"] for i in range(n)],
             [arrays[f"env/{i}/obs"] for i in range(n)],
         )
+
+
+# --------------------------------------------------------------------------- rollouts (A2C, PPO)
+class RunningMeanStd:
+    """Running mean and variance of observations (parallel algorithm of Chan et al.)."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = 1e-4
+
+    def update(self, x: np.ndarray) -> None:
+        bm, bv, bc = x.mean(0), x.var(0), x.shape[0]
+        delta = bm - self.mean
+        tot = self.count + bc
+        self.mean = self.mean + delta * bc / tot
+        m2 = self.var * self.count + bv * bc + delta**2 * self.count * bc / tot
+        self.var = m2 / tot
+        self.count = tot
+
+    def normalize(self, x: np.ndarray, clip: float = 10.0) -> np.ndarray:
+        out = (x - self.mean) / np.sqrt(self.var + 1e-8)
+        return np.clip(out, -clip, clip).astype(np.float32)
+
+
+def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
+    """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
+
+    Autoreset is same-step: when an episode ends, ``step`` returns the first observation
+    of the next one and puts the last one in ``info["final_obs"]``. Each copy is wrapped
+    in an :class:`EpisodeRecorder` (``venv.envs[i]``), so a checkpoint can hold the
+    episodes under way and a resumed agent can rebuild them.
+    """
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from markovrl.envs.make import make_env
+
+    fns: list[Callable[[], Any]]
+    if isinstance(env, str):
+        fns = [lambda: EpisodeRecorder(make_env(env)) for _ in range(n_envs)]
+    elif getattr(env, "spec", None) is not None:
+        spec = env.spec
+        fns = [lambda: EpisodeRecorder(gymnasium.make(spec)) for _ in range(n_envs)]
+    else:
+        fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
+    return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+@dataclass
+class Rollout:
+    """One rollout, arrays shaped ``(n_steps, n_envs, ...)`` (numpy)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    log_probs: np.ndarray
+    values: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    next_values: np.ndarray
+    episode_returns: list[float] = field(default_factory=list)
+    episode_lengths: list[int] = field(default_factory=list)
+
+
+class RolloutCollector:
+    """Steps a vector env with a policy and records what GAE needs, truncations included."""
+
+    def __init__(
+        self,
+        venv: Any,
+        encode: Callable[[Any], np.ndarray],
+        policy_step: Callable[[Any, Any], tuple[Any, Any]],
+        value_fn: Callable[[Any], Any],
+        to_env: Callable[[np.ndarray], np.ndarray] = lambda a: a,
+        obs_rms: RunningMeanStd | None = None,
+        continuous: bool = False,
+    ) -> None:
+        self.venv = venv
+        self.n_envs = int(venv.num_envs)
+        self.encode = encode
+        self.policy_step = policy_step  # (obs, key) -> ([action..., log_prob, value], key)
+        self.continuous = continuous
+        self.value_fn = value_fn  # obs -> value
+        self.to_env = to_env  # the policy's actions as the env takes them (offset, clipped)
+        self.obs_rms = obs_rms
+        self.obs: np.ndarray | None = None
+        self._ep_ret = np.zeros(self.n_envs)
+        self._ep_len = np.zeros(self.n_envs, np.int64)
+
+    def reset(self, seed: int) -> None:
+        obs, _ = self.venv.reset(seed=[seed + i for i in range(self.n_envs)])
+        self.obs = self.encode(obs)
+        self._ep_ret[:] = 0.0
+        self._ep_len[:] = 0
+
+    def _recorders(self) -> list[EpisodeRecorder] | None:
+        envs = getattr(self.venv, "envs", None)
+        if envs is None or not all(isinstance(e, EpisodeRecorder) for e in envs):
+            return None
+        return list(envs)
+
+    def episode_state(self) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]] | None:
+        """The episodes under way: each env's start (JSON) and arrays (actions, obs, sums).
+
+        ``None`` when the vector env's copies are not :class:`EpisodeRecorder` s (a vector
+        env not built by :func:`make_vector_env`) or the collector was never reset.
+        """
+        recs = self._recorders()
+        if recs is None or self.obs is None or any(r.start is None for r in recs):
+            return None
+        starts = [dict(r.start or {}) for r in recs]
+        arrays = {f"env/{i}/actions": r.action_array() for i, r in enumerate(recs)}
+        arrays["env/obs"] = np.asarray(self.obs)
+        arrays["env/episode_return"] = self._ep_ret.copy()
+        arrays["env/episode_length"] = self._ep_len.copy()
+        return starts, arrays
+
+    def restore(self, starts: list[dict[str, Any]], arrays: dict[str, np.ndarray]) -> None:
+        """Rebuild the episodes :meth:`episode_state` saved by replaying their actions.
+
+        Each env is checked against the saved observation; one that does not replay to it
+        (its randomness is not all in ``np_random``, or the env differs) warns and starts a
+        new episode instead, as a fresh reset would.
+        """
+        import warnings
+
+        recs = self._recorders()
+        if recs is None or len(starts) != self.n_envs:
+            raise CheckpointError(
+                f"the checkpoint holds {len(starts)} episodes under way; this agent steps "
+                f"{self.n_envs} environments"
+            )
+        saved = np.asarray(arrays["env/obs"])
+        obs = np.empty_like(saved)
+        self._ep_ret[:] = np.asarray(arrays["env/episode_return"], np.float64)
+        self._ep_len[:] = np.asarray(arrays["env/episode_length"], np.int64)
+        for i, rec in enumerate(recs):
+            actions = np.asarray(arrays[f"env/{i}/actions"])
+            o, _ = rec.replay(starts[i], actions)
+            x = self.encode(np.asarray(o)[None])[0]
+            if x.shape != saved[i].shape or not np.array_equal(x, saved[i]):
+                warnings.warn(
+                    f"environment {i} did not replay to its saved observation; "
+                    "it starts a new episode (the resumed run is no longer an exact replay)",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                o, _ = rec.reset()
+                x = self.encode(np.asarray(o)[None])[0]
+                self._ep_ret[i], self._ep_len[i] = 0.0, 0
+            obs[i] = x
+        self.obs = obs
+
+    def _prep(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
+        if self.obs_rms is None:
+            return obs
+        if update:
+            self.obs_rms.update(obs)
+        return self.obs_rms.normalize(obs)
+
+    def collect(self, n_steps: int, key: Any) -> tuple[Rollout, Any]:
+        """``n_steps`` steps of every env; returns the rollout and the advanced key."""
+        assert self.obs is not None, "call reset(seed) first"
+        n = self.n_envs
+        obs_buf: list[np.ndarray] = []
+        act_buf, logp_buf, val_buf, rew_buf = [], [], [], []
+        term_buf = np.zeros((n_steps, n), bool)
+        trunc_buf = np.zeros((n_steps, n), bool)
+        next_vals = np.zeros((n_steps, n), np.float32)
+        final_fix: list[tuple[int, np.ndarray, np.ndarray]] = []
+        ep_returns: list[float] = []
+        ep_lengths: list[int] = []
+        for t in range(n_steps):
+            x = self._prep(self.obs, update=True)
+            packed, key = self.policy_step(x, key)
+            packed = np.asarray(packed)  # one transfer: [action..., log_prob, value]
+            action = packed[:, :-2] if self.continuous else packed[:, 0].astype(np.int64)
+            logp, value = packed[:, -2], packed[:, -1]
+            obs, r, term, trunc, info = self.venv.step(self.to_env(action))
+            obs_buf.append(x)
+            act_buf.append(action)
+            logp_buf.append(np.asarray(logp))
+            val_buf.append(np.asarray(value))
+            rew_buf.append(np.asarray(r, np.float32))
+            term = np.asarray(term, bool)
+            trunc = np.asarray(trunc, bool) & ~term
+            term_buf[t], trunc_buf[t] = term, trunc
+            self._ep_ret += r
+            self._ep_len += 1
+            done = term | np.asarray(trunc, bool)
+            if done.any():
+                if trunc.any():
+                    idx = np.flatnonzero(trunc)
+                    finals = np.stack([np.asarray(info["final_obs"][i]) for i in idx])
+                    final_fix.append((t, idx, self.encode(finals)))
+                for i in np.flatnonzero(done):
+                    ep_returns.append(float(self._ep_ret[i]))
+                    ep_lengths.append(int(self._ep_len[i]))
+                self._ep_ret[done] = 0.0
+                self._ep_len[done] = 0
+            self.obs = self.encode(obs)
+        values = np.stack(val_buf).astype(np.float32)
+        next_vals[:-1] = values[1:]
+        next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
+        for t, idx, finals in final_fix:
+            # padded to n_envs rows, so the value function compiles for one shape only
+            padded = np.zeros((n, *finals.shape[1:]), finals.dtype)
+            padded[: len(idx)] = finals
+            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(padded)))[: len(idx)]
+        rollout = Rollout(
+            obs=np.stack(obs_buf),
+            actions=np.stack(act_buf),
+            log_probs=np.stack(logp_buf).astype(np.float32),
+            values=values,
+            rewards=np.stack(rew_buf),
+            terminated=term_buf,
+            truncated=trunc_buf,
+            next_values=next_vals,
+            episode_returns=ep_returns,
+            episode_lengths=ep_lengths,
+        )
+        return rollout, key
