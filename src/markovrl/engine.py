@@ -163,8 +163,9 @@ class BestCheckpoint:
     The learner calls it (``agent.on_eval(step, result)``) after each periodic
     evaluation, at a point where its state is consistent (as RL Zoo's ``EvalCallback``
     keeps ``best_model``). A learner with ``save_policy`` writes only what evaluating
-    its policy needs there (DQN: theta, not its replay memory); the others, ``save``. ``best.json`` beside it records the step and evaluation; a
-    resumed run goes on from that record, so ``best/`` is the best of the whole run.
+    its policy needs there (DQN: theta, not its replay memory); the others, ``save``.
+    ``best.json`` beside it records the step and evaluation; a resumed run goes on from
+    that record, so ``best/`` is the best of the whole run.
     """
 
     def __init__(self, agent: Any, run: Run) -> None:

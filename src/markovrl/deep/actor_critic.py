@@ -593,8 +593,12 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
     ) -> dict[str, Any]:
         """Train until the step counter reaches ``total_steps`` (an absolute target).
 
-        Each iteration collects ``n_envs * n_steps`` steps, computes GAE advantages and
-        updates. Every ``log_interval`` steps a row goes to ``run`` (``metrics.csv`` and
+        Each iteration collects ``n_envs * n_steps`` steps (the last one fewer, so that the
+        run ends at ``total_steps``, or past it by less than ``n_envs`` when ``n_envs`` does
+        not divide it), computes GAE advantages and updates; the linear schedules span
+        ``schedule_steps`` (``total_steps`` when that is 0 or larger). Every
+        ``log_interval`` steps, and once at the end of a run that reaches its horizon, a
+        row goes to ``run`` (``metrics.csv`` and
         TensorBoard): ``train/episode_return`` and ``train/episode_length`` (means over
         the episodes that ended since the last row), ``train/episode_return_100``, the
         losses (``train/policy_loss``, ``train/value_loss``, ``train/entropy``,

@@ -207,9 +207,9 @@ class OnPolicyBookkeeping:
         before an autoreset) and the actions taken since. :meth:`load` followed by
         ``learn`` rebuilds those episodes by replaying the actions and goes on from there,
         so on one machine (CPU, same versions) N steps, save, load and N more steps give
-        bit for bit the weights of 2N steps in one go, when the learn target (and so the
-        linear schedules) is the same and the env's randomness is all in its
-        ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
+        bit for bit the weights of 2N steps in one go, when the linear schedules' horizon
+        (``schedule_steps``, else the learn target) is the same and the env's randomness
+        is all in its ``np_random``. Saves happen between rollouts (``learn`` returns and stops there).
         """
         arrays: dict[str, Any] = self._model_arrays()
         episodes = None

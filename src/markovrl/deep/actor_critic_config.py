@@ -37,7 +37,7 @@ class OnPolicyConfig:
     )
     learning_rate: float = field(default=7e-4, metadata=described("optimiser step size"))
     lr_schedule: Literal["constant", "linear"] = field(
-        default="constant", metadata=described("constant, or linear decay to 0 over the budget")
+        default="constant", metadata=described("constant, or linear decay to 0 over schedule_steps")
     )
     ent_coef: float = field(default=0.0, metadata=described("entropy bonus weight"))
     vf_coef: float = field(default=0.5, metadata=described("value loss weight"))

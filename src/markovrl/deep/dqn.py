@@ -354,9 +354,12 @@ class DQN(DQNBookkeeping, Predictor):
     ) -> dict[str, Any]:
         """Train until the agent has taken ``total_steps`` env steps in all (an absolute target).
 
-        ``episodes`` (also absolute) stops earlier once that many episodes have ended. With
-        ``run``, metrics go to ``run.log`` and checkpoints to ``run.path / "checkpoint"``
-        (every ``checkpoint_every`` steps). A stop request (``self._stop``, which
+        ``episodes`` (also absolute) stops earlier once that many episodes have ended.
+        Epsilon's (and beta's) schedule spans ``schedule_steps``, or ``total_steps`` when
+        that is 0 or larger. With ``run``, metrics go to ``run.log`` every
+        ``log_interval`` steps, and once at the end of a run that reaches its horizon (see
+        :meth:`_last_row_due`), and checkpoints to ``run.path / "checkpoint"`` (every
+        ``checkpoint_every`` steps). A stop request (``self._stop``, which
         :mod:`markovrl.engine` sets on SIGINT/SIGTERM) ends it after the env step under
         way, where :meth:`save` takes everything a resumed run needs.
         """

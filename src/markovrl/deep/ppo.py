@@ -12,7 +12,7 @@ Schulman et al. (2017),
 plus ``vf_coef`` times the critic's squared error to the GAE returns (optionally clipped
 around the old values) minus ``ent_coef`` times the policy's entropy. Advantages are
 standardised per minibatch; the step size and clip range can decay linearly to 0 over
-the budget; gradients are clipped to a global norm; a target KL stops the epochs early
+``schedule_steps`` (the budget, unless set); gradients are clipped to a global norm; a target KL stops the epochs early
 (when the approximate KL of a minibatch exceeds 1.5 times it, as Stable-Baselines3
 does). Every epoch and minibatch of one update runs inside one jitted ``lax.scan``;
 with the Nature CNN they loop in Python around one jitted minibatch step instead, since
@@ -60,7 +60,7 @@ class PPOConfig(OnPolicyConfig):
     n_epochs: int = field(default=10, metadata=described("passes over each rollout"))
     clip_range: float = field(default=0.2, metadata=described("surrogate clip epsilon, > 0"))
     clip_schedule: Literal["constant", "linear"] = field(
-        default="constant", metadata=described("constant, or linear decay to 0 over the budget")
+        default="constant", metadata=described("constant, or linear decay to 0 over schedule_steps")
     )
     clip_range_vf: float | None = field(
         default=None, metadata=described("clip the value update around the old values (None: off)")
