@@ -87,3 +87,22 @@ def test_dqn_best_holds_the_policy_only_and_eval_reads_it(tmp_path, capsys):
     assert out["mean_return"] == record["mean_return"]
     assert main(["eval", str(run), "--final", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["checkpoint"] == "checkpoint"
+
+
+def test_a2c_best_holds_the_policy_and_observation_statistics_only(tmp_path, capsys):
+    run = tmp_path / "a"
+    argv = ["train", "a2c", "--env", "CartPole-v1", "--steps", "1200", "--set", "eval_every=400",
+            "--set", "periodic_eval_episodes=2", "--set", "normalize_obs=true", "--set",
+            "net_arch=[16]", "--out", str(run), "--quiet", "--eval-episodes", "1"]  # fmt: skip
+    assert main(argv) == 0
+    best, state = load_checkpoint(run / "best")
+    whole, _ = load_checkpoint(run / "checkpoint")
+    assert {k for k in whole if not k.startswith("params/")} >= {"rng/key", "opt/0", "env/obs"}
+    assert {k for k in best if not k.startswith("params/")} == {"obs_rms/mean", "obs_rms/var"}
+    assert state["policy_only"] is True and "envs" not in state and "act_rng" not in state
+    record = json.loads((run / "best.json").read_text())
+    assert state["steps"] == record["step"]
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "2", "--seed", "10000", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["checkpoint"] == "best" and out["mean_return"] == record["mean_return"]

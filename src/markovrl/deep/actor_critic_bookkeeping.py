@@ -40,6 +40,12 @@ from markovrl.errors import CheckpointError, TrainingDiverged
 
 __all__ = ["OnPolicyBookkeeping", "Row", "explained_variance"]
 
+_POLICY_SCHEMA: dict[str, Any] = {
+    "config": dict,
+    "steps": COUNTER,
+    "updates": COUNTER,
+    "episodes": COUNTER,
+}
 _STATE_SCHEMA: dict[str, Any] = {
     "config": dict,
     "steps": COUNTER,
@@ -65,6 +71,19 @@ class Row:
     t_start: float
     steps_start: int
     eval_seconds: float = 0.0
+
+
+def _restore_policy(agent: Any, arrays: dict[str, np.ndarray], state: dict[str, Any]) -> None:
+    """Put the parameters, observation statistics and counters of a checkpoint back."""
+    agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
+    if agent.obs_rms is not None:
+        agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
+        agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
+        agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)
+    agent.steps = int(state["steps"])
+    agent.updates = int(state["updates"])
+    agent._episodes_done = int(state.get("episodes", 0))
+    agent.last_eval = state.get("last_eval")
 
 
 class OnPolicyBookkeeping:
@@ -197,6 +216,31 @@ class OnPolicyBookkeeping:
             arrays["obs_rms/var"] = self.obs_rms.var
         return arrays
 
+    def _policy_arrays(self) -> dict[str, np.ndarray]:
+        """What acting needs: the parameters and the observation statistics."""
+        arrays: dict[str, Any] = flatten_tree(jax.device_get(self.params), "params")
+        if self.obs_rms is not None:
+            arrays["obs_rms/mean"] = self.obs_rms.mean
+            arrays["obs_rms/var"] = self.obs_rms.var
+        return arrays
+
+    def save_policy(self, directory: str | Path) -> Path:
+        """Write what evaluating the policy needs: theta, the observation statistics, the
+        settings and the counters (the engine's ``best/``); :meth:`load` reads it."""
+        spec = getattr(self.env, "spec", None)
+        state = {
+            "algo": self.algo,
+            "policy_only": True,
+            "config": config_to_dict(self.config),
+            "steps": self.steps,
+            "updates": self.updates,
+            "episodes": self._episodes_done,
+            "obs_rms_count": self.obs_rms.count if self.obs_rms is not None else None,
+            "env_id": spec.id if spec is not None else None,
+            "last_eval": self.last_eval,
+        }
+        return save_checkpoint(directory, self._policy_arrays(), state)
+
     def save(self, directory: str | Path) -> Path:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
 
@@ -252,7 +296,8 @@ class OnPolicyBookkeeping:
             raise CheckpointError(
                 f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
             )
-        check_state(state, _STATE_SCHEMA, directory)
+        policy_only = state.get("policy_only") is True
+        check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
         if env is None:
             if not state.get("env_id"):
@@ -260,8 +305,12 @@ class OnPolicyBookkeeping:
             env = state["env_id"]
         agent: Any = cls(env, cfg)  # type: ignore[call-arg]
         # every array as this agent's own, exactly: nothing is reshaped or cast
-        check_arrays(arrays, agent._model_arrays(), directory)
-        agent.params = unflatten_tree(arrays, "params")  # numpy: the setter ravels it on the host
+        check_arrays(
+            arrays, agent._policy_arrays() if policy_only else agent._model_arrays(), directory
+        )
+        _restore_policy(agent, arrays, state)
+        if policy_only:
+            return agent
         treedef: Any = jax.tree_util.tree_structure(agent.opt_state)
         agent.opt_state = jax.tree_util.tree_unflatten(
             treedef, [jnp.asarray(arrays[f"opt/{i}"]) for i in range(treedef.num_leaves)]
@@ -269,17 +318,9 @@ class OnPolicyBookkeeping:
         agent._key = jnp.asarray(arrays["rng/key"])
         if state.get("act_rng") is not None:
             restore_rng(agent._act_rng, state["act_rng"], "act_rng", directory)
-        if agent.obs_rms is not None:
-            agent.obs_rms.mean = np.asarray(arrays["obs_rms/mean"], np.float64)
-            agent.obs_rms.var = np.asarray(arrays["obs_rms/var"], np.float64)
-            agent.obs_rms.count = float(state.get("obs_rms_count") or 1e-4)
-        agent.steps = int(state["steps"])
-        agent.updates = int(state["updates"])
-        agent._episodes_done = int(state.get("episodes", 0))
         agent._recent = [float(x) for x in state.get("recent_returns", [])]
         agent._row_returns = [float(x) for x in state.get("row_returns", [])]
         agent._row_lengths = [int(x) for x in state.get("row_lengths", [])]
-        agent.last_eval = state.get("last_eval")
         if state.get("envs"):
             starts = list(state["envs"])
             names = [f"env/{i}/actions" for i in range(len(starts))]
