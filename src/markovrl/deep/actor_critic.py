@@ -21,7 +21,9 @@ holds what the two algorithms share:
   optimiser) as one jitted function of the flat parameter vector ``theta``;
 - :class:`OnPolicyAgent`, the agent contract (learn, act, save, load, evaluate) that
   :class:`~markovrl.deep.a2c.A2C` and :class:`~markovrl.deep.ppo.PPO` fill in with their
-  own losses.
+  own losses; its settings are :class:`~markovrl.deep.actor_critic_config.OnPolicyConfig`
+  and its run-facing half (metrics rows, evaluation, checkpoints) is
+  :class:`~markovrl.deep.actor_critic_bookkeeping.OnPolicyBookkeeping`.
 
 Resume is exact: a checkpoint, taken between rollouts, holds the parameters, optimiser
 state, JAX key, acting generator, observation statistics, counters and the episodes
