@@ -55,8 +55,10 @@ def test_compiled_and_generic_paths_give_the_same_q_table(cls, env_id, kwargs):
     assert fast.rng.random() == slow.rng.random()  # both consumed exactly the same draws
 
 
-@pytest.mark.parametrize("cls", [QLearning, SARSA, MonteCarloControl], ids=lambda c: c.name)
+@pytest.mark.parametrize("cls", LEARNERS, ids=lambda c: c.name)
 def test_paths_agree_with_schedules_step_budgets_and_one_over_n(cls):
+    """A step budget runs the generic path in several calls; double Q's acting table
+    ``Q_A + Q_B`` must follow both tables across them."""
     kw = dict(
         epsilon=1.0,
         epsilon_schedule="exponential",
