@@ -20,8 +20,8 @@ from markovrl.tabular import (
     QLearning,
     TabularConfig,
 )
-from markovrl.tabular import _kernels as K
-from markovrl.tabular._model import steppable_model
+from markovrl.tabular import kernels
+from markovrl.tabular.steppable import steppable_model
 
 LEARNERS = [QLearning, SARSA, ExpectedSARSA, DoubleQLearning, MonteCarloControl]
 ENVS = [

@@ -7,7 +7,7 @@ scheduled or ``1/N(s, a)``), policy extraction ``pi(s) = argmax_a Q(s, a)`` at a
 the two ways of running episodes, and saving and loading.
 
 Two paths, one result. When the environment's exact model is known
-(:func:`markovrl.tabular._model.steppable_model`: markovrl's grids, FrozenLake,
+(:func:`markovrl.tabular.steppable.steppable_model`: markovrl's grids, FrozenLake,
 CliffWalking, Taxi) the compiled path runs whole episodes in numba, stepping the model's
 arrays with the environment's own generator; otherwise the generic path steps any
 Gymnasium environment with Discrete spaces through ``env.step``. Both consume the
@@ -51,13 +51,13 @@ from markovrl.checkpoint import (
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
-from markovrl.tabular._model import SteppableModel, exact_mdp, steppable_model
+from markovrl.tabular.steppable import SteppableModel, exact_mdp, steppable_model
 from markovrl.tabular.config import TabularConfig
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
-__all__ = ["TabularLearner", "check_discrete_env"]
+__all__ = ["TabularLearner", "Uniforms", "check_discrete_env", "epsilon_greedy_action"]
 
 _BIG = 2**62
 _KERNEL_EPISODES = 2**14
@@ -147,6 +147,32 @@ def _closed() -> float:
     raise RuntimeError("the uniform stream of a finished run of generic episodes was used")
 
 
+def epsilon_greedy_action(
+    row: list[float], epsilon: float, draw: Callable[[], float], tie_random: bool
+) -> int:
+    """Epsilon-greedy (text 4.1) on one row of action values, drawing from ``draw``.
+
+    One ``u = draw()``; below ``epsilon`` the action is ``int(draw() * A)``, else the
+    greedy one, and with ``tie_random`` a tie among ``k > 1`` maxima is broken by
+    ``j = int(draw() * k)``, the ``j``-th maximum (else the first). The compiled kernels
+    of :mod:`markovrl.tabular.kernels` draw exactly the same way.
+    """
+    A = len(row)
+    if draw() < epsilon:
+        return int(draw() * A)
+    m = max(row)
+    if tie_random and (k := row.count(m)) > 1:
+        j = int(draw() * k)
+        if k == A:  # every action ties
+            return j
+        a = row.index(m)
+        while j:
+            a = row.index(m, a + 1)
+            j -= 1
+        return a
+    return row.index(m)
+
+
 class TabularLearner(Predictor):
     """Base of the tabular control methods; see the module docstring.
 
@@ -195,6 +221,7 @@ class TabularLearner(Predictor):
         self._eps = cfg.epsilon_schedule_obj()
         self._alpha = cfg.alpha_schedule_obj()
         self._tie_random = cfg.tie_break == "random"
+        self._gamma = float(cfg.gamma)
         self._truth: GroundTruth | None = None
         self._truth_failed = False
         self.model: SteppableModel | None
@@ -234,20 +261,14 @@ class TabularLearner(Predictor):
         else the greedy one, a tie among ``k`` maxima broken by ``int(rng.random() * k)``
         (with ``tie_break="random"``). The compiled path draws exactly the same way.
         """
-        rng = self.rng
-        if rng.random() < epsilon:
-            return int(rng.random() * self.n_actions)
-        vals = self._row_for_acting(s)
-        m = max(vals)
-        if self._tie_random and vals.count(m) > 1:
-            ties = [i for i, v in enumerate(vals) if v == m]
-            return ties[int(rng.random() * len(ties))]
-        return vals.index(m)
+        return epsilon_greedy_action(
+            self._row_for_acting(s), epsilon, self.rng.random, self._tie_random
+        )
 
     def _row_for_acting(self, s: int) -> list[float]:
-        if self._rows is not None:
-            return list(self._rows[0][s])
-        return list(self.q[s].tolist())
+        if self._acting is not None:
+            return self._acting[s]
+        return list(self._table_for_acting()[s].tolist())
 
     def act(self, obs: Any, explore: bool = False) -> int:
         """The greedy action in state ``obs`` (epsilon-greedy with the current epsilon if ``explore``)."""
@@ -489,8 +510,9 @@ class TabularLearner(Predictor):
             return rets_l[0], lens_l[0]
         return np.concatenate(rets_l), np.concatenate(lens_l)
 
-    _rows: list[Any] | None = None
-    _crows: list[Any] | None = None
+    _rows: list[Any] | None = None  # the tables as list rows during generic episodes
+    _crows: list[Any] | None = None  # their visit counts, likewise (empty unless 1/N)
+    _acting: list[Any] | None = None  # the rows the behaviour policy reads, likewise
 
     def _tables_list(self) -> list[np.ndarray]:
         """The Q-table(s) a generic loop reads and writes as Python-list rows."""
@@ -507,11 +529,17 @@ class TabularLearner(Predictor):
         # N(s, a) changes only under alpha = 1/N; otherwise the loops leave it alone
         one_over_n = self.config.alpha_schedule == "1/N"
         self._crows = [c.tolist() if one_over_n else [] for c in self._counts_list()]
+        self._acting = self._acting_rows()
+
+    def _acting_rows(self) -> list[Any]:
+        """The rows epsilon-greedy reads during generic episodes: the Q-table's own."""
+        assert self._rows is not None
+        return self._rows[0]  # type: ignore[no-any-return]
 
     def _end_generic(self) -> None:
         """After a run of generic episodes: write the rows back into the tables."""
         rows, crows = self._rows, self._crows
-        self._rows = self._crows = None
+        self._rows = self._crows = self._acting = None
         if rows is not None:
             for t, r in zip(self._tables_list(), rows, strict=True):
                 _write_rows(t, r)
@@ -533,20 +561,50 @@ class TabularLearner(Predictor):
         """Up to ``n`` episodes through ``env.step`` within ``max_steps`` steps: their returns
         and lengths. Exploration draws come from ``self._uniforms.next`` (the learner's
         generator, in blocks) in exactly the order the compiled kernel draws them."""
+        eps, alpha = (x.tolist() for x in self._schedules(n))
+        rets: list[float] = []
+        lens: list[int] = []
+        left = max_steps
+        episode = self._generic_episode
+        for e in range(n):
+            if left <= 0:
+                break
+            stop = min(self.time_limit, left) if self.time_limit > 0 else left
+            ret, t = episode(eps[e], alpha[e], stop)
+            rets.append(float(ret))
+            lens.append(t)
+            left -= t
+        return rets, lens
+
+    def _generic_episode(self, epsilon: float, alpha: float, stop: int) -> tuple[float, int]:
+        """One episode through ``env.step`` on the list rows, cut after ``stop`` steps at
+        the latest (the time limit or the budget): its return and length."""
         raise NotImplementedError  # pragma: no cover - abstract
-
-    def _stop_after(self, steps_left: int) -> int:
-        """The step at which an episode ends at the latest: the time limit or the budget."""
-        return min(self.time_limit, steps_left) if self.time_limit > 0 else steps_left
-
-    def _alpha_for(self, s: int, a: int, alpha: float) -> float:
-        if self.config.alpha_schedule == "1/N":
-            self.counts[s, a] += 1
-            return 1.0 / float(self.counts[s, a])
-        return alpha
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Up to ``n`` episodes within ``max_steps`` steps in the compiled kernel."""
         raise NotImplementedError  # pragma: no cover - abstract
+
+    def _kernel_args(self, n: int, max_steps: int) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        """The ``model`` and ``run`` tuples of :mod:`markovrl.tabular.kernels` for ``n`` episodes."""
+        assert self.model is not None
+        s0 = self._first_state()
+        eps, alpha = self._schedules(n)
+        run = (
+            s0, self._gamma, eps, alpha, self.config.alpha_schedule == "1/N", self._tie_random,
+            int(max_steps), self.rng, self.env.unwrapped.np_random,
+            np.zeros(n), np.zeros(n, dtype=np.int64),
+        )  # fmt: skip
+        return self.model.kernel_arrays(self.time_limit), run
+
+    def _kernel_done(
+        self, run: tuple[Any, ...], episodes: int, steps: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Count a kernel call's episodes and steps; their returns and lengths."""
+        self.episodes_done += int(episodes)
+        self.steps_done += int(steps)
+        rets, lens = run[-2:]
+        return rets[:episodes], lens[:episodes]
 
     # ------------------------------------------------------------------ evaluation
     def _periodic_eval(self) -> EvalResult:

@@ -1,23 +1,26 @@
 """Model-free tabular control (text 3.4 and 4): Q-learning, SARSA, expected SARSA, double Q, Monte Carlo.
 
 Every TD update here is the text's ``Q(s, a) <- Q(s, a) + alpha [y - Q(s, a)]`` with the
-target ``y = r + discount * v(s')`` from :func:`markovrl.bellman.bellman_target` (each
-method chooses ``v(s')`` exactly as its named target in :mod:`markovrl.bellman` does, which
-the tests check) and the Bellman error ``y - Q(s, a)`` (:func:`markovrl.bellman.bellman_error`
-in :meth:`_TDLearner.update`; the generic loops subtract inline, the same number):
+target ``y = r + gamma (1 - terminated) v(s')`` (:func:`markovrl.bellman.bellman_target`)
+and the Bellman error ``y - Q(s, a)`` (:func:`markovrl.bellman.bellman_error`). The TD
+methods differ only in ``v(s')``, the value of the next state they bootstrap from, so each
+is one function below, beside its class (adding a TD method is writing its ``v(s')``):
 
-- :class:`QLearning` (off-policy): ``y = r + gamma max_a' Q(s', a')`` (4, 4.2).
-- :class:`SARSA` (on-policy): ``y = r + gamma Q(s', a')`` with ``a'`` the next action taken.
-- :class:`ExpectedSARSA` (on-policy): ``y = r + gamma sum_a' pi(a'|s') Q(s', a')`` under
-  the epsilon-greedy ``pi``.
+- :class:`QLearning` (off-policy): ``v(s') = max_a' Q(s', a')`` (4, 4.2).
+- :class:`SARSA` (on-policy): ``v(s') = Q(s', a')`` with ``a'`` the next action taken.
+- :class:`ExpectedSARSA` (on-policy): ``v(s') = sum_a' pi(a'|s') Q(s', a')`` under the
+  epsilon-greedy ``pi``.
 - :class:`DoubleQLearning` (off-policy, van Hasselt 2010): two tables; a coin picks which
-  one to update, selecting ``a*`` with it and valuing ``a*`` with the other.
+  one to update, selecting ``a* = argmax`` with it and valuing ``a*`` with the other:
+  ``v(s') = Q_B(s', argmax_a Q_A(s', a))`` (or the same with A and B swapped).
 - :class:`MonteCarloControl` (on-policy, epsilon-soft): after each episode, move
   ``Q(s, a)`` toward the return ``G_t = R_{t+1} + gamma G_{t+1}`` of the first (or every)
   visit, by default as a sample average (``alpha = 1 / N(s, a)``).
 
-Termination is folded into the discount (``gamma * (1 - terminated)``); a truncated
-episode (time limit) still bootstraps.
+Each ``v(s')`` gives the number its named target in :mod:`markovrl.bellman` bootstraps
+from, and its compiled restatement in :mod:`markovrl.tabular.kernels` the same number
+(the tests check both). Termination is folded into the discount; a truncated episode
+(time limit) still bootstraps.
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ import numpy as np
 
 from markovrl.bellman import bellman_error, bellman_target
 from markovrl.mdp import discounted_return
-from markovrl.tabular import _kernels as K
-from markovrl.tabular.base import TabularLearner
+from markovrl.tabular import fast, kernels
+from markovrl.tabular.base import TabularLearner, epsilon_greedy_action
 from markovrl.tabular.config import MonteCarloConfig, TabularConfig
 
 __all__ = [
@@ -40,8 +43,14 @@ __all__ = [
     "MonteCarloControl",
     "QLearning",
     "TDUpdate",
-    "expected_value_epsilon_greedy",
+    "double_q_value",
+    "expected_sarsa_value",
+    "q_learning_value",
+    "sarsa_value",
 ]
+
+Rows = list[list[float]]
+"""A Q-table as Python lists of rows (one list per state): what the generic loop reads."""
 
 
 class TDUpdate(NamedTuple):
@@ -52,65 +61,80 @@ class TDUpdate(NamedTuple):
     value: float
 
 
-def _first_argmax(row: Any) -> int:
-    """``argmax`` with ties to the lowest index (as ``numpy.argmax``), on a list or an array row."""
-    m = max(row)
-    for i, v in enumerate(row):
-        if v == m:
-            return i
-    return 0  # pragma: no cover - a row of NaNs
+# ---------------------------------------------------------------- the update rules: v(s')
+# Each is (tables, s', a', epsilon, draw) -> (v(s'), which table to update): tables are
+# the learner's Q-table(s) as rows, a' the next action (SARSA's), epsilon the behaviour
+# policy's, draw the learner's uniform stream (double Q's coin).
 
 
-def expected_value_epsilon_greedy(row: Any, epsilon: float) -> float:
-    """``sum_a pi(a|s') Q(s', a)`` under the epsilon-greedy ``pi`` (greedy mass on the first
-    maximum), summed left to right: the value :func:`markovrl.bellman.expected_sarsa_target`
-    bootstraps from with :func:`markovrl.policies.epsilon_greedy`, on one row."""
+def q_learning_value(
+    tables: list[Rows], s2: int, a2: int, epsilon: float, draw: Callable[[], float]
+) -> tuple[float, int]:
+    """Q-learning: ``max_a' Q(s', a')``."""
+    return max(tables[0][s2]), 0
+
+
+def sarsa_value(
+    tables: list[Rows], s2: int, a2: int, epsilon: float, draw: Callable[[], float]
+) -> tuple[float, int]:
+    """SARSA: ``Q(s', a')``, ``a'`` the action taken next."""
+    return tables[0][s2][a2], 0
+
+
+def expected_sarsa_value(
+    tables: list[Rows], s2: int, a2: int, epsilon: float, draw: Callable[[], float]
+) -> tuple[float, int]:
+    """Expected SARSA: ``sum_a pi(a|s') Q(s', a)`` under epsilon-greedy (the greedy mass on
+    the first maximum, summed left to right as :func:`markovrl.policies.epsilon_greedy`
+    and :func:`markovrl.bellman.v_from_q` give it)."""
+    row = tables[0][s2]
     A = len(row)
-    g = _first_argmax(row)
+    g = row.index(max(row))
     base = epsilon / A
     top = (1.0 - epsilon) * 1.0 + base
     low = (1.0 - epsilon) * 0.0 + base
     acc = (top if g == 0 else low) * row[0]
     for b in range(1, A):
         acc += (top if g == b else low) * row[b]
-    return float(acc)
+    return acc, 0
 
 
-def _select(row: list[float], epsilon: float, draw: Callable[[], float], A: int, tie: bool) -> int:
-    """Epsilon-greedy on one list row with draws from ``draw``: the rule of
-    :meth:`TabularLearner.select_action` (the generic loops write it inline)."""
-    if draw() < epsilon:
-        return int(draw() * A)
-    m = max(row)
-    if tie and (nt := row.count(m)) > 1:
-        j = int(draw() * nt)  # the j-th maximum
-        if nt == A:  # every action ties
-            a = j
-        else:
-            a = row.index(m)
-            while j:
-                a = row.index(m, a + 1)
-                j -= 1
-        return a
-    return row.index(m)
+def double_q_value(
+    tables: list[Rows], s2: int, a2: int, epsilon: float, draw: Callable[[], float]
+) -> tuple[float, int]:
+    """Double Q: a coin (``draw() < 0.5``: update ``Q_A``) picks the table that selects
+    ``a* = argmax`` in ``s'``; the other one values it."""
+    qa, qb = tables[0][s2], tables[1][s2]
+    if draw() < 0.5:
+        return qb[qa.index(max(qa))], 0
+    return qa[qb.index(max(qb))], 1
+
+
+# ---------------------------------------------------------------- the TD learners
+
+
+class _ArrayRows:
+    """Rows of an ndarray read as lists, for :meth:`_TDLearner.update` outside a run."""
+
+    def __init__(self, table: np.ndarray) -> None:
+        self.table = table
+
+    def __getitem__(self, s: int) -> list[float]:
+        return self.table[s].tolist()  # type: ignore[no-any-return]
 
 
 class _TDLearner(TabularLearner):
-    """The TD loop of text 4.2, shared by the four TD methods.
+    """The TD loop of text 4.2, shared by the TD methods, each given by its ``v(s')``.
 
-    Generic episodes run in one Python loop per method (:meth:`_generic_chunk`), with the
-    table as Python lists of rows, exploration numbers drawn in blocks
-    (:class:`markovrl.tabular.base.Uniforms`) and epsilon-greedy written inline: the same
-    draws in the same order as the kernel. Each target is
-    :func:`markovrl.bellman.bellman_target` with the method's ``v(s')``, the same number
-    the named targets of :mod:`markovrl.bellman` give (tests check it).
+    ``value`` is the method's ``v(s')``, ``kernel`` its compiled loop
+    (:mod:`markovrl.tabular.kernels`), ``next_action_first`` whether the next action is
+    drawn before the update (SARSA's ``a'``).
     """
 
     Config: ClassVar[type] = TabularConfig
-
-    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
-        """``(v(s'), index of the table to update)``."""
-        raise NotImplementedError  # pragma: no cover
+    value: ClassVar[Callable[..., tuple[float, int]]]
+    kernel: ClassVar[Callable[..., tuple[int, int, bool]]]
+    next_action_first: ClassVar[bool] = False
 
     def update(
         self,
@@ -135,60 +159,77 @@ class _TDLearner(TabularLearner):
             alpha = self.alpha_at(self.episodes_done)
         if epsilon is None:
             epsilon = self.epsilon_at(self.episodes_done)
-        tabs: list[Any] = self._rows if self._rows is not None else self._tables_list()
+        tables: list[Any] = self._rows
+        if tables is None:
+            tables = [_ArrayRows(t) for t in self._tables_list()]
         discount = self.config.gamma * (1.0 - float(terminated))
-        v, k = self._v_next(tabs, s2, a2, epsilon)
+        v, k = type(self).value(tables, s2, a2, epsilon, self.rng.random)
         y = bellman_target(float(r), discount, v)
-        row = tabs[k][s]
-        old = row[a]
+        table = self._tables_list()[k] if self._rows is None else self._rows[k]
+        old = float(table[s][a])
         delta = bellman_error(y, old)
-        new = old + self._alpha_for_table(k, s, a, alpha) * delta
-        row[a] = new
+        new = old + self._step_size(k, s, a, alpha) * delta
+        table[s][a] = new
+        if self._rows is not None and len(self._rows) == 2 and self._acting is not None:
+            self._acting[s][a] = self._rows[0][s][a] + self._rows[1][s][a]  # double Q's
         return TDUpdate(float(y), float(delta), float(new))
 
-    def _alpha_for_table(self, k: int, s: int, a: int, alpha: float) -> float:
-        return self._alpha_for(s, a, alpha)
+    def _step_size(self, k: int, s: int, a: int, alpha: float) -> float:
+        """``alpha``, or ``1 / N(s, a)`` (counted in table ``k``'s counts) under that schedule."""
+        if self.config.alpha_schedule != "1/N":
+            return alpha
+        counts = self._counts_list()[k]
+        counts[s, a] += 1
+        return 1.0 / float(counts[s, a])
 
-    def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.q, self.q, self.counts, self.counts
-
-    def _loop_setup(self, n: int) -> tuple[Any, ...]:
-        eps, alpha = self._schedules(n)
-        assert self._rows is not None and self._crows is not None
-        return (
-            eps.tolist(), alpha.tolist(), self._rows, self._crows,
-            self.config.alpha_schedule == "1/N", self._uniforms.next, self.env.step,
-            self._episode_start, self.n_actions, self._tie_random, float(self.config.gamma),
-        )  # fmt: skip
+    def _generic_episode(self, epsilon: float, alpha: float, stop: int) -> tuple[float, int]:
+        # text 4.2 on list rows: act, step, y = r + gamma v(s'), Q(s, a) += alpha (y - Q(s, a))
+        tables, counts, acting = self._rows, self._crows, self._acting
+        assert tables is not None and counts is not None and acting is not None
+        value, first = type(self).value, self.next_action_first
+        one_over_n = self.config.alpha_schedule == "1/N"
+        draw, step, tie, gamma = self._uniforms.next, self.env.step, self._tie_random, self._gamma
+        two = len(tables) == 2  # double Q: acting reads Q_A + Q_B, kept entry by entry
+        act = epsilon_greedy_action
+        s = self._episode_start()
+        a = act(acting[s], epsilon, draw, tie)
+        ret = 0.0
+        t = 0
+        while True:
+            obs, r, term, trunc, _ = step(a)
+            s2 = int(obs)
+            t += 1
+            ret += r
+            a2 = act(acting[s2], epsilon, draw, tie) if first and not term else 0
+            v, k = value(tables, s2, a2, epsilon, draw)
+            y = bellman_target(float(r), 0.0 if term else gamma, v)
+            if one_over_n:
+                crow = counts[k][s]
+                c = crow[a] + 1
+                crow[a] = c
+                alpha = 1.0 / c
+            row = tables[k][s]
+            old = row[a]
+            row[a] = old + alpha * (y - old)  # bellman_error(y, old), inline
+            if two:
+                acting[s][a] = tables[0][s][a] + tables[1][s][a]
+            if term or trunc or t >= stop:
+                return ret, t
+            if not first:
+                a2 = act(acting[s2], epsilon, draw, tie)
+            s, a = s2, a2
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        m = self.model
-        assert m is not None
-        s0 = self._first_state()
-        eps, alpha = self._schedules(n)
-        rets = np.zeros(n)
-        lens = np.zeros(n, dtype=np.int64)
-        qa, qb, ca, cb = self._tables()
-        model = (
-            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic,
-            m.reset_draws, m.init_cum, m.start, self.time_limit, s0, float(self.config.gamma),
-            eps, alpha, self.config.alpha_schedule == "1/N", self._tie_random, int(max_steps),
-            self.rng, self.env.unwrapped.np_random, rets, lens,
-        )  # fmt: skip
-        if self.method == K.Q_LEARNING:
-            ne, steps, _cut = K.q_learning_episodes(qa, ca, *model)
-        else:
-            ne, steps, _cut = K.td_episodes(self.method, qa, qb, ca, cb, *model)
-        self.episodes_done += int(ne)
-        self.steps_done += int(steps)
-        return rets[:ne], lens[:ne]
+        tables, counts = self._tables_list(), self._counts_list()
+        model, run = self._kernel_args(n, max_steps)
+        tabs = (tables[0], tables[-1], counts[0], counts[-1])
+        ne, steps, _cut = type(self).kernel(tabs, model, run)
+        return self._kernel_done(run, ne, steps)
 
 
 class QLearning(_TDLearner):
-    """Q-learning (text 4): off-policy TD control toward ``r + gamma max_a' Q(s', a')``.
-
-    The target is :func:`markovrl.bellman.q_learning_target`'s (``bellman_target`` with
-    ``v(s') = max_a' Q(s', a')``).
+    """Q-learning (text 4): off-policy TD control toward ``r + gamma max_a' Q(s', a')``
+    (:func:`markovrl.bellman.q_learning_target`).
 
     Example:
         >>> from markovrl.envs.make import make_env
@@ -198,143 +239,18 @@ class QLearning(_TDLearner):
     """
 
     name = "q-learning"
-    method = K.Q_LEARNING
-
-    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
-        return max(tabs[0][s2]), 0
-
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
-        # select_action and update in one loop. max Q(s', .) serves the target and, unless
-        # the update just changed that row (s' == s), the next step's greedy choice.
-        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
-            self._loop_setup(n)
-        )
-        rows, crows = tabs[0], ctabs[0]
-        target = bellman_target
-        rets: list[float] = []
-        lens: list[int] = []
-        left = max_steps
-        for e in range(n):
-            if left <= 0:
-                break
-            epsilon = eps_l[e]
-            alpha = alpha_l[e]
-            stop = self._stop_after(left)
-            s = start()
-            row = rows[s]
-            m = max(row)
-            ret = 0.0
-            t = 0
-            while True:
-                if draw() < epsilon:
-                    a = int(draw() * A)
-                elif tie and (nt := row.count(m)) > 1:
-                    j = int(draw() * nt)  # the j-th maximum
-                    if nt == A:  # every action ties
-                        a = j
-                    else:
-                        a = row.index(m)
-                        while j:
-                            a = row.index(m, a + 1)
-                            j -= 1
-                else:
-                    a = row.index(m)
-                obs, r, term, trunc, _ = step(a)
-                s2 = int(obs)
-                t += 1
-                ret += r
-                row2 = rows[s2]
-                m2 = max(row2)
-                y = target(float(r), 0.0 if term else gamma, m2)
-                if one_over_n:
-                    c = crows[s][a] + 1
-                    crows[s][a] = c
-                    alpha = 1.0 / c
-                old = row[a]
-                row[a] = old + alpha * (y - old)
-                if term or trunc or t >= stop:
-                    break
-                if s2 == s:
-                    m2 = max(row2)
-                s = s2
-                row = row2
-                m = m2
-            rets.append(float(ret))
-            lens.append(t)
-            left -= t
-        return rets, lens
+    value = staticmethod(q_learning_value)
+    kernel = staticmethod(fast.q_learning_episodes)  # kernels.q_learning_episodes, faster
 
 
 class SARSA(_TDLearner):
-    """SARSA: on-policy TD control toward ``r + gamma Q(s', a')``, ``a'`` the action taken next
-    (:func:`markovrl.bellman.sarsa_target`)."""
+    """SARSA (text 3.4, 4.2): on-policy TD control toward ``r + gamma Q(s', a')``
+    (:func:`markovrl.bellman.sarsa_target`), ``a'`` drawn epsilon-greedily before the update."""
 
     name = "sarsa"
-    method = K.SARSA
-
-    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
-        return tabs[0][s2][a2], 0
-
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
-        # a' is chosen (from the row before the update) ahead of the update, as the kernel does
-        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
-            self._loop_setup(n)
-        )
-        rows, crows = tabs[0], ctabs[0]
-        target = bellman_target
-        rets: list[float] = []
-        lens: list[int] = []
-        left = max_steps
-        for e in range(n):
-            if left <= 0:
-                break
-            epsilon = eps_l[e]
-            alpha = alpha_l[e]
-            stop = self._stop_after(left)
-            s = start()
-            row = rows[s]
-            a = _select(row, epsilon, draw, A, tie)
-            ret = 0.0
-            t = 0
-            while True:
-                obs, r, term, trunc, _ = step(a)
-                s2 = int(obs)
-                t += 1
-                ret += r
-                row2 = rows[s2]
-                if term:
-                    a2 = 0
-                elif draw() < epsilon:
-                    a2 = int(draw() * A)
-                else:
-                    m = max(row2)
-                    if tie and (nt := row2.count(m)) > 1:
-                        j = int(draw() * nt)  # the j-th maximum
-                        if nt == A:  # every action ties
-                            a2 = j
-                        else:
-                            a2 = row2.index(m)
-                            while j:
-                                a2 = row2.index(m, a2 + 1)
-                                j -= 1
-                    else:
-                        a2 = row2.index(m)
-                y = target(float(r), 0.0 if term else gamma, row2[a2])
-                if one_over_n:
-                    c = crows[s][a] + 1
-                    crows[s][a] = c
-                    alpha = 1.0 / c
-                old = row[a]
-                row[a] = old + alpha * (y - old)
-                if term or trunc or t >= stop:
-                    break
-                s = s2
-                row = row2
-                a = a2
-            rets.append(float(ret))
-            lens.append(t)
-            left -= t
-        return rets, lens
+    value = staticmethod(sarsa_value)
+    kernel = staticmethod(kernels.sarsa_episodes)
+    next_action_first = True
 
 
 class ExpectedSARSA(_TDLearner):
@@ -342,82 +258,8 @@ class ExpectedSARSA(_TDLearner):
     (:func:`markovrl.bellman.expected_sarsa_target` with :func:`markovrl.policies.epsilon_greedy`)."""
 
     name = "expected-sarsa"
-    method = K.EXPECTED_SARSA
-
-    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
-        return expected_value_epsilon_greedy(tabs[0][s2], epsilon), 0
-
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
-        # expected_value_epsilon_greedy inline, its weights fixed per episode; max Q(s', .)
-        # also serves the next greedy choice as in Q-learning's loop
-        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
-            self._loop_setup(n)
-        )
-        rows, crows = tabs[0], ctabs[0]
-        target = bellman_target
-        rets: list[float] = []
-        lens: list[int] = []
-        left = max_steps
-        rest = range(1, A)
-        for e in range(n):
-            if left <= 0:
-                break
-            epsilon = eps_l[e]
-            alpha = alpha_l[e]
-            base = epsilon / A
-            top = (1.0 - epsilon) * 1.0 + base
-            w = [(1.0 - epsilon) * 0.0 + base] * A  # pi(a|s') off the greedy action
-            low = w[0]
-            stop = self._stop_after(left)
-            s = start()
-            row = rows[s]
-            m = max(row)
-            ret = 0.0
-            t = 0
-            while True:
-                if draw() < epsilon:
-                    a = int(draw() * A)
-                elif tie and (nt := row.count(m)) > 1:
-                    j = int(draw() * nt)  # the j-th maximum
-                    if nt == A:  # every action ties
-                        a = j
-                    else:
-                        a = row.index(m)
-                        while j:
-                            a = row.index(m, a + 1)
-                            j -= 1
-                else:
-                    a = row.index(m)
-                obs, r, term, trunc, _ = step(a)
-                s2 = int(obs)
-                t += 1
-                ret += r
-                row2 = rows[s2]
-                m2 = max(row2)
-                g = row2.index(m2)
-                w[g] = top
-                v = w[0] * row2[0]
-                for b in rest:
-                    v += w[b] * row2[b]
-                w[g] = low
-                y = target(float(r), 0.0 if term else gamma, v)
-                if one_over_n:
-                    c = crows[s][a] + 1
-                    crows[s][a] = c
-                    alpha = 1.0 / c
-                old = row[a]
-                row[a] = old + alpha * (y - old)
-                if term or trunc or t >= stop:
-                    break
-                if s2 == s:
-                    m2 = max(row2)
-                s = s2
-                row = row2
-                m = m2
-            rets.append(float(ret))
-            lens.append(t)
-            left -= t
-        return rets, lens
+    value = staticmethod(expected_sarsa_value)
+    kernel = staticmethod(kernels.expected_sarsa_episodes)
 
 
 class DoubleQLearning(_TDLearner):
@@ -429,7 +271,8 @@ class DoubleQLearning(_TDLearner):
     """
 
     name = "double-q-learning"
-    method = K.DOUBLE_Q
+    value = staticmethod(double_q_value)
+    kernel = staticmethod(kernels.double_q_episodes)
 
     def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
         self.q_a = np.zeros((1, 1))
@@ -452,93 +295,15 @@ class DoubleQLearning(_TDLearner):
     def _counts_list(self) -> list[np.ndarray]:
         return [self.counts, self.counts_b]
 
-    def _row_for_acting(self, s: int) -> list[float]:
-        if self._rows is not None:
-            return [x + y for x, y in zip(self._rows[0][s], self._rows[1][s], strict=True)]
-        return list((self.q_a[s] + self.q_b[s]).tolist())
+    def _acting_rows(self) -> Rows:
+        assert self._rows is not None
+        return [
+            [x + y for x, y in zip(ra, rb, strict=True)]
+            for ra, rb in zip(self._rows[0], self._rows[1], strict=True)
+        ]
 
     def _table_for_acting(self) -> np.ndarray:
         return self.q_a + self.q_b
-
-    def _v_next(self, tabs: list[Any], s2: int, a2: int, epsilon: float) -> tuple[float, int]:
-        qa, qb = tabs
-        if self.rng.random() < 0.5:  # update A: select with A, value with B
-            return qb[s2][_first_argmax(qa[s2])], 0
-        return qa[s2][_first_argmax(qb[s2])], 1
-
-    def _alpha_for_table(self, k: int, s: int, a: int, alpha: float) -> float:
-        if self.config.alpha_schedule != "1/N":
-            return alpha
-        counts = self.counts if k == 0 else self.counts_b
-        counts[s, a] += 1
-        return 1.0 / float(counts[s, a])
-
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
-        # acting reads rows of Q_A + Q_B kept beside the tables (each entry re-added after
-        # its update: the same sum the kernel forms when it acts)
-        eps_l, alpha_l, tabs, ctabs, one_over_n, draw, step, start, A, tie, gamma = (
-            self._loop_setup(n)
-        )
-        rows_a, rows_b = tabs
-        sums = (self.q_a + self.q_b).tolist()  # the tables' rows hold the same numbers
-        target = bellman_target
-        rets: list[float] = []
-        lens: list[int] = []
-        left = max_steps
-        for e in range(n):
-            if left <= 0:
-                break
-            epsilon = eps_l[e]
-            alpha = alpha_l[e]
-            stop = self._stop_after(left)
-            s = start()
-            ret = 0.0
-            t = 0
-            while True:
-                srow = sums[s]
-                if draw() < epsilon:
-                    a = int(draw() * A)
-                else:
-                    m = max(srow)
-                    if tie and (nt := srow.count(m)) > 1:
-                        j = int(draw() * nt)  # the j-th maximum
-                        if nt == A:  # every action ties
-                            a = j
-                        else:
-                            a = srow.index(m)
-                            while j:
-                                a = srow.index(m, a + 1)
-                                j -= 1
-                    else:
-                        a = srow.index(m)
-                obs, r, term, trunc, _ = step(a)
-                s2 = int(obs)
-                t += 1
-                ret += r
-                if draw() < 0.5:  # update A: select with A, value with B
-                    sel, val, k = rows_a[s2], rows_b[s2], 0
-                else:
-                    sel, val, k = rows_b[s2], rows_a[s2], 1
-                y = target(float(r), 0.0 if term else gamma, val[sel.index(max(sel))])
-                if one_over_n:
-                    crow = ctabs[k][s]
-                    c = crow[a] + 1
-                    crow[a] = c
-                    alpha = 1.0 / c
-                row = tabs[k][s]
-                old = row[a]
-                row[a] = old + alpha * (y - old)
-                srow[a] = rows_a[s][a] + rows_b[s][a]
-                if term or trunc or t >= stop:
-                    break
-                s = s2
-            rets.append(float(ret))
-            lens.append(t)
-            left -= t
-        return rets, lens
-
-    def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return self.q_a, self.q_b, self.counts, self.counts_b
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {"q_a": self.q_a, "q_b": self.q_b, "counts": self.counts, "counts_b": self.counts_b}
@@ -550,13 +315,55 @@ class DoubleQLearning(_TDLearner):
         self.counts_b = np.array(arrays["counts_b"], dtype=np.int64)
 
 
+# ---------------------------------------------------------------- Monte Carlo
+
+
+def monte_carlo_update(
+    rows: Any,
+    counts: Any,
+    states: list[int],
+    actions: list[int],
+    rewards: list[float],
+    alpha: float,
+    *,
+    gamma: float,
+    first_visit: bool,
+    one_over_n: bool,
+) -> None:
+    """The Monte Carlo update of one finished episode ``s0, a0, r1, ..., s_T``, in place.
+
+    Backwards over ``t``: ``G_t = R_{t+1} + gamma G_{t+1}``
+    (:func:`markovrl.bellman.bellman_target` with ``v = G_{t+1}``), and for the first
+    (``first_visit``) or every visit of ``(s_t, a_t)``:
+    ``Q(s_t, a_t) <- Q + alpha [G_t - Q]``, ``alpha = 1 / N(s_t, a_t)`` with ``one_over_n``.
+    ``rows`` and ``counts`` are indexed ``[s][a]`` (list rows or arrays).
+    """
+    T = len(rewards)
+    if first_visit:  # (s, a) -> its first time step
+        sas = list(zip(states, actions, strict=True))
+        first_t = dict(zip(reversed(sas), range(T - 1, -1, -1), strict=True))
+    G = 0.0
+    for k in range(T - 1, -1, -1):
+        G = bellman_target(rewards[k], gamma, G)
+        st, at = states[k], actions[k]
+        if first_visit and first_t[(st, at)] != k:
+            continue
+        if one_over_n:
+            crow = counts[st]
+            c = crow[at] + 1
+            crow[at] = c
+            alpha = 1.0 / c
+        row = rows[st]
+        old = row[at]
+        row[at] = old + alpha * bellman_error(G, old)
+
+
 class MonteCarloControl(TabularLearner):
     """On-policy Monte Carlo control with an epsilon-soft (epsilon-greedy) policy.
 
     After each episode ``s0, a0, r1, ..., s_T``, for each first (``visit="first"``) or
     every visit of ``(s_t, a_t)``: ``Q(s_t, a_t) <- Q + alpha [G_t - Q]`` with
-    ``G_t = R_{t+1} + gamma G_{t+1}`` (:func:`markovrl.mdp.discounted_return`), the
-    Bellman error taken with :func:`markovrl.bellman.bellman_error`. With the default
+    ``G_t = R_{t+1} + gamma G_{t+1}`` (:func:`monte_carlo_update`). With the default
     ``alpha_schedule="1/N"`` each ``Q(s, a)`` is the average of its sampled returns.
     """
 
@@ -569,6 +376,15 @@ class MonteCarloControl(TabularLearner):
         cap = self.time_limit if self.time_limit > 0 else 1024
         self._buf = (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap))
 
+    def _update(
+        self, rows: Any, counts: Any, episode: tuple[list[int], list[int], list[float]], alpha: float
+    ) -> None:
+        monte_carlo_update(
+            rows, counts, *episode, alpha,
+            gamma=self._gamma, first_visit=self.config.visit == "first",
+            one_over_n=self.config.alpha_schedule == "1/N",
+        )  # fmt: skip
+
     def update_episode(
         self,
         states: list[int],
@@ -579,109 +395,39 @@ class MonteCarloControl(TabularLearner):
         """Apply the Monte Carlo update for one finished episode; return its returns ``G_t``."""
         if alpha is None:
             alpha = self.alpha_at(self.episodes_done)
-        G = discounted_return(rewards, self.config.gamma)
-        first = self.config.visit == "first"
-        seen: dict[tuple[int, int], int] = {}
-        if first:
-            for t, sa in enumerate(zip(states, actions, strict=True)):
-                seen.setdefault(sa, t)
-        q = self.q
-        for t in range(len(rewards) - 1, -1, -1):
-            s, a = states[t], actions[t]
-            if first and seen[(s, a)] != t:
-                continue
-            step = self._alpha_for(s, a, alpha)
-            q[s, a] = q[s, a] + step * bellman_error(G[t], q[s, a])
-        return G
+        rewards = [float(r) for r in rewards]
+        if self._rows is not None and self._crows is not None:
+            self._update(self._rows[0], self._crows[0], (states, actions, rewards), alpha)
+        else:
+            self._update(self.q, self.counts, (states, actions, rewards), alpha)
+        return discounted_return(rewards, self.config.gamma)
 
-    def _generic_chunk(self, n: int, max_steps: int) -> tuple[list[float], list[int]]:
-        # update_episode on list rows: G_t = bellman_target(R_{t+1}, gamma, G_{t+1}), backwards
-        eps, alpha_arr = self._schedules(n)
-        assert self._rows is not None and self._crows is not None
-        rows, crows = self._rows[0], self._crows[0]
-        one_over_n = self.config.alpha_schedule == "1/N"
-        first = self.config.visit == "first"
-        draw = self._uniforms.next
-        step = self.env.step
-        A, tie, gamma = self.n_actions, self._tie_random, float(self.config.gamma)
-        target = bellman_target
-        rets: list[float] = []
-        lens: list[int] = []
-        left = max_steps
-        for e, (epsilon, alpha) in enumerate(zip(eps.tolist(), alpha_arr.tolist(), strict=True)):
-            if left <= 0 or e >= n:
+    def _generic_episode(self, epsilon: float, alpha: float, stop: int) -> tuple[float, int]:
+        rows, crows = self._rows, self._crows
+        assert rows is not None and crows is not None
+        draw, step, tie, act = self._uniforms.next, self.env.step, self._tie_random, epsilon_greedy_action
+        q = rows[0]
+        s = self._episode_start()
+        states: list[int] = []
+        actions: list[int] = []
+        rewards: list[float] = []
+        ret = 0.0
+        while True:
+            a = act(q[s], epsilon, draw, tie)
+            obs, r, term, trunc, _ = step(a)
+            states.append(s)
+            actions.append(a)
+            rewards.append(float(r))
+            ret += r
+            if term or trunc or len(rewards) >= stop:
                 break
-            stop = self._stop_after(left)
-            s = self._episode_start()
-            states: list[int] = []
-            actions: list[int] = []
-            rewards: list[float] = []
-            ret = 0.0
-            t = 0
-            while True:
-                row = rows[s]
-                if draw() < epsilon:
-                    a = int(draw() * A)
-                else:
-                    m = max(row)
-                    if tie and (nt := row.count(m)) > 1:
-                        j = int(draw() * nt)  # the j-th maximum
-                        if nt == A:  # every action ties
-                            a = j
-                        else:
-                            a = row.index(m)
-                            while j:
-                                a = row.index(m, a + 1)
-                                j -= 1
-                    else:
-                        a = row.index(m)
-                obs, r, term, trunc, _ = step(a)
-                states.append(s)
-                actions.append(a)
-                rewards.append(float(r))
-                ret += r
-                t += 1
-                if term or trunc or t >= stop:
-                    break
-                s = int(obs)
-            if first:  # (s, a) -> its first time step
-                sas = [x * A + y for x, y in zip(states, actions, strict=True)]
-                first_t = dict(zip(reversed(sas), range(t - 1, -1, -1), strict=True))
-            G = 0.0
-            for k in range(t - 1, -1, -1):
-                G = target(rewards[k], gamma, G)
-                if first and first_t[sas[k]] != k:
-                    continue
-                st, at = states[k], actions[k]
-                if one_over_n:
-                    c = crows[st][at] + 1
-                    crows[st][at] = c
-                    alpha = 1.0 / c
-                row = rows[st]
-                old = row[at]
-                row[at] = old + alpha * (G - old)
-            rets.append(float(ret))
-            lens.append(t)
-            left -= t
-        return rets, lens
+            s = int(obs)
+        self._update(q, crows[0], (states, actions, rewards), alpha)
+        return ret, len(rewards)
 
     def _compiled_chunk(self, n: int, max_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        m = self.model
-        assert m is not None
-        s0 = self._first_state()
-        eps, alpha = self._schedules(n)
-        rets = np.zeros(n)
-        lens = np.zeros(n, dtype=np.int64)
-        bs, ba, br = self._buf
-        ne, steps, _cut, bs, ba, br = K.mc_episodes(
-            self.q, self.counts, self._first_t,
-            m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic, m.reset_draws,
-            m.init_cum, m.start, self.time_limit,
-            s0, float(self.config.gamma), eps, alpha, self.config.alpha_schedule == "1/N",
-            self._tie_random, self.config.visit == "first", int(max_steps),
-            self.rng, self.env.unwrapped.np_random, rets, lens, bs, ba, br,
-        )  # fmt: skip
-        self._buf = (bs, ba, br)
-        self.episodes_done += int(ne)
-        self.steps_done += int(steps)
-        return rets[:ne], lens[:ne]
+        model, run = self._kernel_args(n, max_steps)
+        tables = (self.q, self.counts, self._first_t)
+        first = self.config.visit == "first"
+        ne, steps, _cut, self._buf = kernels.mc_episodes(tables, model, run, first, self._buf)
+        return self._kernel_done(run, ne, steps)

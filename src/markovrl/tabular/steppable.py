@@ -67,6 +67,14 @@ class SteppableModel:
     n_actions: int
     source: str
 
+    def kernel_arrays(self, time_limit: int) -> tuple[Any, ...]:
+        """The model as :mod:`markovrl.tabular.kernels` takes it, episodes cut after
+        ``time_limit`` steps (0: never)."""
+        return (
+            self.indptr, self.next_state, self.cum, self.reward, self.done, self.rule,
+            self.deterministic, self.reset_draws, self.init_cum, self.start, int(time_limit),
+        )  # fmt: skip
+
 
 def _wrappers_neutral(env: Any) -> bool:
     e = env
