@@ -6,7 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markovrl.bellman import expected_sarsa_target, q_learning_target
+from markovrl.bellman import (
+    double_q_learning_target,
+    expected_sarsa_target,
+    q_learning_target,
+    sarsa_target,
+)
 from markovrl.envs.make import make_env
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.mdp import TabularMDP
@@ -19,8 +24,16 @@ from markovrl.tabular import (
     MonteCarloControl,
     QLearning,
     TabularConfig,
+    fast,
+    kernels,
 )
-from markovrl.tabular import kernels
+from markovrl.tabular.base import Uniforms, epsilon_greedy_action
+from markovrl.tabular.learners import (
+    double_q_value,
+    expected_sarsa_value,
+    q_learning_value,
+    sarsa_value,
+)
 from markovrl.tabular.steppable import steppable_model
 
 LEARNERS = [QLearning, SARSA, ExpectedSARSA, DoubleQLearning, MonteCarloControl]
@@ -91,34 +104,68 @@ def test_auto_backend_picks_compiled_for_known_models_and_generic_otherwise():
         QLearning(wrapped, TabularConfig(backend="compiled"))
 
 
-def test_kernel_targets_match_markovrl_bellman():
+VALUES = [  # (python v(s'), compiled v(s')) of each TD method
+    (q_learning_value, kernels.q_learning_value),
+    (sarsa_value, kernels.sarsa_value),
+    (expected_sarsa_value, kernels.expected_sarsa_value),
+    (double_q_value, kernels.double_q_value),
+]
+
+
+def _values(row_a, row_b, a2, eps, coin):
+    """Each method's (v(s'), table) from the generic path and from the compiled one."""
+    tables = [[list(row_a)], [list(row_b)]]
+    q, qb = np.array([row_a], dtype=float), np.array([row_b], dtype=float)
+    m, g, _n = kernels.row_best(q, 0, q.shape[1])
+    out = []
+    for py, nb in VALUES:
+        got_py = py(tables, 0, a2, eps, lambda: coin)
+        got_nb = nb(q, qb, 0, a2, m, g, eps, coin)
+        assert got_py == tuple(got_nb)
+        out.append(got_py)
+    return out
+
+
+def test_each_td_method_is_its_v_next_hand_computed():
+    # Q(s', .) = [1, 3, 3, -2], epsilon = 0.4: pi(.|s') = [0.1, 0.7, 0.1, 0.1] (the greedy
+    # mass on the first maximum); a' = 3. Double Q: Q_A(s', .) = [0, 5, 1, 0] and
+    # Q_B(s', .) = [7, 2, 1, 0]; a coin below 0.5 updates Q_A, selecting with it.
+    q_l, sarsa, expected, _ = _values([1.0, 3.0, 3.0, -2.0], [1.0, 3.0, 3.0, -2.0], 3, 0.4, 0.9)
+    assert q_l == (3.0, 0) and sarsa == (-2.0, 0)
+    assert expected[1] == 0 and expected[0] == pytest.approx(0.1 + 2.1 + 0.3 - 0.2)
+    assert _values([0.0, 5.0, 1.0, 0.0], [7.0, 2.0, 1.0, 0.0], 0, 0.4, 0.25)[3] == (2.0, 0)
+    assert _values([0.0, 5.0, 1.0, 0.0], [7.0, 2.0, 1.0, 0.0], 0, 0.4, 0.75)[3] == (0.0, 1)
+
+
+def test_v_next_equals_markovrl_bellman_named_targets():
     rng = np.random.default_rng(0)
     for _ in range(200):
-        q = rng.normal(size=(3, 4)) * 10.0 ** rng.integers(-3, 3)
-        q[1, 2] = q[1, 0]  # a tie
+        a, b = rng.normal(size=(2, 4)) * 10.0 ** rng.integers(-3, 3)
+        a[0] = a[2] = a.max()  # a tie for the maximum
         eps = float(rng.random())
-        for s in range(3):
-            assert K._row_max(q, s, 4) == q_learning_target(0.0, 1.0, q[s])
-            assert K._row_argmax(q, s, 4) == int(np.argmax(q[s]))
-            pi = epsilon_greedy(q[s][None, :], eps)[0]
-            assert K._expected_value(q, s, 4, eps) == expected_sarsa_target(0.0, 1.0, q[s], pi)
+        pi = epsilon_greedy(a[None, :], eps)[0]
+        got = _values(a.tolist(), b.tolist(), 2, eps, 0.25)
+        assert got[0][0] == q_learning_target(0.0, 1.0, a)
+        assert got[1][0] == sarsa_target(0.0, 1.0, a, 2)
+        assert got[2][0] == expected_sarsa_target(0.0, 1.0, a, pi)
+        assert got[3][0] == double_q_learning_target(0.0, 1.0, b, a)
+        m, g, n = kernels.row_best(a[None, :], 0, 4)
+        assert (m, g, n) == (a.max(), int(np.argmax(a)), int(np.sum(a == a.max())))
 
 
-def test_generic_targets_equal_markovrl_bellman_named_targets():
-    from markovrl.bellman import double_q_learning_target, sarsa_target
-    from markovrl.tabular.learners import _first_argmax, expected_value_epsilon_greedy
-
-    rng = np.random.default_rng(1)
-    for _ in range(200):
-        row = rng.normal(size=4) * 10.0 ** rng.integers(-3, 3)
-        other = rng.normal(size=4)
-        eps = float(rng.random())
-        pi = epsilon_greedy(row[None, :], eps)[0]
-        lst = row.tolist()
-        assert expected_value_epsilon_greedy(lst, eps) == expected_sarsa_target(0.0, 1.0, row, pi)
-        assert max(lst) == q_learning_target(0.0, 1.0, row)
-        assert lst[2] == sarsa_target(0.0, 1.0, row, 2)
-        assert other[_first_argmax(lst)] == double_q_learning_target(0.0, 1.0, other, row)
+def test_epsilon_greedy_draws_are_the_kernels():
+    row = [1.0, 3.0, 0.0, 3.0]  # ties between actions 1 and 3
+    q = np.array([row])
+    for seed in range(50):
+        for eps, tie in ((0.0, True), (0.5, True), (0.5, False), (1.0, True)):
+            r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+            a = epsilon_greedy_action(row, eps, r1.random, tie)
+            assert a == kernels.select_in_row(q, 0, 4, eps, r2, tie)
+            assert r1.random() == r2.random()
+            assert a in ((1, 3) if eps == 0.0 else range(4))
+    # every action tied: the draw indexes the actions themselves
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    assert epsilon_greedy_action([2.0] * 4, 0.0, r1.random, True) == int(r2.random() * 4)
 
 
 def test_kernel_transition_draw_matches_tabular_mdp_step():
@@ -131,14 +178,12 @@ def test_kernel_transition_draw_matches_tabular_mdp_step():
     for seed in range(20):
         r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
         s2, _, _ = mdp.step(0, 0, r1)
-        k = K._draw_entry(cum, 0, 2, r2, 0)
+        k = kernels.draw_entry(cum, 0, 2, r2, 0)
         assert mdp.P.indices[k] == s2
         assert r1.random() == r2.random()
 
 
 def test_block_drawn_uniforms_are_the_generators_own_stream_and_rewind_exactly():
-    from markovrl.tabular.base import Uniforms
-
     for used in (0, 1, 7, 8, 9, 20):  # within a block, at its end, across blocks
         rng, ref = np.random.default_rng(5), np.random.default_rng(5)
         u = Uniforms(rng, block=8)
@@ -159,28 +204,26 @@ def test_deterministic_models_step_without_draws_as_the_grid_does():
     np.testing.assert_array_equal(maze.indptr, np.arange(S * A + 1))  # entry s*A+a is the step
 
 
-def test_q_learning_kernel_equals_the_general_td_kernel():
+@pytest.mark.parametrize("one_over_n", [False, True])
+def test_fast_q_learning_kernel_equals_the_td_kernel(one_over_n):
+    """tabular/fast.py's Q-learning kernel is kernels.q_learning_episodes, draw for draw."""
     env = make_env("markovrl/Grid-v0", size=6, slippery=0.2)
     m = steppable_model(env)[0]
     assert m is not None
     out = []
-    for fast in (True, False):
+    for kernel in (fast.q_learning_episodes, kernels.q_learning_episodes):
         q = np.zeros((m.n_states, m.n_actions))
         counts = np.zeros(q.shape, dtype=np.int64)
         rng, env_rng = np.random.default_rng(1), np.random.default_rng(2)
-        eps, alpha = np.full(200, 0.3), np.full(200, 0.2)
         rets, lens = np.zeros(200), np.zeros(200, dtype=np.int64)
-        args = (m.indptr, m.next_state, m.cum, m.reward, m.done, m.rule, m.deterministic,
-                m.reset_draws, m.init_cum, m.start, 50, m.start, 0.9, eps, alpha, False, True,
-                5000, rng, env_rng, rets, lens)  # fmt: skip
-        if fast:
-            res = K.q_learning_episodes(q, counts, *args)
-        else:
-            res = K.td_episodes(K.Q_LEARNING, q, q, counts, counts, *args)
-        out.append((res, q, rets, lens, rng.random(), env_rng.random()))
-    (r1, q1, re1, l1, u1, v1), (r2, q2, re2, l2, u2, v2) = out
-    assert r1 == r2 and (u1, v1) == (u2, v2)
+        run = (m.start, 0.9, np.full(200, 0.3), np.full(200, 0.2), one_over_n, True, 5000,
+               rng, env_rng, rets, lens)  # fmt: skip
+        res = kernel((q, q, counts, counts), m.kernel_arrays(50), run)
+        out.append((res, q, counts, rets, lens, rng.random(), env_rng.random()))
+    (r1, q1, c1, re1, l1, u1, v1), (r2, q2, c2, re2, l2, u2, v2) = out
+    assert r1 == r2 and r1[1] == 5000 and (u1, v1) == (u2, v2)
     np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(c1, c2)
     np.testing.assert_array_equal(re1, re2)
     np.testing.assert_array_equal(l1, l2)
 

@@ -51,8 +51,8 @@ from markovrl.checkpoint import (
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
-from markovrl.tabular.steppable import SteppableModel, exact_mdp, steppable_model
 from markovrl.tabular.config import TabularConfig
+from markovrl.tabular.steppable import SteppableModel, exact_mdp, steppable_model
 
 if TYPE_CHECKING:
     from markovrl.runs import Run

@@ -37,8 +37,8 @@ __all__ = [
     "row_best",
     "sarsa_episodes",
     "select_in_row",
-    "tie_pick",
     "td_episodes",
+    "tie_pick",
 ]
 
 

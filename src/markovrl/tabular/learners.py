@@ -159,9 +159,9 @@ class _TDLearner(TabularLearner):
             alpha = self.alpha_at(self.episodes_done)
         if epsilon is None:
             epsilon = self.epsilon_at(self.episodes_done)
-        tables: list[Any] = self._rows
-        if tables is None:
-            tables = [_ArrayRows(t) for t in self._tables_list()]
+        tables: list[Any] = (
+            self._rows if self._rows is not None else [_ArrayRows(t) for t in self._tables_list()]
+        )
         discount = self.config.gamma * (1.0 - float(terminated))
         v, k = type(self).value(tables, s2, a2, epsilon, self.rng.random)
         y = bellman_target(float(r), discount, v)
@@ -377,7 +377,11 @@ class MonteCarloControl(TabularLearner):
         self._buf = (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap))
 
     def _update(
-        self, rows: Any, counts: Any, episode: tuple[list[int], list[int], list[float]], alpha: float
+        self,
+        rows: Any,
+        counts: Any,
+        episode: tuple[list[int], list[int], list[float]],
+        alpha: float,
     ) -> None:
         monte_carlo_update(
             rows, counts, *episode, alpha,
@@ -405,7 +409,12 @@ class MonteCarloControl(TabularLearner):
     def _generic_episode(self, epsilon: float, alpha: float, stop: int) -> tuple[float, int]:
         rows, crows = self._rows, self._crows
         assert rows is not None and crows is not None
-        draw, step, tie, act = self._uniforms.next, self.env.step, self._tie_random, epsilon_greedy_action
+        draw, step, tie, act = (
+            self._uniforms.next,
+            self.env.step,
+            self._tie_random,
+            epsilon_greedy_action,
+        )
         q = rows[0]
         s = self._episode_start()
         states: list[int] = []
