@@ -157,13 +157,12 @@ def epsilon_greedy_action(
     ``j = int(draw() * k)``, the ``j``-th maximum (else the first). The compiled kernels
     of :mod:`markovrl.tabular.kernels` draw exactly the same way.
     """
-    A = len(row)
     if draw() < epsilon:
-        return int(draw() * A)
+        return int(draw() * len(row))
     m = max(row)
     if tie_random and (k := row.count(m)) > 1:
         j = int(draw() * k)
-        if k == A:  # every action ties
+        if k == len(row):  # every action ties
             return j
         a = row.index(m)
         while j:

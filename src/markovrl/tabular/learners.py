@@ -202,7 +202,7 @@ class _TDLearner(TabularLearner):
             ret += r
             a2 = act(acting[s2], epsilon, draw, tie) if first and not term else 0
             v, k = value(tables, s2, a2, epsilon, draw)
-            y = bellman_target(float(r), 0.0 if term else gamma, v)
+            y = r + (0.0 if term else gamma) * v  # bellman_target, inline
             if one_over_n:
                 crow = counts[k][s]
                 c = crow[a] + 1
@@ -340,14 +340,15 @@ def monte_carlo_update(
     """
     T = len(rewards)
     if first_visit:  # (s, a) -> its first time step
-        sas = list(zip(states, actions, strict=True))
+        A = len(rows[0])
+        sas = [x * A + y for x, y in zip(states, actions, strict=True)]
         first_t = dict(zip(reversed(sas), range(T - 1, -1, -1), strict=True))
     G = 0.0
     for k in range(T - 1, -1, -1):
-        G = bellman_target(rewards[k], gamma, G)
-        st, at = states[k], actions[k]
-        if first_visit and first_t[(st, at)] != k:
+        G = rewards[k] + gamma * G  # bellman_target(R_{t+1}, gamma, G_{t+1}), inline
+        if first_visit and first_t[sas[k]] != k:
             continue
+        st, at = states[k], actions[k]
         if one_over_n:
             crow = counts[st]
             c = crow[at] + 1
@@ -355,7 +356,7 @@ def monte_carlo_update(
             alpha = 1.0 / c
         row = rows[st]
         old = row[at]
-        row[at] = old + alpha * bellman_error(G, old)
+        row[at] = old + alpha * (G - old)  # bellman_error(G_t, Q), inline
 
 
 class MonteCarloControl(TabularLearner):
@@ -409,12 +410,8 @@ class MonteCarloControl(TabularLearner):
     def _generic_episode(self, epsilon: float, alpha: float, stop: int) -> tuple[float, int]:
         rows, crows = self._rows, self._crows
         assert rows is not None and crows is not None
-        draw, step, tie, act = (
-            self._uniforms.next,
-            self.env.step,
-            self._tie_random,
-            epsilon_greedy_action,
-        )
+        draw, step, tie = self._uniforms.next, self.env.step, self._tie_random
+        act = epsilon_greedy_action
         q = rows[0]
         s = self._episode_start()
         states: list[int] = []
