@@ -19,8 +19,8 @@ from markovrl.errors import (
     ValidationError,
 )
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
-from markovrl.planning._common import Model
+from markovrl.planning import kernels
+from markovrl.planning.common import Model
 
 
 def random_mdp(
@@ -155,7 +155,7 @@ def test_value_and_policy_iteration_agree(
 
 
 def planning_threshold(tol: float, gamma: float) -> float:
-    from markovrl.planning._common import stop_threshold
+    from markovrl.planning.common import stop_threshold
 
     return stop_threshold(tol, gamma)
 
@@ -326,12 +326,12 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     m = Model(mdp)
     rng = np.random.default_rng(seed)
     v = np.where(mdp.terminal, 0.0, rng.normal(size=40))
-    blocks = _kernels.n_blocks(40)
+    blocks = kernels.n_blocks(40)
     nt = ~mdp.terminal
 
     out = np.empty(40)
     bounds = np.zeros(2)
-    d = _kernels.optimality_sweep(
+    d = kernels.optimality_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, out, blocks, False, bounds
     )
     ref = np.where(nt, bellman.bellman_optimality_v(mdp.r, 0.9, mdp.P, v, mdp.terminal), 0.0)
@@ -342,31 +342,31 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     assert m.ell is not None and m.ell[0].shape == (120, 4)
     out_ell = np.empty(40)
     bounds_ell = np.zeros(2)
-    d_ell = _kernels.optimality_sweep_ell(
+    d_ell = kernels.optimality_sweep_ell(
         m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v, out_ell, blocks, bounds_ell
     )
     np.testing.assert_array_equal(out_ell, out)
     assert d_ell == d and np.array_equal(bounds_ell, bounds)
     v_gs, v_gs_ell = v.copy(), v.copy()
     for forward in (True, False):
-        a = _kernels.optimality_gs_sweep(
+        a = kernels.optimality_gs_sweep(
             m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v_gs, forward, False
         )
-        b = _kernels.optimality_gs_sweep_ell(
+        b = kernels.optimality_gs_sweep_ell(
             m.ell[0], m.ell[1], m.r, m.nonterminal, 0.9, v_gs_ell, forward
         )
         assert a == b
     np.testing.assert_array_equal(v_gs, v_gs_ell)
 
     pi = rng.dirichlet(np.ones(3), size=40)
-    _kernels.expectation_sweep(
+    kernels.expectation_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, pi, v, out, blocks
     )
     ref = np.where(nt, bellman.bellman_expectation_v(mdp.r, 0.9, mdp.P, v, pi, mdp.terminal), 0.0)
     np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13)
 
     acts = rng.integers(0, 3, size=40)
-    _kernels.policy_sweep(
+    kernels.policy_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, acts, v, out, blocks
     )
     one_hot = np.eye(3)[acts]
@@ -377,14 +377,14 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
 
     q = np.empty((40, 3))
     v_any = rng.normal(size=40)  # q_from_v must ignore terminal successors' values
-    _kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v_any, q)
+    kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v_any, q)
     np.testing.assert_allclose(
         q, bellman.q_backup(mdp.r, 0.9, mdp.P, v_any, mdp.terminal), rtol=1e-13, atol=1e-13
     )
 
     qq = rng.normal(size=(40, 3))
     qn = np.empty_like(qq)
-    _kernels.optimality_q_sweep(
+    kernels.optimality_q_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, qq.max(axis=1), qq, qn, blocks
     )
     np.testing.assert_allclose(
@@ -395,7 +395,7 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     )
 
     new = np.empty(40, dtype=np.int64)
-    _kernels.improve(m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, acts, new, 0.0)
+    kernels.improve(m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, v, acts, new, 0.0)
     greedy = np.argmax(bellman.q_backup(mdp.r, 0.9, mdp.P, v, mdp.terminal), axis=1)
     assert np.array_equal(new[nt], greedy[nt])
 
@@ -425,13 +425,13 @@ def test_gauss_seidel_kernels_match_the_pure_backup_state_by_state(forward: bool
             else bellman.bellman_expectation_v(mdp.r, g, mdp.P, ref_p, one_hot, mdp.terminal)[s]
         )
     v = v0.copy()
-    d = _kernels.optimality_gs_sweep(
+    d = kernels.optimality_gs_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, forward, False
     )
     np.testing.assert_allclose(v, ref_v, rtol=1e-13, atol=1e-13)
     assert d == pytest.approx(np.max(np.abs(ref_v - v0)), rel=1e-12)
     v = v0.copy()
-    _kernels.policy_gs_sweep(m.indptr, m.indices, m.data, m.r, m.nonterminal, g, acts, v, forward)
+    kernels.policy_gs_sweep(m.indptr, m.indices, m.data, m.r, m.nonterminal, g, acts, v, forward)
     np.testing.assert_allclose(v, ref_p, rtol=1e-13, atol=1e-13)
     # Q: row s from max_a' Q of the rows already updated
     q0 = rng.normal(size=(S, A))
@@ -439,7 +439,7 @@ def test_gauss_seidel_kernels_match_the_pure_backup_state_by_state(forward: bool
     for s in order:
         ref_q[s] = bellman.q_backup(mdp.r, g, mdp.P, ref_q.max(axis=1), mdp.terminal)[s]
     q, vq = q0.copy(), q0.max(axis=1)
-    _kernels.optimality_q_gs_sweep(
+    kernels.optimality_q_gs_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, g, vq, q, forward
     )
     np.testing.assert_allclose(q, ref_q, rtol=1e-13, atol=1e-13)
@@ -488,7 +488,7 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
     # the functional-graph evaluation of a policy with cycles equals the linear solve
     acts = np.random.default_rng(0).integers(0, 8, size=n * n)
     m = Model(mdp)
-    v = _kernels.evaluate_functional(
+    v = kernels.evaluate_functional(
         m.indices[np.arange(n * n) * 8 + acts], mdp.r[np.arange(n * n), acts], m.nonterminal, gamma
     )
     np.testing.assert_allclose(v, planning.evaluate_policy(mdp, np.eye(8)[acts]), atol=1e-9)
@@ -496,11 +496,11 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
     assert m.compact is not None
     w = np.where(mdp.terminal, 0.0, np.random.default_rng(1).normal(size=n * n))
     out_a, out_b, ba, bb = np.empty(n * n), np.empty(n * n), np.zeros(2), np.zeros(2)
-    blocks = _kernels.n_blocks(n * n)
-    da = _kernels.optimality_sweep(
+    blocks = kernels.n_blocks(n * n)
+    da = kernels.optimality_sweep(
         m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, w, out_a, blocks, True, ba
     )
-    db = _kernels.optimality_sweep_offsets(
+    db = kernels.optimality_sweep_offsets(
         m.compact[0], m.compact[1], m.nonterminal, gamma, w, out_b, blocks, bb
     )
     np.testing.assert_array_equal(out_a, out_b)
@@ -509,10 +509,10 @@ def test_deterministic_fast_paths_match_the_general_ones(gamma: float) -> None:
     np.testing.assert_allclose(out_a, ref_v, rtol=1e-14, atol=1e-14)
     wa, wb = w.copy(), w.copy()
     for forward in (True, False):
-        ga = _kernels.optimality_gs_sweep(
+        ga = kernels.optimality_gs_sweep(
             m.indptr, m.indices, m.data, m.r, m.nonterminal, gamma, wa, forward, True
         )
-        gb = _kernels.optimality_gs_sweep_offsets(
+        gb = kernels.optimality_gs_sweep_offsets(
             m.compact[0], m.compact[1], m.nonterminal, gamma, wb, forward
         )
         assert ga == gb

@@ -197,7 +197,7 @@ def solution_figure(env: Any, res: PlanningResult) -> Any:
     """
     from markovrl import plots
     from markovrl.cli.plot import grid_labels, grid_shape
-    from markovrl.planning._common import stop_threshold
+    from markovrl.planning.common import stop_threshold
 
     u = getattr(env, "unwrapped", env)
     shape = grid_shape(env)

@@ -22,7 +22,7 @@ import numpy as np
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning._common import check_max_iter, check_mdp, check_tol
+from markovrl.planning.common import check_max_iter, check_mdp, check_tol
 from markovrl.planning.results import AverageRewardResult
 from markovrl.policies import deterministic
 

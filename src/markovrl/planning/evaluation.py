@@ -31,8 +31,8 @@ import scipy.sparse.linalg as spla
 from markovrl import bellman
 from markovrl.errors import ConvergenceError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
-from markovrl.planning._common import (
+from markovrl.planning import kernels
+from markovrl.planning.common import (
     Backend,
     Model,
     check_choice,
@@ -116,12 +116,12 @@ def _iterate(
     res: list[float] = []
     budget = max_iter
     m = Model.of(mdp)
-    blocks = _kernels.n_blocks(m.S)
+    blocks = kernels.n_blocks(m.S)
     v_new = np.empty_like(v)
     while True:
         if backend == "numba":
             d = float(
-                _kernels.expectation_sweep(
+                kernels.expectation_sweep(
                     m.indptr, m.indices, m.data, m.r, m.nonterminal, g, pi, v, v_new, blocks
                 )
             )

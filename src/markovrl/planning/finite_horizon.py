@@ -18,7 +18,7 @@ import numpy as np
 from markovrl import bellman
 from markovrl.errors import ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning._common import check_mdp
+from markovrl.planning.common import check_mdp
 from markovrl.planning.results import FiniteHorizonResult
 
 __all__ = ["backward_induction"]

@@ -23,7 +23,7 @@ from scipy.optimize import linprog
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
 from markovrl.planning import total_reward
-from markovrl.planning._common import check_mdp
+from markovrl.planning.common import check_mdp
 from markovrl.planning.results import PlanningResult
 from markovrl.planning.value_iteration import greedy_from_v, greedy_result
 from markovrl.policies import deterministic

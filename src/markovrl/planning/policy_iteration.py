@@ -36,8 +36,8 @@ import scipy.sparse as sp
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels, total_reward
-from markovrl.planning._common import (
+from markovrl.planning import kernels, total_reward
+from markovrl.planning.common import (
     Backend,
     Model,
     Sweep,
@@ -146,7 +146,7 @@ def policy_iteration(
     while len(res) < cap:
         if mo.deterministic and mdp.gamma < 1.0:
             rows = np.arange(S) * A + actions
-            v_new = _kernels.evaluate_functional(
+            v_new = kernels.evaluate_functional(
                 mo.indices[rows], mdp.r[np.arange(S), actions], mo.nonterminal, mdp.gamma
             )
         else:
@@ -159,7 +159,7 @@ def policy_iteration(
             callback(len(res), d)
         if be == "numba":
             changed = int(
-                _kernels.improve(
+                kernels.improve(
                     mo.indptr,
                     mo.indices,
                     mo.data,
@@ -367,7 +367,7 @@ def _mpi_sweeps(
     cap = max_iter if max_iter is not None else 1_000_000
     res: list[float] = []
     converged = False
-    blocks = _kernels.n_blocks(S)
+    blocks = kernels.n_blocks(S)
     tmp = np.empty(S)
     while len(res) < cap:
         q, _, actions = greedy_from_v(mdp, v, be)
@@ -386,11 +386,11 @@ def _mpi_sweeps(
             break
         for j in range(m):
             if kind == "gauss-seidel":
-                _kernels.policy_gs_sweep(
+                kernels.policy_gs_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, j % 2 == 0
                 )
             elif be == "numba":
-                _kernels.policy_sweep(
+                kernels.policy_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, tmp, blocks
                 )
                 v, tmp = tmp, v

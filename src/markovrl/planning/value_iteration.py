@@ -54,8 +54,8 @@ import numpy as np
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels, total_reward
-from markovrl.planning._common import (
+from markovrl.planning import kernels, total_reward
+from markovrl.planning.common import (
     Backend,
     Model,
     Sweep,
@@ -80,7 +80,7 @@ def _q_of(mdp: TabularMDP, v: np.ndarray, backend: str) -> np.ndarray:
     if backend == "numba":
         m = Model.of(mdp)
         q = np.empty((m.S, m.A))
-        _kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, m.gamma, v, q)
+        kernels.q_from_v(m.indptr, m.indices, m.data, m.r, m.nonterminal, m.gamma, v, q)
         return q
     return np.asarray(bellman.q_backup(mdp.r, mdp.gamma, mdp.P, v, mdp.terminal))
 
@@ -380,7 +380,7 @@ def value_iteration_sweeps(
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model.of(mdp)
-        blocks = _kernels.n_blocks(m.S)
+        blocks = kernels.n_blocks(m.S)
         spare = np.empty_like(state["v"])
         ell = m.ell
         compact = m.compact
@@ -389,15 +389,15 @@ def value_iteration_sweeps(
             nonlocal spare
             v = state["v"]
             if compact is not None:
-                d = _kernels.optimality_sweep_offsets(
+                d = kernels.optimality_sweep_offsets(
                     compact[0], compact[1], m.nonterminal, g, v, spare, blocks, bounds
                 )
             elif ell is not None:
-                d = _kernels.optimality_sweep_ell(
+                d = kernels.optimality_sweep_ell(
                     ell[0], ell[1], m.r, m.nonterminal, g, v, spare, blocks, bounds
                 )
             else:
-                d = _kernels.optimality_sweep(
+                d = kernels.optimality_sweep(
                     m.indptr,
                     m.indices,
                     m.data,
@@ -418,18 +418,18 @@ def value_iteration_sweeps(
             def gauss_seidel(forward: bool) -> float:
                 if compact is not None:
                     return float(
-                        _kernels.optimality_gs_sweep_offsets(
+                        kernels.optimality_gs_sweep_offsets(
                             compact[0], compact[1], m.nonterminal, g, state["v"], forward
                         )
                     )
                 if ell is not None:
                     return float(
-                        _kernels.optimality_gs_sweep_ell(
+                        kernels.optimality_gs_sweep_ell(
                             ell[0], ell[1], m.r, m.nonterminal, g, state["v"], forward
                         )
                     )
                 return float(
-                    _kernels.optimality_gs_sweep(
+                    kernels.optimality_gs_sweep(
                         m.indptr,
                         m.indices,
                         m.data,
@@ -567,7 +567,7 @@ def q_value_iteration_sweeps(
     gauss_seidel: Callable[[bool], float] | None = None
     if be == "numba":
         m = Model.of(mdp)
-        blocks = _kernels.n_blocks(S)
+        blocks = kernels.n_blocks(S)
         spare = np.empty_like(q)
         v_cur = np.empty(S)
         fresh = [False]  # whether v_cur = max_a q holds (kept by the Gauss-Seidel sweeps)
@@ -578,7 +578,7 @@ def q_value_iteration_sweeps(
             v = qq.max(axis=1)
             if project is not None:
                 project(v)
-            d = _kernels.optimality_q_sweep(
+            d = kernels.optimality_q_sweep(
                 m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v, qq, spare, blocks
             )
             state["q"], spare = spare, qq
@@ -593,7 +593,7 @@ def q_value_iteration_sweeps(
                     np.max(qq, axis=1, out=v_cur)
                     fresh[0] = True
                 return float(
-                    _kernels.optimality_q_gs_sweep(
+                    kernels.optimality_q_gs_sweep(
                         m.indptr, m.indices, m.data, m.r, m.nonterminal, g, v_cur, qq, forward
                     )
                 )

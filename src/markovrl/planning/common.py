@@ -173,11 +173,11 @@ def sized_threads(fn: Callable[_P, _T]) -> Callable[_P, _T]:
 
     @functools.wraps(fn)
     def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _T:
-        from markovrl.planning import _kernels
+        from markovrl.planning import kernels
 
         mdp = args[0] if args else kwargs.get("mdp")
-        nnz = int(mdp.P.nnz) if isinstance(mdp, TabularMDP) else _kernels.PARALLEL_MIN_NNZ
-        with _kernels.threads_for(nnz):
+        nnz = int(mdp.P.nnz) if isinstance(mdp, TabularMDP) else kernels.PARALLEL_MIN_NNZ
+        with kernels.threads_for(nnz):
             return fn(*args, **kwargs)
 
     return wrapper

@@ -74,6 +74,105 @@ def threads_for(nnz: int) -> Iterator[None]:
         set_num_threads(before)
 
 
+# ----------------------------------------------------------------- one state's backups
+# Each restates one backup of markovrl.bellman for state s (or the pair (s, a)); every sweep
+# below is a loop of them, Jacobi (parallel, v_new from v) or Gauss-Seidel (in place).
+
+
+@njit(cache=True, inline="always")
+def _backup(indptr, indices, data, r, gamma, v, s, a):  # type: ignore[no-untyped-def]
+    # [r + gamma P v](s, a) over CSR row s*A + a
+    row = s * r.shape[1] + a
+    acc = 0.0
+    for k in range(indptr[row], indptr[row + 1]):
+        acc += data[k] * v[indices[k]]
+    return r[s, a] + gamma * acc
+
+
+@njit(cache=True, inline="always")
+def _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a):  # type: ignore[no-untyped-def]
+    # _backup with terminal successors counting 0 (bellman.q_backup)
+    row = s * r.shape[1] + a
+    acc = 0.0
+    for k in range(indptr[row], indptr[row + 1]):
+        j = indices[k]
+        if nonterminal[j]:
+            acc += data[k] * v[j]
+    return r[s, a] + gamma * acc
+
+
+@njit(cache=True, inline="always")
+def _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic):  # type: ignore[no-untyped-def]
+    # max_a [r + gamma P v](s, a), 0 at a terminal state; a deterministic model's row
+    # s*A + a is its one entry
+    if not nonterminal[s]:
+        return 0.0
+    A = r.shape[1]
+    best = -np.inf
+    if deterministic:
+        for a in range(A):
+            q = r[s, a] + gamma * v[indices[s * A + a]]
+            if q > best:
+                best = q
+    else:
+        for a in range(A):
+            q = _backup(indptr, indices, data, r, gamma, v, s, a)
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s):  # type: ignore[no-untyped-def]
+    # _max_backup over the fixed-width rows (idx, prob) of optimality_sweep_ell
+    best = 0.0
+    if nonterminal[s]:
+        A = r.shape[1]
+        K = idx.shape[1]
+        best = -np.inf
+        for a in range(A):
+            row = s * A + a
+            acc = 0.0
+            for j in range(K):
+                acc += prob[row, j] * v[idx[row, j]]
+            q = r[s, a] + gamma * acc
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _max_backup_offsets(offset, r32, nonterminal, gamma, v, s):  # type: ignore[no-untyped-def]
+    # _max_backup of the compact deterministic model of optimality_sweep_offsets
+    best = 0.0
+    if nonterminal[s]:
+        A = r32.shape[1]
+        best = -np.inf
+        base = s * A
+        for a in range(A):
+            q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s):  # type: ignore[no-untyped-def]
+    # [r + gamma P v](s, pi(s)) for a deterministic policy, 0 at a terminal state
+    if not nonterminal[s]:
+        return 0.0
+    return _backup(indptr, indices, data, r, gamma, v, s, actions[s])
+
+
+@njit(cache=True, inline="always")
+def _track(m, lo, hi, e):  # type: ignore[no-untyped-def]
+    # a block's running max |e|, min e and max e over the changes e = v_new(s) - v(s)
+    d = abs(e)
+    if d > m:
+        m = d
+    return m, min(lo, e), max(hi, e)
+
+
 @njit(parallel=True, cache=True, fastmath=False)
 def optimality_sweep(
     indptr: Any,
@@ -107,31 +206,9 @@ def optimality_sweep(
         dlo = np.inf
         dhi = -np.inf
         for s in range(lo, hi):
-            if not nonterminal[s]:
-                best = 0.0
-            elif deterministic:
-                best = -np.inf
-                for a in range(A):
-                    q = r[s, a] + gamma * v[indices[s * A + a]]
-                    if q > best:
-                        best = q
-            else:
-                best = -np.inf
-                for a in range(A):
-                    row = s * A + a
-                    acc = 0.0
-                    for k in range(indptr[row], indptr[row + 1]):
-                        acc += data[k] * v[indices[k]]
-                    q = r[s, a] + gamma * acc
-                    if q > best:
-                        best = q
+            best = _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
             v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
+            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
         res[b] = m
         los[b] = dlo
         his[b] = dhi
@@ -169,24 +246,9 @@ def optimality_sweep_ell(
         dlo = np.inf
         dhi = -np.inf
         for s in range(lo, hi):
-            best = 0.0
-            if nonterminal[s]:
-                best = -np.inf
-                for a in range(A):
-                    row = s * A + a
-                    acc = 0.0
-                    for j in range(K):
-                        acc += prob[row, j] * v[idx[row, j]]
-                    q = r[s, a] + gamma * acc
-                    if q > best:
-                        best = q
+            best = _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
             v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
+            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
         res[b] = m
         los[b] = dlo
         his[b] = dhi
@@ -222,21 +284,9 @@ def optimality_sweep_offsets(
         dlo = np.inf
         dhi = -np.inf
         for s in range(lo, hi):
-            best = 0.0
-            if nonterminal[s]:
-                best = -np.inf
-                base = s * A
-                for a in range(A):
-                    q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
-                    if q > best:
-                        best = q
+            best = _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
             v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
+            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
         res[b] = m
         los[b] = dlo
         his[b] = dhi
@@ -255,14 +305,7 @@ def optimality_gs_sweep_offsets(
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
-        best = 0.0
-        if nonterminal[s]:
-            best = -np.inf
-            base = s * A
-            for a in range(A):
-                q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
-                if q > best:
-                    best = q
+        best = _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
         d = abs(best - v[s])
         if d > m:
             m = d
@@ -280,17 +323,7 @@ def optimality_gs_sweep_ell(
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
-        best = 0.0
-        if nonterminal[s]:
-            best = -np.inf
-            for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for j in range(K):
-                    acc += prob[row, j] * v[idx[row, j]]
-                q = r[s, a] + gamma * acc
-                if q > best:
-                    best = q
+        best = _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
         d = abs(best - v[s])
         if d > m:
             m = d
@@ -327,11 +360,7 @@ def improve(
         best_a = 0
         q_cur = 0.0
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                acc += data[k] * v[indices[k]]
-            q = r[s, a] + gamma * acc
+            q = _backup(indptr, indices, data, r, gamma, v, s, a)
             if a == cur:
                 q_cur = q
             if q > best:
@@ -418,13 +447,7 @@ def optimality_q_sweep(
         m = 0.0
         for s in range(lo, hi):
             for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    j = indices[k]
-                    if nonterminal[j]:
-                        acc += data[k] * v[j]
-                x = r[s, a] + gamma * acc
+                x = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
                 q_new[s, a] = x
                 d = abs(x - q[s, a])
                 if d > m:
@@ -459,13 +482,8 @@ def expectation_sweep(
             if nonterminal[s]:
                 for a in range(A):
                     w = pi[s, a]
-                    if w == 0.0:
-                        continue
-                    row = s * A + a
-                    acc = 0.0
-                    for k in range(indptr[row], indptr[row + 1]):
-                        acc += data[k] * v[indices[k]]
-                    x += w * (r[s, a] + gamma * acc)
+                    if w != 0.0:
+                        x += w * _backup(indptr, indices, data, r, gamma, v, s, a)
             v_new[s] = x
             d = abs(x - v[s])
             if d > m:
@@ -496,14 +514,7 @@ def policy_sweep(
         hi = min(S, lo + size)
         m = 0.0
         for s in range(lo, hi):
-            x = 0.0
-            if nonterminal[s]:
-                a = actions[s]
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    acc += data[k] * v[indices[k]]
-                x = r[s, a] + gamma * acc
+            x = _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
             v_new[s] = x
             d = abs(x - v[s])
             if d > m:
@@ -527,13 +538,7 @@ def q_from_v(
     S, A = r.shape
     for s in prange(S):
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                j = indices[k]
-                if nonterminal[j]:
-                    acc += data[k] * v[j]
-            q[s, a] = r[s, a] + gamma * acc
+            q[s, a] = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
 
 
 # ----------------------------------------------------------------- Gauss-Seidel sweeps
@@ -563,24 +568,7 @@ def optimality_gs_sweep(
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
-        if not nonterminal[s]:
-            best = 0.0
-        elif deterministic:
-            best = -np.inf
-            for a in range(A):
-                q = r[s, a] + gamma * v[indices[s * A + a]]
-                if q > best:
-                    best = q
-        else:
-            best = -np.inf
-            for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    acc += data[k] * v[indices[k]]
-                q = r[s, a] + gamma * acc
-                if q > best:
-                    best = q
+        best = _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
         d = abs(best - v[s])
         if d > m:
             m = d
@@ -610,13 +598,7 @@ def optimality_q_gs_sweep(
         s = i if forward else S - 1 - i
         best = -np.inf
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                j = indices[k]
-                if nonterminal[j]:
-                    acc += data[k] * v[j]
-            x = r[s, a] + gamma * acc
+            x = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
             d = abs(x - q[s, a])
             if d > m:
                 m = d
@@ -644,14 +626,7 @@ def policy_gs_sweep(
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
-        x = 0.0
-        if nonterminal[s]:
-            a = actions[s]
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                acc += data[k] * v[indices[k]]
-            x = r[s, a] + gamma * acc
+        x = _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
         d = abs(x - v[s])
         if d > m:
             m = d
