@@ -30,8 +30,8 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from markovrl.mdp import TabularMDP
-from markovrl.planning.common import BACKENDS, SWEEPS, Backend, Sweep, check_choice
 from markovrl.planning.average_reward import relative_value_iteration
+from markovrl.planning.common import BACKENDS, SWEEPS, Backend, Sweep, check_choice
 from markovrl.planning.evaluation import (
     EVALUATION_METHODS,
     evaluate_policy,

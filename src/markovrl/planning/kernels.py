@@ -194,7 +194,7 @@ def optimality_sweep(
     memory traffic. ``bounds`` receives ``min_s`` and ``max_s`` of ``v_new - v`` (the
     MacQueen bounds' ingredients).
     """
-    S, A = r.shape
+    S = r.shape[0]
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
     los = np.full(blocks, np.inf)
@@ -233,8 +233,7 @@ def optimality_sweep_ell(
     row (``idx``, ``prob``: ``(S*A, K)``, padded with probability 0): the inner loop has a
     fixed length and no row pointers to read, which is what a model whose rows hold the same
     number of next states (a random MDP, a slippery grid) makes possible."""
-    S, A = r.shape
-    K = idx.shape[1]
+    S = r.shape[0]
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
     los = np.full(blocks, np.inf)
@@ -272,7 +271,7 @@ def optimality_sweep_offsets(
     row ``s*A + a`` is ``s + offset[s*A + a]`` (``int16``) and the rewards are ``float32``
     (used only where that is exact, so the sums are the same to the bit). A sweep of a large
     grid reads half the bytes, and a sweep there is bound by memory traffic."""
-    S, A = r32.shape
+    S = r32.shape[0]
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
     los = np.full(blocks, np.inf)
@@ -301,7 +300,7 @@ def optimality_gs_sweep_offsets(
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the compact deterministic model of
     :func:`optimality_sweep_offsets`."""
-    S, A = r32.shape
+    S = r32.shape[0]
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
@@ -318,8 +317,7 @@ def optimality_gs_sweep_ell(
     idx: Any, prob: Any, r: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the fixed-width rows of :func:`optimality_sweep_ell`."""
-    S, A = r.shape
-    K = idx.shape[1]
+    S = r.shape[0]
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
@@ -506,7 +504,7 @@ def policy_sweep(
     blocks: int,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = r(s, pi(s)) + gamma P(. | s, pi(s)) v`` for a deterministic policy."""
-    S, A = r.shape
+    S = r.shape[0]
     size = (S + blocks - 1) // blocks
     res = np.zeros(blocks)
     for b in prange(blocks):
@@ -564,7 +562,7 @@ def optimality_gs_sweep(
     """One in-place Gauss-Seidel sweep of ``v(s) <- max_a [r + gamma P v](s)`` (0 at terminals),
     states in order ``0..S-1`` (``forward``) or ``S-1..0``; returns the largest in-place change.
     """
-    S, A = r.shape
+    S = r.shape[0]
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
@@ -622,7 +620,7 @@ def policy_gs_sweep(
     forward: bool,
 ) -> float:  # pragma: no cover - compiled
     """In-place Gauss-Seidel sweep of ``v(s) <- r(s, pi(s)) + gamma P(. | s, pi(s)) v``."""
-    S, A = r.shape
+    S = r.shape[0]
     m = 0.0
     for i in range(S):
         s = i if forward else S - 1 - i
