@@ -61,7 +61,6 @@ from markovrl.planning.value_iteration import (
     value_iteration,
     value_iteration_sweeps,
 )
-from markovrl.policies import deterministic
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
 
@@ -86,6 +85,24 @@ def _improve(q: np.ndarray, actions: np.ndarray, nonterminal: np.ndarray) -> np.
     noise = _NOISE * np.maximum(1.0, np.abs(top))
     keep = (top - current <= noise) | ~nonterminal
     return np.where(keep, actions, best).astype(np.int64)
+
+
+def _result(
+    v: np.ndarray,
+    q: np.ndarray,
+    actions: np.ndarray,
+    residuals: list[float],
+    converged: bool,
+    t0: float,
+    gamma: float,
+    tol: float,
+    warm_sweeps: int,
+) -> PlanningResult:
+    """Policy iteration's :class:`PlanningResult`: the values of its last policy ``actions``."""
+    return PlanningResult.of_solve(
+        v, q, actions, residuals, converged, t0, method="policy-iteration", gamma=gamma,
+        tol=tol, extra={"warm_start_sweeps": float(warm_sweeps)},
+    )  # fmt: skip
 
 
 @sized_threads
@@ -183,21 +200,7 @@ def policy_iteration(
     if not converged and max_iter is None:
         raise ConvergenceError(f"policy iteration did not settle in {cap} improvement steps")
     q, _, _ = greedy_from_v(mdp, v, be)
-    pi = deterministic(actions, A)
-    return PlanningResult(
-        V=v,
-        Q=q,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="policy-iteration",
-        gamma=mdp.gamma,
-        tol=tol,
-        extra={"warm_start_sweeps": float(warm_sweeps)},
-    )
+    return _result(v, q, actions, res, converged, t0, mdp.gamma, tol, warm_sweeps)
 
 
 def _check_actions(mdp: TabularMDP, actions0: np.ndarray) -> np.ndarray:
@@ -287,21 +290,7 @@ def _policy_iteration_total(
             "the model is not numerically sound"
         )
     v_out, q_out = cert if cert is not None else (np.where(st.minus_inf, -np.inf, v), q)
-    pi = deterministic(actions, A)
-    return PlanningResult(
-        V=v_out,
-        Q=q_out,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="policy-iteration",
-        gamma=1.0,
-        tol=tol,
-        extra={"warm_start_sweeps": float(warm_sweeps)},
-    )
+    return _result(v_out, q_out, actions, res, converged, t0, 1.0, tol, warm_sweeps)
 
 
 @sized_threads

@@ -8,9 +8,13 @@ whether the stopping rule was met.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from markovrl.policies import deterministic
 
 __all__ = ["AverageRewardResult", "FiniteHorizonResult", "PlanningResult"]
 
@@ -50,6 +54,32 @@ class PlanningResult:
     tol: float
     extra: dict[str, float] = field(default_factory=dict)
     sweeps: tuple[str, ...] = ()
+
+    @classmethod
+    def of_solve(
+        cls,
+        V: np.ndarray,
+        Q: np.ndarray,
+        actions: np.ndarray,
+        residuals: list[float],
+        converged: bool,
+        t0: float,
+        **fields: Any,
+    ) -> PlanningResult:
+        """The result of a solve that began at ``time.perf_counter() == t0`` and ended on
+        ``V``, ``Q`` and the deterministic policy ``actions``, one entry of ``residuals``
+        per iteration; ``fields`` are the rest (``method``, ``gamma``, ``tol``, ...)."""
+        return cls(
+            V=V,
+            Q=Q,
+            policy=deterministic(actions, Q.shape[1]),
+            actions=actions,
+            iterations=len(residuals),
+            residuals=np.asarray(residuals),
+            converged=converged,
+            seconds=time.perf_counter() - t0,
+            **fields,
+        )
 
     @property
     def residual(self) -> float:

@@ -113,20 +113,9 @@ def greedy_result(
     **fields: Any,
 ) -> PlanningResult:
     """The :class:`PlanningResult` of a planner that ends on ``V``: ``Q`` and its greedy policy."""
-    q, pi, actions = greedy_from_v(mdp, v, backend)
-    return PlanningResult(
-        V=v,
-        Q=q,
-        policy=pi,
-        actions=actions,
-        iterations=len(residuals),
-        residuals=np.asarray(residuals),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method=method,
-        gamma=gamma,
-        tol=tol,
-        **fields,
+    q, _, actions = greedy_from_v(mdp, v, backend)
+    return PlanningResult.of_solve(
+        v, q, actions, residuals, converged, t0, method=method, gamma=gamma, tol=tol, **fields
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 from markovrl.errors import ConfigError
 from markovrl.policies import Schedule
@@ -21,15 +21,39 @@ __all__ = ["MonteCarloConfig", "TabularConfig"]
 
 ScheduleKind = Literal["constant", "linear", "exponential"]
 AlphaScheduleKind = Literal["constant", "linear", "exponential", "1/N"]
-Backend = Literal["auto", "compiled", "generic"]
+TieBreak = Literal["random", "first"]
+LearnPath = Literal["auto", "compiled", "generic"]
+"""Which loop ``learn`` runs: the compiled kernels (an exact model is needed), the generic
+``env.step`` loop (any environment), or ``auto`` (compiled when the model is known)."""
+Visit = Literal["first", "every"]
 
 
-def _check_unit(name: str, value: float, open_low: bool = False) -> None:
-    v = float(value)
-    ok = math.isfinite(v) and (0.0 < v <= 1.0 if open_low else 0.0 <= v <= 1.0)
-    if not ok:
-        rng = "(0, 1]" if open_low else "[0, 1]"
-        raise ConfigError(f"{name}={value} is outside {rng}")
+def _check(cfg: object, rules: dict[str, tuple[str, object]]) -> None:
+    """Check each field of ``cfg`` against its rule; the first that fails raises.
+
+    A rule is ``("unit", open_low)`` (a finite number in ``[0, 1]``, or ``(0, 1]`` when
+    ``open_low``), ``("min", m)`` (an integer ``>= m``), ``("finite", None)`` or
+    ``("choice", LiteralType)`` (one of the Literal's values).
+
+    Raises:
+        ConfigError: naming the field and its value.
+    """
+    for name, (kind, arg) in rules.items():
+        value = getattr(cfg, name)
+        if kind == "unit":
+            v = float(value)
+            low_ok = 0.0 < v if arg else 0.0 <= v
+            if not (math.isfinite(v) and low_ok and v <= 1.0):
+                raise ConfigError(f"{name}={value} is outside {'(0, 1]' if arg else '[0, 1]'}")
+        elif kind == "min":
+            if int(value) < int(arg):  # type: ignore[call-overload]
+                raise ConfigError(f"{name} must be >= {arg}; got {value}")
+        elif kind == "finite":
+            if not math.isfinite(float(value)):
+                raise ConfigError(f"{name} must be finite; got {value}")
+        elif value not in get_args(arg):
+            known = ", ".join(get_args(arg))
+            raise ConfigError(f"{name} {value!r} is unknown; use one of {known}")
 
 
 @dataclass(frozen=True)
@@ -38,7 +62,8 @@ class TabularConfig:
 
     Raises:
         ConfigError: alpha outside (0, 1], epsilon, epsilon_end or gamma outside [0, 1],
-            a decay outside (0, 1], a non-positive duration, an unknown schedule or backend.
+            a decay outside (0, 1], a non-positive duration, an unknown schedule, tie rule
+            or path (``backend``), a negative count, a non-finite ``q_init``.
     """
 
     alpha: float = field(default=0.1, metadata={"help": "learning rate alpha in (0, 1]"})
@@ -70,7 +95,7 @@ class TabularConfig:
         default=1000, metadata={"help": "episodes of the linear epsilon schedule"}
     )
     q_init: float = field(default=0.0, metadata={"help": "initial value of every Q(s, a)"})
-    tie_break: Literal["random", "first"] = field(
+    tie_break: TieBreak = field(
         default="random",
         metadata={"help": "greedy ties: random among the maxima, or the first (lowest index)"},
     )
@@ -78,7 +103,7 @@ class TabularConfig:
         default=0,
         metadata={"help": "truncate episodes after this many steps (0: the env's own limit)"},
     )
-    backend: Backend = field(
+    backend: LearnPath = field(
         default="auto",
         metadata={"help": "auto (compiled when the env's exact model is known), compiled, generic"},
     )
@@ -99,42 +124,7 @@ class TabularConfig:
     seed: int = field(default=0, metadata={"help": "random seed (learner and environment)"})
 
     def __post_init__(self) -> None:
-        _check_unit("alpha", self.alpha, open_low=True)
-        _check_unit("alpha_end", self.alpha_end, open_low=True)
-        _check_unit("gamma", self.gamma)
-        _check_unit("epsilon", self.epsilon)
-        _check_unit("epsilon_end", self.epsilon_end)
-        for name in ("alpha_decay", "epsilon_decay"):
-            _check_unit(name, getattr(self, name), open_low=True)
-        for name in ("alpha_duration", "epsilon_duration"):
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
-        if self.alpha_schedule not in ("constant", "linear", "exponential", "1/N"):
-            raise ConfigError(
-                f"alpha_schedule {self.alpha_schedule!r} is unknown; "
-                "use constant, linear, exponential or 1/N"
-            )
-        if self.epsilon_schedule not in ("constant", "linear", "exponential"):
-            raise ConfigError(
-                f"epsilon_schedule {self.epsilon_schedule!r} is unknown; "
-                "use constant, linear or exponential"
-            )
-        if self.tie_break not in ("random", "first"):
-            raise ConfigError(f"tie_break must be random or first; got {self.tie_break!r}")
-        if self.backend not in ("auto", "compiled", "generic"):
-            raise ConfigError(f"backend must be auto, compiled or generic; got {self.backend!r}")
-        if self.max_episode_steps < 0:
-            raise ConfigError(f"max_episode_steps must be >= 0; got {self.max_episode_steps}")
-        if self.log_every < 0:
-            raise ConfigError(f"log_every must be >= 0; got {self.log_every}")
-        if self.eval_every < 0:
-            raise ConfigError(f"eval_every must be >= 0; got {self.eval_every}")
-        if self.periodic_eval_episodes < 1:
-            raise ConfigError(
-                f"periodic_eval_episodes must be >= 1; got {self.periodic_eval_episodes}"
-            )
-        if not math.isfinite(float(self.q_init)):
-            raise ConfigError(f"q_init must be finite; got {self.q_init}")
+        _check(self, _RULES)
 
     def epsilon_schedule_obj(self) -> Schedule:
         """Epsilon as a function of the episode index (text 4.1 with a decay)."""
@@ -162,11 +152,32 @@ class MonteCarloConfig(TabularConfig):
         default="1/N",
         metadata={"help": "1/N (sample average of returns), constant, linear or exponential"},
     )
-    visit: Literal["first", "every"] = field(
+    visit: Visit = field(
         default="first", metadata={"help": "first-visit or every-visit Monte Carlo"}
     )
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.visit not in ("first", "every"):
-            raise ConfigError(f"visit must be first or every; got {self.visit!r}")
+        _check(self, {**_RULES, "visit": ("choice", Visit)})
+
+
+_RULES: dict[str, tuple[str, object]] = {
+    "alpha": ("unit", True),
+    "alpha_end": ("unit", True),
+    "alpha_decay": ("unit", True),
+    "gamma": ("unit", False),
+    "epsilon": ("unit", False),
+    "epsilon_end": ("unit", False),
+    "epsilon_decay": ("unit", True),
+    "alpha_duration": ("min", 1),
+    "epsilon_duration": ("min", 1),
+    "alpha_schedule": ("choice", AlphaScheduleKind),
+    "epsilon_schedule": ("choice", ScheduleKind),
+    "tie_break": ("choice", TieBreak),
+    "backend": ("choice", LearnPath),
+    "max_episode_steps": ("min", 0),
+    "log_every": ("min", 0),
+    "eval_every": ("min", 0),
+    "periodic_eval_episodes": ("min", 1),
+    "q_init": ("finite", None),
+}
+"""How :class:`TabularConfig` checks each field (see :func:`_check`)."""
