@@ -337,7 +337,7 @@ class TabularLearner(Predictor):
         # the bar counts over the learner's life: a resumed run's starts where it stopped
         total = ep0 + ep_budget if episodes is not None else st0 + step_budget
         # steps per second over the interval since the last row, the row's own work (ground
-        # truth, logging) included: the kernel alone runs two orders of magnitude faster
+        # truth, logging) included: the kernel alone runs far faster
         self._row_t0 = t0
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             bar.update(ep0 if episodes is not None else st0)

@@ -121,7 +121,7 @@ def select_in_row(q, s, A, eps, rng, tie_random):  # type: ignore[no-untyped-def
 # the maximum and first argmax of the acting row of s' (Q(s', .), or Q_A + Q_B for double
 # Q), which the loop has at hand, and coin double Q's uniform draw (0 for the others);
 # tests/test_tabular.py checks each against the learners'. (No helper here takes the
-# generator: handing it to an inlined function costs the loop about a fifth of its speed.)
+# generator: handing it to an inlined function slows the loop down markedly.)
 
 
 @njit(cache=True, inline="always")
