@@ -51,7 +51,7 @@ __all__ = ["DIRECT_SOLVE_MAX_STATES", "EVALUATION_METHODS", "evaluate_policy", "
 EvaluationMethod = Literal["exact", "iterative"]
 EVALUATION_METHODS: tuple[str, ...] = ("exact", "iterative")
 #: Above this many states ``method="exact"`` uses a Krylov solver instead of SuperLU: on a
-#: random sparse model the LU factors fill in and a direct solve at 10^4 states takes minutes.
+#: random sparse model the LU factors fill in, and a direct solve soon costs far more.
 DIRECT_SOLVE_MAX_STATES = 1_000
 
 
