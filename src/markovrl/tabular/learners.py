@@ -26,6 +26,8 @@ from, and its compiled restatement in :mod:`markovrl.tabular.kernels` the same n
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import reduce
+from operator import add, mul
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -89,14 +91,10 @@ def expected_sarsa_value(
     and :func:`markovrl.bellman.v_from_q` give it)."""
     row = tables[0][s2]
     A = len(row)
-    g = row.index(max(row))
     base = epsilon / A
-    top = (1.0 - epsilon) * 1.0 + base
-    low = (1.0 - epsilon) * 0.0 + base
-    acc = (top if g == 0 else low) * row[0]
-    for b in range(1, A):
-        acc += (top if g == b else low) * row[b]
-    return acc, 0
+    pi = [(1.0 - epsilon) * 0.0 + base] * A
+    pi[row.index(max(row))] = (1.0 - epsilon) * 1.0 + base
+    return reduce(add, map(mul, pi, row)), 0  # ((pi_0 Q_0 + pi_1 Q_1) + pi_2 Q_2) + ...
 
 
 def double_q_value(
