@@ -173,6 +173,73 @@ def _track(m, lo, hi, e):  # type: ignore[no-untyped-def]
     return m, min(lo, e), max(hi, e)
 
 
+# ----------------------------------------------------------------- the Jacobi sweep
+# Each layout's backup of one state, as the sweep below takes it: (model, v, s) -> value.
+
+
+@njit(cache=True, inline="always")
+def _csr_max(model, v, s):  # type: ignore[no-untyped-def]
+    indptr, indices, data, r, nonterminal, gamma, deterministic = model
+    return _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
+
+
+@njit(cache=True, inline="always")
+def _ell_max(model, v, s):  # type: ignore[no-untyped-def]
+    idx, prob, r, nonterminal, gamma = model
+    return _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
+
+
+@njit(cache=True, inline="always")
+def _offsets_max(model, v, s):  # type: ignore[no-untyped-def]
+    offset, r32, nonterminal, gamma = model
+    return _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
+
+
+@njit(cache=True, inline="always")
+def _csr_policy(model, v, s):  # type: ignore[no-untyped-def]
+    indptr, indices, data, r, nonterminal, gamma, actions = model
+    return _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
+
+
+@njit(cache=True, inline="always")
+def _csr_expectation(model, v, s):  # type: ignore[no-untyped-def]
+    # sum_a pi(a|s) [r + gamma P v](s, a), 0 at a terminal state
+    indptr, indices, data, r, nonterminal, gamma, pi = model
+    x = 0.0
+    if nonterminal[s]:
+        for a in range(r.shape[1]):
+            w = pi[s, a]
+            if w != 0.0:
+                x += w * _backup(indptr, indices, data, r, gamma, v, s, a)
+    return x
+
+
+@njit(inline="always")
+def _jacobi_sweep(backup, model, S, v, v_new, blocks, bounds):  # type: ignore[no-untyped-def]
+    # v_new(s) = backup(model, v, s) for every s, parallel over blocks of states; returns
+    # ||v_new - v||_inf and puts min_s and max_s of v_new - v into bounds
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            x = backup(model, v, s)
+            v_new[s] = x
+            m, dlo, dhi = _track(m, dlo, dhi, x - v[s])
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
 @njit(parallel=True, cache=True, fastmath=False)
 def optimality_sweep(
     indptr: Any,
@@ -194,27 +261,8 @@ def optimality_sweep(
     memory traffic. ``bounds`` receives ``min_s`` and ``max_s`` of ``v_new - v`` (the
     MacQueen bounds' ingredients).
     """
-    S = r.shape[0]
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            best = _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
-            v_new[s] = best
-            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, deterministic)
+    return _jacobi_sweep(_csr_max, model, r.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -233,27 +281,8 @@ def optimality_sweep_ell(
     row (``idx``, ``prob``: ``(S*A, K)``, padded with probability 0): the inner loop has a
     fixed length and no row pointers to read, which is what a model whose rows hold the same
     number of next states (a random MDP, a slippery grid) makes possible."""
-    S = r.shape[0]
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            best = _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
-            v_new[s] = best
-            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (idx, prob, r, nonterminal, gamma)
+    return _jacobi_sweep(_ell_max, model, r.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -271,27 +300,8 @@ def optimality_sweep_offsets(
     row ``s*A + a`` is ``s + offset[s*A + a]`` (``int16``) and the rewards are ``float32``
     (used only where that is exact, so the sums are the same to the bit). A sweep of a large
     grid reads half the bytes, and a sweep there is bound by memory traffic."""
-    S = r32.shape[0]
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            best = _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
-            v_new[s] = best
-            m, dlo, dhi = _track(m, dlo, dhi, best - v[s])
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (offset, r32, nonterminal, gamma)
+    return _jacobi_sweep(_offsets_max, model, r32.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(cache=True, fastmath=False)
@@ -468,26 +478,8 @@ def expectation_sweep(
     blocks: int,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = sum_a pi(a|s) [r + gamma P v]`` (0 at terminals); return ``||v_new - v||_inf``."""
-    S, A = r.shape
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        for s in range(lo, hi):
-            x = 0.0
-            if nonterminal[s]:
-                for a in range(A):
-                    w = pi[s, a]
-                    if w != 0.0:
-                        x += w * _backup(indptr, indices, data, r, gamma, v, s, a)
-            v_new[s] = x
-            d = abs(x - v[s])
-            if d > m:
-                m = d
-        res[b] = m
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, pi)
+    return _jacobi_sweep(_csr_expectation, model, r.shape[0], v, v_new, blocks, np.empty(2))
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -504,21 +496,8 @@ def policy_sweep(
     blocks: int,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = r(s, pi(s)) + gamma P(. | s, pi(s)) v`` for a deterministic policy."""
-    S = r.shape[0]
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        for s in range(lo, hi):
-            x = _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
-            v_new[s] = x
-            d = abs(x - v[s])
-            if d > m:
-                m = d
-        res[b] = m
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, actions)
+    return _jacobi_sweep(_csr_policy, model, r.shape[0], v, v_new, blocks, np.empty(2))
 
 
 @njit(parallel=True, cache=True, fastmath=False)
