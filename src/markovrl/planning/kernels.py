@@ -240,6 +240,21 @@ def _jacobi_sweep(backup, model, S, v, v_new, blocks, bounds):  # type: ignore[n
     return res.max()
 
 
+@njit(cache=True, inline="always")
+def _gs_sweep(backup, model, S, v, forward):  # type: ignore[no-untyped-def]
+    # v(s) <- backup(model, v, s) in place, states 0..S-1 (forward) or S-1..0; returns the
+    # largest in-place change
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        x = backup(model, v, s)
+        d = abs(x - v[s])
+        if d > m:
+            m = d
+        v[s] = x
+    return m
+
+
 @njit(parallel=True, cache=True, fastmath=False)
 def optimality_sweep(
     indptr: Any,
@@ -310,16 +325,8 @@ def optimality_gs_sweep_offsets(
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the compact deterministic model of
     :func:`optimality_sweep_offsets`."""
-    S = r32.shape[0]
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        best = _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (offset, r32, nonterminal, gamma)
+    return _gs_sweep(_offsets_max, model, r32.shape[0], v, forward)
 
 
 @njit(cache=True, fastmath=False)
@@ -327,16 +334,8 @@ def optimality_gs_sweep_ell(
     idx: Any, prob: Any, r: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the fixed-width rows of :func:`optimality_sweep_ell`."""
-    S = r.shape[0]
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        best = _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (idx, prob, r, nonterminal, gamma)
+    return _gs_sweep(_ell_max, model, r.shape[0], v, forward)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -541,16 +540,8 @@ def optimality_gs_sweep(
     """One in-place Gauss-Seidel sweep of ``v(s) <- max_a [r + gamma P v](s)`` (0 at terminals),
     states in order ``0..S-1`` (``forward``) or ``S-1..0``; returns the largest in-place change.
     """
-    S = r.shape[0]
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        best = _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (indptr, indices, data, r, nonterminal, gamma, deterministic)
+    return _gs_sweep(_csr_max, model, r.shape[0], v, forward)
 
 
 @njit(cache=True, fastmath=False)
@@ -599,13 +590,5 @@ def policy_gs_sweep(
     forward: bool,
 ) -> float:  # pragma: no cover - compiled
     """In-place Gauss-Seidel sweep of ``v(s) <- r(s, pi(s)) + gamma P(. | s, pi(s)) v``."""
-    S = r.shape[0]
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        x = _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
-        d = abs(x - v[s])
-        if d > m:
-            m = d
-        v[s] = x
-    return m
+    model = (indptr, indices, data, r, nonterminal, gamma, actions)
+    return _gs_sweep(_csr_policy, model, r.shape[0], v, forward)
