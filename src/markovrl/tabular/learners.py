@@ -4,7 +4,8 @@ Every TD update here is the text's ``Q(s, a) <- Q(s, a) + alpha [y - Q(s, a)]`` 
 target ``y = r + gamma (1 - terminated) v(s')`` (:func:`markovrl.bellman.bellman_target`)
 and the Bellman error ``y - Q(s, a)`` (:func:`markovrl.bellman.bellman_error`). The TD
 methods differ only in ``v(s')``, the value of the next state they bootstrap from, so each
-is one function below, beside its class (adding a TD method is writing its ``v(s')``):
+is one function below, beside its class (adding a TD method is writing its ``v(s')``,
+here and restated in :mod:`markovrl.tabular.kernels` with its two-line kernel):
 
 - :class:`QLearning` (off-policy): ``v(s') = max_a' Q(s', a')`` (4, 4.2).
 - :class:`SARSA` (on-policy): ``v(s') = Q(s', a')`` with ``a'`` the next action taken.
