@@ -366,9 +366,7 @@ def test_kernels_match_the_pure_bellman_functions(seed: int) -> None:
     np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13)
 
     acts = rng.integers(0, 3, size=40)
-    kernels.policy_sweep(
-        m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, acts, v, out, blocks
-    )
+    kernels.policy_sweep(m.indptr, m.indices, m.data, m.r, m.nonterminal, 0.9, acts, v, out, blocks)
     one_hot = np.eye(3)[acts]
     ref = np.where(
         nt, bellman.bellman_expectation_v(mdp.r, 0.9, mdp.P, v, one_hot, mdp.terminal), 0.0
