@@ -314,7 +314,12 @@ def mc_episodes(tables, model, run, first_visit, buffers):  # type: ignore[no-un
         T = 0
         ret = 0.0
         while True:
-            a = select_in_row(q, s, A, eps, rng, tie_random)
+            if rng.random() < eps:  # select_in_row, written out (see the note above)
+                a = int(rng.random() * A)
+            else:
+                m, a, n = row_best(q, s, A)
+                if tie_random and n > 1:
+                    a = tie_pick(q, s, A, m, n, rng.random())
             row = s * A + a
             if deterministic:
                 k = row
