@@ -31,8 +31,8 @@ import scipy.sparse.linalg as spla
 from markovrl import bellman
 from markovrl.errors import ConvergenceError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels
-from markovrl.planning._common import (
+from markovrl.planning import kernels
+from markovrl.planning.common import (
     Backend,
     Model,
     check_choice,
@@ -51,7 +51,7 @@ __all__ = ["DIRECT_SOLVE_MAX_STATES", "EVALUATION_METHODS", "evaluate_policy", "
 EvaluationMethod = Literal["exact", "iterative"]
 EVALUATION_METHODS: tuple[str, ...] = ("exact", "iterative")
 #: Above this many states ``method="exact"`` uses a Krylov solver instead of SuperLU: on a
-#: random sparse model the LU factors fill in and a direct solve at 10^4 states takes minutes.
+#: random sparse model the LU factors fill in, and a direct solve soon costs far more.
 DIRECT_SOLVE_MAX_STATES = 1_000
 
 
@@ -116,12 +116,12 @@ def _iterate(
     res: list[float] = []
     budget = max_iter
     m = Model.of(mdp)
-    blocks = _kernels.n_blocks(m.S)
+    blocks = kernels.n_blocks(m.S)
     v_new = np.empty_like(v)
     while True:
         if backend == "numba":
             d = float(
-                _kernels.expectation_sweep(
+                kernels.expectation_sweep(
                     m.indptr, m.indices, m.data, m.r, m.nonterminal, g, pi, v, v_new, blocks
                 )
             )

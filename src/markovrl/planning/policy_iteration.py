@@ -36,8 +36,8 @@ import scipy.sparse as sp
 from markovrl import bellman
 from markovrl.errors import ConvergenceError, ValidationError
 from markovrl.mdp import TabularMDP
-from markovrl.planning import _kernels, total_reward
-from markovrl.planning._common import (
+from markovrl.planning import kernels, total_reward
+from markovrl.planning.common import (
     Backend,
     Model,
     Sweep,
@@ -61,7 +61,6 @@ from markovrl.planning.value_iteration import (
     value_iteration,
     value_iteration_sweeps,
 )
-from markovrl.policies import deterministic
 
 __all__ = ["modified_policy_iteration", "policy_iteration"]
 
@@ -86,6 +85,24 @@ def _improve(q: np.ndarray, actions: np.ndarray, nonterminal: np.ndarray) -> np.
     noise = _NOISE * np.maximum(1.0, np.abs(top))
     keep = (top - current <= noise) | ~nonterminal
     return np.where(keep, actions, best).astype(np.int64)
+
+
+def _result(
+    v: np.ndarray,
+    q: np.ndarray,
+    actions: np.ndarray,
+    residuals: list[float],
+    converged: bool,
+    t0: float,
+    gamma: float,
+    tol: float,
+    warm_sweeps: int,
+) -> PlanningResult:
+    """Policy iteration's :class:`PlanningResult`: the values of its last policy ``actions``."""
+    return PlanningResult.of_solve(
+        v, q, actions, residuals, converged, t0, method="policy-iteration", gamma=gamma,
+        tol=tol, extra={"warm_start_sweeps": float(warm_sweeps)},
+    )  # fmt: skip
 
 
 @sized_threads
@@ -146,7 +163,7 @@ def policy_iteration(
     while len(res) < cap:
         if mo.deterministic and mdp.gamma < 1.0:
             rows = np.arange(S) * A + actions
-            v_new = _kernels.evaluate_functional(
+            v_new = kernels.evaluate_functional(
                 mo.indices[rows], mdp.r[np.arange(S), actions], mo.nonterminal, mdp.gamma
             )
         else:
@@ -159,7 +176,7 @@ def policy_iteration(
             callback(len(res), d)
         if be == "numba":
             changed = int(
-                _kernels.improve(
+                kernels.improve(
                     mo.indptr,
                     mo.indices,
                     mo.data,
@@ -183,21 +200,7 @@ def policy_iteration(
     if not converged and max_iter is None:
         raise ConvergenceError(f"policy iteration did not settle in {cap} improvement steps")
     q, _, _ = greedy_from_v(mdp, v, be)
-    pi = deterministic(actions, A)
-    return PlanningResult(
-        V=v,
-        Q=q,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="policy-iteration",
-        gamma=mdp.gamma,
-        tol=tol,
-        extra={"warm_start_sweeps": float(warm_sweeps)},
-    )
+    return _result(v, q, actions, res, converged, t0, mdp.gamma, tol, warm_sweeps)
 
 
 def _check_actions(mdp: TabularMDP, actions0: np.ndarray) -> np.ndarray:
@@ -287,21 +290,7 @@ def _policy_iteration_total(
             "the model is not numerically sound"
         )
     v_out, q_out = cert if cert is not None else (np.where(st.minus_inf, -np.inf, v), q)
-    pi = deterministic(actions, A)
-    return PlanningResult(
-        V=v_out,
-        Q=q_out,
-        policy=pi,
-        actions=actions,
-        iterations=len(res),
-        residuals=np.asarray(res),
-        converged=converged,
-        seconds=time.perf_counter() - t0,
-        method="policy-iteration",
-        gamma=1.0,
-        tol=tol,
-        extra={"warm_start_sweeps": float(warm_sweeps)},
-    )
+    return _result(v_out, q_out, actions, res, converged, t0, 1.0, tol, warm_sweeps)
 
 
 @sized_threads
@@ -367,7 +356,7 @@ def _mpi_sweeps(
     cap = max_iter if max_iter is not None else 1_000_000
     res: list[float] = []
     converged = False
-    blocks = _kernels.n_blocks(S)
+    blocks = kernels.n_blocks(S)
     tmp = np.empty(S)
     while len(res) < cap:
         q, _, actions = greedy_from_v(mdp, v, be)
@@ -386,11 +375,11 @@ def _mpi_sweeps(
             break
         for j in range(m):
             if kind == "gauss-seidel":
-                _kernels.policy_gs_sweep(
+                kernels.policy_gs_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, j % 2 == 0
                 )
             elif be == "numba":
-                _kernels.policy_sweep(
+                kernels.policy_sweep(
                     mo.indptr, mo.indices, mo.data, mo.r, mo.nonterminal, g, actions, v, tmp, blocks
                 )
                 v, tmp = tmp, v

@@ -74,6 +74,187 @@ def threads_for(nnz: int) -> Iterator[None]:
         set_num_threads(before)
 
 
+# ----------------------------------------------------------------- one state's backups
+# Each restates one backup of markovrl.bellman for state s (or the pair (s, a)); every sweep
+# below is a loop of them, Jacobi (parallel, v_new from v) or Gauss-Seidel (in place).
+
+
+@njit(cache=True, inline="always")
+def _backup(indptr, indices, data, r, gamma, v, s, a):  # type: ignore[no-untyped-def]
+    # [r + gamma P v](s, a) over CSR row s*A + a
+    row = s * r.shape[1] + a
+    acc = 0.0
+    for k in range(indptr[row], indptr[row + 1]):
+        acc += data[k] * v[indices[k]]
+    return r[s, a] + gamma * acc
+
+
+@njit(cache=True, inline="always")
+def _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a):  # type: ignore[no-untyped-def]
+    # _backup with terminal successors counting 0 (bellman.q_backup)
+    row = s * r.shape[1] + a
+    acc = 0.0
+    for k in range(indptr[row], indptr[row + 1]):
+        j = indices[k]
+        if nonterminal[j]:
+            acc += data[k] * v[j]
+    return r[s, a] + gamma * acc
+
+
+@njit(cache=True, inline="always")
+def _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic):  # type: ignore[no-untyped-def]
+    # max_a [r + gamma P v](s, a), 0 at a terminal state; a deterministic model's row
+    # s*A + a is its one entry
+    if not nonterminal[s]:
+        return 0.0
+    A = r.shape[1]
+    best = -np.inf
+    if deterministic:
+        for a in range(A):
+            q = r[s, a] + gamma * v[indices[s * A + a]]
+            if q > best:
+                best = q
+    else:
+        for a in range(A):
+            q = _backup(indptr, indices, data, r, gamma, v, s, a)
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s):  # type: ignore[no-untyped-def]
+    # _max_backup over the fixed-width rows (idx, prob) of optimality_sweep_ell
+    best = 0.0
+    if nonterminal[s]:
+        A = r.shape[1]
+        K = idx.shape[1]
+        best = -np.inf
+        for a in range(A):
+            row = s * A + a
+            acc = 0.0
+            for j in range(K):
+                acc += prob[row, j] * v[idx[row, j]]
+            q = r[s, a] + gamma * acc
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _max_backup_offsets(offset, r32, nonterminal, gamma, v, s):  # type: ignore[no-untyped-def]
+    # _max_backup of the compact deterministic model of optimality_sweep_offsets
+    best = 0.0
+    if nonterminal[s]:
+        A = r32.shape[1]
+        best = -np.inf
+        base = s * A
+        for a in range(A):
+            q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
+            if q > best:
+                best = q
+    return best
+
+
+@njit(cache=True, inline="always")
+def _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s):  # type: ignore[no-untyped-def]
+    # [r + gamma P v](s, pi(s)) for a deterministic policy, 0 at a terminal state
+    if not nonterminal[s]:
+        return 0.0
+    return _backup(indptr, indices, data, r, gamma, v, s, actions[s])
+
+
+@njit(cache=True, inline="always")
+def _track(m, lo, hi, e):  # type: ignore[no-untyped-def]
+    # a block's running max |e|, min e and max e over the changes e = v_new(s) - v(s)
+    d = abs(e)
+    if d > m:
+        m = d
+    return m, min(lo, e), max(hi, e)
+
+
+# ----------------------------------------------------------------- the Jacobi sweep
+# Each layout's backup of one state, as the sweep below takes it: (model, v, s) -> value.
+
+
+@njit(cache=True, inline="always")
+def _csr_max(model, v, s):  # type: ignore[no-untyped-def]
+    indptr, indices, data, r, nonterminal, gamma, deterministic = model
+    return _max_backup(indptr, indices, data, r, nonterminal, gamma, v, s, deterministic)
+
+
+@njit(cache=True, inline="always")
+def _ell_max(model, v, s):  # type: ignore[no-untyped-def]
+    idx, prob, r, nonterminal, gamma = model
+    return _max_backup_ell(idx, prob, r, nonterminal, gamma, v, s)
+
+
+@njit(cache=True, inline="always")
+def _offsets_max(model, v, s):  # type: ignore[no-untyped-def]
+    offset, r32, nonterminal, gamma = model
+    return _max_backup_offsets(offset, r32, nonterminal, gamma, v, s)
+
+
+@njit(cache=True, inline="always")
+def _csr_policy(model, v, s):  # type: ignore[no-untyped-def]
+    indptr, indices, data, r, nonterminal, gamma, actions = model
+    return _policy_backup(indptr, indices, data, r, nonterminal, gamma, actions, v, s)
+
+
+@njit(cache=True, inline="always")
+def _csr_expectation(model, v, s):  # type: ignore[no-untyped-def]
+    # sum_a pi(a|s) [r + gamma P v](s, a), 0 at a terminal state
+    indptr, indices, data, r, nonterminal, gamma, pi = model
+    x = 0.0
+    if nonterminal[s]:
+        for a in range(r.shape[1]):
+            w = pi[s, a]
+            if w != 0.0:
+                x += w * _backup(indptr, indices, data, r, gamma, v, s, a)
+    return x
+
+
+@njit(inline="always")
+def _jacobi_sweep(backup, model, S, v, v_new, blocks, bounds):  # type: ignore[no-untyped-def]
+    # v_new(s) = backup(model, v, s) for every s, parallel over blocks of states; returns
+    # ||v_new - v||_inf and puts min_s and max_s of v_new - v into bounds
+    size = (S + blocks - 1) // blocks
+    res = np.zeros(blocks)
+    los = np.full(blocks, np.inf)
+    his = np.full(blocks, -np.inf)
+    for b in prange(blocks):
+        lo = b * size
+        hi = min(S, lo + size)
+        m = 0.0
+        dlo = np.inf
+        dhi = -np.inf
+        for s in range(lo, hi):
+            x = backup(model, v, s)
+            v_new[s] = x
+            m, dlo, dhi = _track(m, dlo, dhi, x - v[s])
+        res[b] = m
+        los[b] = dlo
+        his[b] = dhi
+    bounds[0] = los.min()
+    bounds[1] = his.max()
+    return res.max()
+
+
+@njit(cache=True, inline="always")
+def _gs_sweep(backup, model, S, v, forward):  # type: ignore[no-untyped-def]
+    # v(s) <- backup(model, v, s) in place, states 0..S-1 (forward) or S-1..0; returns the
+    # largest in-place change
+    m = 0.0
+    for i in range(S):
+        s = i if forward else S - 1 - i
+        x = backup(model, v, s)
+        d = abs(x - v[s])
+        if d > m:
+            m = d
+        v[s] = x
+    return m
+
+
 @njit(parallel=True, cache=True, fastmath=False)
 def optimality_sweep(
     indptr: Any,
@@ -95,49 +276,8 @@ def optimality_sweep(
     memory traffic. ``bounds`` receives ``min_s`` and ``max_s`` of ``v_new - v`` (the
     MacQueen bounds' ingredients).
     """
-    S, A = r.shape
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            if not nonterminal[s]:
-                best = 0.0
-            elif deterministic:
-                best = -np.inf
-                for a in range(A):
-                    q = r[s, a] + gamma * v[indices[s * A + a]]
-                    if q > best:
-                        best = q
-            else:
-                best = -np.inf
-                for a in range(A):
-                    row = s * A + a
-                    acc = 0.0
-                    for k in range(indptr[row], indptr[row + 1]):
-                        acc += data[k] * v[indices[k]]
-                    q = r[s, a] + gamma * acc
-                    if q > best:
-                        best = q
-            v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, deterministic)
+    return _jacobi_sweep(_csr_max, model, r.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -156,43 +296,8 @@ def optimality_sweep_ell(
     row (``idx``, ``prob``: ``(S*A, K)``, padded with probability 0): the inner loop has a
     fixed length and no row pointers to read, which is what a model whose rows hold the same
     number of next states (a random MDP, a slippery grid) makes possible."""
-    S, A = r.shape
-    K = idx.shape[1]
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            best = 0.0
-            if nonterminal[s]:
-                best = -np.inf
-                for a in range(A):
-                    row = s * A + a
-                    acc = 0.0
-                    for j in range(K):
-                        acc += prob[row, j] * v[idx[row, j]]
-                    q = r[s, a] + gamma * acc
-                    if q > best:
-                        best = q
-            v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (idx, prob, r, nonterminal, gamma)
+    return _jacobi_sweep(_ell_max, model, r.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -210,39 +315,8 @@ def optimality_sweep_offsets(
     row ``s*A + a`` is ``s + offset[s*A + a]`` (``int16``) and the rewards are ``float32``
     (used only where that is exact, so the sums are the same to the bit). A sweep of a large
     grid reads half the bytes, and a sweep there is bound by memory traffic."""
-    S, A = r32.shape
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    los = np.full(blocks, np.inf)
-    his = np.full(blocks, -np.inf)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        dlo = np.inf
-        dhi = -np.inf
-        for s in range(lo, hi):
-            best = 0.0
-            if nonterminal[s]:
-                best = -np.inf
-                base = s * A
-                for a in range(A):
-                    q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
-                    if q > best:
-                        best = q
-            v_new[s] = best
-            e = best - v[s]
-            d = abs(e)
-            if d > m:
-                m = d
-            dlo = min(dlo, e)
-            dhi = max(dhi, e)
-        res[b] = m
-        los[b] = dlo
-        his[b] = dhi
-    bounds[0] = los.min()
-    bounds[1] = his.max()
-    return res.max()
+    model = (offset, r32, nonterminal, gamma)
+    return _jacobi_sweep(_offsets_max, model, r32.shape[0], v, v_new, blocks, bounds)
 
 
 @njit(cache=True, fastmath=False)
@@ -251,23 +325,8 @@ def optimality_gs_sweep_offsets(
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the compact deterministic model of
     :func:`optimality_sweep_offsets`."""
-    S, A = r32.shape
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        best = 0.0
-        if nonterminal[s]:
-            best = -np.inf
-            base = s * A
-            for a in range(A):
-                q = np.float64(r32[s, a]) + gamma * v[s + offset[base + a]]
-                if q > best:
-                    best = q
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (offset, r32, nonterminal, gamma)
+    return _gs_sweep(_offsets_max, model, r32.shape[0], v, forward)
 
 
 @njit(cache=True, fastmath=False)
@@ -275,27 +334,8 @@ def optimality_gs_sweep_ell(
     idx: Any, prob: Any, r: Any, nonterminal: Any, gamma: float, v: Any, forward: bool
 ) -> float:  # pragma: no cover - compiled
     """:func:`optimality_gs_sweep` over the fixed-width rows of :func:`optimality_sweep_ell`."""
-    S, A = r.shape
-    K = idx.shape[1]
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        best = 0.0
-        if nonterminal[s]:
-            best = -np.inf
-            for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for j in range(K):
-                    acc += prob[row, j] * v[idx[row, j]]
-                q = r[s, a] + gamma * acc
-                if q > best:
-                    best = q
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (idx, prob, r, nonterminal, gamma)
+    return _gs_sweep(_ell_max, model, r.shape[0], v, forward)
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -327,11 +367,7 @@ def improve(
         best_a = 0
         q_cur = 0.0
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                acc += data[k] * v[indices[k]]
-            q = r[s, a] + gamma * acc
+            q = _backup(indptr, indices, data, r, gamma, v, s, a)
             if a == cur:
                 q_cur = q
             if q > best:
@@ -418,13 +454,7 @@ def optimality_q_sweep(
         m = 0.0
         for s in range(lo, hi):
             for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    j = indices[k]
-                    if nonterminal[j]:
-                        acc += data[k] * v[j]
-                x = r[s, a] + gamma * acc
+                x = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
                 q_new[s, a] = x
                 d = abs(x - q[s, a])
                 if d > m:
@@ -447,31 +477,8 @@ def expectation_sweep(
     blocks: int,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = sum_a pi(a|s) [r + gamma P v]`` (0 at terminals); return ``||v_new - v||_inf``."""
-    S, A = r.shape
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        for s in range(lo, hi):
-            x = 0.0
-            if nonterminal[s]:
-                for a in range(A):
-                    w = pi[s, a]
-                    if w == 0.0:
-                        continue
-                    row = s * A + a
-                    acc = 0.0
-                    for k in range(indptr[row], indptr[row + 1]):
-                        acc += data[k] * v[indices[k]]
-                    x += w * (r[s, a] + gamma * acc)
-            v_new[s] = x
-            d = abs(x - v[s])
-            if d > m:
-                m = d
-        res[b] = m
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, pi)
+    return _jacobi_sweep(_csr_expectation, model, r.shape[0], v, v_new, blocks, np.empty(2))
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -488,28 +495,8 @@ def policy_sweep(
     blocks: int,
 ) -> float:  # pragma: no cover - compiled
     """``v_new = r(s, pi(s)) + gamma P(. | s, pi(s)) v`` for a deterministic policy."""
-    S, A = r.shape
-    size = (S + blocks - 1) // blocks
-    res = np.zeros(blocks)
-    for b in prange(blocks):
-        lo = b * size
-        hi = min(S, lo + size)
-        m = 0.0
-        for s in range(lo, hi):
-            x = 0.0
-            if nonterminal[s]:
-                a = actions[s]
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    acc += data[k] * v[indices[k]]
-                x = r[s, a] + gamma * acc
-            v_new[s] = x
-            d = abs(x - v[s])
-            if d > m:
-                m = d
-        res[b] = m
-    return res.max()
+    model = (indptr, indices, data, r, nonterminal, gamma, actions)
+    return _jacobi_sweep(_csr_policy, model, r.shape[0], v, v_new, blocks, np.empty(2))
 
 
 @njit(parallel=True, cache=True, fastmath=False)
@@ -527,13 +514,7 @@ def q_from_v(
     S, A = r.shape
     for s in prange(S):
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                j = indices[k]
-                if nonterminal[j]:
-                    acc += data[k] * v[j]
-            q[s, a] = r[s, a] + gamma * acc
+            q[s, a] = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
 
 
 # ----------------------------------------------------------------- Gauss-Seidel sweeps
@@ -559,33 +540,8 @@ def optimality_gs_sweep(
     """One in-place Gauss-Seidel sweep of ``v(s) <- max_a [r + gamma P v](s)`` (0 at terminals),
     states in order ``0..S-1`` (``forward``) or ``S-1..0``; returns the largest in-place change.
     """
-    S, A = r.shape
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        if not nonterminal[s]:
-            best = 0.0
-        elif deterministic:
-            best = -np.inf
-            for a in range(A):
-                q = r[s, a] + gamma * v[indices[s * A + a]]
-                if q > best:
-                    best = q
-        else:
-            best = -np.inf
-            for a in range(A):
-                row = s * A + a
-                acc = 0.0
-                for k in range(indptr[row], indptr[row + 1]):
-                    acc += data[k] * v[indices[k]]
-                q = r[s, a] + gamma * acc
-                if q > best:
-                    best = q
-        d = abs(best - v[s])
-        if d > m:
-            m = d
-        v[s] = best
-    return m
+    model = (indptr, indices, data, r, nonterminal, gamma, deterministic)
+    return _gs_sweep(_csr_max, model, r.shape[0], v, forward)
 
 
 @njit(cache=True, fastmath=False)
@@ -610,13 +566,7 @@ def optimality_q_gs_sweep(
         s = i if forward else S - 1 - i
         best = -np.inf
         for a in range(A):
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                j = indices[k]
-                if nonterminal[j]:
-                    acc += data[k] * v[j]
-            x = r[s, a] + gamma * acc
+            x = _backup_live(indptr, indices, data, r, nonterminal, gamma, v, s, a)
             d = abs(x - q[s, a])
             if d > m:
                 m = d
@@ -640,20 +590,5 @@ def policy_gs_sweep(
     forward: bool,
 ) -> float:  # pragma: no cover - compiled
     """In-place Gauss-Seidel sweep of ``v(s) <- r(s, pi(s)) + gamma P(. | s, pi(s)) v``."""
-    S, A = r.shape
-    m = 0.0
-    for i in range(S):
-        s = i if forward else S - 1 - i
-        x = 0.0
-        if nonterminal[s]:
-            a = actions[s]
-            row = s * A + a
-            acc = 0.0
-            for k in range(indptr[row], indptr[row + 1]):
-                acc += data[k] * v[indices[k]]
-            x = r[s, a] + gamma * acc
-        d = abs(x - v[s])
-        if d > m:
-            m = d
-        v[s] = x
-    return m
+    model = (indptr, indices, data, r, nonterminal, gamma, actions)
+    return _gs_sweep(_csr_policy, model, r.shape[0], v, forward)
