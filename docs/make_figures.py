@@ -160,9 +160,9 @@ def actor_critic() -> None:
 
 def numbers() -> None:
     """The tutorial's printed output: rerun each command block that shows some, refresh it."""
-    import tutorial_numbers as tn
-
     import tempfile
+
+    import tutorial_numbers as tn
 
     text = tn.TUTORIAL.read_text(encoding="utf-8")
     scratch = Path(tempfile.mkdtemp(prefix="markovrl-tutorial-"))  # the figures stay as drawn
