@@ -325,7 +325,7 @@ class TabularLearner(Predictor):
         if cfg.log_every > 0:
             every = cfg.log_every
         elif episodes is not None:
-            every = max(1, (ep0 + ep_budget) // 100)
+            every = max(1, (cfg.horizon or ep0 + ep_budget) // 100)
         else:
             every = 1000
         ev = cfg.eval_every
@@ -341,6 +341,7 @@ class TabularLearner(Predictor):
         self._row_t0 = t0
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
             bar.update(ep0 if episodes is not None else st0)
+            stop = False  # a callback's request
             while (
                 self.episodes_done - ep0 < ep_budget
                 and self.steps_done - st0 < step_budget
@@ -359,9 +360,10 @@ class TabularLearner(Predictor):
                 self._row_returns += rets.tolist()
                 self._row_lengths += lens.tolist()
                 e = self.episodes_done
+                ended = e - ep0 >= ep_budget or self.steps_done - st0 >= step_budget
                 row: dict[str, Any] = {}
-                if len(rets) and e % every == 0:
-                    row = self._train_row(truth)
+                if len(rets) and (e % every == 0 or (ended and self._last_row_due(total, run))):
+                    row = self._train_row(truth)  # (the last one: the partial interval's)
                 if len(rets) and ev > 0 and e % ev == 0:
                     res = self._periodic_eval()
                     row["eval/mean_return"] = res.mean_return
@@ -381,10 +383,11 @@ class TabularLearner(Predictor):
                 bar.update(self.episodes_done if episodes is not None else self.steps_done, info)
                 if stop:
                     break
-            if run is not None and run.metrics.rows == 0 and self._row_returns and not self._stop:
-                row = self._train_row(truth)  # a run (budget) shorter than its log interval
+            if stop and self._row_returns and not self._stop and self._last_row_due(total, run):
+                row = self._train_row(truth)  # a callback ended the run after an eval-only row
                 last.update(row)
-                run.log(self.steps_done, **row)
+                if run is not None:
+                    run.log(self.steps_done, **row)
             bar.update(self.episodes_done if episodes is not None else self.steps_done)
         seconds = time.perf_counter() - t0
         steps = self.steps_done - st0
@@ -403,6 +406,17 @@ class TabularLearner(Predictor):
         if "train/episode_return" in last:
             summary["mean_return"] = last["train/episode_return"]
         return summary
+
+    def _last_row_due(self, total: int, run: Run | None) -> bool:
+        """Whether the end of a run at ``total`` (its budget, in the budget's unit) logs the
+        last, partial interval's row (the caller checks that episodes are left unlogged).
+
+        Every run that ends logs one (a stop request, SIGINT/SIGTERM, ends none), unless
+        its budget ends before the config's ``horizon`` (a run meant to be resumed to it:
+        its rows stay those of the unbroken run), and then only when it has no row yet.
+        """
+        horizon = int(self.config.horizon)
+        return not horizon or total >= horizon or (run is not None and run.metrics.rows == 0)
 
     def _train_row(self, truth: GroundTruth | None) -> dict[str, Any]:
         """The metrics row of the episodes since the last one (which it then forgets)."""

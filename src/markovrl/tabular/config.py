@@ -110,6 +110,14 @@ class TabularConfig:
     log_every: int = field(
         default=0, metadata={"help": "episodes between metrics rows (0: about 100 rows a run)"}
     )
+    horizon: int = field(
+        default=0,
+        metadata={
+            "help": "the run's planned length in its budget's unit (episodes, or steps): a"
+            " budget ending before it logs no end-of-run row, so the run resumed to it has"
+            " the unbroken run's rows (0: the budget)"
+        },
+    )
     eval_every: int = field(
         default=0,
         metadata={"help": "episodes between greedy evaluations logged as eval_return (0: none)"},
@@ -176,6 +184,7 @@ _RULES: dict[str, tuple[str, object]] = {
     "backend": ("choice", LearnPath),
     "max_episode_steps": ("min", 0),
     "log_every": ("min", 0),
+    "horizon": ("min", 0),
     "eval_every": ("min", 0),
     "periodic_eval_episodes": ("min", 1),
     "q_init": ("finite", None),
