@@ -59,13 +59,16 @@ TABULAR = [
 @given(split=st.integers(40, 299))  # (a first budget under log_every logs a row of its own)
 def test_tabular_split_by_budget_is_bit_identical(algo, overrides, split, tmp_path_factory):
     root = tmp_path_factory.mktemp(algo)
-    kw = dict(overrides, log_every=40, eval_every=70, periodic_eval_episodes=3)
+    # (300 is off the grid of 40: the end adds the row at 300; a first budget ending
+    # before the run's horizon adds none)
+    kw = dict(overrides, log_every=40, eval_every=70, periodic_eval_episodes=3, horizon=300)
     spec = resolve(algo, "FrozenLake-v1", episodes=300, seed=5, overrides=kw)
     train(spec, out=root / "whole", eval_episodes=0)
     part = resolve(algo, "FrozenLake-v1", episodes=split, seed=5, overrides=kw)
     train(part, out=root / "split", eval_episodes=0)
     resume(root / "split", episodes=300, eval_episodes=0)
     _same_runs(root / "whole", root / "split")
+    assert [r["train/episodes"] for r in read_metrics(root / "split")][-1] == 300
     assert (root / "whole" / "best").exists() == (root / "split" / "best").exists()
 
 
