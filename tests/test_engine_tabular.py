@@ -142,6 +142,20 @@ def test_a_run_resumed_past_its_horizon_logs_its_end(tmp_path):
     assert _episodes(tmp_path / "r") == [40, 80, 120, 130]
 
 
+def test_the_default_grid_of_a_split_run_is_its_horizons(tmp_path):
+    # log_every 0: about 100 rows over the horizon, a row every 3 episodes of 300
+    kw = {"backend": "generic", "horizon": 300}
+    train(resolve("sarsa", "FrozenLake-v1", episodes=300, seed=1, overrides=kw),
+          out=tmp_path / "whole", eval_episodes=0)  # fmt: skip
+    assert _episodes(tmp_path / "whole") == list(range(3, 301, 3))
+    train(resolve("sarsa", "FrozenLake-v1", episodes=151, seed=1, overrides=kw),
+          out=tmp_path / "split", eval_episodes=0)  # fmt: skip
+    assert _episodes(tmp_path / "split")[-1] == 150
+    resume(tmp_path / "split", episodes=300, eval_episodes=0)
+    _same_rows(tmp_path / "whole", tmp_path / "split")
+    _same_q(tmp_path / "whole", tmp_path / "split")
+
+
 def _stop_at(agent, step: int):
     """A callback that requests a stop at ``step`` exactly as the SIGINT/SIGTERM handler does."""
 

@@ -15,9 +15,12 @@ learner's generator and the environment's in the same order, so with the same se
 give the same Q-table. The learner's generator and the environment's seed both come
 from ``SeedSequence(config.seed)``; a checkpoint holds both generators' states.
 
-Where a model exists, ``learn`` logs ``||Q - Q*||_inf`` and the greedy policy's exact
-value against the optimum (``truth/q_error_inf``, ``truth/v_greedy_s0``) into the run's
-``metrics.csv`` every ``log_every`` episodes.
+``learn`` logs a row into the run's ``metrics.csv`` every ``log_every`` episodes of the
+learner's life, and one more at the end of a run for the episodes since the last (unless
+the budget ends before the config's ``horizon``, a run meant to be resumed, so that the
+resumed run's rows are the unbroken run's); where a model exists, each row holds
+``||Q - Q*||_inf`` and the greedy policy's exact value against the optimum
+(``truth/q_error_inf``, ``truth/v_greedy_s0``).
 """
 
 from __future__ import annotations
