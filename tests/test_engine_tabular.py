@@ -156,6 +156,22 @@ def test_the_default_grid_of_a_split_run_is_its_horizons(tmp_path):
     _same_q(tmp_path / "whole", tmp_path / "split")
 
 
+def test_a_callback_ending_the_run_at_an_evaluation_logs_its_episodes(tmp_path):
+    from markovrl.tabular import QLearning
+    from markovrl.tabular.config import TabularConfig
+
+    agent = QLearning(make_env("FrozenLake-v1"), TabularConfig(log_every=100, eval_every=30))
+    run = Run(tmp_path / "r", tensorboard=False)
+    run.start_metrics(agent.metric_columns())
+    agent.learn(episodes=200, run=run, callbacks=[lambda step, row: False])  # stop at once
+    run.close()
+    rows = read_metrics(tmp_path / "r")
+    # the evaluation's row at episode 30, then the row of those 30 episodes
+    assert [math.isnan(r["eval/mean_return"]) for r in rows] == [False, True]
+    assert rows[1]["train/episodes"] == 30 == agent.episodes_done
+    assert rows[0]["step"] == rows[1]["step"] == agent.steps_done
+
+
 def _stop_at(agent, step: int):
     """A callback that requests a stop at ``step`` exactly as the SIGINT/SIGTERM handler does."""
 
