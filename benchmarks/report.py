@@ -32,28 +32,46 @@ def rank(p: Path) -> tuple[int, str]:
     return len(ORDER), p.stem
 
 
+#: tables written by a command rather than by a script of their own name
+COMMANDS = {
+    "ablation_cartpole": "markovrl ablate dqn --env CartPole-v1 --seeds 3 --steps 30000",
+    "ppo_pendulum": "benchmarks/actor_critic_cartpole.py",
+}
+SCRIPTS = Path(__file__).resolve().parent
+
+
 def script(p: Path) -> str:
-    """The script that wrote a table: its JSON's ``benchmark`` field (a ``--name`` run of a
-    benchmark keeps its script's name there), else the table's own name."""
+    """What wrote a table: its JSON's ``benchmark`` field (a ``--name`` run keeps its script's
+    name there), a script whose name begins the table's, or the command in :data:`COMMANDS`."""
+    if p.stem in COMMANDS:
+        return COMMANDS[p.stem]
     try:
         name = json.loads(p.with_suffix(".json").read_text()).get("benchmark")
     except (OSError, ValueError, AttributeError):
         name = None
-    if isinstance(name, str) and (Path(__file__).parent / f"{name}.py").is_file():
-        return name
-    return p.stem
+    if isinstance(name, str) and (SCRIPTS / f"{name}.py").is_file():
+        return f"benchmarks/{name}.py"
+    for stem in sorted((q.stem for q in SCRIPTS.glob("[a-z]*.py")), key=len, reverse=True):
+        if p.stem.startswith(stem) and stem != "report":
+            return f"benchmarks/{stem}.py"
+    return f"benchmarks/{p.stem}.py"
 
 
-def main() -> None:
+def render() -> str:
+    """``docs/benchmarks.md`` as the results folder's tables make it."""
     parts = [INTRO]
     for p in sorted(RESULTS.glob("*.md"), key=rank):
         parts.append(
-            f"\n## {p.stem}\n\n_Script: `benchmarks/{script(p)}.py`; data: "
+            f"\n## {p.stem}\n\n_Written by `{script(p)}`; data: "
             f"`benchmarks/results/{p.stem}.json`._\n"
         )
         parts.append(p.read_text().strip() + "\n")
+    return "\n".join(parts)
+
+
+def main() -> None:
     DOCS.parent.mkdir(parents=True, exist_ok=True)
-    DOCS.write_text("\n".join(parts))
+    DOCS.write_text(render())
     print(f"wrote {DOCS}")
 
 
