@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from markovrl.deep.actor_critic import ActorCritic, forward, mlp_param_shapes
+from markovrl.deep.networks import ActorCritic, forward, mlp_param_shapes
 
 
 def _net(discrete: bool, shared: bool, activation: str, features: tuple[int, ...]) -> ActorCritic:

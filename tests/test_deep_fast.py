@@ -110,8 +110,8 @@ def test_a_plain_run_acts_and_learns_like_the_fast_one() -> None:
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
 @pytest.mark.parametrize("discrete", [True, False])
 def test_joint_torsos_equal_the_two_torsos_and_flax(activation: str, discrete: bool) -> None:
-    from markovrl.deep.actor_critic import ActorCritic, forward
     from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
+    from markovrl.deep.networks import ActorCritic, forward
 
     net = ActorCritic(action_dim=3, discrete=discrete, features=(16, 8), activation=activation)
     x = np.random.default_rng(7).normal(size=(40, 5)).astype(np.float32)

@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from markovrl.deep.actor_critic import ActorCritic
 from markovrl.deep.fast.host import HostActorCritic, dense_layers, mlp_forward
 from markovrl.deep.losses import categorical_log_prob, gaussian_log_prob
+from markovrl.deep.networks import ActorCritic
 
 
 def _net(discrete: bool, shared: bool, activation: str, action_dim: int = 3) -> tuple[Any, Any]:

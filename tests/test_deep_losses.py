@@ -417,7 +417,7 @@ def _rollout_batch(env: Any, discrete: bool, n: int) -> dict[str, np.ndarray]:
 
 
 def _policy_terms(agent: Any, params: Any, obs: Any, actions: Any) -> tuple[Any, Any, Any]:
-    from markovrl.deep.actor_critic import forward
+    from markovrl.deep.networks import forward
 
     out, value = forward(agent.net, params, obs)
     if agent.discrete:

@@ -1,16 +1,13 @@
-"""The shared half of A2C and PPO: actor and critic networks, policies, rollouts (text 3.2, 3.3, 5).
+"""The shared half of A2C and PPO: the agent, its policies and rollouts (text 3.2, 3.3, 5).
 
 Text 3.2 names the third family "actor-critic": an *actor* ``pi(a | s; theta)`` chooses
 actions and a *critic* ``V(s; w)`` judges them; text 3.3 calls both A2C and PPO on-policy,
 since each update uses only experience the current policy just collected. This module
 holds what the two algorithms share:
 
-- :class:`ActorCritic`, a flax network with a policy head (logits of a categorical
-  distribution for a ``Discrete`` action space; the mean of a diagonal Gaussian with a
-  state-independent, learned log standard deviation for a ``Box``) and a value head, on
-  one shared torso or two separate ones (an MLP, or the Nature CNN of
-  :mod:`markovrl.deep.networks` for pixels), and :func:`forward`, which evaluates it
-  inside the jitted functions (MLPs without flax's module machinery);
+- the network, :class:`~markovrl.deep.networks.ActorCritic` (a categorical policy
+  head for a ``Discrete`` action space, a Gaussian one for a ``Box``, and a value
+  head), evaluated inside the jitted functions by :func:`~markovrl.deep.networks.forward`;
 - the two distributions as pure functions (log-probability, entropy, sample, mode);
 - rollouts from :class:`~markovrl.deep.collector.RolloutCollector` (the shared collector
   module, whose :class:`~markovrl.deep.collector.EpisodeRecorder` DQN uses too): per step,
@@ -38,10 +35,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any, ClassVar
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,9 +57,8 @@ from markovrl.deep.collector import (
     RunningMeanStd,
     make_vector_env,
 )
-from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
 from markovrl.deep.fast.host import HostActorCritic
-from markovrl.deep.networks import NatureCNN, dense, mlp_layers
+from markovrl.deep.networks import ActorCritic, forward, mlp_param_shapes
 from markovrl.errors import ConfigError, EnvironmentMismatch
 
 __all__ = [
@@ -78,111 +73,6 @@ __all__ = [
 ]
 
 enable_compilation_cache()  # before anything compiles: see markovrl.deep._jax
-
-
-# --------------------------------------------------------------------------- networks
-class _Torso(nn.Module):
-    """An MLP with orthogonal initialisation (gain sqrt 2), or the Nature CNN."""
-
-    kind: str = "mlp"
-    features: Sequence[int] = (64, 64)
-    activation: str = "tanh"
-
-    @nn.compact
-    def __call__(self, x: Any) -> Any:
-        if self.kind == "nature_cnn":
-            return NatureCNN()(x)
-        act = nn.relu if self.activation == "relu" else nn.tanh
-        x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
-        for i, f in enumerate(self.features):
-            init = nn.initializers.orthogonal(math.sqrt(2.0))
-            x = act(nn.Dense(f, kernel_init=init, name=f"dense_{i}")(x))
-        return x
-
-
-class ActorCritic(nn.Module):
-    """``pi(. | s; theta)`` and ``V(s; w)``: returns ``(logits or mean, value)``.
-
-    ``shared=True`` puts both heads on one torso; otherwise the actor and the critic
-    have their own (the Stable-Baselines3 default for MLPs). A Gaussian policy's
-    ``log_std`` is a free parameter (state-independent), initialised to ``log_std_init``.
-    """
-
-    action_dim: int
-    discrete: bool
-    torso: str = "mlp"
-    features: Sequence[int] = (64, 64)
-    activation: str = "tanh"
-    shared: bool = False
-    log_std_init: float = 0.0
-
-    def setup(self) -> None:
-        self.actor_torso = _Torso(self.torso, tuple(self.features), self.activation)
-        if not self.shared:
-            self.critic_torso = _Torso(self.torso, tuple(self.features), self.activation)
-        self.pi_head = nn.Dense(self.action_dim, kernel_init=nn.initializers.orthogonal(0.01))
-        self.v_head = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))
-        if not self.discrete:
-            self.log_std = self.param(
-                "log_std", nn.initializers.constant(self.log_std_init), (self.action_dim,)
-            )
-
-    def __call__(self, x: Any) -> tuple[Any, Any]:
-        h = self.actor_torso(x)
-        hv = h if self.shared else self.critic_torso(x)
-        return self.pi_head(h), self.v_head(hv)[..., 0]
-
-
-def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, Any]:
-    """The parameter tree flax builds for an MLP ``net``, as shapes, without tracing ``init``.
-
-    ``{"actor_torso": {"dense_i": {"bias", "kernel"}}, "critic_torso": ...,
-    "pi_head": ..., "v_head": ..., "log_std"}`` (no critic torso when shared, no
-    ``log_std`` for a categorical policy); tested against ``jax.eval_shape(net.init)``.
-    """
-    f32 = np.dtype(np.float32)
-
-    def dense(n_in: int, n_out: int) -> dict[str, Any]:
-        return {
-            "bias": jax.ShapeDtypeStruct((n_out,), f32),
-            "kernel": jax.ShapeDtypeStruct((n_in, n_out), f32),
-        }
-
-    widths = [math.prod(obs_shape), *net.features]
-    torso = {f"dense_{i}": dense(widths[i], widths[i + 1]) for i in range(len(net.features))}
-    tree: dict[str, Any] = {
-        "actor_torso": torso,
-        "pi_head": dense(widths[-1], net.action_dim),
-        "v_head": dense(widths[-1], 1),
-    }
-    if not net.shared:
-        tree["critic_torso"] = torso  # the same shapes (the structs are immutable)
-    if not net.discrete:
-        tree["log_std"] = jax.ShapeDtypeStruct((net.action_dim,), f32)
-    return tree
-
-
-def forward(net: ActorCritic, params: Any, obs: Any, fast: bool = True) -> tuple[Any, Any]:
-    """``(logits or Gaussian mean, V(s))`` of a batch: what ``net.apply`` computes.
-
-    MLP torsos are evaluated here directly from the parameter tree, with the operations
-    of the flax module (:class:`ActorCritic`, the reference the tests hold this to) but
-    without flax's module machinery, which costs tens of milliseconds each time an
-    update is traced for compilation. With ``fast``, separate torsos on a small batch
-    run as one block-diagonal MLP (:func:`markovrl.deep.fast.actor_critic.joint_torsos`).
-    The Nature CNN goes through ``net.apply``.
-    """
-    if net.torso != "mlp":
-        return net.apply({"params": params}, obs)
-    act = jax.nn.relu if net.activation == "relu" else jnp.tanh
-    x = obs.reshape((obs.shape[0], -1)).astype(jnp.float32)
-    n = len(net.features)
-    if fast and not net.shared and use_joint(x.shape[0], net.features):
-        return joint_torsos(params, x, n, act)
-    pi, v = params["pi_head"], params["v_head"]
-    h = mlp_layers(params["actor_torso"], x, n, act)
-    hv = h if net.shared else mlp_layers(params["critic_torso"], x, n, act)
-    return dense(h, pi["kernel"], pi["bias"]), dense(hv, v["kernel"], v["bias"])[:, 0]
 
 
 def dist_terms(

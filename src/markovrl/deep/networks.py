@@ -5,32 +5,43 @@
 :class:`NatureCNN` for stacked 84x84 frames, Mnih et al. 2015, :class:`MinAtarCNN` for
 MinAtar's 10x10 object channels, Young & Tian 2019) followed by a linear head
 with ``n_actions`` outputs, or the dueling head ``V(s) + A(s, a) - mean_a A(s, a)``
-(Wang et al. 2016). Actor-critic agents reuse the torsos with policy and value heads.
+(Wang et al. 2016). Text 3.2's actor-critic, :class:`ActorCritic`, puts a policy head
+``pi(a | s; theta)`` (the logits of a categorical distribution, or the mean of a diagonal
+Gaussian with a learned, state-independent log standard deviation) and a value head
+``V(s; w)`` on one shared torso or two separate ones (an MLP, or the Nature CNN);
+:func:`forward` evaluates it from its parameter tree.
 Pixel inputs arrive as uint8 and are scaled to [0, 1] inside the network, so replay
 buffers can keep bytes. :func:`q_forward` evaluates an MLP :class:`QNetwork` straight from
 its parameter tree with :func:`dense`, an affine layer whose kernel gradient is written in
-the form XLA:CPU runs fastest; the flax module stays the definition the tests hold it to.
+the form XLA:CPU runs fastest; the flax modules stay the definitions the tests hold them to.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from markovrl.deep.fast.actor_critic import joint_torsos, use_joint
 
 __all__ = [
     "MLP",
     "TORSOS",
+    "ActorCritic",
     "MinAtarCNN",
     "NatureCNN",
     "QNetwork",
     "dense",
+    "forward",
     "kernel_grad",
     "make_torso",
     "mlp_layers",
+    "mlp_param_shapes",
     "q_forward",
 ]
 
@@ -189,3 +200,108 @@ def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     v = dense(h, p["value"]["kernel"], p["value"]["bias"])
     a = dense(h, p["advantage"]["kernel"], p["advantage"]["bias"])
     return v + a - a.mean(axis=-1, keepdims=True)
+
+
+# --------------------------------------------------------------------------- actor-critic
+class _Torso(nn.Module):
+    """An MLP with orthogonal initialisation (gain sqrt 2), or the Nature CNN."""
+
+    kind: str = "mlp"
+    features: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, x: Any) -> Any:
+        if self.kind == "nature_cnn":
+            return NatureCNN()(x)
+        act = nn.relu if self.activation == "relu" else nn.tanh
+        x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
+        for i, f in enumerate(self.features):
+            init = nn.initializers.orthogonal(math.sqrt(2.0))
+            x = act(nn.Dense(f, kernel_init=init, name=f"dense_{i}")(x))
+        return x
+
+
+class ActorCritic(nn.Module):
+    """``pi(. | s; theta)`` and ``V(s; w)``: returns ``(logits or mean, value)``.
+
+    ``shared=True`` puts both heads on one torso; otherwise the actor and the critic
+    have their own (the Stable-Baselines3 default for MLPs). A Gaussian policy's
+    ``log_std`` is a free parameter (state-independent), initialised to ``log_std_init``.
+    """
+
+    action_dim: int
+    discrete: bool
+    torso: str = "mlp"
+    features: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+    shared: bool = False
+    log_std_init: float = 0.0
+
+    def setup(self) -> None:
+        self.actor_torso = _Torso(self.torso, tuple(self.features), self.activation)
+        if not self.shared:
+            self.critic_torso = _Torso(self.torso, tuple(self.features), self.activation)
+        self.pi_head = nn.Dense(self.action_dim, kernel_init=nn.initializers.orthogonal(0.01))
+        self.v_head = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))
+        if not self.discrete:
+            self.log_std = self.param(
+                "log_std", nn.initializers.constant(self.log_std_init), (self.action_dim,)
+            )
+
+    def __call__(self, x: Any) -> tuple[Any, Any]:
+        h = self.actor_torso(x)
+        hv = h if self.shared else self.critic_torso(x)
+        return self.pi_head(h), self.v_head(hv)[..., 0]
+
+
+def mlp_param_shapes(net: ActorCritic, obs_shape: Sequence[int]) -> dict[str, Any]:
+    """The parameter tree flax builds for an MLP ``net``, as shapes, without tracing ``init``.
+
+    ``{"actor_torso": {"dense_i": {"bias", "kernel"}}, "critic_torso": ...,
+    "pi_head": ..., "v_head": ..., "log_std"}`` (no critic torso when shared, no
+    ``log_std`` for a categorical policy); tested against ``jax.eval_shape(net.init)``.
+    """
+    f32 = np.dtype(np.float32)
+
+    def layer(n_in: int, n_out: int) -> dict[str, Any]:
+        return {
+            "bias": jax.ShapeDtypeStruct((n_out,), f32),
+            "kernel": jax.ShapeDtypeStruct((n_in, n_out), f32),
+        }
+
+    widths = [math.prod(obs_shape), *net.features]
+    torso = {f"dense_{i}": layer(widths[i], widths[i + 1]) for i in range(len(net.features))}
+    tree: dict[str, Any] = {
+        "actor_torso": torso,
+        "pi_head": layer(widths[-1], net.action_dim),
+        "v_head": layer(widths[-1], 1),
+    }
+    if not net.shared:
+        tree["critic_torso"] = torso  # the same shapes (the structs are immutable)
+    if not net.discrete:
+        tree["log_std"] = jax.ShapeDtypeStruct((net.action_dim,), f32)
+    return tree
+
+
+def forward(net: ActorCritic, params: Any, obs: Any, fast: bool = True) -> tuple[Any, Any]:
+    """``(logits or Gaussian mean, V(s))`` of a batch: what ``net.apply`` computes.
+
+    MLP torsos are evaluated here directly from the parameter tree, with the operations
+    of the flax module (:class:`ActorCritic`, the reference the tests hold this to) but
+    without flax's module machinery, which costs tens of milliseconds each time an
+    update is traced for compilation. With ``fast``, separate torsos on a small batch
+    run as one block-diagonal MLP (:func:`markovrl.deep.fast.actor_critic.joint_torsos`).
+    The Nature CNN goes through ``net.apply``.
+    """
+    if net.torso != "mlp":
+        return net.apply({"params": params}, obs)
+    act = jax.nn.relu if net.activation == "relu" else jnp.tanh
+    x = obs.reshape((obs.shape[0], -1)).astype(jnp.float32)
+    n = len(net.features)
+    if fast and not net.shared and use_joint(x.shape[0], net.features):
+        return joint_torsos(params, x, n, act)
+    pi, v = params["pi_head"], params["v_head"]
+    h = mlp_layers(params["actor_torso"], x, n, act)
+    hv = h if net.shared else mlp_layers(params["critic_torso"], x, n, act)
+    return dense(h, pi["kernel"], pi["bias"]), dense(hv, v["kernel"], v["bias"])[:, 0]
