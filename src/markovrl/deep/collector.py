@@ -405,24 +405,14 @@ class RolloutCollector:
             self._ep_len += 1
             done = term | np.asarray(trunc, bool)
             if done.any():
-                if trunc.any():
+                if trunc.any():  # s' of a truncated episode, for its V(s') (the env reset)
                     idx = np.flatnonzero(trunc)
                     finals = np.stack([np.asarray(info["final_obs"][i]) for i in idx])
                     final_fix.append((t, idx, self.encode(finals)))
-                for i in np.flatnonzero(done):
-                    ep_returns.append(float(self._ep_ret[i]))
-                    ep_lengths.append(int(self._ep_len[i]))
-                self._ep_ret[done] = 0.0
-                self._ep_len[done] = 0
+                self._end_episodes(done, ep_returns, ep_lengths)
             self.obs = self.encode(obs)
         values = np.stack(val_buf).astype(np.float32)
-        next_vals[:-1] = values[1:]
-        next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
-        for t, idx, finals in final_fix:
-            # padded to n_envs rows, so the value function compiles for one shape only
-            padded = np.zeros((n, *finals.shape[1:]), finals.dtype)
-            padded[: len(idx)] = finals
-            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(padded)))[: len(idx)]
+        self._next_values(next_vals, values, final_fix)
         rollout = Rollout(
             obs=np.stack(obs_buf),
             actions=np.stack(act_buf),
@@ -436,3 +426,28 @@ class RolloutCollector:
             episode_lengths=ep_lengths,
         )
         return rollout, key
+
+    def _end_episodes(self, done: np.ndarray, returns: list[float], lengths: list[int]) -> None:
+        """Record the return and length of each episode that ended (``done``), and start anew."""
+        for i in np.flatnonzero(done):
+            returns.append(float(self._ep_ret[i]))
+            lengths.append(int(self._ep_len[i]))
+        self._ep_ret[done] = 0.0
+        self._ep_len[done] = 0
+
+    def _next_values(
+        self,
+        next_vals: np.ndarray,
+        values: np.ndarray,
+        final_fix: list[tuple[int, np.ndarray, np.ndarray]],
+    ) -> None:
+        """Fill ``V(s_{t+1})`` per step: the next step's value, or a truncated episode's own."""
+        n = self.n_envs
+        assert self.obs is not None
+        next_vals[:-1] = values[1:]
+        next_vals[-1] = np.asarray(self.value_fn(self._prep(self.obs)))
+        for t, idx, finals in final_fix:
+            # padded to n_envs rows, so the value function compiles for one shape only
+            padded = np.zeros((n, *finals.shape[1:]), finals.dtype)
+            padded[: len(idx)] = finals
+            next_vals[t, idx] = np.asarray(self.value_fn(self._prep(padded)))[: len(idx)]

@@ -9,9 +9,9 @@ The text's algorithm, and where each line of it is below:
                                                                     (StepCollector.step, D.add)
         every train_freq steps: sample minibatches from D           (DQN._train)
             y = r + gamma (1 - terminated) max_a' Q(s', a'; theta^-)
-            L(theta) = E[(y - Q(s, a; theta))^2]                    (loss_fn in _functions)
-            theta <- optimiser step on grad L(theta)                (one_update in _functions)
-        every C updates (or C env steps): theta^- <- theta          (one_update, DQN._update_target)
+            L(theta) = E[(y - Q(s, a; theta))^2]                    (_td_loss)
+            theta <- optimiser step on grad L(theta)                (_one_update, _train_phase)
+        every C updates (or C env steps): theta^- <- theta          (_one_update, DQN._update_target)
 
 The target comes from :func:`markovrl.bellman.q_learning_target` (or
 :func:`markovrl.deep.losses.double_dqn_target` for Double DQN), the loss from
@@ -29,17 +29,15 @@ agent's run-facing half, :class:`~markovrl.deep.dqn_bookkeeping.DQNBookkeeping`.
 from __future__ import annotations
 
 import functools
-from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
 from markovrl.agent import Callback, EvalResult, Predictor, preset_settings
-from markovrl.deep.collector import StepCollector, copy_env
+from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_bookkeeping import DQNBookkeeping, Due
-from markovrl.deep.dqn_config import DQNConfig, q_spaces, replay_memory
-from markovrl.deep.fast.dqn import host_greedy
+from markovrl.deep.dqn_config import DQNConfig, replay_memory
 from markovrl.deep.replay import ReplaySample
 from markovrl.errors import ConfigError
 
@@ -67,40 +65,15 @@ def _optimizer(optimizer: str, lr: float, max_grad_norm: float) -> Any:
     return optax.chain(*chain)
 
 
-@functools.lru_cache(maxsize=64)
-def _functions(
-    net: Any,
-    one_hot: int,
-    loss_kind: Literal["huber", "squared"],
-    double_q: bool,
-    target_network: bool,
-    per_update_target: bool,
-    interval: int,
-    tau: float,
-    optimizer: str,
-    lr: float,
-    max_grad_norm: float,
-    fast: bool = True,
-) -> dict[str, Any]:
-    """The jitted functions of one network and update rule (cached, so agents share compiles)."""
-    import jax
-    import jax.numpy as jnp
-    import optax
-
+def _td_loss(
+    q_values: Callable[[Any, Any], Any], loss_kind: Literal["huber", "squared"], double_q: bool
+) -> Callable[..., Any]:
+    """``L(theta)`` on one minibatch, ``y = r + gamma (1 - terminated) max_a' Q(s', a'; theta-)``."""
     from markovrl.bellman import q_learning_target
     from markovrl.deep import losses
-    from markovrl.deep.fast.dqn import targets_at_once
-    from markovrl.deep.networks import QNetwork, q_forward
-
-    own = fast and type(net) is QNetwork  # markovrl's own network: its MLP by q_forward
-    opt = _optimizer(optimizer, lr, max_grad_norm)
-
-    def q_values(params: Any, obs: Any) -> Any:
-        x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
-        return q_forward(net, params, x) if own else net.apply(params, x)
 
     def loss_fn(params: Any, target: Any, b: ReplaySample, q_next: Any) -> Any:
-        """L(theta) on one minibatch, y = r + gamma (1 - terminated) max_a' Q(s', a'; theta-)."""
+        """``(loss, TD errors)``; ``q_next`` is ``Q(s', . ; theta-)`` where had at once, else None."""
         if q_next is None:
             q_next = q_values(target, b.next_obs)
         if double_q:
@@ -113,13 +86,26 @@ def _functions(
             q_values(params, b.obs), b.actions, y, loss=loss_kind, weights=b.weights
         )
 
+    return loss_fn
+
+
+def _one_update(
+    loss_fn: Callable[..., Any],
+    opt: Any,
+    polyak: Callable[[Any, Any], Any],
+    target_network: bool,
+    per_update_target: bool,
+    interval: int,
+) -> Callable[..., Any]:
+    """One optimiser step on ``L(theta)``; every C updates (if counted so) ``theta- <- theta``."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
-    def polyak(target: Any, params: Any) -> Any:
-        return losses.polyak_update(target, params, tau)
-
     def one_update(state: Any, xs: tuple[ReplaySample, Any], lr_scale: Any = None) -> Any:
-        """One optimiser step on one minibatch; every C updates theta- <- theta."""
+        """``(theta, theta-, optimiser state, updates)`` after one minibatch, and its losses."""
         b, q_next = xs
         params, target, opt_state, n = state
         (loss, delta), grads = grad_fn(params, target if target_network else params, b, q_next)
@@ -134,8 +120,20 @@ def _functions(
             target = jax.tree.map(lambda a, c: jnp.where(due, a, c), new_t, target)
         return (params, target, opt_state, n), (loss, delta)
 
-    # theta- copied at env steps is fixed within a phase: its Q(s', .) can be had at once
-    at_once = own and net.torso == "mlp" and target_network and not per_update_target
+    return one_update
+
+
+def _train_phase(
+    one_update: Callable[..., Any], q_values: Callable[[Any, Any], Any], at_once: bool
+) -> Callable[..., Any]:
+    """A training phase, ``train_phase(state, batches, lr_scale=None)``, jitted.
+
+    ``at_once``: theta- is fixed within the phase, so its ``Q(s', .)`` for every
+    minibatch is computed in one go (:func:`markovrl.deep.fast.dqn.targets_at_once`).
+    """
+    import jax
+
+    from markovrl.deep.fast.dqn import targets_at_once
 
     @jax.jit
     def train_phase(state: Any, batches: ReplaySample, lr_scale: Any = None) -> Any:
@@ -157,13 +155,53 @@ def _functions(
             unroll=True if g <= 8 else 1,
         )
 
+    return train_phase
+
+
+@functools.lru_cache(maxsize=64)
+def _functions(
+    net: Any,
+    one_hot: int,
+    loss_kind: Literal["huber", "squared"],
+    double_q: bool,
+    target_network: bool,
+    per_update_target: bool,
+    interval: int,
+    tau: float,
+    optimizer: str,
+    lr: float,
+    max_grad_norm: float,
+    fast: bool = True,
+) -> dict[str, Any]:
+    """The jitted functions of one network and update rule (cached, so agents share compiles)."""
+    import jax
+    import jax.numpy as jnp
+
+    from markovrl.deep import losses
+    from markovrl.deep.networks import QNetwork, q_forward
+
+    own = fast and type(net) is QNetwork  # markovrl's own network: its MLP by q_forward
+    opt = _optimizer(optimizer, lr, max_grad_norm)
+
+    def q_values(params: Any, obs: Any) -> Any:
+        x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
+        return q_forward(net, params, x) if own else net.apply(params, x)
+
+    def polyak(target: Any, params: Any) -> Any:
+        return losses.polyak_update(target, params, tau)
+
+    loss_fn = _td_loss(q_values, loss_kind, double_q)
+    one_update = _one_update(loss_fn, opt, polyak, target_network, per_update_target, interval)
+    # theta- copied at env steps is fixed within a phase: its Q(s', .) can be had at once
+    at_once = own and net.torso == "mlp" and target_network and not per_update_target
+
     @jax.jit
     def greedy(params: Any, obs: Any) -> Any:
         return jnp.argmax(q_values(params, obs), axis=-1)
 
     return {
         "q_values": jax.jit(q_values),
-        "train_phase": train_phase,
+        "train_phase": _train_phase(one_update, q_values, at_once),
         "greedy": greedy,
         "polyak": jax.jit(polyak),
         "opt": opt,
@@ -226,26 +264,6 @@ class DQN(DQNBookkeeping, Predictor):
         self._greedy_cache: tuple[Any, Any] | None = None
         self._state: Any = None  # (theta, theta-, optimiser state, updates) while learning
 
-    def _environments(self, env: Any, network: Any) -> list[Any]:
-        """The envs to step (Nature's wrappers on raw ALE screens), and the spaces' shapes."""
-        from markovrl.deep.atari import atari_setup
-
-        cfg = self.config
-        self._atari = atari_setup(env, cfg.atari, cfg.n_envs)
-        if self._atari is not None:
-            env = self._atari.envs[0]
-            if cfg.network == "mlp" and network is None:
-                raise ConfigError(
-                    "DQN on Atari frames needs network='nature_cnn' "
-                    "(--preset nature, or --set network=nature_cnn)"
-                )
-        self.env = env
-        self.obs_shape, self.obs_dtype, self.one_hot, self.n_actions = q_spaces(env)
-        self._eval_env: Any = None
-        if self._atari is not None:
-            return list(self._atari.envs)
-        return [env] + [copy_env(env) for _ in range(cfg.n_envs - 1)]
-
     def _networks(self, network: Any) -> None:
         """theta (initialised from the seed), theta^- = theta, the optimiser, the RNGs."""
         import jax
@@ -289,67 +307,12 @@ class DQN(DQNBookkeeping, Predictor):
         self.opt_state = self._fns["opt"].init(self.params)
 
     # ------------------------------------------------------------------ acting
-    @property
-    def steps_done(self) -> int:
-        return self.num_timesteps
-
-    @property
-    def episodes_done(self) -> int:
-        return self.collector.episodes
-
-    @property
-    def episodes(self) -> int:
-        """Episodes ended in training."""
-        return self.collector.episodes
-
-    @property
-    def recent_returns(self) -> deque[float]:
-        """The returns of the last 100 training episodes."""
-        return self.collector.recent_returns
-
     def epsilon(self, t: int, total: int) -> float:
         """The exploration rate at env step ``t`` of schedules spanning ``total`` steps."""
         c = self.config  # linear from the initial to the final value over the decay's span
         span = max(c.exploration_steps or c.exploration_fraction * total, 1e-12)
         eps0, eps1 = c.exploration_initial_eps, c.exploration_final_eps
         return eps0 + (eps1 - eps0) * min(1.0, t / span)
-
-    def q_values(self, obs: Any) -> np.ndarray:
-        """``Q(s, . ; theta)`` for one observation or a batch of them."""
-        arr = np.asarray(obs, dtype=self.obs_dtype)
-        single = arr.shape == self.obs_shape
-        if single:
-            arr = arr[None]
-        q = np.asarray(self._fns["q_values"](self.params, arr))
-        return q[0] if single else q
-
-    def act(self, obs: Any, explore: bool = False, epsilon: float | None = None) -> Any:
-        """``argmax_a Q(s, a; theta)`` (or epsilon-greedy with ``explore``) for one obs or a batch."""
-        arr = np.asarray(obs, dtype=self.obs_dtype)
-        single = arr.shape == self.obs_shape
-        if single:
-            arr = arr[None]
-        a = np.asarray(self._greedy_fn(self.params)(arr))
-        if explore:
-            eps = self.config.exploration_final_eps if epsilon is None else float(epsilon)
-            mask = self._act_rng.random(a.shape[0]) < eps
-            a = np.where(mask, self._act_rng.integers(0, self.n_actions, a.shape[0]), a)
-        return int(a[0]) if single else a
-
-    def _greedy_fn(self, params: Any) -> Any:
-        """A batch greedy policy for ``params``: numpy on the host for MLPs, else jitted."""
-        cached = self._greedy_cache
-        if cached is not None and cached[0] is params:
-            return cached[1]
-        fn = host_greedy(self.net, params) if self.config.fast else None
-        if fn is None:
-            jitted = self._fns["greedy"]
-
-            def fn(obs: np.ndarray) -> np.ndarray:
-                return np.asarray(jitted(params, obs))
-
-        self._greedy_cache = (params, fn)
-        return fn
 
     # ------------------------------------------------------------------ learning
     def learn(
@@ -424,13 +387,6 @@ class DQN(DQNBookkeeping, Predictor):
                     break
             bar.update(self.num_timesteps)
         return self._summary(due, total, horizon, run, stopped_by_callback)
-
-    def _start_envs(self) -> None:
-        """First reset (env i seeded ``seed * 1000 + i``), or rebuild the saved episodes."""
-        obs = self.collector.start(self.config.seed if self.num_timesteps == 0 else None)
-        sync = getattr(self.buffer, "sync_episodes", None)
-        if sync is not None:  # frame replay: an episode cut here has no next frame
-            sync(obs)
 
     def _epsilon_greedy(self, horizon: int) -> list[int]:
         """Each env's action: uniform with probability epsilon (always before learning), else greedy."""

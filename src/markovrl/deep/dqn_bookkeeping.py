@@ -1,13 +1,15 @@
-"""DQN's run-facing half: evaluation, metrics rows, the divergence check, checkpoints.
+"""DQN's run-facing half: environments, acting for users, evaluation, metrics, checkpoints.
 
 None of this is the text's algorithm (that is :mod:`markovrl.deep.dqn`); it is what a
 run needs around it. :class:`DQNBookkeeping` is the part of :class:`~markovrl.deep.dqn.DQN`
-that evaluates the greedy policy (periodically during ``learn`` and on demand), writes
-GIFs of it, fills ``metrics.csv`` rows in the vocabulary of :mod:`markovrl.runs`
-(with ``||Q - Q*||_inf`` where the env has an exact model), watches the loss for NaN,
-and saves and loads checkpoints: the parameters, optimiser state, replay memory,
-counters, every RNG state and the episodes under way, so a resumed run continues bit
-for bit. :class:`Due` is when each periodic task of a ``learn`` call is next due.
+that sets up the environments it steps, answers ``act``, ``q_values`` and the step and
+episode counters, evaluates the greedy policy (periodically during ``learn`` and on
+demand), writes GIFs of it, fills ``metrics.csv`` rows in the vocabulary of
+:mod:`markovrl.runs` (with ``||Q - Q*||_inf`` where the env has an exact model), watches
+the loss for NaN, and saves and loads checkpoints: the parameters, optimiser state,
+replay memory, counters, every RNG state and the episodes under way, so a resumed run
+continues bit for bit. :class:`Due` is when each periodic task of a ``learn`` call is
+next due.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ from markovrl.checkpoint import (
 )
 from markovrl.config import config_from_mapping, config_to_dict
 from markovrl.deep.collector import StepCollector, copy_env
-from markovrl.deep.dqn_config import DQNConfig
+from markovrl.deep.dqn_config import DQNConfig, q_spaces
+from markovrl.deep.fast.dqn import host_greedy
 from markovrl.engine import CHECKPOINT
 from markovrl.errors import CheckpointError, ConfigError, MarkovRLError, TrainingDiverged
 
 if TYPE_CHECKING:
+    from collections import deque
     from collections.abc import Callable
 
     from markovrl.runs import Run
@@ -119,6 +123,8 @@ class DQNBookkeeping:
     n_calls: int
     n_updates: int
     one_hot: int
+    n_actions: int
+    obs_shape: tuple[int, ...]
     obs_dtype: Any
     on_eval: Callable[[int, EvalResult], None] | None
     _act_rng: np.random.Generator
@@ -132,20 +138,97 @@ class DQNBookkeeping:
     _row_episodes: int
     _truth: Any
     _stop: bool
+    _fns: dict[str, Any]
+    _greedy_cache: tuple[Any, Any] | None
     last_eval: dict[str, Any] | None
     eval_history: list[tuple[int, float]]
-
-    def _greedy_fn(self, params: Any) -> Any:  # pragma: no cover - DQN defines it
-        raise NotImplementedError
-
-    def q_values(self, obs: Any) -> np.ndarray:  # pragma: no cover - DQN defines it
-        raise NotImplementedError
 
     def epsilon(self, t: int, total: int) -> float:  # pragma: no cover - DQN defines it
         raise NotImplementedError
 
-    def _start_envs(self) -> None:  # pragma: no cover - DQN defines it
-        raise NotImplementedError
+    # ------------------------------------------------------------------ environments
+    def _environments(self, env: Any, network: Any) -> list[Any]:
+        """The envs to step (Nature's wrappers on raw ALE screens), and the spaces' shapes."""
+        from markovrl.deep.atari import atari_setup
+
+        cfg = self.config
+        self._atari = atari_setup(env, cfg.atari, cfg.n_envs)
+        if self._atari is not None:
+            env = self._atari.envs[0]
+            if cfg.network == "mlp" and network is None:
+                raise ConfigError(
+                    "DQN on Atari frames needs network='nature_cnn' "
+                    "(--preset nature, or --set network=nature_cnn)"
+                )
+        self.env = env
+        self.obs_shape, self.obs_dtype, self.one_hot, self.n_actions = q_spaces(env)
+        self._eval_env: Any = None
+        if self._atari is not None:
+            return list(self._atari.envs)
+        return [env] + [copy_env(env) for _ in range(cfg.n_envs - 1)]
+
+    def _start_envs(self) -> None:
+        """First reset (env i seeded ``seed * 1000 + i``), or rebuild the saved episodes."""
+        obs = self.collector.start(self.config.seed if self.num_timesteps == 0 else None)
+        sync = getattr(self.buffer, "sync_episodes", None)
+        if sync is not None:  # frame replay: an episode cut here has no next frame
+            sync(obs)
+
+    # ------------------------------------------------------------------ counters and the greedy policy
+    @property
+    def steps_done(self) -> int:
+        return self.num_timesteps
+
+    @property
+    def episodes_done(self) -> int:
+        return self.collector.episodes
+
+    @property
+    def episodes(self) -> int:
+        """Episodes ended in training."""
+        return self.collector.episodes
+
+    @property
+    def recent_returns(self) -> deque[float]:
+        """The returns of the last 100 training episodes."""
+        return self.collector.recent_returns
+
+    def q_values(self, obs: Any) -> np.ndarray:
+        """``Q(s, . ; theta)`` for one observation or a batch of them."""
+        arr = np.asarray(obs, dtype=self.obs_dtype)
+        single = arr.shape == self.obs_shape
+        if single:
+            arr = arr[None]
+        q = np.asarray(self._fns["q_values"](self.params, arr))
+        return q[0] if single else q
+
+    def act(self, obs: Any, explore: bool = False, epsilon: float | None = None) -> Any:
+        """``argmax_a Q(s, a; theta)`` (or epsilon-greedy with ``explore``) for one obs or a batch."""
+        arr = np.asarray(obs, dtype=self.obs_dtype)
+        single = arr.shape == self.obs_shape
+        if single:
+            arr = arr[None]
+        a = np.asarray(self._greedy_fn(self.params)(arr))
+        if explore:
+            eps = self.config.exploration_final_eps if epsilon is None else float(epsilon)
+            mask = self._act_rng.random(a.shape[0]) < eps
+            a = np.where(mask, self._act_rng.integers(0, self.n_actions, a.shape[0]), a)
+        return int(a[0]) if single else a
+
+    def _greedy_fn(self, params: Any) -> Any:
+        """A batch greedy policy for ``params``: numpy on the host for MLPs, else jitted."""
+        cached = self._greedy_cache
+        if cached is not None and cached[0] is params:
+            return cached[1]
+        fn = host_greedy(self.net, params) if self.config.fast else None
+        if fn is None:
+            jitted = self._fns["greedy"]
+
+            def fn(obs: np.ndarray) -> np.ndarray:
+                return np.asarray(jitted(params, obs))
+
+        self._greedy_cache = (params, fn)
+        return fn
 
     # ------------------------------------------------------------------ evaluation
     def _evaluation_env(self) -> Any:
