@@ -227,10 +227,14 @@ class OnPolicyBookkeeping:
     def save_policy(self, directory: str | Path) -> Path:
         """Write what evaluating the policy needs: theta, the observation statistics, the
         settings and the counters (the engine's ``best/``); :meth:`load` reads it."""
+        state = {**self._saved_state(), "policy_only": True}
+        return save_checkpoint(directory, self._policy_arrays(), state)
+
+    def _saved_state(self) -> dict[str, Any]:
+        """What both kinds of checkpoint say: the algorithm, settings, counters and env id."""
         spec = getattr(self.env, "spec", None)
-        state = {
+        return {
             "algo": self.algo,
-            "policy_only": True,
             "config": config_to_dict(self.config),
             "steps": self.steps,
             "updates": self.updates,
@@ -239,7 +243,6 @@ class OnPolicyBookkeeping:
             "env_id": spec.id if spec is not None else None,
             "last_eval": self.last_eval,
         }
-        return save_checkpoint(directory, self._policy_arrays(), state)
 
     def save(self, directory: str | Path) -> Path:
         """Write a checkpoint (safetensors + JSON, atomic) that :meth:`load` resumes exactly.
@@ -265,21 +268,13 @@ class OnPolicyBookkeeping:
         if episodes is not None:
             starts, env_arrays = episodes
             arrays.update(env_arrays)
-        spec = getattr(self.env, "spec", None)
         state = {
-            "algo": self.algo,
-            "config": config_to_dict(self.config),
-            "steps": self.steps,
-            "updates": self.updates,
-            "episodes": self._episodes_done,
-            "obs_rms_count": self.obs_rms.count if self.obs_rms is not None else None,
-            "env_id": spec.id if spec is not None else None,
+            **self._saved_state(),
             "envs": starts,
             "recent_returns": list(self._recent),
             "row_returns": list(self._row_returns),
             "row_lengths": list(self._row_lengths),
             "act_rng": self._act_rng.bit_generator.state,
-            "last_eval": self.last_eval,
         }
         return save_checkpoint(directory, arrays, state)
 

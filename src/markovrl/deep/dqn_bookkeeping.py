@@ -193,21 +193,21 @@ class DQNBookkeeping:
         """The returns of the last 100 training episodes."""
         return self.collector.recent_returns
 
-    def q_values(self, obs: Any) -> np.ndarray:
-        """``Q(s, . ; theta)`` for one observation or a batch of them."""
+    def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
+        """``obs`` as a batch, and whether it was one observation (a batch of one)."""
         arr = np.asarray(obs, dtype=self.obs_dtype)
         single = arr.shape == self.obs_shape
-        if single:
-            arr = arr[None]
+        return (arr[None] if single else arr), single
+
+    def q_values(self, obs: Any) -> np.ndarray:
+        """``Q(s, . ; theta)`` for one observation or a batch of them."""
+        arr, single = self._as_batch(obs)
         q = np.asarray(self._fns["q_values"](self.params, arr))
         return q[0] if single else q
 
     def act(self, obs: Any, explore: bool = False, epsilon: float | None = None) -> Any:
         """``argmax_a Q(s, a; theta)`` (or epsilon-greedy with ``explore``) for one obs or a batch."""
-        arr = np.asarray(obs, dtype=self.obs_dtype)
-        single = arr.shape == self.obs_shape
-        if single:
-            arr = arr[None]
+        arr, single = self._as_batch(obs)
         a = np.asarray(self._greedy_fn(self.params)(arr))
         if explore:
             eps = self.config.exploration_final_eps if epsilon is None else float(epsilon)

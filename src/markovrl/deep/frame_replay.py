@@ -24,8 +24,8 @@ from typing import Any, Literal
 import numpy as np
 
 from markovrl.deep.memory import available_memory, check_fits, gigabytes
-from markovrl.deep.replay import ReplaySample, n_step_return
-from markovrl.errors import CheckpointError, ConfigError, ValidationError
+from markovrl.deep.replay import ReplaySample, n_step_return, restore_rows, ring_rows
+from markovrl.errors import ConfigError, ValidationError
 
 __all__ = ["FrameReplayBuffer", "frame_replay_bytes"]
 
@@ -77,18 +77,13 @@ class FrameReplayBuffer:
         keep_terminal_frames: bool = False,
         check_memory: bool = True,
     ) -> None:
-        if capacity < 1:
-            raise ConfigError(f"buffer_size must be >= 1; got {capacity}")
-        if n_envs < 1:
-            raise ConfigError(f"n_envs must be >= 1; got {n_envs}")
-        if n_step < 1:
-            raise ConfigError(f"n_step must be >= 1; got {n_step}")
+        rows = ring_rows(capacity, n_envs, n_step)
         if stack < 1:
             raise ConfigError(f"stack must be >= 1; got {stack}")
         if padding not in ("reset", "zero"):
             raise ConfigError(f"padding must be 'reset' or 'zero'; got {padding!r}")
         self.n_envs = int(n_envs)
-        self.rows = -(-int(capacity) // self.n_envs)
+        self.rows = rows
         if self.rows < stack + n_step:
             raise ConfigError(
                 f"buffer_size {capacity} is too small for {stack}-frame stacks "
@@ -385,18 +380,8 @@ class FrameReplayBuffer:
         self, arrays: dict[str, np.ndarray], state: dict[str, Any], prefix: str = "replay"
     ) -> None:
         """Restore what :meth:`state_arrays` and :meth:`state_dict` saved."""
-        if int(state["rows"]) != self.rows or int(state["n_envs"]) != self.n_envs:
-            raise CheckpointError(
-                f"replay buffer shape differs: checkpoint has {state['rows']} rows x "
-                f"{state['n_envs']} envs, this buffer {self.rows} x {self.n_envs}"
-            )
         names = ("frames", "actions", "rewards", "terminated", "truncated", "first")
-        try:
-            for n in (*names, "is_transition"):
-                a = arrays[f"{prefix}/{n}"]
-                getattr(self, n)[: a.shape[0]] = a
-        except KeyError as exc:
-            raise CheckpointError(f"checkpoint has no replay array {exc}") from None
+        restore_rows(self, arrays, state, prefix, (*names, "is_transition"))
         self.pos = np.asarray(state["pos"], dtype=np.int64)
         self.written = np.asarray(state["written"], dtype=np.int64)
         self.starting = np.asarray(state["starting"], dtype=bool)

@@ -51,6 +51,22 @@ __all__ = [
 FEW_COLUMNS = 8
 
 
+def _dense_stack(x: Any, features: Sequence[int], activation: str, kernel_init: Any = None) -> Any:
+    """``x`` flattened through flax ``Dense`` layers ``dense_0, dense_1, ...`` of widths
+    ``features``, ReLU (or tanh) after each, inside the calling module's scope.
+
+    ``kernel_init`` (None: flax's default, LeCun normal) initialises the kernels."""
+    act = nn.relu if activation == "relu" else nn.tanh
+    x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
+    for i, f in enumerate(features):
+        if kernel_init is None:
+            layer = nn.Dense(f, name=f"dense_{i}")
+        else:
+            layer = nn.Dense(f, kernel_init=kernel_init, name=f"dense_{i}")
+        x = act(layer(x))
+    return x
+
+
 class MLP(nn.Module):
     """Fully connected layers with ReLU (or tanh) after each."""
 
@@ -59,11 +75,7 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: Any) -> Any:
-        act = nn.relu if self.activation == "relu" else nn.tanh
-        x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
-        for i, f in enumerate(self.features):
-            x = act(nn.Dense(f, name=f"dense_{i}")(x))
-        return x
+        return _dense_stack(x, self.features, self.activation)
 
 
 class NatureCNN(nn.Module):
@@ -214,12 +226,8 @@ class _Torso(nn.Module):
     def __call__(self, x: Any) -> Any:
         if self.kind == "nature_cnn":
             return NatureCNN()(x)
-        act = nn.relu if self.activation == "relu" else nn.tanh
-        x = x.reshape((x.shape[0], -1)).astype(jnp.float32)
-        for i, f in enumerate(self.features):
-            init = nn.initializers.orthogonal(math.sqrt(2.0))
-            x = act(nn.Dense(f, kernel_init=init, name=f"dense_{i}")(x))
-        return x
+        init = nn.initializers.orthogonal(math.sqrt(2.0))
+        return _dense_stack(x, self.features, self.activation, kernel_init=init)
 
 
 class ActorCritic(nn.Module):

@@ -23,7 +23,47 @@ import numpy as np
 from markovrl.deep.memory import check_fits
 from markovrl.errors import CheckpointError, ConfigError
 
-__all__ = ["ReplayBuffer", "ReplaySample", "SumTree", "n_step_return"]
+__all__ = ["ReplayBuffer", "ReplaySample", "SumTree", "n_step_return", "restore_rows", "ring_rows"]
+
+
+def ring_rows(capacity: int, n_envs: int, n_step: int) -> int:
+    """The rows of a ring of ``capacity`` transitions from ``n_envs`` envs, one column each.
+
+    Raises :class:`~markovrl.errors.ConfigError` for a capacity, ``n_envs`` or ``n_step``
+    below 1.
+    """
+    if capacity < 1:
+        raise ConfigError(f"buffer_size must be >= 1; got {capacity}")
+    if n_envs < 1:
+        raise ConfigError(f"n_envs must be >= 1; got {n_envs}")
+    if n_step < 1:
+        raise ConfigError(f"n_step must be >= 1; got {n_step}")
+    return -(-int(capacity) // int(n_envs))
+
+
+def restore_rows(
+    buffer: Any,
+    arrays: dict[str, np.ndarray],
+    state: dict[str, Any],
+    prefix: str,
+    names: tuple[str, ...],
+) -> None:
+    """Copy a checkpoint's stored rows of ``names`` back into ``buffer``'s arrays of those names.
+
+    Raises :class:`~markovrl.errors.CheckpointError` when the checkpoint's ring is not
+    ``buffer``'s shape (rows x envs) or lacks one of the arrays.
+    """
+    if int(state["rows"]) != buffer.rows or int(state["n_envs"]) != buffer.n_envs:
+        raise CheckpointError(
+            f"replay buffer shape differs: checkpoint has {state['rows']} rows x "
+            f"{state['n_envs']} envs, this buffer {buffer.rows} x {buffer.n_envs}"
+        )
+    try:
+        for name in names:
+            a = arrays[f"{prefix}/{name}"]
+            getattr(buffer, name)[: a.shape[0]] = a
+    except KeyError as exc:
+        raise CheckpointError(f"checkpoint has no replay array {exc}") from None
 
 
 def n_step_return(
@@ -155,14 +195,8 @@ class ReplayBuffer:
         priority_eps: float = 1e-6,
         check_memory: bool = True,
     ) -> None:
-        if capacity < 1:
-            raise ConfigError(f"buffer_size must be >= 1; got {capacity}")
-        if n_envs < 1:
-            raise ConfigError(f"n_envs must be >= 1; got {n_envs}")
-        if n_step < 1:
-            raise ConfigError(f"n_step must be >= 1; got {n_step}")
+        self.rows = ring_rows(capacity, n_envs, n_step)
         self.n_envs = int(n_envs)
-        self.rows = -(-int(capacity) // self.n_envs)
         self.capacity = self.rows * self.n_envs
         self.obs_shape = tuple(obs_shape)
         self.gamma = float(gamma)
@@ -341,18 +375,8 @@ class ReplayBuffer:
         self, arrays: dict[str, np.ndarray], state: dict[str, Any], prefix: str = "replay"
     ) -> None:
         """Restore what :meth:`state_arrays` and :meth:`state_dict` saved."""
-        if int(state["rows"]) != self.rows or int(state["n_envs"]) != self.n_envs:
-            raise CheckpointError(
-                f"replay buffer shape differs: checkpoint has {state['rows']} rows x "
-                f"{state['n_envs']} envs, this buffer {self.rows} x {self.n_envs}"
-            )
-        try:
-            obs = arrays[f"{prefix}/obs"]
-            k = obs.shape[0]
-            for name in ("obs", "next_obs", "actions", "rewards", "terminated", "truncated"):
-                getattr(self, name)[:k] = arrays[f"{prefix}/{name}"]
-        except KeyError as exc:
-            raise CheckpointError(f"checkpoint has no replay array {exc}") from None
+        names = ("obs", "next_obs", "actions", "rewards", "terminated", "truncated")
+        restore_rows(self, arrays, state, prefix, names)
         self.pos = int(state["pos"])
         self.full = bool(state["full"])
         self.added = int(state["added"])
