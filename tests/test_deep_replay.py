@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markovrl.deep.replay import ReplayBuffer, SumTree
+from markovrl.deep.replay import ReplayBuffer, SumTree, ring_rows
+from markovrl.errors import CheckpointError, ConfigError
 
 
 def fill(buf: ReplayBuffer, rewards, terminated, truncated) -> None:
@@ -122,3 +123,34 @@ def test_state_round_trip() -> None:
         np.testing.assert_array_equal(x, y)
     assert other.tree is not None and buf.tree is not None
     np.testing.assert_array_equal(other.tree.tree, buf.tree.tree)
+
+
+def test_ring_rows_split_the_capacity_over_the_envs() -> None:
+    # 10 transitions over 3 envs: ceil(10 / 3) = 4 rows, one column per env
+    assert ring_rows(10, 3, 1) == 4 and ring_rows(9, 3, 5) == 3
+    for capacity, n_envs, n_step, name in [
+        (0, 1, 1, "buffer_size"),
+        (5, 0, 1, "n_envs"),
+        (5, 1, 0, "n_step"),
+    ]:
+        with pytest.raises(ConfigError, match=name):
+            ring_rows(capacity, n_envs, n_step)
+
+
+def test_a_checkpoint_whose_replay_arrays_disagree_is_refused() -> None:
+    buf = ReplayBuffer(6, (1,), n_envs=2)
+    fill2 = [
+        (np.full((2, 1), t), np.array([0, 1]), np.ones(2), np.full((2, 1), t + 1)) for t in range(2)
+    ]
+    for o, a, r, o2 in fill2:
+        buf.add(o, a, r, o2, np.zeros(2, bool), np.zeros(2, bool))
+    arrays = buf.state_arrays()
+    arrays["replay/rewards"] = arrays["replay/rewards"][:1]  # 1 row where obs has 2
+    other = ReplayBuffer(6, (1,), n_envs=2)
+    with pytest.raises(CheckpointError, match="replay/rewards holds 1 rows"):
+        other.load_state(arrays, buf.state_dict())
+    del arrays["replay/next_obs"]
+    with pytest.raises(CheckpointError, match="next_obs"):
+        other.load_state(arrays, buf.state_dict())
+    with pytest.raises(CheckpointError, match="shape differs"):
+        ReplayBuffer(8, (1,), n_envs=2).load_state(buf.state_arrays(), buf.state_dict())

@@ -1,4 +1,4 @@
-"""The networks of text section 5: ``Q(s, a; theta)`` as an MLP or the Nature CNN, in flax.
+"""The networks of text sections 3.2 and 5: ``Q(s, a; theta)``, and ``pi`` with ``V``, in flax.
 
 "In DQN, the network takes only the state s as input" and outputs one value per action
 (the text's figure): :class:`QNetwork` is a torso (:class:`MLP` for vectors,

@@ -51,7 +51,8 @@ def restore_rows(
     """Copy a checkpoint's stored rows of ``names`` back into ``buffer``'s arrays of those names.
 
     Raises :class:`~markovrl.errors.CheckpointError` when the checkpoint's ring is not
-    ``buffer``'s shape (rows x envs) or lacks one of the arrays.
+    ``buffer``'s shape (rows x envs), lacks one of the arrays, or holds them with
+    different numbers of rows.
     """
     if int(state["rows"]) != buffer.rows or int(state["n_envs"]) != buffer.n_envs:
         raise CheckpointError(
@@ -59,11 +60,18 @@ def restore_rows(
             f"{state['n_envs']} envs, this buffer {buffer.rows} x {buffer.n_envs}"
         )
     try:
-        for name in names:
-            a = arrays[f"{prefix}/{name}"]
-            getattr(buffer, name)[: a.shape[0]] = a
+        stored = {name: arrays[f"{prefix}/{name}"] for name in names}
     except KeyError as exc:
         raise CheckpointError(f"checkpoint has no replay array {exc}") from None
+    k = stored[names[0]].shape[0]
+    for name, a in stored.items():
+        if a.shape[0] != k or k > buffer.rows:
+            raise CheckpointError(
+                f"checkpoint replay array {prefix}/{name} holds {a.shape[0]} rows; "
+                f"{prefix}/{names[0]} holds {k} of the buffer's {buffer.rows}"
+            )
+    for name, a in stored.items():
+        getattr(buffer, name)[:k] = a
 
 
 def n_step_return(
