@@ -45,3 +45,23 @@ def test_readme_python_example_with_a_short_dqn_budget(tmp_path, monkeypatch) ->
 @pytest.mark.slow
 def test_readme_python_example_as_written(tmp_path, monkeypatch) -> None:
     run_doctest(python_block(), tmp_path, monkeypatch)
+
+
+@pytest.mark.slow
+def test_readme_dqn_command_delivers_what_it_says(tmp_path, monkeypatch, capsys) -> None:
+    # the paragraph under the ladder: its two commands, run as written, print its number
+    import shlex
+
+    from markovrl.cli import main
+
+    text = " ".join(README.read_text(encoding="utf-8").split())
+    para = text.split("The DQN line solves CartPole:", 1)[1].split("How often", 1)[0]
+    train, evaluate = re.findall(r"`(markovrl [^`]+)`", para)[:2]
+    claimed = re.search(r"mean return of ([0-9.]+)", para).group(1)
+    monkeypatch.chdir(tmp_path)
+    assert main([*shlex.split(train)[1:], "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(shlex.split(evaluate)[1:]) == 0
+    out = capsys.readouterr().out
+    assert "evaluating best/" in out
+    assert f"mean return {claimed} " in out and "over 10 episodes" in out
