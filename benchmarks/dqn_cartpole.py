@@ -22,6 +22,9 @@ seeds at >= 475, and IQM and mean with 95% stratified bootstrap intervals
     .venv/bin/python -m benchmarks.dqn_cartpole [--seeds 0-9]
         [--libs markovrl,markovrl:cartpole-zoo,sbx,sb3] [--preset cartpole] [--quick]
 
+``--profile`` writes the timing breakdown of the command instead (where its wall time goes,
+with a cold and a warm JAX cache: :mod:`benchmarks.dqn_cartpole_profile`, first seed).
+
 ``markovrl:PRESET`` in ``--libs`` runs the command with that preset beside the default
 one (``cartpole-zoo``: the Zoo's settings exactly, the like-for-like comparison).
 """
@@ -297,6 +300,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=50_000)
     ap.add_argument("--quick", action="store_true", help="seeds 0,1 at 10k steps")
     ap.add_argument(
+        "--profile", action="store_true", help="the command's timing breakdown (first seed)"
+    )
+    ap.add_argument(
         "--lib-seeds",
         action="append",
         default=[],
@@ -307,6 +313,11 @@ def main() -> None:
     args = ap.parse_args()
     seeds = [0, 1] if args.quick else _seeds(args.seeds)
     steps = 10_000 if args.quick else args.steps
+    if args.profile:
+        from benchmarks.dqn_cartpole_profile import run
+
+        print(run(seeds[0], args.preset, steps, f"{args.name}_profile"))
+        return
     libs = [x for x in args.libs.split(",") if x]
     only = {k: set(_seeds(v)) for k, _, v in (x.partition("=") for x in args.lib_seeds)}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in libs}

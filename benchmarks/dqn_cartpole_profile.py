@@ -19,6 +19,7 @@ Each sample's Python stack is put in the first category whose frames it holds:
 The interpreter alone and the imports alone are also timed, each in a fresh process.
 
     .venv/bin/python -m benchmarks.dqn_cartpole_profile [--seed 0] [--preset cartpole]
+    .venv/bin/python -m benchmarks.dqn_cartpole --profile   # the same, from dqn_cartpole.py
 """
 
 from __future__ import annotations
@@ -115,13 +116,8 @@ def table(cold: dict[str, Any], warm: dict[str, Any], bare: float, imports: floa
     return text
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--preset", default="cartpole")
-    ap.add_argument("--steps", type=int, default=50_000)
-    ap.add_argument("--name", default="dqn_cartpole_profile")
-    args = ap.parse_args()
+def run(seed: int, preset: str, steps: int, name: str = "dqn_cartpole_profile") -> str:
+    """Profile the command cold and warm; write ``results/<name>.{json,md}``; return the table."""
     bare = fresh_process("pass")
     imports = (
         fresh_process("import markovrl.cli, markovrl.deep.dqn, jax, flax.linen, optax, gymnasium")
@@ -129,12 +125,12 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory() as cache_dir:
         cache = Path(cache_dir)
-        cold = profile_command(args.seed, args.preset, args.steps, cache)
-        warm = profile_command(args.seed, args.preset, args.steps, cache)
+        cold = profile_command(seed, preset, steps, cache)
+        warm = profile_command(seed, preset, steps, cache)
     text = table(cold, warm, bare, imports)
     data = {
         "benchmark": "dqn_cartpole_profile",
-        "settings": {"seed": args.seed, "preset": args.preset, "steps": args.steps},
+        "settings": {"seed": seed, "preset": preset, "steps": steps},
         "interpreter_seconds": bare,
         "import_seconds": imports,
         "cold": cold,
@@ -142,8 +138,18 @@ def main() -> None:
         "load_average": os.getloadavg(),
         "machine": machine(["jax", "flax", "optax", "gymnasium"]),
     }
-    write_results(args.name, data, text)
-    print(text)
+    write_results(name, data, text)
+    return text
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default="cartpole")
+    ap.add_argument("--steps", type=int, default=50_000)
+    ap.add_argument("--name", default="dqn_cartpole_profile")
+    args = ap.parse_args()
+    print(run(args.seed, args.preset, args.steps, args.name))
 
 
 if __name__ == "__main__":
