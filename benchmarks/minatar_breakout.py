@@ -25,7 +25,15 @@ import argparse
 import time
 from typing import Any
 
-from benchmarks._common import machine, md_table, ratio_median, set_threads, summary, write_results
+from benchmarks._common import (
+    RESULTS,
+    machine,
+    md_table,
+    ratio_median,
+    set_threads,
+    summary,
+    write_results,
+)
 
 #: The paper's DQN on Breakout (moving average of training returns over 100 episodes, 30
 #: runs), read off the MinAtar repository's learning-curve figure, at these frames.
@@ -118,6 +126,83 @@ def train_seed(
     }
 
 
+def train_seed_compiled(
+    seed: int,
+    frames: int,
+    every: int,
+    eval_episodes: int,
+    optimizer: str | None = None,
+    log: Any = None,
+) -> dict[str, Any]:
+    """One seed with the compiled loop (:mod:`markovrl.deep.fast.minatar_scan`), same curve.
+
+    The loop runs ``every`` frames per compiled call; after each call the curve gets the
+    moving average over the last 100 finished training episodes, as the Python path's.
+    The greedy evaluation runs the final network in ``markovrl/MinAtar-Breakout-v0``
+    (the numpy env, sticky actions 0.1) like ``agent.evaluate``.
+    """
+    import jax
+    import numpy as np
+
+    from markovrl.agent import evaluate_policy_in_env
+    from markovrl.config import config_from_mapping, load_preset
+    from markovrl.deep.dqn import DQNConfig
+    from markovrl.deep.fast.minatar_scan import ScanDQN
+    from markovrl.envs.make import make_env
+
+    preset = {k: v for k, v in load_preset("dqn", "minatar").items() if not k.startswith("__")}
+    if optimizer is not None:
+        preset["optimizer"] = optimizer
+    cfg = config_from_mapping(DQNConfig, {**preset, "seed": seed})
+    t_cmd = time.perf_counter()
+    algo = ScanDQN(cfg, frames, chunk=every)
+    carry = algo.init()
+    returns: list[float] = []
+    curve: list[dict[str, Any]] = []
+    done = 0
+    while done < frames:
+        t0 = time.perf_counter()
+        carry, step_log = algo.run_chunk(carry)
+        step_log = jax.device_get(step_log)
+        seconds = time.perf_counter() - t0
+        done += every
+        ended = np.asarray(step_log.ended)
+        returns.extend(np.asarray(step_log.episode_return)[ended].tolist())
+        losses = np.asarray(step_log.loss)
+        losses = losses[~np.isnan(losses)]
+        curve.append(
+            {
+                "frames": done,
+                "mean_return_100": float(np.mean(returns[-100:])) if returns else None,
+                "episodes": len(returns),
+                "loss": float(losses[-1]) if losses.size else None,
+                "steps_per_second": every / seconds,
+            }
+        )
+        line = f"seed {seed} frames {done}: {curve[-1]}"
+        print(line, flush=True)
+        if log is not None:
+            log.write(line + "\n")
+            log.flush()
+    q = jax.jit(algo.q_values)
+    params = carry.params
+
+    def act(obs: Any) -> int:
+        return int(np.argmax(np.asarray(q(params, np.asarray(obs)[None]))[0]))
+
+    t0 = time.perf_counter()
+    res = evaluate_policy_in_env(make_env(ENV_ID), act, episodes=eval_episodes, seed=100_000)
+    finite = all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve)
+    return {
+        "seed": seed,
+        "curve": curve,
+        "final_mean_return_100": curve[-1]["mean_return_100"],
+        "greedy_eval": {**res.as_dict(), "seconds": time.perf_counter() - t0},
+        "losses_finite": finite,
+        "command_seconds": time.perf_counter() - t_cmd,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
@@ -128,6 +213,12 @@ def main() -> None:
     ap.add_argument("--env-steps", type=int, default=20_000, help="steps per env timing")
     ap.add_argument("--optimizer", default=None, help="replace the preset's optimizer")
     ap.add_argument("--name", default=None, help="results/<name>.json, .md and .png")
+    ap.add_argument(
+        "--loop",
+        choices=["python", "compiled"],
+        default="python",
+        help="markovrl train dqn's loop, or the compiled lax.scan loop (same algorithm)",
+    )
     args = ap.parse_args()
     if args.name is None:
         full = args.frames >= 5_000_000
@@ -144,15 +235,37 @@ def main() -> None:
     for i in range(3):  # alternate: markovrl, minatar, markovrl, ...
         ours.append(env_steps_per_second("markovrl", args.env_steps, i))
         peer.append(env_steps_per_second("minatar", args.env_steps, i))
-    runs = [
-        train_seed(s, args.frames, args.every, args.eval_episodes, args.optimizer)
-        for s in args.seeds
-    ]
+    runs: list[dict[str, Any]] = []
+    log = open(RESULTS / f"{args.name}.log", "w") if args.loop == "compiled" else None
+    for s in args.seeds:
+        if args.loop == "compiled":
+            runs.append(
+                train_seed_compiled(
+                    s, args.frames, args.every, args.eval_episodes, args.optimizer, log
+                )
+            )
+        else:
+            runs.append(train_seed(s, args.frames, args.every, args.eval_episodes, args.optimizer))
+        # the results so far, so that a run stopped between seeds keeps its finished seeds
+        partial = _collect(args, runs, ours, peer, load_start)
+        write_results(args.name, partial, render(partial))
+
+    data = _collect(args, runs, ours, peer, load_start)
+    table = render(data)
+    write_results(args.name, data, table)
+    plot_curves(args.name, runs)
+    print(table)
+
+
+def _collect(
+    args: Any, runs: list[dict[str, Any]], ours: list[float], peer: list[float], load_start: float
+) -> dict[str, Any]:
+    import os
 
     loop_sps = [c["steps_per_second"] for r in runs for c in r["curve"][1:]] or [
         c["steps_per_second"] for r in runs for c in r["curve"]
     ]
-    data: dict[str, Any] = {
+    return {
         "settings": {
             "env": f"{ENV_ID} (sticky actions 0.1, 6 actions)",
             "preset": "minatar",
@@ -161,6 +274,7 @@ def main() -> None:
             "curve_every": args.every,
             "seeds": args.seeds,
             "threads": args.threads,
+            "loop": args.loop,
             "eval": f"greedy, {args.eval_episodes} episodes, seeds 100000+",
         },
         "paper": {"source": PAPER_SOURCE, "dqn_mean_return_100": PAPER_DQN},
@@ -174,10 +288,6 @@ def main() -> None:
         "machine": machine(["jax", "jaxlib", "flax", "optax", "gymnasium", "minatar"]),
         "load_average": f"{load_start:.2f} at the start, {os.getloadavg()[0]:.2f} at the end",
     }
-    table = render(data)
-    write_results(args.name, data, table)
-    plot_curves(args.name, runs)
-    print(table)
 
 
 def render(data: dict[str, Any]) -> str:
@@ -238,7 +348,8 @@ def render(data: dict[str, Any]) -> str:
             "Return against frames (moving average over 100 training episodes): "
             + "; ".join(curves)
             + ".",
-            f"Training loop (acting, env, replay, one update a frame): {sl['median']:.0f} "
+            f"Training loop ({st.get('loop', 'python')}: acting, env, replay, one update a frame): "
+            f"{sl['median']:.0f} "
             f"steps/s median ({sl['min']:.0f}-{sl['max']:.0f}) over {st['curve_every']:,}-frame "
             f"stretches, {st['threads']} thread(s), load average {data['load_average']}; at this speed 5M frames take "
             f"{5_000_000 / sl['median'] / 3600:.1f} h. Env alone, random actions: markovrl "
@@ -255,8 +366,6 @@ def plot_curves(name: str, runs: list[dict[str, Any]]) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from benchmarks._common import RESULTS
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for r in runs:

@@ -196,7 +196,7 @@ def cartpole_agent(**over) -> DQN:
 def test_a_phase_with_its_targets_computed_at_once_makes_the_same_updates(double_q: bool) -> None:
     """theta- is fixed within a phase (copied at env steps): Q(s', . ; theta-) for all of the
     phase's minibatches at once gives the updates of computing it minibatch by minibatch."""
-    from markovrl.deep.dqn import _functions
+    from markovrl.deep.dqn_update import functions as _functions
 
     agent = cartpole_agent(
         target_update_unit="env_steps", gradient_steps=24, batch_size=48, double_q=double_q

@@ -162,3 +162,34 @@ def test_unsupported_settings_are_refused_by_name(change: dict[str, object], wor
         ScanDQN(minatar_config(**change), 1000)
     with pytest.raises(ConfigError, match="learning_starts"):
         train(minatar_config(), 1000)
+
+
+@pytest.mark.parametrize("target_network", [True, False])
+def test_the_compiled_update_is_the_python_loops_update(target_network: bool) -> None:
+    """From the same theta, theta- and optimiser state, ten minibatches (terminal ones
+    among them) move the compiled loop's network exactly as ``markovrl train dqn``'s
+    training phase moves the agent's (float32 reassociation aside: the convolution is a
+    product of patches here, flax's ``nn.Conv`` there); theta- is copied at update 5."""
+    from markovrl.deep import dqn_update
+    from markovrl.deep.dqn import DQN
+    from markovrl.envs.make import make_env
+
+    cfg = minatar_config(
+        buffer_size=64, target_update_interval=5, target_network=target_network, seed=4
+    )
+    agent = DQN(make_env("markovrl/MinAtar-Breakout-v0"), cfg)
+    algo = ScanDQN(cfg, 1000)
+    batches = [random_batch(10 + i, terminated=i % 3 == 0) for i in range(10)]
+    start = (agent.params, agent.target_params, agent.opt_state, jnp.int32(0))
+    ours, theirs = start, start
+    phase = dqn_update.train_phase(agent)
+    for b in batches:
+        ours, loss = jax.jit(algo.update)(ours, b)
+        stacked = jax.tree.map(lambda x: x[None], algo.sample(b))
+        theirs, (their_loss, _) = phase(theirs, stacked._replace(weights=jnp.ones((1, 32))))
+        assert float(loss) == pytest.approx(float(their_loss[0]), rel=1e-4, abs=1e-6)
+    assert int(ours[3]) == int(theirs[3]) == 10
+    for mine, ref in zip(jax.tree.leaves(ours[:2]), jax.tree.leaves(theirs[:2]), strict=True):
+        np.testing.assert_allclose(np.asarray(mine), np.asarray(ref), rtol=1e-4, atol=1e-6)
+    moved = jax.tree.leaves(jax.tree.map(lambda a, b: bool(jnp.any(a != b)), ours[0], start[0]))
+    assert all(moved)  # ten RMSProp steps move every weight

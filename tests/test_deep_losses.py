@@ -359,7 +359,7 @@ def _replay_sample(rng: np.random.Generator, batch: int) -> Any:
 def test_td_loss_and_target_updates_equal_dqns(kind: str, double: bool, tau: float) -> None:
     import optax
 
-    from markovrl.deep.dqn import _functions  # the update's factory
+    from markovrl.deep.dqn_update import functions as _functions  # the update's factory
     from markovrl.deep.networks import QNetwork, q_forward
 
     net = QNetwork(n_actions=3, features=(8, 8))

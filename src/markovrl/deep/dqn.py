@@ -9,32 +9,32 @@ The text's algorithm, and where each line of it is below:
                                                                     (StepCollector.step, D.add)
         every train_freq steps: sample minibatches from D           (DQN._train)
             y = r + gamma (1 - terminated) max_a' Q(s', a'; theta^-)
-            L(theta) = E[(y - Q(s, a; theta))^2]                    (_td_loss)
-            theta <- optimiser step on grad L(theta)                (_one_update, _train_phase)
-        every C updates (or C env steps): theta^- <- theta          (_one_update, DQN._update_target)
+            L(theta) = E[(y - Q(s, a; theta))^2]                    (td_loss_fn)
+            theta <- optimiser step on grad L(theta)                (update_fn)
+        every C updates (or C env steps): theta^- <- theta          (update_fn, DQN._update_target)
 
 The target comes from :func:`markovrl.bellman.q_learning_target` (or
 :func:`markovrl.deep.losses.double_dqn_target` for Double DQN), the loss from
 :func:`markovrl.deep.losses.td_loss`, squared or Huber (Mnih et al. 2015 clip the error,
 which is the Huber loss). theta-minus starts equal to theta; ``tau < 1`` gives Polyak
 averaging; ``target_update_unit = "env_steps"`` counts C in environment steps as
-Stable-Baselines3 does. Epsilon decays linearly. A training phase's ``gradient_steps``
-updates run as one jitted ``lax.scan``; the speed work of :mod:`markovrl.deep.fast.dqn`
-(the greedy action on the host, a phase's targets at once) is on with ``fast=True`` and
-computes the same numbers. The settings are :class:`~markovrl.deep.dqn_config.DQNConfig`;
+Stable-Baselines3 does. Epsilon decays linearly. :mod:`markovrl.deep.dqn_update`
+compiles the update (a training phase's ``gradient_steps`` updates run as one jitted
+``lax.scan``); the speed work of :mod:`markovrl.deep.fast.dqn` (the greedy action on the
+host, a phase's targets at once) is on with ``fast=True`` and computes the same numbers. The settings are :class:`~markovrl.deep.dqn_config.DQNConfig`;
 evaluation, metrics and checkpoints (a resumed run continues bit for bit) are the
 agent's run-facing half, :class:`~markovrl.deep.dqn_bookkeeping.DQNBookkeeping`.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
 from markovrl.agent import Callback, EvalResult, Predictor, preset_settings
+from markovrl.deep import dqn_update
 from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_bookkeeping import DQNBookkeeping, Due
 from markovrl.deep.dqn_config import DQNConfig, replay_memory
@@ -44,28 +44,11 @@ from markovrl.errors import ConfigError
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
-__all__ = ["DQN", "DQNConfig"]
+__all__ = ["DQN", "DQNConfig", "td_loss_fn", "update_fn"]
 
 
 # --------------------------------------------------------------------------- the update
-def _optimizer(optimizer: str, lr: float, max_grad_norm: float) -> Any:
-    """Adam, or Mnih et al. 2015's centred RMSProp (momentum 0.95, eps 0.01), after clipping.
-
-    ``rmsprop`` adds eps inside the square root as DeepMind's code; ``rmsprop_torch``
-    outside, as PyTorch (MinAtar's DQN).
-    """
-    import optax
-
-    chain = [optax.clip_by_global_norm(max_grad_norm)] if max_grad_norm > 0 else []
-    if optimizer == "adam":
-        chain.append(optax.adam(lr))
-    else:
-        inside = optimizer == "rmsprop"
-        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True, eps_in_sqrt=inside))
-    return optax.chain(*chain)
-
-
-def _td_loss(
+def td_loss_fn(
     q_values: Callable[[Any, Any], Any], loss_kind: Literal["huber", "squared"], double_q: bool
 ) -> Callable[..., Any]:
     """``L(theta)`` on one minibatch, ``y = r + gamma (1 - terminated) max_a' Q(s', a'; theta-)``."""
@@ -89,7 +72,7 @@ def _td_loss(
     return loss_fn
 
 
-def _one_update(
+def update_fn(
     loss_fn: Callable[..., Any],
     opt: Any,
     polyak: Callable[[Any, Any], Any],
@@ -121,91 +104,6 @@ def _one_update(
         return (params, target, opt_state, n), (loss, delta)
 
     return one_update
-
-
-def _train_phase(
-    one_update: Callable[..., Any], q_values: Callable[[Any, Any], Any], at_once: bool
-) -> Callable[..., Any]:
-    """A training phase, ``train_phase(state, batches, lr_scale=None)``, jitted.
-
-    ``at_once``: theta- is fixed within the phase, so its ``Q(s', .)`` for every
-    minibatch is computed in one go (:func:`markovrl.deep.fast.dqn.targets_at_once`).
-    """
-    import jax
-
-    from markovrl.deep.fast.dqn import targets_at_once
-
-    @jax.jit
-    def train_phase(state: Any, batches: ReplaySample, lr_scale: Any = None) -> Any:
-        """The phase's ``gradient_steps`` updates, one per minibatch, as one compiled call.
-
-        ``lr_scale`` (None: 1) multiplies the step size for the whole phase."""
-        # XLA:CPU runs a convolution's gradient inside a loop ~10x slower: one update of
-        # a phase (Atari's train every 4 steps) is called directly, short phases unrolled
-        g = batches.rewards.shape[0]
-        if g == 1:
-            b = jax.tree.map(lambda x: x[0], batches)
-            state, out = one_update(state, (b, None), lr_scale)
-            return state, jax.tree.map(lambda x: x[None], out)
-        q_next = targets_at_once(q_values, state[1], batches.next_obs) if at_once else None
-        return jax.lax.scan(
-            functools.partial(one_update, lr_scale=lr_scale),
-            state,
-            (batches, q_next),
-            unroll=True if g <= 8 else 1,
-        )
-
-    return train_phase
-
-
-@functools.lru_cache(maxsize=64)
-def _functions(
-    net: Any,
-    one_hot: int,
-    loss_kind: Literal["huber", "squared"],
-    double_q: bool,
-    target_network: bool,
-    per_update_target: bool,
-    interval: int,
-    tau: float,
-    optimizer: str,
-    lr: float,
-    max_grad_norm: float,
-    fast: bool = True,
-) -> dict[str, Any]:
-    """The jitted functions of one network and update rule (cached, so agents share compiles)."""
-    import jax
-    import jax.numpy as jnp
-
-    from markovrl.deep import losses
-    from markovrl.deep.networks import QNetwork, q_forward
-
-    own = fast and type(net) is QNetwork  # markovrl's own network: its MLP by q_forward
-    opt = _optimizer(optimizer, lr, max_grad_norm)
-
-    def q_values(params: Any, obs: Any) -> Any:
-        x = jax.nn.one_hot(obs, one_hot) if one_hot else obs
-        return q_forward(net, params, x) if own else net.apply(params, x)
-
-    def polyak(target: Any, params: Any) -> Any:
-        return losses.polyak_update(target, params, tau)
-
-    loss_fn = _td_loss(q_values, loss_kind, double_q)
-    one_update = _one_update(loss_fn, opt, polyak, target_network, per_update_target, interval)
-    # theta- copied at env steps is fixed within a phase: its Q(s', .) can be had at once
-    at_once = own and net.torso == "mlp" and target_network and not per_update_target
-
-    @jax.jit
-    def greedy(params: Any, obs: Any) -> Any:
-        return jnp.argmax(q_values(params, obs), axis=-1)
-
-    return {
-        "q_values": jax.jit(q_values),
-        "train_phase": _train_phase(one_update, q_values, at_once),
-        "greedy": greedy,
-        "polyak": jax.jit(polyak),
-        "opt": opt,
-    }
 
 
 # --------------------------------------------------------------------------- the agent
@@ -281,7 +179,7 @@ class DQN(DQNBookkeeping, Predictor):
                 dueling=cfg.dueling,
             )
         )
-        self._fns = _functions(
+        self._fns = dqn_update.functions(
             self.net,
             self.one_hot,
             cfg.loss,

@@ -24,7 +24,7 @@ from markovrl.config import described
 from markovrl.deep.replay import ReplayBuffer
 from markovrl.errors import ConfigError, EnvironmentMismatch
 
-__all__ = ["DQNConfig", "q_spaces", "replay_memory"]
+__all__ = ["DQNConfig", "make_optimizer", "q_spaces", "replay_memory"]
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "network": ("mlp", "nature_cnn", "minatar_cnn"),
@@ -308,3 +308,21 @@ def replay_memory(cfg: DQNConfig, obs_shape: tuple[int, ...], obs_dtype: Any, at
         n_envs=cfg.n_envs,
         n_step=cfg.n_step,
     )
+
+
+def make_optimizer(optimizer: str, lr: float, max_grad_norm: float) -> Any:
+    """``DQNConfig.optimizer`` as optax: Adam, or Mnih et al. 2015's centred RMSProp.
+
+    RMSProp has momentum 0.95 and eps 0.01; ``rmsprop`` adds eps inside the square root
+    as DeepMind's code, ``rmsprop_torch`` outside, as PyTorch (MinAtar's DQN). A
+    positive ``max_grad_norm`` clips the gradient's global norm first.
+    """
+    import optax
+
+    chain = [optax.clip_by_global_norm(max_grad_norm)] if max_grad_norm > 0 else []
+    if optimizer == "adam":
+        chain.append(optax.adam(lr))
+    else:
+        inside = optimizer == "rmsprop"
+        chain.append(optax.rmsprop(lr, decay=0.95, eps=0.01, centered=True, eps_in_sqrt=inside))
+    return optax.chain(*chain)

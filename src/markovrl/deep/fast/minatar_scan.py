@@ -7,12 +7,13 @@ theta-minus, the target ``y = r + gamma max_a' Q(s', a'; theta-)`` of
 random before ``learning_starts``, as the reference loop), steps
 :func:`markovrl.envs.minatar_jax.auto_reset_step`, writes the transition into a ring
 buffer of ``jnp`` arrays (uint8 frames), and after ``learning_starts`` samples a
-minibatch uniformly and takes one gradient step on the Huber or squared TD error, the
-target network copied (or Polyak-averaged with ``tau``) every ``target_update_interval``
-updates. It reads a :class:`~markovrl.deep.dqn.DQNConfig` (e.g. the ``minatar`` preset,
-Young & Tian 2019) and refuses the settings it does not implement. The loss is computed
-here from ``q_learning_target`` and ``optax``'s Huber loss (there is no shared loss
-module yet); the optimiser is built as the reference's.
+minibatch uniformly and takes the reference DQN's update on it
+(:func:`markovrl.deep.dqn.update_fn` on :func:`markovrl.deep.dqn.td_loss_fn`, with the
+optimiser of :func:`markovrl.deep.dqn_config.make_optimizer`), the target network copied
+(or Polyak-averaged with ``tau``) every ``target_update_interval`` updates. What is its
+own is the loop and ``Q(s, . ; theta)`` by matrix products (:meth:`ScanDQN.q_values`). It
+reads a :class:`~markovrl.deep.dqn.DQNConfig` (e.g. the ``minatar`` preset, Young & Tian
+2019) and refuses the settings it does not implement.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from markovrl.bellman import bellman_error, q_learning_target
-from markovrl.deep.dqn import DQNConfig
+from markovrl.deep import losses
+from markovrl.deep.dqn import DQNConfig, td_loss_fn, update_fn
+from markovrl.deep.dqn_config import make_optimizer
 from markovrl.deep.networks import QNetwork, dense
+from markovrl.deep.replay import ReplaySample
 from markovrl.envs import minatar_jax as mj
 from markovrl.envs.minatar import BREAKOUT_CHANNELS, BREAKOUT_MAX_STEPS
 from markovrl.errors import ConfigError
@@ -138,22 +140,16 @@ class ScanDQN:
         self.eps_span = float(
             max(c.exploration_steps or c.exploration_fraction * total_steps, 1e-12)
         )
-        chain = []
-        if c.max_grad_norm > 0:
-            chain.append(optax.clip_by_global_norm(c.max_grad_norm))
-        if c.optimizer == "adam":
-            chain.append(optax.adam(c.learning_rate))
-        else:  # centred RMSProp, eps inside (DeepMind's) or outside (PyTorch's) the root
-            chain.append(
-                optax.rmsprop(
-                    c.learning_rate,
-                    decay=0.95,
-                    eps=0.01,
-                    centered=True,
-                    eps_in_sqrt=c.optimizer == "rmsprop",
-                )
-            )
-        self.opt = optax.chain(*chain)
+        self.opt = make_optimizer(c.optimizer, float(c.learning_rate), float(c.max_grad_norm))
+        self._loss = td_loss_fn(self.q_values, c.loss, double_q=False)
+        self._one_update = update_fn(
+            self._loss,
+            self.opt,
+            lambda t, p: losses.polyak_update(t, p, float(c.tau)),
+            c.target_network,
+            True,  # theta- follows every C updates (target_update_unit = "updates")
+            c.target_update_interval,
+        )
         self.run_chunk = jax.jit(self._run_chunk, donate_argnums=0)
 
     # ------------------------------------------------------------------ pieces
@@ -180,16 +176,22 @@ class ScanDQN:
         z = jax.nn.relu(dense(z, d["kernel"], d["bias"]))
         return dense(z, p["q"]["kernel"], p["q"]["bias"])
 
+    def sample(self, batch: Replay) -> ReplaySample:
+        """The minibatch as the reference DQN's: termination folded into the discount."""
+        discounts = self.config.gamma * (1.0 - batch.terminated.astype(jnp.float32))
+        return ReplaySample(
+            obs=batch.obs,
+            actions=batch.actions,
+            rewards=batch.rewards,
+            discounts=discounts,
+            next_obs=batch.next_obs,
+            weights=None,  # type: ignore[arg-type]  # uniform replay: no importance weights
+            indices=None,  # type: ignore[arg-type]
+        )
+
     def loss(self, params: Any, target: Any, batch: Replay) -> Any:
-        """The mean Huber (or squared) TD error of a minibatch against theta-minus."""
-        c = self.config
-        q = self.q_values(params, batch.obs)
-        q_sa = jnp.take_along_axis(q, batch.actions[:, None], axis=-1)[:, 0]
-        discounts = c.gamma * (1.0 - batch.terminated.astype(jnp.float32))
-        y = q_learning_target(batch.rewards, discounts, self.q_values(target, batch.next_obs))
-        delta = bellman_error(jax.lax.stop_gradient(y), q_sa)
-        per = optax.huber_loss(delta, delta=1.0) if c.loss == "huber" else jnp.square(delta)
-        return jnp.mean(per)
+        """The reference DQN's ``L(theta)`` (Huber or squared TD error) against theta-minus."""
+        return self._loss(params, target, self.sample(batch), None)[0]
 
     def init(self, key: Any | None = None) -> Carry:
         """The start of a run: fresh network (theta- = theta), empty replay, a new game."""
@@ -222,19 +224,9 @@ class ScanDQN:
         return jax.tree.map(jnp.copy, carry)
 
     def update(self, learner: tuple[Any, Any, Any, Any], batch: Replay) -> Any:
-        """One gradient step on ``batch``; theta- follows every ``target_update_interval``."""
-        c = self.config
-        params, target, opt_state, n = learner
-        loss, grads = jax.value_and_grad(self.loss)(
-            params, target if c.target_network else params, batch
-        )
-        updates, opt_state = self.opt.update(grads, opt_state, params)
-        params = optax.apply_updates(params, updates)
-        n = n + 1
-        due = (n % c.target_update_interval) == 0
-        new_target = jax.tree.map(lambda t, p: (1.0 - c.tau) * t + c.tau * p, target, params)
-        target = jax.tree.map(lambda a, b: jnp.where(due, a, b), new_target, target)
-        return (params, target, opt_state, n), loss
+        """The reference DQN's update on ``batch``; theta- follows every C updates."""
+        learner, (loss, _delta) = self._one_update(learner, (self.sample(batch), None))
+        return learner, loss
 
     def _step(self, carry: Carry, _: Any) -> tuple[Carry, StepLog]:
         c = self.config
