@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 from typing import Any
 
 from benchmarks._common import (
@@ -132,7 +133,7 @@ def train_seed_compiled(
     every: int,
     eval_episodes: int,
     optimizer: str | None = None,
-    log: Any = None,
+    log: Path | None = None,
 ) -> dict[str, Any]:
     """One seed with the compiled loop (:mod:`markovrl.deep.fast.minatar_scan`), same curve.
 
@@ -182,8 +183,8 @@ def train_seed_compiled(
         line = f"seed {seed} frames {done}: {curve[-1]}"
         print(line, flush=True)
         if log is not None:
-            log.write(line + "\n")
-            log.flush()
+            with log.open("a") as f:
+                f.write(line + "\n")
     q = jax.jit(algo.q_values)
     params = carry.params
 
@@ -236,7 +237,9 @@ def main() -> None:
         ours.append(env_steps_per_second("markovrl", args.env_steps, i))
         peer.append(env_steps_per_second("minatar", args.env_steps, i))
     runs: list[dict[str, Any]] = []
-    log = open(RESULTS / f"{args.name}.log", "w") if args.loop == "compiled" else None
+    log = RESULTS / f"{args.name}.log" if args.loop == "compiled" else None
+    if log is not None:
+        log.write_text("")
     for s in args.seeds:
         if args.loop == "compiled":
             runs.append(
