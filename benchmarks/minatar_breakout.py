@@ -142,57 +142,29 @@ def train_seed_compiled(
     The greedy evaluation runs the final network in ``markovrl/MinAtar-Breakout-v0``
     (the numpy env, sticky actions 0.1) like ``agent.evaluate``.
     """
-    import jax
     import numpy as np
 
-    from markovrl.agent import evaluate_policy_in_env
     from markovrl.config import config_from_mapping, load_preset
     from markovrl.deep.dqn import DQNConfig
-    from markovrl.deep.fast.minatar_scan import ScanDQN
-    from markovrl.envs.make import make_env
+    from markovrl.deep.fast.minatar_scan import greedy_evaluation, train_with_evals
 
     preset = {k: v for k, v in load_preset("dqn", "minatar").items() if not k.startswith("__")}
     if optimizer is not None:
         preset["optimizer"] = optimizer
     cfg = config_from_mapping(DQNConfig, {**preset, "seed": seed})
-    t_cmd = time.perf_counter()
-    algo = ScanDQN(cfg, frames, chunk=every)
-    carry = algo.init()
-    returns: list[float] = []
-    curve: list[dict[str, Any]] = []
-    done = 0
-    while done < frames:
-        t0 = time.perf_counter()
-        carry, step_log = algo.run_chunk(carry)
-        step_log = jax.device_get(step_log)
-        seconds = time.perf_counter() - t0
-        done += every
-        ended = np.asarray(step_log.ended)
-        returns.extend(np.asarray(step_log.episode_return)[ended].tolist())
-        losses = np.asarray(step_log.loss)
-        losses = losses[~np.isnan(losses)]
-        curve.append(
-            {
-                "frames": done,
-                "mean_return_100": float(np.mean(returns[-100:])) if returns else None,
-                "episodes": len(returns),
-                "loss": float(losses[-1]) if losses.size else None,
-                "steps_per_second": every / seconds,
-            }
-        )
-        line = f"seed {seed} frames {done}: {curve[-1]}"
+
+    def on_point(point: dict[str, Any]) -> None:
+        line = f"seed {seed} frames {point['frames']}: {point}"
         print(line, flush=True)
         if log is not None:
             with log.open("a") as f:
                 f.write(line + "\n")
-    q = jax.jit(algo.q_values)
-    params = carry.params
 
-    def act(obs: Any) -> int:
-        return int(np.argmax(np.asarray(q(params, np.asarray(obs)[None]))[0]))
-
+    t_cmd = time.perf_counter()
+    out = train_with_evals(cfg, frames, every, on_point=on_point)
+    curve = out["curve"]
     t0 = time.perf_counter()
-    res = evaluate_policy_in_env(make_env(ENV_ID), act, episodes=eval_episodes, seed=100_000)
+    res = greedy_evaluation(out["algo"], out["carry"].params, eval_episodes, 100_000)
     finite = all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve)
     return {
         "seed": seed,

@@ -98,3 +98,39 @@ def test_a_folder_of_something_else_is_never_replaced(tmp_path: Path, capsys) ->
     assert main(argv) == 2
     assert "is not a markovrl ablation folder" in capsys.readouterr().err
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_compiled_loop_ablation_on_minatar_breakout(tmp_path: Path, capsys) -> None:
+    """``--loop compiled``: the four variants through the compiled MinAtar loop, each run's
+    greedy evaluations at every --eval-every steps, the last one the final return."""
+    out = tmp_path / "abl"
+    args = ["ablate", "dqn", "--env", "markovrl/MinAtar-Breakout-v0", "--preset", "minatar"]
+    args += ["--loop", "compiled", "--seeds", "1", "--steps", "1200", "--eval-every", "600"]
+    args += ["--eval-episodes", "2", "--set", "learning_starts=300", "--set", "buffer_size=600"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    data = json.loads((out / "ablation.json").read_text())
+    assert [v["variant"] for v in data["variants"]] == [
+        "replay + target network",
+        "replay, no target network",
+        "target network, no replay",
+        "neither",
+    ]
+    for v in data["variants"]:
+        (run,) = v["runs"]
+        assert [s for s, _ in run["curve"]] == [600, 1200]
+        assert run["final_return"] == run["curve"][-1][1] >= 0.0
+    assert data["variants"][2]["buffer_size"] == 32
+
+
+def test_compiled_loop_refuses_what_it_cannot_run(tmp_path: Path, capsys) -> None:
+    base = ["ablate", "dqn", "--loop", "compiled", "--seeds", "1", "--out", str(tmp_path / "a")]
+    minatar = ["--env", "markovrl/MinAtar-Breakout-v0", "--preset", "minatar"]
+    cases = [
+        (["--env", "CartPole-v1", "--steps", "5000"], "MinAtar-Breakout-v0"),
+        ([*minatar, "--steps", "10000", "--eval-every", "3000"], "must divide --steps 10000"),
+        ([*minatar, "--steps", "10000", "--set", "double_q=true"], "double_q"),
+    ]
+    for extra, words in cases:
+        assert main([*base, *extra]) == 2
+        assert words in capsys.readouterr().err
+        assert not (tmp_path / "a").exists()

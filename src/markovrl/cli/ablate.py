@@ -7,6 +7,9 @@ table: mean final greedy return with a 95% interval per variant), ``ablation.jso
 ``ablation.png`` (the greedy learning curves) into ``--out`` (default a fresh
 ``runs/ablate-dqn-<env>-<time>/``). The base settings come from ``--preset`` (by default
 the shipped preset whose environment is ``--env``, if there is one), then ``--set``.
+On ``markovrl/MinAtar-Breakout-v0``, ``--loop compiled`` trains each run with the compiled
+loop (acting, env, replay and update in one ``lax.scan``; the same update as the Python
+loop's), in calls of ``--eval-every`` steps, which must divide ``--steps``.
 """
 
 from __future__ import annotations
@@ -57,6 +60,12 @@ def register(sub: Any) -> None:
         default=10,
         help="episodes per greedy evaluation (default: 10)",
     )
+    p.add_argument(
+        "--loop",
+        choices=["python", "compiled"],
+        default="python",
+        help="the agent's Python loop, or (MinAtar Breakout only) the compiled one",
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="directory for table, JSON, plot")
     p.add_argument("--force", action="store_true", help="replace the ablation already at --out")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -71,6 +80,27 @@ def _preset_for(env_id: str) -> str | None:
         if "dqn" in data and data.get("env", {}).get("id") == env_id:
             return name
     return None
+
+
+def _compiled_trainer(args: argparse.Namespace, base: Any, env_kwargs: dict[str, Any]) -> Any:
+    """The compiled MinAtar loop as the ablation's trainer, once its settings are checked."""
+    from markovrl.deep.ablation import VARIANTS, compiled_trainer, variant_config
+    from markovrl.deep.fast.minatar_scan import ScanDQN
+
+    if args.env != "markovrl/MinAtar-Breakout-v0" or env_kwargs:
+        raise ConfigError(
+            "--loop compiled runs markovrl/MinAtar-Breakout-v0 with its default settings only; "
+            f"got --env {args.env}" + (f" with {env_kwargs}" if env_kwargs else "")
+        )
+    every = args.eval_every if args.eval_every is not None else max(args.steps // 10, 1)
+    if args.steps % every:
+        raise ConfigError(
+            f"--loop compiled evaluates after whole calls of --eval-every {every} steps, "
+            f"which must divide --steps {args.steps}"
+        )
+    for _, target, replay in VARIANTS:  # refuses a setting the compiled loop lacks, by name
+        ScanDQN(variant_config(base, target, replay), args.steps)
+    return compiled_trainer
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         )
     env_kwargs = dict(spec.env_kwargs)
     make_env(args.env, **env_kwargs).close()  # an unknown id fails here, before training
+    trainer = _compiled_trainer(args, base, env_kwargs) if args.loop == "compiled" else None
     check_new_out(
         args.out, force=args.force, marker="ablation.json", what="ablation", resumable=False
     )
@@ -121,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
         on_run=progress_line,
+        trainer=trainer,
     )
     result["env"] = args.env
     result["preset"] = preset

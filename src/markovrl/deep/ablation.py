@@ -22,7 +22,14 @@ import numpy as np
 
 from markovrl.deep.dqn import DQN, DQNConfig
 
-__all__ = ["VARIANTS", "ablate_dqn", "ablation_table", "variant_config"]
+__all__ = [
+    "VARIANTS",
+    "ablate_dqn",
+    "ablation_table",
+    "compiled_trainer",
+    "train_one",
+    "variant_config",
+]
 
 #: The four variants: (name, keeps the target network, keeps the replay buffer).
 VARIANTS: tuple[tuple[str, bool, bool], ...] = (
@@ -64,9 +71,17 @@ def ablate_dqn(
     eval_every: int | None = None,
     eval_episodes: int = 10,
     on_run: Callable[[str, int, dict[str, Any]], None] | None = None,
+    trainer: Callable[[DQNConfig, int], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Train every variant for ``seeds`` seeds (``base.seed``, ``base.seed + 1``, ...)."""
+    """Train every variant for ``seeds`` seeds (``base.seed``, ``base.seed + 1``, ...).
+
+    ``trainer(cfg, steps)`` trains one run and returns its ``final_return``, ``seconds``
+    and ``curve`` (``[step, greedy return]`` pairs); the default is the
+    :class:`~markovrl.deep.dqn.DQN` agent (:func:`train_one`); :func:`compiled_trainer`
+    runs the compiled MinAtar loop instead.
+    """
     every = eval_every if eval_every is not None else max(steps // 10, 1)
+    train = trainer if trainer is not None else lambda cfg, n: train_one(make_env, cfg, n)
     results: list[dict[str, Any]] = []
     for name, target, replay in VARIANTS:
         cfg0 = variant_config(base, target, replay)
@@ -75,17 +90,7 @@ def ablate_dqn(
             cfg = dataclasses.replace(
                 cfg0, seed=base.seed + k, eval_every=every, periodic_eval_episodes=eval_episodes
             )
-            agent = DQN(make_env(), cfg)
-            t0 = time.perf_counter()
-            agent.learn(steps)
-            seconds = time.perf_counter() - t0
-            final = agent.evaluate(episodes=eval_episodes, seed=10_000).mean_return
-            run: dict[str, Any] = {
-                "seed": cfg.seed,
-                "final_return": final,
-                "seconds": seconds,
-                "curve": [[s, r] for s, r in agent.eval_history],
-            }
+            run: dict[str, Any] = {"seed": cfg.seed, **train(cfg, steps)}
             runs.append(run)
             if on_run is not None:
                 on_run(name, cfg.seed, run)
@@ -111,6 +116,35 @@ def ablate_dqn(
         "base_config": dataclasses.asdict(base),
         "variants": results,
     }
+
+
+def train_one(make_env: Callable[[], Any], cfg: DQNConfig, steps: int) -> dict[str, Any]:
+    """One run of the DQN agent: its greedy evaluations and the final one (seeds 10,000+)."""
+    agent = DQN(make_env(), cfg)
+    t0 = time.perf_counter()
+    agent.learn(steps)
+    seconds = time.perf_counter() - t0
+    final = agent.evaluate(episodes=cfg.periodic_eval_episodes, seed=10_000).mean_return
+    return {
+        "final_return": final,
+        "seconds": seconds,
+        "curve": [[s, r] for s, r in agent.eval_history],
+    }
+
+
+def compiled_trainer(cfg: DQNConfig, steps: int) -> dict[str, Any]:
+    """One run of the compiled MinAtar Breakout loop, evaluated as :func:`train_one` does.
+
+    The greedy evaluations come after every ``cfg.eval_every`` steps (which must divide
+    ``steps``) and the final one is the last of them, seeded from 10,000.
+    """
+    from markovrl.deep.fast.minatar_scan import train_with_evals
+
+    out = train_with_evals(
+        cfg, steps, cfg.eval_every, eval_episodes=cfg.periodic_eval_episodes, eval_seed=10_000
+    )
+    curve = [[p["frames"], p["greedy_return"]] for p in out["curve"]]
+    return {"final_return": curve[-1][1], "seconds": out["seconds"], "curve": curve}
 
 
 def ablation_table(result: dict[str, Any], env_id: str) -> str:

@@ -31,10 +31,19 @@ from markovrl.deep.dqn_config import make_optimizer
 from markovrl.deep.networks import QNetwork, dense
 from markovrl.deep.replay import ReplaySample
 from markovrl.envs import minatar_jax as mj
-from markovrl.envs.minatar import BREAKOUT_CHANNELS, BREAKOUT_MAX_STEPS
+from markovrl.envs.minatar import BREAKOUT_CHANNELS, BREAKOUT_MAX_STEPS, MinAtarBreakoutEnv
 from markovrl.errors import ConfigError
 
-__all__ = ["Carry", "Replay", "ScanDQN", "StepLog", "TrainResult", "train"]
+__all__ = [
+    "Carry",
+    "Replay",
+    "ScanDQN",
+    "StepLog",
+    "TrainResult",
+    "greedy_evaluation",
+    "train",
+    "train_with_evals",
+]
 
 _OBS_SHAPE = (mj.SIZE, mj.SIZE, len(BREAKOUT_CHANNELS))
 
@@ -324,3 +333,73 @@ def train(
         episode_returns=returns[ended],
         steps_per_s=timed / elapsed if timed else float("nan"),
     )
+
+
+def greedy_evaluation(algo: ScanDQN, params: Any, episodes: int, seed: int) -> Any:
+    """``argmax_a Q(s, a; theta)`` played in ``markovrl/MinAtar-Breakout-v0`` (the numpy env,
+    the loop's sticky actions and action set), as ``agent.evaluate`` plays the Python loop's."""
+    from markovrl.agent import evaluate_policy_in_env
+
+    q = jax.jit(algo.q_values)
+
+    def act(obs: Any) -> int:
+        return int(np.argmax(np.asarray(q(params, np.asarray(obs)[None]))[0]))
+
+    env = MinAtarBreakoutEnv(algo.sticky_action_prob, algo.minimal_action_set)
+    return evaluate_policy_in_env(env, act, episodes, seed, max_episode_steps=algo.max_steps)
+
+
+def train_with_evals(
+    config: DQNConfig,
+    steps: int,
+    every: int,
+    eval_episodes: int = 0,
+    eval_seed: int = 100_000,
+    on_point: Any = None,
+) -> dict[str, Any]:
+    """``steps`` env steps of compiled DQN in calls of ``every`` steps, a curve point after each.
+
+    Each point holds the frames so far, the mean return of the last 100 finished training
+    episodes (the MinAtar paper's curve), the episodes, the last loss, the stretch's
+    steps/s and, with ``eval_episodes``, the greedy return (:func:`greedy_evaluation`,
+    episodes seeded ``eval_seed`` on). ``on_point(point)`` is called with each. Returns the
+    curve, the final carry and the seconds of the whole call.
+    """
+    if every < 1 or steps % every:
+        raise ConfigError(
+            f"the compiled loop runs whole calls of --eval-every steps: {steps} steps is not "
+            f"a multiple of {every}"
+        )
+    t_start = time.perf_counter()
+    algo = ScanDQN(config, steps, chunk=every)
+    carry = algo.init()
+    returns: list[float] = []
+    curve: list[dict[str, Any]] = []
+    for done in range(every, steps + 1, every):
+        t0 = time.perf_counter()
+        carry, log = algo.run_chunk(carry)
+        log = jax.device_get(log)
+        seconds = time.perf_counter() - t0
+        ended = np.asarray(log.ended)
+        returns.extend(np.asarray(log.episode_return)[ended].tolist())
+        losses = np.asarray(log.loss)
+        losses = losses[~np.isnan(losses)]
+        point: dict[str, Any] = {
+            "frames": done,
+            "mean_return_100": float(np.mean(returns[-100:])) if returns else None,
+            "episodes": len(returns),
+            "loss": float(losses[-1]) if losses.size else None,
+            "steps_per_second": every / seconds,
+        }
+        if eval_episodes:
+            res = greedy_evaluation(algo, carry.params, eval_episodes, eval_seed)
+            point["greedy_return"] = res.mean_return
+        curve.append(point)
+        if on_point is not None:
+            on_point(point)
+    return {
+        "curve": curve,
+        "carry": carry,
+        "algo": algo,
+        "seconds": time.perf_counter() - t_start,
+    }
