@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from markovrl.cli import main
@@ -156,3 +157,51 @@ def test_killed_sweep_resumes_without_rerunning_finished_trials(tmp_path: Path) 
     ranks = [c["rank"] for c in out["configs"]]
     means = [c["mean"] for c in out["configs"]]
     assert ranks == [1, 2] and means == sorted(means, reverse=True)
+
+
+DQN_SWEEP = """
+name = "dqn-seeds"
+algo = "dqn"
+env = "CartPole-v1"
+steps = 600
+eval_episodes = 2
+seeds = [0, 1, 2]
+[config]
+learning_starts = 200
+train_freq = 4
+target_update_interval = 100
+[grid]
+learning_rate = [1e-3, 3e-4]
+"""
+
+
+def test_a_configurations_seeds_train_as_one_batch_equal_to_separate_trials(
+    tmp_path: Path, capsys
+) -> None:
+    """DQN's seeds of each configuration go to one task (``train --seeds``'s batch), each
+    seed an ordinary run folder; the networks equal those of one task per seed."""
+    from safetensors.numpy import load_file
+
+    sweep_file = write(tmp_path, DQN_SWEEP)
+    for name, extra in (("batched", []), ("separate", ["--separate-seeds"])):
+        args = [str(sweep_file), "--out", str(tmp_path / name), "--workers", "1", "--json"]
+        assert main(["sweep", *args, "--quiet", *extra]) == 0
+        assert json.loads(capsys.readouterr().out)["trials"]["done"] == 6
+    batched = json.loads((tmp_path / "batched" / "sweep.json").read_text())["trials"]
+    separate = json.loads((tmp_path / "separate" / "sweep.json").read_text())["trials"]
+    for b, s in zip(batched, separate, strict=True):
+        assert b["id"] == s["id"]
+        assert b["run_dir"] == f"trials/{b['config_id']}-seeds/seed-{b['seed']}"
+        assert s["run_dir"] == f"trials/{s['id']}"
+        group = tmp_path / "batched" / "trials" / f"{b['config_id']}-seeds"
+        assert json.loads((group / "seeds.json").read_text())["seeds"] == [0, 1, 2]
+        run_b, run_s = tmp_path / "batched" / b["run_dir"], tmp_path / "separate" / s["run_dir"]
+        assert {p.name for p in run_b.iterdir()} == {p.name for p in run_s.iterdir()}
+        assert b["result"].keys() == s["result"].keys()
+        assert b["result"]["steps_done"] == s["result"]["steps_done"] == 600
+        assert b["result"]["n_updates"] == s["result"]["n_updates"] == 100
+        w_b = load_file(str(run_b / "checkpoint" / "arrays.safetensors"))
+        w_s = load_file(str(run_s / "checkpoint" / "arrays.safetensors"))
+        assert w_b.keys() == w_s.keys()
+        for k in w_b:
+            np.testing.assert_allclose(w_b[k], w_s[k], rtol=1e-4, atol=1e-5, err_msg=k)

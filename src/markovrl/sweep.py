@@ -460,6 +460,79 @@ def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
     return summary
 
 
+#: algorithms whose seeds can train as one batched program (:mod:`markovrl.batch_runs`)
+BATCHED_ALGOS = ("dqn", "a2c", "ppo")
+
+
+def batches_seeds(spec: SweepSpec, params: Mapping[str, Any]) -> bool:
+    """Whether a configuration's seeds train side by side in one task (``--seeds``'s path).
+
+    DQN always; A2C and PPO on an MLP torso (their Nature-CNN update has no batched form).
+    """
+    from markovrl.training import resolve
+
+    if spec.algo not in BATCHED_ALGOS:
+        return False
+    ts = resolve(
+        spec.algo,
+        spec.env,
+        spec.env_kwargs,
+        preset=spec.preset,
+        overrides={**spec.config, **params},
+        steps=spec.steps,
+        episodes=spec.episodes,
+        seed=spec.seeds[0],
+    )
+    return spec.algo == "dqn" or getattr(ts.config, "torso", "mlp") == "mlp"
+
+
+def _group_dir(state: SweepState, cid: str) -> str:
+    """``trials/<cid>-seeds``, or ``-seeds-2``, ... where a done trial's run lies there."""
+    taken = [str(r["run_dir"]) for r in state.trials if r["status"] == "done"]
+    name, k = f"trials/{cid}-seeds", 1
+    while any(t.startswith(name + "/") for t in taken):
+        k += 1
+        name = f"trials/{cid}-seeds-{k}"
+    return name
+
+
+def run_seed_group(trial: Mapping[str, Any]) -> dict[str, Any]:
+    """Train one configuration's seeds (``trial["group"]``) as one batch into ``trial["run_dir"]``.
+
+    The folder becomes a batch of seeds (``seeds.json``, ``seed-<s>/`` each an ordinary
+    run folder, see :func:`markovrl.batch_runs.train_seeds`); returns ``{"runs": {trial
+    id: that seed's summary}}``.
+    """
+    from markovrl.batch_runs import train_seeds
+    from markovrl.training import resolve
+
+    for package in trial.get("env_packages", ()):
+        import_env_package(package)
+    group = trial["group"]
+    spec = resolve(
+        trial["algo"],
+        trial["env"],
+        trial["env_kwargs"],
+        preset=trial.get("preset"),
+        overrides=trial["config"],
+        steps=trial["steps"],
+        episodes=trial["episodes"],
+        seed=int(group[0]["seed"]),
+    )
+    root = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
+    if root.exists():  # left half-written by an interrupted or crashed attempt
+        shutil.rmtree(root)
+    out = train_seeds(
+        spec,
+        [int(g["seed"]) for g in group],
+        out=root,
+        eval_episodes=int(trial["eval_episodes"]),
+    )
+    if out["interrupted"]:
+        raise RuntimeError("training was interrupted")
+    return {"runs": {g["id"]: r for g, r in zip(group, out["runs"], strict=True)}}
+
+
 GATHER_LIMIT = 256 * 2**20  # bytes of run-directory files one gathered trial may send back
 
 
@@ -663,8 +736,15 @@ def execute(
     max_trials: int | None = None,
     on_event: Event | None = None,
     max_attempts: int = MAX_ATTEMPTS,
+    batch_seeds: bool = True,
 ) -> SweepState:
     """Run every trial not yet done (pending, or failed in an earlier session) on ``backend``.
+
+    With ``batch_seeds`` (and the default ``fn``, no ``max_trials``), the pending seeds of
+    a configuration whose algorithm has a batched path (:func:`batches_seeds`) go to one
+    task, :func:`run_seed_group`, which trains them side by side into
+    ``trials/<config>-seeds/seed-<s>/``; each seed's trial record points there and ends
+    done or failed as one.
 
     At most ``backend.workers`` trials are in flight. ``sweep.json`` is rewritten atomically
     after each trial ends. A trial that raises (or whose worker dies) is retried until it has
@@ -681,8 +761,10 @@ def execute(
                 rec["attempts"] = 0  # a resumed sweep gives failed trials a fresh chance
             rec["status"] = "pending"
             todo.append(rec)
-    in_flight: dict[Future[Any], dict[str, Any]] = {}
+    in_flight: dict[Future[Any], tuple[list[dict[str, Any]], str]] = {}
     started: set[str] = set()
+    batched: dict[str, bool] = {}
+    grouping = batch_seeds and fn is run_trial and max_trials is None
     state.history.append(
         {
             "started": _dt.datetime.now().isoformat(timespec="seconds"),
@@ -692,33 +774,66 @@ def execute(
     )
     state.save()
 
-    def launch(rec: dict[str, Any]) -> None:
-        rec["status"] = "running"
-        rec["attempts"] = int(rec.get("attempts", 0)) + 1
-        fut = backend.submit(fn, payload(state.spec, rec, state.directory, backend.gather))
-        in_flight[fut] = rec
-        notify("start", rec)
+    def group_of(rec: dict[str, Any]) -> list[dict[str, Any]]:
+        """``rec`` and, where its configuration's seeds batch, its pending siblings."""
+        cid = rec["config_id"]
+        if not grouping:
+            return [rec]
+        if cid not in batched:
+            batched[cid] = batches_seeds(state.spec, rec["params"])
+        if not batched[cid]:
+            return [rec]
+        siblings = [r for r in todo if r["config_id"] == cid]
+        for r in siblings:
+            todo.remove(r)
+        return [rec, *siblings]
 
-    def finish(rec: dict[str, Any], out: Mapping[str, Any] | None, error: str | None) -> None:
+    def launch(rec: dict[str, Any]) -> None:
+        group = group_of(rec)
+        for r in group:
+            r["status"] = "running"
+            r["attempts"] = int(r.get("attempts", 0)) + 1
+            notify("start", r)
+        trial = payload(state.spec, rec, state.directory, backend.gather)
+        run_dir, call = rec["run_dir"], fn
+        if len(group) > 1:
+            run_dir, call = _group_dir(state, rec["config_id"]), run_seed_group
+            for r in group:
+                r["run_dir"] = f"{run_dir}/seed-{r['seed']}"
+            where = inside(state.directory, run_dir, f"trial {rec['id']}: run_dir")
+            trial.update(
+                run_dir=str(where), group=[{"id": r["id"], "seed": int(r["seed"])} for r in group]
+            )
+        in_flight[backend.submit(call, trial)] = (group, run_dir)
+
+    def finish(
+        group: list[dict[str, Any]],
+        run_dir: str,
+        out: Mapping[str, Any] | None,
+        error: str | None,
+    ) -> None:
         if out is not None and out.get("ok"):
             if out.get("files") is not None:
-                _unpack(out["files"], state.directory, rec["run_dir"])
-            rec.update(status="done", result=out["result"], error=None)
-            rec["seconds"] = out.get("seconds")
-            rec["host"] = out.get("host")
-            notify("done", rec)
+                _unpack(out["files"], state.directory, run_dir)
+            for rec in group:
+                result = out["result"]["runs"][rec["id"]] if len(group) > 1 else out["result"]
+                rec.update(status="done", result=result, error=None)
+                rec["seconds"] = out.get("seconds")
+                rec["host"] = out.get("host")
+                notify("done", rec)
             return
         msg = error or (out or {}).get("error") or "unknown error"
-        rec["error"] = msg
-        if out is not None and out.get("traceback"):
-            rec["traceback"] = out["traceback"]
-        if rec["attempts"] < max_attempts:
-            rec["status"] = "pending"
-            notify("retry", rec)
-            todo.appendleft(rec)
-        else:
-            rec["status"] = "failed"
-            notify("failed", rec)
+        for rec in reversed(group):
+            rec["error"] = msg
+            if out is not None and out.get("traceback"):
+                rec["traceback"] = out["traceback"]
+            if rec["attempts"] < max_attempts:
+                rec["status"] = "pending"
+                notify("retry", rec)
+                todo.appendleft(rec)
+            else:
+                rec["status"] = "failed"
+                notify("failed", rec)
 
     try:
         while True:
@@ -733,26 +848,28 @@ def execute(
             done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
             broken = False
             for fut in done:
-                rec = in_flight.pop(fut)
+                group, run_dir = in_flight.pop(fut)
                 try:
                     out = fut.result()
                 except Exception as exc:  # the worker died (BrokenProcessPool, Ray worker crash)
                     broken = broken or type(exc).__name__ == "BrokenProcessPool"
-                    finish(rec, None, f"worker died: {type(exc).__name__}: {exc}")
+                    finish(group, run_dir, None, f"worker died: {type(exc).__name__}: {exc}")
                 else:
-                    finish(rec, out, None)
+                    finish(group, run_dir, out, None)
             if broken:  # every other trial of a broken pool is lost too; rerun them
-                for fut, rec in list(in_flight.items()):
+                for fut, (group, _) in list(in_flight.items()):
                     in_flight.pop(fut)
-                    rec["attempts"] -= 1
-                    rec["status"] = "pending"
-                    todo.appendleft(rec)
+                    for rec in reversed(group):
+                        rec["attempts"] -= 1
+                        rec["status"] = "pending"
+                        todo.appendleft(rec)
                 backend.restart()
             state.save()
     except BaseException:
-        for rec in in_flight.values():
-            rec["status"] = "pending"
-            rec["attempts"] = max(0, int(rec["attempts"]) - 1)
+        for group, _ in in_flight.values():
+            for rec in group:
+                rec["status"] = "pending"
+                rec["attempts"] = max(0, int(rec["attempts"]) - 1)
         state.save()
         backend.close(cancel=True)
         raise

@@ -29,7 +29,9 @@ def register(sub: Any) -> None:
         help="grid or random search times seeds, on a process pool or Ray",
         description="Run a sweep file's trials (configurations x seeds), each into its own run "
         "directory, and rank the configurations by the mean final greedy return with a 95% "
-        "t-interval over seeds. See examples/sweep_gridmaze.toml and docs/scaling.md.",
+        "t-interval over seeds. A configuration's seeds of dqn, a2c or ppo (on an MLP) train "
+        "side by side as one task, as `markovrl train --seeds` does. See "
+        "examples/sweep_gridmaze.toml and docs/scaling.md.",
     )
     p.add_argument("sweep_file", nargs="?", metavar="SWEEP.toml", help="the sweep file")
     p.add_argument(
@@ -60,6 +62,12 @@ def register(sub: Any) -> None:
         default=None,
         metavar="N",
         help="start at most N trials now (the rest stay pending for --resume)",
+    )
+    p.add_argument(
+        "--separate-seeds",
+        action="store_true",
+        help="one task per seed, even where the algorithm (dqn, a2c, ppo) batches a "
+        "configuration's seeds into one task",
     )
     p.add_argument("--no-plot", action="store_true", help="do not write sweep.png")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
@@ -126,7 +134,13 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             with backend:
-                sw.execute(state, backend, max_trials=args.max_trials, on_event=on_event)
+                sw.execute(
+                    state,
+                    backend,
+                    max_trials=args.max_trials,
+                    on_event=on_event,
+                    batch_seeds=not args.separate_seeds,
+                )
         except KeyboardInterrupt:
             c = state.counts()
             print(
