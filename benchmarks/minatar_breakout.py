@@ -22,6 +22,7 @@ writes ``minatar_breakout``. A figure of the curves goes beside the table (``.pn
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -192,7 +193,19 @@ def main() -> None:
         default="python",
         help="markovrl train dqn's loop, or the compiled lax.scan loop (same algorithm)",
     )
+    ap.add_argument(
+        "--render",
+        metavar="NAME",
+        default=None,
+        help="only rewrite results/NAME.md and .png from results/NAME.json",
+    )
     args = ap.parse_args()
+    if args.render is not None:
+        data = json.loads((RESULTS / f"{args.render}.json").read_text())
+        data["settings"]["name"] = args.render
+        write_results(args.render, data, render(data))
+        plot_curves(args.render, data["runs"])
+        return
     if args.name is None:
         full = args.frames >= 5_000_000
         args.name = "minatar_breakout" if full else f"minatar_breakout_{args.frames // 1000}k"
@@ -250,6 +263,7 @@ def _collect(
             "seeds": args.seeds,
             "threads": args.threads,
             "loop": args.loop,
+            "name": args.name,
             "eval": f"greedy, {args.eval_episodes} episodes, seeds 100000+",
         },
         "paper": {"source": PAPER_SOURCE, "dqn_mean_return_100": PAPER_DQN},
@@ -332,6 +346,11 @@ def render(data: dict[str, Any]) -> str:
             f"({env['ratio_median']:.2f}x, 3 pairs). Greedy eval: {st['eval']}. "
             f"The paper's figures: {data['paper']['source']}.",
         ]
+        + (
+            [f"![return against frames](../benchmarks/results/{st['name']}.png)"]
+            if st.get("name")
+            else []
+        )
     )
 
 
