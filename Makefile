@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast lint type bench docs clean
+.PHONY: install demo test test-fast lint type bench docs gpu-wheels clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,14 @@ bench: $(STAMP)
 
 docs: $(STAMP)
 	$(BIN)/python docs/make_figures.py
+
+# The packages a GPU machine without network lacks (gymnasium, ale-py, tomli-w), as
+# Python 3.12 wheels in .whl/, for benchmarks/gpu_session.sh (docs/gpu.md).
+gpu-wheels: $(STAMP)
+	$(BIN)/python -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 \
+	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+	  --platform manylinux2014_x86_64 -d .whl \
+	  gymnasium==1.4.0 farama-notifications==0.0.4 ale-py==0.12.1 tomli-w==1.2.0
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache
