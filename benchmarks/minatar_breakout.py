@@ -83,8 +83,6 @@ def train_seed(
 ) -> dict[str, Any]:
     import warnings
 
-    import numpy as np
-
     from markovrl.config import config_from_mapping, load_preset
     from markovrl.deep.dqn import DQN, DQNConfig
     from markovrl.envs.make import make_env
@@ -117,13 +115,21 @@ def train_seed(
         print(f"seed {seed} frames {target}: {curve[-1]}", flush=True)
     t0 = time.perf_counter()
     res = agent.evaluate(episodes=eval_episodes, seed=100_000)
-    finite = all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve)
+    return _seed_result(seed, curve, res, time.perf_counter() - t0, t_cmd)
+
+
+def _seed_result(
+    seed: int, curve: list[dict[str, Any]], res: Any, eval_seconds: float, t_cmd: float
+) -> dict[str, Any]:
+    """One seed's entry of the results: its curve, final greedy evaluation and seconds."""
+    import numpy as np
+
     return {
         "seed": seed,
         "curve": curve,
         "final_mean_return_100": curve[-1]["mean_return_100"],
-        "greedy_eval": {**res.as_dict(), "seconds": time.perf_counter() - t0},
-        "losses_finite": finite,
+        "greedy_eval": {**res.as_dict(), "seconds": eval_seconds},
+        "losses_finite": all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve),
         "command_seconds": time.perf_counter() - t_cmd,
     }
 
@@ -143,8 +149,6 @@ def train_seed_compiled(
     The greedy evaluation runs the final network in ``markovrl/MinAtar-Breakout-v0``
     (the numpy env, sticky actions 0.1) like ``agent.evaluate``.
     """
-    import numpy as np
-
     from markovrl.config import config_from_mapping, load_preset
     from markovrl.deep.dqn import DQNConfig
     from markovrl.deep.fast.minatar_scan import greedy_evaluation, train_with_evals
@@ -166,15 +170,7 @@ def train_seed_compiled(
     curve = out["curve"]
     t0 = time.perf_counter()
     res = greedy_evaluation(out["algo"], out["carry"].params, eval_episodes, 100_000)
-    finite = all(c["loss"] is None or np.isfinite(c["loss"]) for c in curve)
-    return {
-        "seed": seed,
-        "curve": curve,
-        "final_mean_return_100": curve[-1]["mean_return_100"],
-        "greedy_eval": {**res.as_dict(), "seconds": time.perf_counter() - t0},
-        "losses_finite": finite,
-        "command_seconds": time.perf_counter() - t_cmd,
-    }
+    return _seed_result(seed, curve, res, time.perf_counter() - t0, t_cmd)
 
 
 def main() -> None:

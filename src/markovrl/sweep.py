@@ -429,17 +429,13 @@ def inside(root: str | os.PathLike[str], path: str | os.PathLike[str], what: str
     return target
 
 
-def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
-    """Train one trial into ``trial["run_dir"]`` with markovrl.training; return its summary.
-
-    ``run_dir`` must lie inside ``trial["sweep_dir"]`` (checked with :func:`inside` before a
-    half-written directory of an earlier attempt is removed).
-    """
-    from markovrl.training import resolve, train
+def _trial_spec(trial: Mapping[str, Any], seed: int) -> Any:
+    """The :class:`~markovrl.training.TrainSpec` of a trial's payload, with ``seed``."""
+    from markovrl.training import resolve
 
     for package in trial.get("env_packages", ()):
         import_env_package(package)
-    spec = resolve(
+    return resolve(
         trial["algo"],
         trial["env"],
         trial["env_kwargs"],
@@ -447,8 +443,19 @@ def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
         overrides=trial["config"],
         steps=trial["steps"],
         episodes=trial["episodes"],
-        seed=int(trial["seed"]),
+        seed=seed,
     )
+
+
+def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
+    """Train one trial into ``trial["run_dir"]`` with markovrl.training; return its summary.
+
+    ``run_dir`` must lie inside ``trial["sweep_dir"]`` (checked with :func:`inside` before a
+    half-written directory of an earlier attempt is removed).
+    """
+    from markovrl.training import train
+
+    spec = _trial_spec(trial, int(trial["seed"]))
     run_dir = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
     if run_dir.exists():  # left half-written by an interrupted or crashed attempt
         shutil.rmtree(run_dir)
@@ -504,21 +511,9 @@ def run_seed_group(trial: Mapping[str, Any]) -> dict[str, Any]:
     id: that seed's summary}}``.
     """
     from markovrl.batch_runs import train_seeds
-    from markovrl.training import resolve
 
-    for package in trial.get("env_packages", ()):
-        import_env_package(package)
     group = trial["group"]
-    spec = resolve(
-        trial["algo"],
-        trial["env"],
-        trial["env_kwargs"],
-        preset=trial.get("preset"),
-        overrides=trial["config"],
-        steps=trial["steps"],
-        episodes=trial["episodes"],
-        seed=int(group[0]["seed"]),
-    )
+    spec = _trial_spec(trial, int(group[0]["seed"]))
     root = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
     if root.exists():  # left half-written by an interrupted or crashed attempt
         shutil.rmtree(root)
