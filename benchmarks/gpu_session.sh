@@ -12,8 +12,8 @@
 # DEVICE=cpu (with small GPU_BREAKOUT_MINUTES and MINATAR_FRAMES) is a smoke run on a CPU.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-GPU_BREAKOUT_MINUTES=${GPU_BREAKOUT_MINUTES:-4}
-MINATAR_FRAMES=${MINATAR_FRAMES:-500000}
+GPU_BREAKOUT_MINUTES=${GPU_BREAKOUT_MINUTES:-3}
+MINATAR_FRAMES=${MINATAR_FRAMES:-300000}
 export PYTHONUNBUFFERED=1 MPLBACKEND=Agg
 if compgen -G ".whl/*.whl" >/dev/null; then
     python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -31,10 +31,10 @@ step() {  # step SECONDS COMMAND...: run one measurement under its own limit
     echo "== $* (at most ${limit} s)"
     timeout --signal=INT "$limit" "$@" || { echo "== exit $? from: $*"; status=1; }
 }
-step $((GPU_BREAKOUT_MINUTES * 60 + 150)) python3 -m benchmarks.gpu_breakout \
+step $((GPU_BREAKOUT_MINUTES * 60 + 90)) python3 -m benchmarks.gpu_breakout \
     --device "${DEVICE:-gpu}" --minutes "$GPU_BREAKOUT_MINUTES"
-step 90 python3 -m benchmarks.minatar_scan --quick
-step 120 python3 -m benchmarks.minatar_breakout --loop compiled --seeds 0 \
+step 120 python3 -m benchmarks.minatar_scan --quick
+step 90 python3 -m benchmarks.minatar_breakout --loop compiled --seeds 0 \
     --frames "$MINATAR_FRAMES" --every $((MINATAR_FRAMES / 10)) --env-steps 5000 --name minatar_breakout_gpu
 if [ -n "${OUT:-}" ] && [ -d "$OUT" ]; then
     cp benchmarks/results/gpu_breakout_* benchmarks/results/minatar_scan.* \

@@ -65,3 +65,17 @@ def test_the_wheels_are_what_markovrl_needs_beyond_the_gpu_image() -> None:
     in_image = {"numpy", "scipy", "numba", "rich", "matplotlib", "safetensors"}
     assert names - in_image == {"gymnasium", "tomli-w"}
     assert "--python-version 3.12" in block
+
+
+def test_the_steps_limits_add_up_to_at_most_eight_minutes() -> None:
+    """docs/gpu.md promises one command of at most 8 minutes at the default settings."""
+    text = SCRIPT.read_text()
+    minutes = re.search(r"GPU_BREAKOUT_MINUTES:-(\d+)", text)
+    assert minutes is not None
+    total = 0
+    for limit in re.findall(r"^step (\S+)", text, re.M):
+        expr = limit.removeprefix("$((").removesuffix("))")
+        expr = expr.replace("GPU_BREAKOUT_MINUTES", minutes.group(1))
+        assert re.fullmatch(r"[\d *+]+", expr), limit
+        total += eval(expr)  # digits, spaces, * and + only (checked above)
+    assert 0 < total <= 8 * 60
