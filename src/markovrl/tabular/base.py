@@ -146,6 +146,11 @@ class Uniforms:
         self.next = _closed
 
 
+def _joined(chunks: list[np.ndarray]) -> np.ndarray:
+    """The chunks' episodes as one array (an empty float array when there are none)."""
+    return np.concatenate(chunks) if chunks else np.zeros(0)
+
+
 def _closed() -> float:
     raise RuntimeError("the uniform stream of a finished run of generic episodes was used")
 
@@ -217,8 +222,10 @@ class TabularLearner(Predictor):
         self._env_seeded = False
         self._stop = False  # set by SIGINT/SIGTERM (markovrl.engine): stop between calls
         self._call_episodes = 16  # episodes per call of the loop, grown to _CALL_SECONDS
-        self._row_returns: list[float] = []  # the episodes since the last metrics row
-        self._row_lengths: list[int] = []
+        # the episodes since the last metrics row, as the chunks' arrays (a list of Python
+        # numbers would cost more to build than a compiled chunk takes to run)
+        self._row_returns: list[np.ndarray] = []
+        self._row_lengths: list[np.ndarray] = []
         self._row_t0, self._row_steps = time.perf_counter(), 0
         self._eps = cfg.epsilon_schedule_obj()
         self._alpha = cfg.alpha_schedule_obj()
@@ -360,8 +367,9 @@ class TabularLearner(Predictor):
                 steps_before = self.steps_done
                 rets, lens = self._run_chunk(n, max_steps)
                 self._row_steps += self.steps_done - steps_before
-                self._row_returns += rets.tolist()
-                self._row_lengths += lens.tolist()
+                if len(rets):
+                    self._row_returns.append(np.asarray(rets, dtype=np.float64))
+                    self._row_lengths.append(np.asarray(lens, dtype=np.int64))
                 e = self.episodes_done
                 ended = e - ep0 >= ep_budget or self.steps_done - st0 >= step_budget
                 row: dict[str, Any] = {}
@@ -423,14 +431,14 @@ class TabularLearner(Predictor):
 
     def _train_row(self, truth: GroundTruth | None) -> dict[str, Any]:
         """The metrics row of the episodes since the last one (which it then forgets)."""
-        rets, lens = self._row_returns, self._row_lengths
+        rets, lens = _joined(self._row_returns), _joined(self._row_lengths)
         now = time.perf_counter()
         secs, steps = now - self._row_t0, self._row_steps
         row: dict[str, Any] = {
             "train/episodes": self.episodes_done,
             "train/epsilon": self.epsilon_at(max(0, self.episodes_done - 1)),
-            "train/episode_return": float(np.mean(rets)) if rets else float("nan"),
-            "train/episode_length": float(np.mean(lens)) if lens else float("nan"),
+            "train/episode_return": float(np.mean(rets)) if len(rets) else float("nan"),
+            "train/episode_length": float(np.mean(lens)) if len(lens) else float("nan"),
             "train/mean_q": float(np.mean(self.q)),
             "time/steps_per_second": steps / secs if secs > 0 else float("nan"),
         }
@@ -688,8 +696,8 @@ class TabularLearner(Predictor):
             "env_seeded": self._env_seeded,
             "rng": self.rng.bit_generator.state,
             "env_rng": env_rng,
-            "row_returns": self._row_returns,
-            "row_lengths": self._row_lengths,
+            "row_returns": _joined(self._row_returns).tolist(),
+            "row_lengths": _joined(self._row_lengths).tolist(),
             "n_states": self.n_states,
             "n_actions": self.n_actions,
             "env_id": getattr(getattr(self.env, "spec", None), "id", None),
@@ -727,8 +735,9 @@ class TabularLearner(Predictor):
         agent.episodes_done = int(state["episodes_done"])
         agent.steps_done = int(state["steps_done"])
         restore_rng(agent.rng, state["rng"], "rng", directory)
-        agent._row_returns = [float(x) for x in state["row_returns"]]
-        agent._row_lengths = [int(x) for x in state["row_lengths"]]
+        rets = np.asarray([float(x) for x in state["row_returns"]], dtype=np.float64)
+        lens = np.asarray([int(x) for x in state["row_lengths"]], dtype=np.int64)
+        agent._row_returns, agent._row_lengths = ([rets], [lens]) if len(rets) else ([], [])
         if state["env_seeded"] and state["env_rng"] is not None:
             # a fresh env object: reset it once, then give it the saved generator
             agent.env.reset(seed=0)
