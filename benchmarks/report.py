@@ -36,6 +36,7 @@ def rank(p: Path) -> tuple[int, str]:
 COMMANDS = {
     "ablation_cartpole": "markovrl ablate dqn --env CartPole-v1 --seeds 3 --steps 30000",
     "ppo_pendulum": "benchmarks/actor_critic_cartpole.py",
+    "before_after": "benchmarks/before_after.py",  # --before TREE --after TREE
 }
 SCRIPTS = Path(__file__).resolve().parent
 
