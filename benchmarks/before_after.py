@@ -249,11 +249,32 @@ def _actor_critic(files: dict[str, Any]) -> list[Figure]:
 
 
 def _dqn_cartpole(files: dict[str, Any]) -> list[Figure]:
-    runs = files["dqn_cartpole"]["runs"]
-    ours = [r["train_seconds"] for r in runs["markovrl"]]
-    peer = [r["train_seconds"] for r in runs["sbx"]]
-    ratio = _med([a / b for a, b in zip(ours, peer, strict=True)])
-    return [Figure("CartPole RL Zoo DQN, training", "s", _med(ours), {"SBX": ratio})]
+    """Each tree's own clock: the before script times ``DQN.learn`` in process, evaluations
+    taken out (``train_seconds``, both sides); the after script times the whole ``markovrl
+    train`` command against the peer's ``learn`` (``wall_seconds``, both sides)."""
+    d = files["dqn_cartpole"]
+    runs = d["runs"]
+    clock = "train_seconds" if "phase_costs" in d else "wall_seconds"
+    final = "final_eval" if "phase_costs" in d else "final"
+
+    def ratio(key: str) -> float | None:
+        pairs = zip(runs["markovrl"], runs["sbx"], strict=True)
+        return _med([a[key] / b[key] for a, b in pairs if a[key] is not None and b[key]])
+
+    return [
+        Figure(
+            "CartPole RL Zoo DQN, training (each script's clock)",
+            "s",
+            _med([r[clock] for r in runs["markovrl"]]),
+            {"SBX": ratio(clock)},
+        ),
+        Figure(
+            "CartPole RL Zoo DQN, final greedy eval",
+            "mean return",
+            _med([r[final] for r in runs["markovrl"]]),
+            {"SBX": ratio(final)},
+        ),
+    ]
 
 
 BENCHES = [
@@ -273,7 +294,9 @@ BENCHES = [
             "markovrl-jacobi",
         ],
         _planning,
-        note="after: --solvers leaves out QuantEcon PI (new there, 60 s time-outs), so both trees solve the same",
+        note="after: --solvers leaves out QuantEcon PI (new there; its 60 s time-outs would "
+        "triple the run), so both trees solve the same; both scripts set 2 threads themselves, "
+        "taskset keeps them on one core (a run takes 4-5 min there)",
     ),
     Bench("dqn_throughput", ["--quick"], ["--quick"], _dqn_throughput),
     Bench("atari_replay_memory", ["--quick"], ["--quick"], _atari_replay),
@@ -286,8 +309,10 @@ BENCHES = [
         ["--seeds", "0,1", "--steps", "20000", "--libs", "markovrl,sbx"],
         _dqn_cartpole,
         max_pairs=2,
-        note="seeds 0 and 1, 20k steps, markovrl and SBX; before times DQN.learn in process, "
-        "after the whole `markovrl train` command (its summary's train_seconds is read)",
+        note="seeds 0 and 1, 20k steps, markovrl and SBX, 2 pairs; each tree's own clock: before, "
+        "DQN.learn in process with the evaluations taken out (both sides); after, the whole "
+        "`markovrl train` command (start-up, compilation and evaluations in) against SBX's learn "
+        "with its evaluations (both sides), so after's clock is the stricter",
     ),
     Bench(
         "minatar_scan",
@@ -412,44 +437,51 @@ def _spread(xs: list[float]) -> tuple[float, float]:
     return min(xs) / m, max(xs) / m
 
 
-def _verdict(before: list[float], after: list[float]) -> tuple[float | None, str]:
-    """after / before (median of pairs) and whether it lies within the before runs' spread."""
-    pairs = [a / b for a, b in zip(after, before, strict=False) if b]
+def _verdict(before: list[Any], after: list[Any]) -> tuple[float | None, str]:
+    """after / before (median over the pairs, run i of each side a pair) and whether it lies
+    within the before runs' spread."""
+    pairs = [a / b for a, b in zip(after, before, strict=False) if a is not None and b]
     if not pairs:
         return None, "-"
     r = statistics.median(pairs)
-    lo, hi = _spread(before)
+    lo, hi = _spread([x for x in before if x is not None])
     eps = 1e-9
     return r, "within noise" if lo - eps <= r <= hi + eps else "moved"
 
 
 def compare(runs: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
     """One row per headline figure (and peer): medians, after / before, verdicts."""
-    ok = {k: [r for r in v if "figures" in r] for k, v in runs.items()}
+    # run i of each side: its figures, none where the run failed (pairs stay aligned)
+    ok: dict[str, list[list[dict[str, Any]]]] = {
+        k: [r.get("figures") or [] for r in v] for k, v in runs.items()
+    }
     labels: list[tuple[str, str, str | None]] = []
-    for r in ok["before"] + ok["after"]:
-        for f in r["figures"]:
+    for figs in ok["before"] + ok["after"]:
+        for f in figs:
             keys = [(f["label"], f["unit"], p) for p in f["peers"]] or [
                 (f["label"], f["unit"], None)
             ]
             labels += [k for k in keys if k not in labels]
 
-    def values(side: str, label: str, peer: str | None) -> tuple[list[float], list[float]]:
-        own, rat = [], []
-        for r in ok[side]:
-            for f in r["figures"]:
-                if f["label"] == label:
-                    if f["value"] is not None:
-                        own.append(float(f["value"]))
-                    if peer is not None and f["peers"].get(peer) is not None:
-                        rat.append(float(f["peers"][peer]))
+    def values(side: str, label: str, peer: str | None) -> tuple[list[Any], list[Any]]:
+        """Run by run (``None`` where a run lacks it): markovrl's figure, the peer ratio."""
+        own: list[Any] = []
+        rat: list[Any] = []
+        for figs in ok[side]:
+            f: dict[str, Any] = next((f for f in figs if f["label"] == label), {})
+            own.append(f.get("value"))
+            rat.append(f.get("peers", {}).get(peer) if peer is not None else None)
         return own, rat
+
+    def present(xs: list[Any]) -> list[float]:
+        return [float(x) for x in xs if x is not None]
 
     rows = []
     for label, unit, peer in labels:
-        bo, br = values("before", label, peer)
-        ao, ar = values("after", label, peer)
-        own_r, own_v = _verdict(bo, ao) if bo and ao else (None, "-")
+        bo_runs, br_runs = values("before", label, peer)
+        ao_runs, ar_runs = values("after", label, peer)
+        bo, br, ao, ar = map(present, (bo_runs, br_runs, ao_runs, ar_runs))
+        own_r, own_v = _verdict(bo_runs, ao_runs) if bo and ao else (None, "-")
         row: dict[str, Any] = {
             "figure": label,
             "unit": unit,
@@ -458,20 +490,24 @@ def compare(runs: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
             "before_runs": bo,
             "after_runs": ao,
             "after_over_before": own_r,
+            "before_spread": _spread(bo) if bo else None,
             "verdict_own": own_v,
             "peer": peer,
-            "n_pairs": min(len(bo), len(ao)) if bo and ao else 0,
+            "n_pairs": sum(
+                1 for a, b in zip(ao_runs, bo_runs, strict=False) if a is not None and b is not None
+            ),
         }
         if peer is not None:
             pv = "-"
-            if br and ar:
-                pr = _med(ar) / _med(br) if _med(br) else None  # type: ignore[operator]
+            mb, ma = _med(br), _med(ar)
+            if mb and ma is not None:
+                pr = ma / mb
                 lo, hi = _spread(br)
-                pv = "within noise" if pr is not None and lo - 1e-9 <= pr <= hi + 1e-9 else "moved"
+                pv = "within noise" if lo - 1e-9 <= pr <= hi + 1e-9 else "moved"
             row.update(
                 {
-                    "peer_ratio_before": _med(br),
-                    "peer_ratio_after": _med(ar),
+                    "peer_ratio_before": mb,
+                    "peer_ratio_after": ma,
                     "peer_ratio_before_runs": br,
                     "peer_ratio_after_runs": ar,
                     "verdict_peer_ratio": pv,
@@ -513,7 +549,19 @@ def render(data: dict[str, Any]) -> str:
     for b in data["benchmarks"]:
         if not b["rows"]:
             rows.append(
-                [b["name"], "-", "-", "-", "-", "-", "-", "-", 0, b.get("status", "no figures")]
+                [
+                    b["name"],
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    0,
+                    b.get("status", "no figures"),
+                ]
             )
         for r in b["rows"]:
             rows.append(
@@ -523,6 +571,7 @@ def render(data: dict[str, Any]) -> str:
                     _fmt(r["before_median"]),
                     _fmt(r["after_median"]),
                     _fmt(r["after_over_before"]),
+                    _band(r.get("before_spread")),
                     r["peer"] or "-",
                     _fmt(r.get("peer_ratio_before")),
                     _fmt(r.get("peer_ratio_after")),
@@ -531,7 +580,7 @@ def render(data: dict[str, Any]) -> str:
                 ]
             )
     for name, why in data["not_rerun"].items():
-        rows.append([name, "-", "-", "-", "-", "-", "-", "-", 0, f"not rerun: {why}"])
+        rows.append([name, "-", "-", "-", "-", "-", "-", "-", "-", 0, f"not rerun: {why}"])
     table = md_table(
         [
             "benchmark",
@@ -539,6 +588,7 @@ def render(data: dict[str, Any]) -> str:
             "before median",
             "after median",
             "after / before",
+            "before spread",
             "peer",
             "markovrl / peer before",
             "markovrl / peer after",
@@ -548,7 +598,26 @@ def render(data: dict[str, Any]) -> str:
         rows,
     )
     m = data["machine"]
+    big = []
+    for b in data["benchmarks"]:
+        for r in b["rows"]:
+            pb, pa = r.get("peer_ratio_before"), r.get("peer_ratio_after")
+            own = r["after_over_before"]
+            peer = pa / pb if pa is not None and pb else None
+            if any(x is not None and not 0.8 <= x <= 1.25 for x in (own, peer)):
+                big.append(
+                    f"{b['name']} {r['figure']}: after / before {_fmt(own)}"
+                    + (f", markovrl / {r['peer']} {_fmt(pb)} -> {_fmt(pa)}" if peer else "")
+                )
+    large = (
+        "\nMoved by more than 0.8-1.25 (markovrl's figure or its peer ratio):\n"
+        + "".join(f"\n- {x}" for x in dict.fromkeys(big))
+        + "\n"
+        if big
+        else "\nNo figure and no peer ratio moved outside 0.8-1.25.\n"
+    )
     notes = "".join(f"\n- {b['name']}: {b['note']}" for b in data["benchmarks"] if b["note"])
+    notes += "".join(f"\n- {x}" for x in data.get("notes", []))
     return (
         "### Before and after: every benchmark rerun in one sitting\n\n"
         f"Before {data['commits']['before']}, after {data['commits']['after']}; {m['cpu']}, "
@@ -560,8 +629,18 @@ def render(data: dict[str, Any]) -> str:
         "ratio is markovrl's figure over the peer's, measured in the same run (for times, "
         "below 1 is faster; for rates, above 1). Verdict: moved when after / before (or the "
         "peer ratio's after / before) lies outside the before runs' min/median-max/median "
-        "spread, or outside 0.8-1.25 with one pair.\n\n" + table + "\n" + notes + "\n"
+        "spread, or outside 0.8-1.25 with one pair.\n\n"
+        + table
+        + "\n"
+        + large
+        + "\nNotes:\n"
+        + notes
+        + "\n"
     )
+
+
+def _band(x: Any) -> str:
+    return f"{x[0]:.3g}-{x[1]:.3g}" if x else "-"
 
 
 def _loads(x: list[float]) -> str:
@@ -577,6 +656,7 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, default=0, help="the one CPU every run is pinned to")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
     ap.add_argument("--name", default="before_after", help="results file name")
+    ap.add_argument("--note", action="append", default=[], help="a line for the table's notes")
     ap.add_argument(
         "--raw",
         type=Path,
@@ -602,6 +682,7 @@ def main() -> None:
         "load_average_start": os.getloadavg(),
         "machine": machine(),
         "cpu_pinned": args.cpu,
+        "notes": args.note,
         "benchmarks": [],
         "not_rerun": {k: v for k, v in NOT_RERUN.items() if args.only is None or k in args.only},
     }
@@ -615,6 +696,8 @@ def main() -> None:
                     continue
                 raw = args.raw / f"{bench.name}_{side}_{len(runs[side])}"
                 if args.from_raw:
+                    if not (raw / "run.json").is_file():
+                        continue  # the sitting ended before this run
                     prev = json.loads((raw / "run.json").read_text())
                     files = json.loads((raw / "files.json").read_text())
                     r = figures(bench, prev, files)
@@ -646,7 +729,7 @@ def main() -> None:
                     for r in runs[s]
                     if "figures" not in r
                 )
-                or "ok",
+                or ("ok" if runs["after"] else "not run: the sitting ended first"),
             }
         )
         sitting = args.raw / "sitting.json"
