@@ -35,6 +35,8 @@ def rank(p: Path) -> tuple[int, str]:
 #: tables written by a command rather than by a script of their own name
 COMMANDS = {
     "ablation_cartpole": "markovrl ablate dqn --env CartPole-v1 --seeds 3 --steps 30000",
+    "ablation_minatar": "markovrl ablate dqn --env markovrl/MinAtar-Breakout-v0 --preset minatar "
+    "--loop compiled --seeds 2 --steps 250000",
     "ppo_pendulum": "benchmarks/actor_critic_cartpole.py",
     "before_after": "benchmarks/before_after.py",  # --before TREE --after TREE
 }
