@@ -171,3 +171,30 @@ def prepare(cwd: Path) -> None:
         if not link.exists():
             link.symlink_to(ROOT / "examples")
     (cwd / "docs" / "figures").mkdir(parents=True, exist_ok=True)
+
+
+MINATAR_RESULTS = ROOT / "benchmarks" / "results" / "minatar_breakout_1m.json"
+
+
+def minatar_rows(data: dict) -> list[str]:
+    """The tutorial's MinAtar table rows, one per seed, from the benchmark's JSON."""
+    rows = []
+    for run in data["runs"]:
+        curve = {p["frames"]: p["mean_return_100"] for p in run["curve"]}
+        end = run["curve"][-1]["frames"]
+        tail = [p["mean_return_100"] for p in run["curve"] if p["frames"] > end - 100_000]
+        rows.append(
+            f"| {run['seed']} | {curve[500_000]:.2f} | {curve[1_000_000]:.2f} | "
+            f"{sum(tail) / len(tail):.2f} | {run['greedy_eval']['mean_return']:.1f} |"
+        )
+    return rows
+
+
+def minatar_greedy_words(data: dict) -> str:
+    """The prose's greedy figure: the one seed's return, or the range over the seeds."""
+    g = sorted(run["greedy_eval"]["mean_return"] for run in data["runs"])
+    return (
+        f"{g[0]:.0f}"
+        if len(g) == 1 or round(g[0]) == round(g[-1])
+        else f"{g[0]:.0f} to {g[-1]:.0f}"
+    )

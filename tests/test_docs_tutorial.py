@@ -108,3 +108,47 @@ def test_ablation_table_of_the_prose_is_the_figures() -> None:
     written = _per_seed((TUTORIAL.parent / "figures" / "ablation.md").read_text("utf-8"))
     assert prose == written
     assert len(prose) == 4
+
+
+def test_minatar_section_is_the_benchmarks_results() -> None:
+    """The MinAtar Breakout table and the greedy figure of the prose are the 1M-frame
+    benchmark's (benchmarks/results/minatar_breakout_1m.json), three seeds of it."""
+    import json
+
+    from docs.tutorial_numbers import MINATAR_RESULTS, minatar_greedy_words, minatar_rows
+
+    data = json.loads(MINATAR_RESULTS.read_text())
+    section = TEXT[TEXT.index("### Breakout, learned (MinAtar)") : TEXT.index("## 6.")]
+    rows = [ln for ln in section.splitlines() if re.match(r"\| \d+ \| ", ln)]
+    assert rows == minatar_rows(data)
+    assert len(rows) >= 3
+    words = " ".join(section.split())
+    assert f"to {minatar_greedy_words(data)} bricks a game" in words
+    assert data["settings"]["frames_per_seed"] == 1_000_000
+    # "below it, by A to B at 500k frames and C to D at 1M": the paper's 8.0 and 9.5 less ours
+    m = re.search(
+        r"below it, by ([\d.]+) to ([\d.]+) at 500k frames and ([\d.]+) to ([\d.]+) at 1M", words
+    )
+    assert m is not None
+    for (lo, hi), frames in zip(((1, 2), (3, 4)), (500_000, 1_000_000), strict=True):
+        paper = data["paper"]["dqn_mean_return_100"][str(frames)]
+        gaps = [
+            paper - next(p["mean_return_100"] for p in r["curve"] if p["frames"] == frames)
+            for r in data["runs"]
+        ]
+        assert (m.group(lo), m.group(hi)) == (f"{min(gaps):.1f}", f"{max(gaps):.1f}"), frames
+
+
+def test_minatar_ablation_figures_of_the_prose_are_the_runs() -> None:
+    import json
+
+    data = json.loads(
+        (TUTORIAL.parent.parent / "benchmarks/results/ablation_minatar.json").read_text()
+    )
+    (found,) = _prose(
+        r"mean greedy returns of ([\d.]+) \(replay and target network\), ([\d.]+) \(replay "
+        r"alone\), ([\d.]+)\s+\(target network alone\) and ([\d.]+) \(neither\)"
+    )
+    means = [f"{v['mean_final_return']:.1f}" for v in data["variants"]]
+    assert list(found) == means
+    assert data["steps"] == 250_000 and data["seeds"] == 2
