@@ -63,7 +63,7 @@ if TYPE_CHECKING:
 __all__ = ["TabularLearner", "Uniforms", "check_discrete_env", "epsilon_greedy_action"]
 
 _BIG = 2**62
-_KERNEL_EPISODES = 2**14
+_KERNEL_EPISODES = 2**17
 _CALL_SECONDS = 0.25  # the longest a call of episodes should run before a stop check
 
 
