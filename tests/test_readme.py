@@ -65,3 +65,17 @@ def test_readme_dqn_command_delivers_what_it_says(tmp_path, monkeypatch, capsys)
     out = capsys.readouterr().out
     assert "evaluating best/" in out
     assert f"mean return {claimed} " in out and "over 10 episodes" in out
+
+
+def test_readme_seeds_claim_is_the_benchmarks() -> None:
+    """ "ten DQN seeds ... train five times faster than SBX trains them one after another,
+    and end exactly as each seed trained alone": benchmarks/results/seeds_cartpole_dqn.json."""
+    import json
+
+    text = " ".join(README.read_text().split())
+    assert "train five times faster than SBX trains them one after another" in text
+    data = json.loads((README.parent / "benchmarks/results/seeds_cartpole_dqn.json").read_text())
+    assert data["settings"]["seeds"] == list(range(10))
+    assert data["settings"]["preset"] == "cartpole"
+    assert data["ratios"]["separate"]["sbx_sequence_over_batch"] >= 5.0
+    assert data["lone_comparison"]["separate"]["seeds_equal"] == list(range(10))
