@@ -64,7 +64,8 @@ def register(sub: Any) -> None:
         "--loop",
         choices=["python", "compiled"],
         default="python",
-        help="the agent's Python loop, or (MinAtar Breakout only) the compiled one",
+        help="the agent's Python loop, or (MinAtar Breakout only) the compiled one "
+        "(default: python)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="directory for table, JSON, plot")
     p.add_argument("--force", action="store_true", help="replace the ablation already at --out")
