@@ -160,6 +160,7 @@ class ScanDQN:
             c.target_update_interval,
         )
         self.run_chunk = jax.jit(self._run_chunk, donate_argnums=0)
+        self.jit_q_values = jax.jit(self.q_values)  # compiled once for every evaluation
 
     # ------------------------------------------------------------------ pieces
     def q_values(self, params: Any, obs: Any) -> Any:
@@ -340,10 +341,8 @@ def greedy_evaluation(algo: ScanDQN, params: Any, episodes: int, seed: int) -> A
     the loop's sticky actions and action set), as ``agent.evaluate`` plays the Python loop's."""
     from markovrl.agent import evaluate_policy_in_env
 
-    q = jax.jit(algo.q_values)
-
     def act(obs: Any) -> int:
-        return int(np.argmax(np.asarray(q(params, np.asarray(obs)[None]))[0]))
+        return int(np.argmax(np.asarray(algo.jit_q_values(params, np.asarray(obs)[None]))[0]))
 
     env = MinAtarBreakoutEnv(algo.sticky_action_prob, algo.minimal_action_set)
     return evaluate_policy_in_env(env, act, episodes, seed, max_episode_steps=algo.max_steps)
