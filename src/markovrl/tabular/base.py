@@ -514,11 +514,7 @@ class TabularLearner(Predictor):
                     self.steps_done += int(sum(g_lens))
                     rets = np.asarray(g_rets, dtype=np.float64)
                     lens = np.asarray(g_lens, dtype=np.int64)
-                dt = time.perf_counter() - t0
-                if dt < _CALL_SECONDS / 4 and len(rets) == k:
-                    self._call_episodes = min(2 * self._call_episodes, _KERNEL_EPISODES)
-                elif dt > _CALL_SECONDS:
-                    self._call_episodes = max(1, self._call_episodes // 2)
+                self._size_calls(k, len(rets), time.perf_counter() - t0)
                 rets_l.append(rets)
                 lens_l.append(lens)
                 done += len(rets)
@@ -533,6 +529,17 @@ class TabularLearner(Predictor):
         if len(rets_l) == 1:
             return rets_l[0], lens_l[0]
         return np.concatenate(rets_l), np.concatenate(lens_l)
+
+    def _size_calls(self, k: int, ran: int, dt: float) -> None:
+        """Size the next call from this one (``k`` episodes asked, ``ran`` run, ``dt``
+        seconds): aim at half of ``_CALL_SECONDS``, growing at most 64-fold at a time (a
+        first call of 16 episodes mostly measures the call's own cost, so doubling from it
+        spends a short run's time in a dozen calls), halving when a call ran too long."""
+        if dt > _CALL_SECONDS:
+            self._call_episodes = max(1, self._call_episodes // 2)
+        elif dt < _CALL_SECONDS / 4 and ran == k:
+            grow = min(64.0, _CALL_SECONDS / 2 / max(dt, 1e-9))
+            self._call_episodes = max(self._call_episodes, min(int(k * grow), _KERNEL_EPISODES))
 
     _rows: list[Any] | None = None  # the tables as list rows during generic episodes
     _crows: list[Any] | None = None  # their visit counts, likewise (empty unless 1/N)
