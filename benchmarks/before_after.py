@@ -658,6 +658,12 @@ def main() -> None:
     ap.add_argument("--name", default="before_after", help="results file name")
     ap.add_argument("--note", action="append", default=[], help="a line for the table's notes")
     ap.add_argument(
+        "--full",
+        nargs="+",
+        default=[],
+        help="these benchmarks in their full mode (--quick dropped on both sides)",
+    )
+    ap.add_argument(
         "--raw",
         type=Path,
         default=Path("/tmp/markovrl-before-after"),
@@ -694,6 +700,8 @@ def main() -> None:
                 a = bench.before_args if side == "before" else bench.after_args
                 if a is None:
                     continue
+                if bench.name in args.full:
+                    a = [x for x in a if x != "--quick"]
                 raw = args.raw / f"{bench.name}_{side}_{len(runs[side])}"
                 if args.from_raw:
                     if not (raw / "run.json").is_file():
@@ -720,7 +728,10 @@ def main() -> None:
                 "before_args": bench.before_args,
                 "after_args": bench.after_args,
                 "pairs": pairs,
-                "note": bench.note,
+                "note": "; ".join(
+                    x for x in (bench.note, "full mode (no --quick)" * (bench.name in args.full)) if x
+                ),
+                "full": bench.name in args.full,
                 "runs": runs,
                 "rows": rows,
                 "status": "; ".join(
