@@ -27,7 +27,14 @@ import scipy.sparse.linalg as spla
 
 from markovrl.chainfile import read_chain_file
 from markovrl.errors import ChainFileError, InvalidTransitionMatrix, ValidationError
-from markovrl.markov import DENSE_RESULT_LIMIT, CommunicatingClass, MarkovChain, row_sum_tolerance
+from markovrl.markov import (
+    DENSE_RESULT_LIMIT,
+    CommunicatingClass,
+    MarkovChain,
+    numeric_matrix,
+    row_sum_tolerance,
+    state_labels,
+)
 
 __all__ = ["ContinuousTimeMarkovChain"]
 
@@ -57,25 +64,12 @@ class ContinuousTimeMarkovChain:
             G.sum_duplicates()
             shape = G.shape
         else:
-            try:
-                raw = np.asarray(Q)
-            except ValueError as exc:
-                raise InvalidTransitionMatrix(f"Q is not a rectangular matrix: {exc}") from None
-            if raw.dtype == object or not (
-                np.issubdtype(raw.dtype, np.number) or raw.dtype == bool
-            ):
-                raise InvalidTransitionMatrix(f"Q must hold numbers; got dtype {raw.dtype}")
-            G = np.array(raw, dtype=np.float64)
+            G = np.array(numeric_matrix(Q, "Q"), dtype=np.float64)
             shape = G.shape
         if len(shape) != 2 or shape[0] != shape[1] or shape[0] == 0:
             raise InvalidTransitionMatrix(f"Q must be a non-empty square matrix; got {shape}")
         n = int(shape[0])
-        labels = tuple(range(n)) if states is None else tuple(states)
-        if len(labels) != n:
-            raise InvalidTransitionMatrix(f"{len(labels)} state labels for a {n}x{n} generator")
-        if len(set(labels)) != n:
-            raise InvalidTransitionMatrix(f"state labels must be distinct; got {list(labels)}")
-        self.states = labels
+        self.states = state_labels(states, n, "generator")
         C = sp.coo_matrix(G)
         bad_cell = ~np.isfinite(C.data)
         if bad_cell.any():

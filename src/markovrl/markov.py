@@ -62,7 +62,9 @@ __all__ = [
     "MarkovChain",
     "check_row_stochastic",
     "describe_bad_rows",
+    "numeric_matrix",
     "row_sum_tolerance",
+    "state_labels",
 ]
 
 # Below this many states a class is analysed with dense linear algebra.
@@ -71,6 +73,38 @@ DENSE_RESULT_LIMIT = 5000
 """The most states for which a dense n x n result (N, Z, mean first passage times) is formed."""
 MAX_WALK_STATES = 2**28
 """The most states one call of :meth:`MarkovChain.sample_indices` returns (2 GiB as int64)."""
+
+
+def numeric_matrix(M: Any, name: str) -> np.ndarray:
+    """``M`` (a dense matrix given as nested lists or an array) as a numpy array of numbers,
+    its dtype kept.
+
+    Raises:
+        InvalidTransitionMatrix: ragged rows, or entries that are not numbers (named ``name``).
+    """
+    try:
+        raw = np.asarray(M)
+    except ValueError as exc:
+        raise InvalidTransitionMatrix(f"{name} is not a rectangular matrix: {exc}") from None
+    if raw.dtype == object or not (np.issubdtype(raw.dtype, np.number) or raw.dtype == bool):
+        raise InvalidTransitionMatrix(f"{name} must hold numbers; got dtype {raw.dtype}")
+    return raw
+
+
+def state_labels(states: Sequence[Any] | None, n: int, what: str) -> tuple[Any, ...]:
+    """The labels of ``n`` states (``0 .. n-1`` when ``states`` is None) of an n x n ``what``.
+
+    Raises:
+        InvalidTransitionMatrix: as many labels as states are needed, all distinct.
+    """
+    if states is None:
+        return tuple(range(n))
+    labels = tuple(states)
+    if len(labels) != n:
+        raise InvalidTransitionMatrix(f"{len(labels)} state labels for a {n}x{n} {what}")
+    if len(set(labels)) != n:
+        raise InvalidTransitionMatrix(f"state labels must be distinct; got {list(labels)}")
+    return labels
 
 
 def row_sum_tolerance(dtype: np.dtype | type, n: int) -> float:
@@ -309,6 +343,17 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
             orders.sort(key=lambda o: o[1])
     tried: list[str] = []
     best: tuple[float, np.ndarray | None] = (np.inf, None)
+
+    def accurate(method: str, pi: np.ndarray) -> bool:
+        """Whether ``pi`` passes the residual check; if not, it is noted (the best kept)."""
+        nonlocal best
+        r = _accuracy(Pc, pi)
+        if r <= tol:
+            return True
+        tried.append(f"{method} (residual {r:.2g})")
+        best = min(best, (r, pi), key=lambda b: b[0])
+        return False
+
     width = orders[0][1]
     if m <= _GTH_DENSE_LIMIT and width < m - 1:  # dense GTH first if cheaper, else last
         dense_first = m**3 / 3 <= m * (width + 1) ** 2
@@ -327,23 +372,17 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
         except InvalidTransitionMatrix:  # a censored rate underflowed to 0 in this order
             tried.append(f"{method} (a censored rate underflowed)")
             continue
-        r = _accuracy(Pc, pi)
-        if r <= tol:
+        if accurate(method, pi):
             return pi
-        tried.append(f"{method} (residual {r:.2g})")
-        best = min(best, (r, pi), key=lambda b: b[0])
     PT = Pc.T.tocsr()
     v = np.full(m, 1.0 / m)
     op = spla.LinearOperator((m, m), matvec=lambda x: x - PT @ x + v * x.sum(), dtype=np.float64)
     x = _krylov(op, v, x0=v.copy())
     if x is not None and x.min() > -1e-12:
-        x = np.clip(x, 0.0, None)
-        pi = x / x.sum()
-        r = _accuracy(Pc, pi)
-        if r <= tol:
+        pi = np.clip(x, 0.0, None)
+        pi /= pi.sum()
+        if accurate("Krylov", pi):
             return pi
-        tried.append(f"Krylov (residual {r:.2g})")
-        best = min(best, (r, pi), key=lambda b: b[0])
     else:
         tried.append("Krylov (did not converge)")
     A = (sp.identity(m, format="csr") - Pc).T.tocsr()
@@ -353,11 +392,8 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
         sol = np.clip(sol, 0.0, None)
         with np.errstate(all="ignore"):
             pi = sol / sol.sum()
-        r = _accuracy(Pc, pi)
-        if r <= tol:
+        if accurate("sparse LU", pi):
             return pi
-        tried.append(f"sparse LU (residual {r:.2g})")
-        best = min(best, (r, pi), key=lambda b: b[0])
     except IllConditioned:
         tried.append("sparse LU (numerically singular)")
     raise _inaccurate(m, width, tried, best, tol)
@@ -437,14 +473,7 @@ class MarkovChain:
             shape = Pm.shape
             values = Pm.data
         else:
-            try:
-                raw = np.asarray(P)
-            except ValueError as exc:
-                raise InvalidTransitionMatrix(f"P is not a rectangular matrix: {exc}") from None
-            if raw.dtype == object or not (
-                np.issubdtype(raw.dtype, np.number) or raw.dtype == bool
-            ):
-                raise InvalidTransitionMatrix(f"P must hold numbers; got dtype {raw.dtype}")
+            raw = numeric_matrix(P, "P")
             dtype = raw.dtype if np.issubdtype(raw.dtype, np.floating) else np.float64
             Pm = np.array(raw, dtype=np.float64)
             shape = Pm.shape
@@ -454,14 +483,7 @@ class MarkovChain:
         n = int(shape[0])
         if n == 0:
             raise InvalidTransitionMatrix("P must have at least one state")
-        if states is None:
-            labels: tuple[Any, ...] = tuple(range(n))
-        else:
-            labels = tuple(states)
-            if len(labels) != n:
-                raise InvalidTransitionMatrix(f"{len(labels)} state labels for a {n}x{n} matrix")
-            if len(set(labels)) != n:
-                raise InvalidTransitionMatrix(f"state labels must be distinct; got {list(labels)}")
+        labels = state_labels(states, n, "matrix")
         self.states = labels
         self._index = {s: i for i, s in enumerate(labels)}
         if not np.all(np.isfinite(values)):
