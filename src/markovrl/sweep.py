@@ -748,18 +748,8 @@ def execute(
     On Ctrl-C the running trials go back to pending, the state is saved, and the
     KeyboardInterrupt propagates.
     """
-    notify = on_event or (lambda kind, rec: None)
-    todo: deque[dict[str, Any]] = deque()
-    for rec in state.trials:
-        if rec["status"] != "done":
-            if rec["status"] == "failed":
-                rec["attempts"] = 0  # a resumed sweep gives failed trials a fresh chance
-            rec["status"] = "pending"
-            todo.append(rec)
-    in_flight: dict[Future[Any], tuple[list[dict[str, Any]], str]] = {}
-    started: set[str] = set()
-    batched: dict[str, bool] = {}
     grouping = batch_seeds and fn is run_trial and max_trials is None
+    runner = _Runner(state, backend, fn, on_event or (lambda kind, rec: None), grouping)
     state.history.append(
         {
             "started": _dt.datetime.now().isoformat(timespec="seconds"),
@@ -768,29 +758,85 @@ def execute(
         }
     )
     state.save()
+    try:
+        while True:
+            runner.fill(max_trials)
+            if not runner.in_flight:
+                break
+            done, _ = wait(list(runner.in_flight), return_when=FIRST_COMPLETED)
+            runner.collect(done, max_attempts)
+            state.save()
+    except BaseException:
+        runner.requeue_running()
+        state.save()
+        backend.close(cancel=True)
+        raise
+    state.history[-1]["ended"] = _dt.datetime.now().isoformat(timespec="seconds")
+    state.save()
+    return state
 
-    def group_of(rec: dict[str, Any]) -> list[dict[str, Any]]:
+
+Group = list[dict[str, Any]]
+
+
+class _Runner:
+    """:func:`execute`'s bookkeeping: the trials to do, the ones in flight, and what a
+    trial's end (done, retried, failed, or lost with its worker) does to their records."""
+
+    def __init__(
+        self,
+        state: SweepState,
+        backend: Backend,
+        fn: Callable[[dict[str, Any]], dict[str, Any]],
+        notify: Event,
+        grouping: bool,
+    ) -> None:
+        self.state, self.backend, self.fn, self.notify = state, backend, fn, notify
+        self.grouping = grouping
+        self.todo: deque[dict[str, Any]] = deque()
+        for rec in state.trials:
+            if rec["status"] != "done":
+                if rec["status"] == "failed":
+                    rec["attempts"] = 0  # a resumed sweep gives failed trials a fresh chance
+                rec["status"] = "pending"
+                self.todo.append(rec)
+        self.in_flight: dict[Future[Any], tuple[Group, str]] = {}
+        self.started: set[str] = set()
+        self.batched: dict[str, bool] = {}
+
+    def fill(self, max_trials: int | None) -> None:
+        """Launch trials until the workers are busy, the queue is empty or ``max_trials``
+        fresh trials have started."""
+        while self.todo and len(self.in_flight) < self.backend.workers:
+            if self.todo[0]["id"] not in self.started:  # a fresh trial, not a retry
+                if max_trials is not None and len(self.started) >= max_trials:
+                    break
+                self.started.add(self.todo[0]["id"])
+            self.launch(self.todo.popleft())
+
+    def group_of(self, rec: dict[str, Any]) -> Group:
         """``rec`` and, where its configuration's seeds batch, its pending siblings."""
         cid = rec["config_id"]
-        if not grouping:
+        if not self.grouping:
             return [rec]
-        if cid not in batched:
-            batched[cid] = batches_seeds(state.spec, rec["params"])
-        if not batched[cid]:
+        if cid not in self.batched:
+            self.batched[cid] = batches_seeds(self.state.spec, rec["params"])
+        if not self.batched[cid]:
             return [rec]
-        siblings = [r for r in todo if r["config_id"] == cid]
+        siblings = [r for r in self.todo if r["config_id"] == cid]
         for r in siblings:
-            todo.remove(r)
+            self.todo.remove(r)
         return [rec, *siblings]
 
-    def launch(rec: dict[str, Any]) -> None:
-        group = group_of(rec)
+    def launch(self, rec: dict[str, Any]) -> None:
+        state = self.state
+        group = self.group_of(rec)
         for r in group:
             r["status"] = "running"
             r["attempts"] = int(r.get("attempts", 0)) + 1
-            notify("start", r)
-        trial = payload(state.spec, rec, state.directory, backend.gather)
-        run_dir, call = rec["run_dir"], fn
+            self.notify("start", r)
+        trial = payload(state.spec, rec, state.directory, self.backend.gather)
+        run_dir, call = rec["run_dir"], self.fn
         if len(group) > 1:
             run_dir, call = _group_dir(state, rec["config_id"]), run_seed_group
             for r in group:
@@ -799,23 +845,48 @@ def execute(
             trial.update(
                 run_dir=str(where), group=[{"id": r["id"], "seed": int(r["seed"])} for r in group]
             )
-        in_flight[backend.submit(call, trial)] = (group, run_dir)
+        self.in_flight[self.backend.submit(call, trial)] = (group, run_dir)
+
+    def collect(self, done: Iterable[Future[Any]], max_attempts: int) -> None:
+        """Record the ended trials; a broken process pool loses the others in flight too,
+        so they go back to the queue (their attempt not counted) and the pool restarts."""
+        broken = False
+        for fut in done:
+            group, run_dir = self.in_flight.pop(fut)
+            try:
+                out = fut.result()
+            except Exception as exc:  # the worker died (BrokenProcessPool, Ray worker crash)
+                broken = broken or type(exc).__name__ == "BrokenProcessPool"
+                msg = f"worker died: {type(exc).__name__}: {exc}"
+                self.finish(group, run_dir, None, msg, max_attempts)
+            else:
+                self.finish(group, run_dir, out, None, max_attempts)
+        if broken:
+            for fut, (group, _) in list(self.in_flight.items()):
+                self.in_flight.pop(fut)
+                for rec in reversed(group):
+                    rec["attempts"] -= 1
+                    rec["status"] = "pending"
+                    self.todo.appendleft(rec)
+            self.backend.restart()
 
     def finish(
-        group: list[dict[str, Any]],
+        self,
+        group: Group,
         run_dir: str,
         out: Mapping[str, Any] | None,
         error: str | None,
+        max_attempts: int,
     ) -> None:
         if out is not None and out.get("ok"):
             if out.get("files") is not None:
-                _unpack(out["files"], state.directory, run_dir)
+                _unpack(out["files"], self.state.directory, run_dir)
             for rec in group:
                 result = out["result"]["runs"][rec["id"]] if len(group) > 1 else out["result"]
                 rec.update(status="done", result=result, error=None)
                 rec["seconds"] = out.get("seconds")
                 rec["host"] = out.get("host")
-                notify("done", rec)
+                self.notify("done", rec)
             return
         msg = error or (out or {}).get("error") or "unknown error"
         for rec in reversed(group):
@@ -824,53 +895,18 @@ def execute(
                 rec["traceback"] = out["traceback"]
             if rec["attempts"] < max_attempts:
                 rec["status"] = "pending"
-                notify("retry", rec)
-                todo.appendleft(rec)
+                self.notify("retry", rec)
+                self.todo.appendleft(rec)
             else:
                 rec["status"] = "failed"
-                notify("failed", rec)
+                self.notify("failed", rec)
 
-    try:
-        while True:
-            while todo and len(in_flight) < backend.workers:
-                if todo[0]["id"] not in started:  # a fresh trial, not a retry
-                    if max_trials is not None and len(started) >= max_trials:
-                        break
-                    started.add(todo[0]["id"])
-                launch(todo.popleft())
-            if not in_flight:
-                break
-            done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
-            broken = False
-            for fut in done:
-                group, run_dir = in_flight.pop(fut)
-                try:
-                    out = fut.result()
-                except Exception as exc:  # the worker died (BrokenProcessPool, Ray worker crash)
-                    broken = broken or type(exc).__name__ == "BrokenProcessPool"
-                    finish(group, run_dir, None, f"worker died: {type(exc).__name__}: {exc}")
-                else:
-                    finish(group, run_dir, out, None)
-            if broken:  # every other trial of a broken pool is lost too; rerun them
-                for fut, (group, _) in list(in_flight.items()):
-                    in_flight.pop(fut)
-                    for rec in reversed(group):
-                        rec["attempts"] -= 1
-                        rec["status"] = "pending"
-                        todo.appendleft(rec)
-                backend.restart()
-            state.save()
-    except BaseException:
-        for group, _ in in_flight.values():
+    def requeue_running(self) -> None:
+        """(On an interrupt.) The trials in flight go back to pending, their attempt uncounted."""
+        for group, _ in self.in_flight.values():
             for rec in group:
                 rec["status"] = "pending"
                 rec["attempts"] = max(0, int(rec["attempts"]) - 1)
-        state.save()
-        backend.close(cancel=True)
-        raise
-    state.history[-1]["ended"] = _dt.datetime.now().isoformat(timespec="seconds")
-    state.save()
-    return state
 
 
 # --------------------------------------------------------------------------- results
