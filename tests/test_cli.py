@@ -40,3 +40,16 @@ def test_subprocess_error_has_no_traceback():
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.startswith("error: ")
+
+
+def test_a_warning_is_one_warning_line_not_a_source_listing(tmp_path, capsys):
+    # the minatar preset's learning_starts (5000) beyond a short budget is shrunk (its
+    # short_runs = "shrink"), and the user is told so in one line, not as Python's
+    # "file:line: UserWarning" and a line of source
+    code = main(["train", "dqn", "--env", "markovrl/MinAtar-Breakout-v0", "--preset", "minatar",
+                 "--steps", "500", "--out", str(tmp_path / "run"), "--quiet"])  # fmt: skip
+    assert code == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "learning_starts" in ln]
+    assert len(lines) == 1 and lines[0].startswith("warning: learning_starts 5000 is beyond")
+    assert "UserWarning" not in err and ".py:" not in err

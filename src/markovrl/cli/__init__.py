@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
+from typing import Any
 
 from markovrl import __version__
 from markovrl.cli._common import Parser
@@ -106,9 +108,30 @@ def describe(exc: BaseException) -> str | None:
     return None
 
 
+def _warning_line(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
+    """A warning as one ``warning:`` line on stderr (not Python's file, line and source)."""
+    print(f"warning: {' '.join(str(message).split())}", file=file or sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 failure or bug, 2 bad input)."""
+    """Run the command line; return the exit status (0 ok, 1 failure or bug, 2 bad input).
+
+    Warnings print as one ``warning:`` line each (with ``--debug``, as Python prints them)."""
     args_list, debug, packages = global_options(sys.argv[1:] if argv is None else argv)
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.showwarning = _warning_line
+        return _run(args_list, debug, packages)
+
+
+def _run(args_list: list[str], debug: bool, packages: list[str]) -> int:
     try:
         from markovrl.envs.make import use_env_packages
 
