@@ -16,10 +16,12 @@ from markovrl.runs import Run, atomic_write_json
 FINAL = [10.0, 20.0, 30.0, 40.0, 500.0, 60.0, 70.0, 80.0]
 
 
-def _run(path: Path, env: str, seed: int, final: float | None, best: float | None) -> Path:
+def _run(
+    path: Path, env: str, seed: int, final: float | None, best: float | None, algo: str = "dqn"
+) -> Path:
     """A run folder as markovrl train leaves it: config.toml and summary.json."""
-    run = Run.create("dqn", env, out=path, tensorboard=False)
-    run.write_config({"run": {"algo": "dqn", "env": env, "steps": 1000}, "agent": {"seed": seed}})
+    run = Run.create(algo, env, out=path, tensorboard=False)
+    run.write_config({"run": {"algo": algo, "env": env, "steps": 1000}, "agent": {"seed": seed}})
     ev = None if final is None else {"mean_return": final, "std_return": 0.0, "episodes": 10}
     rec = None if best is None else {"step": 500, "mean_return": best, "episodes": 10}
     run.write_summary({"steps_done": 1000, "interrupted": final is None, "eval": ev, "best": rec})
@@ -119,3 +121,18 @@ def test_a_folder_that_is_no_finished_run_is_one_error_line(make, tmp_path, caps
     assert main(["report", str(p)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and str(p) in err[0]
+
+
+def test_two_algorithms_are_reported_apart_never_pooled(tmp_path, capsys):
+    # dqn scores 0 and 10, ppo 100 and 300: each method's statistics are its own seeds'
+    # (pooled, the mean would be 102.5, a number that describes neither)
+    paths = [_run(tmp_path / f"{a}{s}", "CartPole-v1", s, v, None, algo=a)
+             for a, vs in (("dqn", (0.0, 10.0)), ("ppo", (100.0, 300.0))) for s, v in enumerate(vs)]  # fmt: skip
+    rep = _report(capsys, *paths)
+    assert "final" not in rep  # no top-level statistics of a mixture
+    assert rep["by_algo"]["dqn"]["final"]["mean"]["value"] == 5.0
+    assert rep["by_algo"]["ppo"]["final"]["mean"]["value"] == 200.0
+    assert main(["report", *map(str, paths), "--figure", str(tmp_path / "p.png")]) == 0
+    out = capsys.readouterr().out
+    assert "dqn: final (2 runs" in out and "ppo: final (2 runs" in out
+    assert (tmp_path / "p.png").stat().st_size > 0

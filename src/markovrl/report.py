@@ -23,7 +23,15 @@ from markovrl.errors import CheckpointError, ConfigError
 from markovrl.runs import Run
 from markovrl.stats import Interval, aggregate, performance_profile
 
-__all__ = ["RunScore", "profiles", "read_scores", "run_dirs", "score_matrix", "summarize"]
+__all__ = [
+    "RunScore",
+    "by_algorithm",
+    "profiles",
+    "read_scores",
+    "run_dirs",
+    "score_matrix",
+    "summarize",
+]
 
 Which = Literal["final", "best"]
 
@@ -128,6 +136,16 @@ def summarize(
     for which in ("final", "best"):
         x = score_matrix(runs, which)  # type: ignore[arg-type]
         out[which] = None if x is None else aggregate(x, reps=reps, seed=seed)
+    return out
+
+
+def by_algorithm(runs: Sequence[RunScore]) -> dict[str, list[RunScore]]:
+    """The runs of each algorithm, in the order the algorithms first appear: statistics
+    pool the seeds of one method, never two methods' runs (an IQM of q-learning's and
+    DQN's scores together describes neither)."""
+    out: dict[str, list[RunScore]] = {}
+    for r in runs:
+        out.setdefault(r.algo, []).append(r)
     return out
 
 

@@ -3,7 +3,7 @@
 Each named run folder (a batch of seeds, ``markovrl train ... --seeds``, stands for its
 seeds' runs) gives a row: seed, steps, the final and the best greedy evaluation. Below the
 table, the IQM, mean and median of each score with 95% stratified bootstrap intervals
-(Agarwal et al. 2021); ``--figure PATH`` also writes the performance profile (the fraction
+(Agarwal et al. 2021), for each algorithm's runs apart; ``--figure PATH`` also writes the performance profile (the fraction
 of runs above each return tau) as a PNG. The work is :mod:`markovrl.report`'s.
 """
 
@@ -40,6 +40,10 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _runs(n: int) -> str:
+    return f"{n} run" if n == 1 else f"{n} runs"
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.1f}"
 
@@ -47,29 +51,26 @@ def _fmt(x: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from markovrl.report import profiles, read_scores, summarize
+    from markovrl.report import by_algorithm, read_scores, summarize
 
     if args.figure is not None:
         check_out_dir(args.figure, "--figure")
     scores = read_scores(args.run_dirs)
-    stats = summarize(scores, reps=args.reps, seed=args.bootstrap_seed)
+    groups = by_algorithm(scores)
+    stats = {a: summarize(g, reps=args.reps, seed=args.bootstrap_seed) for a, g in groups.items()}
     if args.figure is not None:
-        from markovrl.plots import performance_profiles
-
-        prof = profiles(scores)
-        curves = {k: v for k, v in prof.items() if k != "taus"}
-        envs = sorted({s.env for s in scores})
-        performance_profiles(prof["taus"], curves, args.figure, title=", ".join(envs))
+        _figure(groups, args.figure)
     if args.json:
-        print_json(
-            {
-                "runs": [asdict(s) for s in scores],
-                **{
-                    w: None if v is None else {k: asdict(i) for k, i in v.items()}
-                    for w, v in stats.items()
-                },
-                "figure": args.figure,
+        jsonable = {
+            a: {
+                w: None if v is None else {k: asdict(i) for k, i in v.items()}
+                for w, v in st.items()
             }
+            for a, st in stats.items()
+        }
+        one = next(iter(jsonable.values())) if len(jsonable) == 1 else {}
+        print_json(
+            {"runs": [asdict(s) for s in scores], **one, "by_algo": jsonable, "figure": args.figure}
         )
         return 0
     width = max(len(s.run_dir) for s in scores)
@@ -82,13 +83,40 @@ def run(args: argparse.Namespace) -> int:
             f"{s.run_dir:<{width}}  {seed:>6}  {steps:>9}  {_fmt(s.final):>8}  "
             f"{_fmt(s.best):>8}{note}"
         )
-    for which, v in stats.items():
-        if v is None:
-            missing = sum(s.score(which) is None for s in scores)  # type: ignore[arg-type]
-            print(f"{which}: {missing} of {len(scores)} runs have no {which} evaluation")
-            continue
-        parts = "; ".join(f"{k} {i}" for k, i in v.items())
-        print(f"{which} ({len(scores)} runs, 95% stratified bootstrap): {parts}")
+    for algo, st in stats.items():
+        runs = groups[algo]
+        head = f"{algo}: " if len(stats) > 1 else ""
+        envs = sorted({r.env for r in runs})
+        pooled = (
+            f"; raw returns of {len(envs)} environments, not normalised" if len(envs) > 1 else ""
+        )
+        for which, v in st.items():
+            if v is None:
+                missing = sum(s.score(which) is None for s in runs)  # type: ignore[arg-type]
+                print(f"{head}{which}: {missing} of {_runs(len(runs))} have no {which} evaluation")
+                continue
+            parts = "; ".join(f"{k} {i}" for k, i in v.items())
+            print(f"{head}{which} ({_runs(len(runs))}, 95% stratified bootstrap{pooled}): {parts}")
     if args.figure is not None:
         print(f"wrote {args.figure}")
     return 0
+
+
+def _figure(groups: dict[str, Any], path: str) -> None:
+    """The performance profile of each algorithm's final and best scores, on one tau axis."""
+    from markovrl.plots import performance_profiles
+    from markovrl.report import profiles, score_matrix
+    from markovrl.stats import performance_profile
+
+    every = [r for g in groups.values() for r in g]
+    taus = profiles(every)["taus"]
+    curves = {}
+    for algo, runs in groups.items():
+        for which in ("final", "best"):
+            m = score_matrix(runs, which)  # type: ignore[arg-type]
+            if m is not None:
+                curves[which if len(groups) == 1 else f"{algo} {which}"] = performance_profile(
+                    m, taus
+                )
+    envs = sorted({r.env for r in every})
+    performance_profiles(taus, curves, path, title=", ".join(envs))
