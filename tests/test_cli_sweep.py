@@ -205,3 +205,57 @@ def test_a_configurations_seeds_train_as_one_batch_equal_to_separate_trials(
         assert w_b.keys() == w_s.keys()
         for k in w_b:
             np.testing.assert_allclose(w_b[k], w_s[k], rtol=1e-4, atol=1e-5, err_msg=k)
+
+
+LONG_TRIAL = """
+name = "one-long-trial"
+algo = "q-learning"
+env = "markovrl/GridMaze-v0"
+steps = 1500000
+eval_episodes = 5
+seeds = [0]
+[config]
+backend = "generic"
+"""
+
+
+def test_sigterm_stops_a_trial_with_a_checkpoint_and_resume_carries_it_on_bit_for_bit(
+    tmp_path: Path,
+) -> None:
+    # SIGTERM to the driver alone (as a process manager sends it): the trial in flight is
+    # stopped by its run engine with a checkpoint, the sweep says how to carry on, and the
+    # resumed trial ends exactly where an uninterrupted one does (tables, counters, rows)
+    from markovrl.checkpoint import load_checkpoint
+
+    sweep_file = write(tmp_path, LONG_TRIAL)
+    d = tmp_path / "sw"
+    proc = subprocess.Popen(
+        _sweep_cmd(str(sweep_file), "--out", str(d), "--workers", "1", "--quiet"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    run_dir = d / "trials" / "c00-seed0"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (run_dir / "metrics.csv").exists():
+        time.sleep(0.1)
+    time.sleep(1.0)  # well inside the trial (it takes several seconds)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert f"carry on with: markovrl sweep --resume {d}" in err
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["interrupted"] and 0 < summary["steps_done"] < 1_500_000
+    assert [t["status"] for t in json.loads((d / "sweep.json").read_text())["trials"]] == ["pending"]
+
+    assert main(["sweep", "--resume", str(d), "--quiet", "--no-plot"]) == 0
+    ref = tmp_path / "ref"
+    assert main(["sweep", str(sweep_file), "--out", str(ref), "--quiet", "--no-plot"]) == 0
+    xa, sa = load_checkpoint(run_dir / "checkpoint")
+    xb, sb = load_checkpoint(ref / "trials" / "c00-seed0" / "checkpoint")
+    assert sa == sb and xa.keys() == xb.keys()
+    assert all(np.array_equal(xa[k], xb[k]) for k in xb)
+    rows = [(run_dir / "metrics.csv").read_text().splitlines(),
+            (ref / "trials" / "c00-seed0" / "metrics.csv").read_text().splitlines()]  # fmt: skip
+    steps = [[r.split(",")[0] for r in f] for f in rows]
+    assert steps[0] == steps[1] and len(steps[0]) > 10

@@ -23,7 +23,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,9 @@ __all__ = [
 
 INSTALL_HINT = "pip install 'markovrl[distributed]'"
 CONNECT_TIMEOUT_S = 2.0  # each of the two checks of a Ray address (HTTP/2, then the GCS)
+STOP_GRACE_S = 30.0
+"""How long a stopped sweep waits for its running trials to checkpoint and end (SIGTERM
+reaches a trial's run engine, which stops within about a second and saves its state)."""
 
 
 def default_workers() -> int:
@@ -75,6 +78,7 @@ class LocalBackend:
         if self.workers < 1:
             raise ConfigError(f"--workers must be >= 1; got {workers}")
         self._pool = self._new_pool()
+        self._running: set[Future[Any]] = set()
 
     def _new_pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
@@ -87,18 +91,29 @@ class LocalBackend:
     def submit(
         self, fn: Callable[[dict[str, Any]], dict[str, Any]], trial: dict[str, Any]
     ) -> Future[Any]:
-        return self._pool.submit(guarded_call, fn, trial)
+        fut = self._pool.submit(guarded_call, fn, trial)
+        self._running = {f for f in self._running if not f.done()} | {fut}
+        return fut
 
     def restart(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
         self._pool = self._new_pool()
+        self._running = set()
 
-    def close(self, cancel: bool = False) -> None:
-        if cancel:  # stop the running trials now, not after they finish
-            procs = getattr(self._pool, "_processes", None) or {}
-            for proc in list(procs.values()):
-                if proc.is_alive():
-                    proc.terminate()
+    def _signal_workers(self) -> None:
+        for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
+            if proc.is_alive():
+                proc.terminate()
+
+    def close(self, cancel: bool = False, grace: float = STOP_GRACE_S) -> None:
+        """Shut the pool down; with ``cancel``, stop the running trials now: each worker
+        gets SIGTERM, on which a trial's run engine checkpoints and ends (so a resumed sweep
+        carries it on from there), and is given ``grace`` seconds to do so."""
+        if cancel:
+            self._signal_workers()
+            wait([f for f in self._running if not f.done()], timeout=grace)
+            self._signal_workers()  # idle now (or still busy after the grace): they end
+        self._running = set()
         self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
     def __enter__(self) -> LocalBackend:

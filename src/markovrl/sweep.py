@@ -16,6 +16,7 @@ evaluation returns to a mean and a 95% t-interval per configuration, ranked.
 from __future__ import annotations
 
 import base64
+import contextlib
 import datetime as _dt
 import difflib
 import itertools
@@ -23,11 +24,13 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -457,14 +460,29 @@ def run_trial(trial: Mapping[str, Any]) -> dict[str, Any]:
 
     spec = _trial_spec(trial, int(trial["seed"]))
     run_dir = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
-    if run_dir.exists():  # left half-written by an interrupted or crashed attempt
-        shutil.rmtree(run_dir)
-    summary = train(
-        spec, out=run_dir, show_progress=False, eval_episodes=int(trial["eval_episodes"])
-    )
+    summary = _carry_on(run_dir, int(trial["eval_episodes"]))
+    if summary is None:
+        summary = train(
+            spec, out=run_dir, show_progress=False, eval_episodes=int(trial["eval_episodes"])
+        )
     if summary.get("interrupted"):
         raise RuntimeError("training was interrupted")
     return summary
+
+
+def _carry_on(run_dir: Path, eval_episodes: int) -> dict[str, Any] | None:
+    """An earlier attempt's run folder carried on from its checkpoint (the run engine's
+    resume, equal to an uninterrupted run), or, where it has none that loads, removed
+    (``None``: train afresh). A run that had ended only needs its summary read back."""
+    from markovrl.training import resume
+
+    if not run_dir.exists():
+        return None
+    try:
+        return resume(run_dir, show_progress=False, eval_episodes=eval_episodes)
+    except CheckpointError:  # half-written before its first checkpoint, or damaged
+        shutil.rmtree(run_dir)
+        return None
 
 
 #: algorithms whose seeds can train as one batched program (:mod:`markovrl.batch_runs`)
@@ -515,14 +533,14 @@ def run_seed_group(trial: Mapping[str, Any]) -> dict[str, Any]:
     group = trial["group"]
     spec = _trial_spec(trial, int(group[0]["seed"]))
     root = inside(trial["sweep_dir"], trial["run_dir"], "trial run_dir")
-    if root.exists():  # left half-written by an interrupted or crashed attempt
-        shutil.rmtree(root)
-    out = train_seeds(
-        spec,
-        [int(g["seed"]) for g in group],
-        out=root,
-        eval_episodes=int(trial["eval_episodes"]),
-    )
+    out = _carry_on(root, int(trial["eval_episodes"]))
+    if out is None:
+        out = train_seeds(
+            spec,
+            [int(g["seed"]) for g in group],
+            out=root,
+            eval_episodes=int(trial["eval_episodes"]),
+        )
     if out["interrupted"]:
         raise RuntimeError("training was interrupted")
     return {"runs": {g["id"]: r for g, r in zip(group, out["runs"], strict=True)}}
@@ -759,21 +777,34 @@ def execute(
     )
     state.save()
     try:
-        while True:
-            runner.fill(max_trials)
-            if not runner.in_flight:
-                break
-            done, _ = wait(list(runner.in_flight), return_when=FIRST_COMPLETED)
-            runner.collect(done, max_attempts)
-            state.save()
+        with _sigterm_interrupts():
+            runner.run(max_trials, max_attempts)
     except BaseException:
         runner.requeue_running()
         state.save()
-        backend.close(cancel=True)
+        backend.close(cancel=True)  # the running trials checkpoint and end
         raise
     state.history[-1]["ended"] = _dt.datetime.now().isoformat(timespec="seconds")
     state.save()
     return state
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM ends a sweep as Ctrl-C does (a KeyboardInterrupt in the main thread), so the
+    trials in flight are stopped with a checkpoint and the sweep's state is saved."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 Group = list[dict[str, Any]]
@@ -803,6 +834,16 @@ class _Runner:
         self.in_flight: dict[Future[Any], tuple[Group, str]] = {}
         self.started: set[str] = set()
         self.batched: dict[str, bool] = {}
+
+    def run(self, max_trials: int | None, max_attempts: int) -> None:
+        """Launch, wait, record, save, until no trial is left to start or in flight."""
+        while True:
+            self.fill(max_trials)
+            if not self.in_flight:
+                return
+            done, _ = wait(list(self.in_flight), return_when=FIRST_COMPLETED)
+            self.collect(done, max_attempts)
+            self.state.save()
 
     def fill(self, max_trials: int | None) -> None:
         """Launch trials until the workers are busy, the queue is empty or ``max_trials``
