@@ -177,3 +177,17 @@ def test_pack_layers_keeps_each_kernel_row_major_then_its_bias() -> None:
     flat, dims = pack_layers(layers)
     assert flat.tolist() == [0, 1, 2, 3, 4, 5, 7, 8, 9]
     assert dims.tolist() == [2, 3]
+
+
+@pytest.mark.parametrize(("discrete", "shared"), [(True, False), (False, False), (True, True)])
+def test_the_mode_runs_no_critic_layers_and_equals_the_forward_pass_bit_for_bit(
+    discrete: bool, shared: bool
+) -> None:
+    # the greedy action reads the actor's outputs only: leaving the critic's own layers out
+    # must not change one bit of them (the joint first layer is the same product)
+    net, params = _net(discrete, shared, "tanh", action_dim=2)
+    obs = np.random.default_rng(5).normal(size=(7, 5)).astype(np.float32)
+    host = HostActorCritic(net, params)
+    out, _ = host.forward(obs)
+    want = np.argmax(out, axis=1) if discrete else out
+    assert np.array_equal(host.mode(obs), want)

@@ -147,21 +147,24 @@ class HostActorCritic:
         """Whether ``net`` is an MLP actor-critic this class can evaluate."""
         return getattr(net, "torso", None) == "mlp" and hasattr(net, "shared")
 
-    def _torsos(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The actor's and the critic's last hidden layers (the same array when shared)."""
+    def _torsos(self, obs: np.ndarray, critic: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """The actor's and the critic's last hidden layers (the same array when shared;
+        the critic's ``None`` when ``critic`` is false and it is a torso of its own)."""
         if self._joint is None or self.critic is None:
             h = mlp_forward(self.actor, obs, self.activation)
             return h, h
         both = mlp_forward(self._joint, obs, self.activation)
         h, hv = both[:, : self._split], both[:, self._split :]
-        if len(self.actor) > 1:  # the remaining layers, each torso on its own
-            h = mlp_forward(self.actor[1:], h, self.activation)
-            hv = mlp_forward(self.critic[1:], hv, self.activation)
-        return h, hv
+        if len(self.actor) == 1:
+            return h, hv
+        # the remaining layers, each torso on its own
+        h = mlp_forward(self.actor[1:], h, self.activation)
+        return h, (mlp_forward(self.critic[1:], hv, self.activation) if critic else None)
 
     def forward(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(logits or Gaussian mean, V(s))`` for a batch of observations."""
         h, hv = self._torsos(obs)
+        assert hv is not None
         return _affine(self.pi_head, h), _affine(self.v_head, hv)[:, 0]
 
     def step(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -197,6 +200,7 @@ class HostActorCritic:
         return _affine(self.v_head, hv)[:, 0]
 
     def mode(self, obs: np.ndarray) -> np.ndarray:
-        """The greedy action: argmax of the logits, or the Gaussian's mean."""
-        out, _ = self.forward(obs)
+        """The greedy action: argmax of the logits, or the Gaussian's mean (the critic's
+        own layers are not run: the same numbers as :meth:`forward`'s, for less work)."""
+        out = _affine(self.pi_head, self._torsos(obs, critic=False)[0])
         return np.argmax(out, axis=1) if self.discrete else out
