@@ -327,19 +327,9 @@ class TabularLearner(Predictor):
                 raise ValidationError(f"{label} must be >= 1; got {val}")
         ep_budget = int(episodes) if episodes is not None else _BIG
         step_budget = int(total_steps) if total_steps is not None else _BIG
-        cfg = self.config
         ep0, st0 = self.episodes_done, self.steps_done
-        # rows fall on a grid of episode counts over the learner's life, so a resumed run
-        # logs exactly the rows an unbroken one does (the episodes since the last row are
-        # kept in the checkpoint)
-        if cfg.log_every > 0:
-            every = cfg.log_every
-        elif episodes is not None:
-            every = max(1, (cfg.horizon or ep0 + ep_budget) // 100)
-        else:
-            every = 1000
-        ev = cfg.eval_every
-        truth = self.ground_truth() if (cfg.track_truth and run is not None) else None
+        every = self._row_every(episodes, ep0 + ep_budget)
+        truth = self.ground_truth() if (self.config.track_truth and run is not None) else None
         from markovrl.runs import progress
 
         t0 = time.perf_counter()
@@ -349,49 +339,33 @@ class TabularLearner(Predictor):
         # steps per second over the interval since the last row, the row's own work (ground
         # truth, logging) included: the kernel alone runs far faster
         self._row_t0 = t0
+
+        def counted() -> int:
+            return self.episodes_done if episodes is not None else self.steps_done
+
         with progress(total, f"{self.name} ({self.backend})", enabled=show_progress) as bar:
-            bar.update(ep0 if episodes is not None else st0)
+            bar.update(counted())
             stop = False  # a callback's request
             while (
                 self.episodes_done - ep0 < ep_budget
                 and self.steps_done - st0 < step_budget
                 and not self._stop
             ):
-                e = self.episodes_done
-                max_steps = step_budget - (self.steps_done - st0)
-                to_row = every - e % every
-                if ev > 0:
-                    to_row = min(to_row, ev - e % ev)
-                # an episode takes at least one step; cap the per-call schedule arrays
-                n = min(to_row, ep_budget - (e - ep0), max_steps, 1_000_000)
-                steps_before = self.steps_done
-                rets, lens = self._run_chunk(n, max_steps)
-                self._row_steps += self.steps_done - steps_before
-                if len(rets):
-                    self._row_returns.append(np.asarray(rets, dtype=np.float64))
-                    self._row_lengths.append(np.asarray(lens, dtype=np.int64))
-                e = self.episodes_done
-                ended = e - ep0 >= ep_budget or self.steps_done - st0 >= step_budget
-                row: dict[str, Any] = {}
-                if len(rets) and (e % every == 0 or (ended and self._last_row_due(total, run))):
-                    row = self._train_row(truth)  # (the last one: the partial interval's)
-                if len(rets) and ev > 0 and e % ev == 0:
-                    res = self._periodic_eval()
-                    row["eval/mean_return"] = res.mean_return
-                    row["eval/std_return"] = res.std_return
-                    if self.on_eval is not None:
-                        self.on_eval(self.steps_done, res)
+                ran = self._chunk_to_row(every, ep0 + ep_budget - self.episodes_done,
+                                         step_budget - (self.steps_done - st0))  # fmt: skip
+                ended = (
+                    self.episodes_done - ep0 >= ep_budget or self.steps_done - st0 >= step_budget
+                )
+                row = self._rows_due(ran, every, ended and self._last_row_due(total, run), truth)
                 if not row:
                     continue
                 last.update(row)
                 if run is not None:
                     run.log(self.steps_done, **row)
-                stop = False
-                for cb in callbacks or []:
-                    if cb(self.steps_done, row) is False:
-                        stop = True
-                info = f"return {last.get('train/episode_return', float('nan')):.2f}"
-                bar.update(self.episodes_done if episodes is not None else self.steps_done, info)
+                stop = any([cb(self.steps_done, row) is False for cb in callbacks or []])  # all run
+                bar.update(
+                    counted(), f"return {last.get('train/episode_return', float('nan')):.2f}"
+                )
                 if stop:
                     break
             if stop and self._row_returns and not self._stop and self._last_row_due(total, run):
@@ -399,8 +373,57 @@ class TabularLearner(Predictor):
                 last.update(row)
                 if run is not None:
                     run.log(self.steps_done, **row)
-            bar.update(self.episodes_done if episodes is not None else self.steps_done)
-        seconds = time.perf_counter() - t0
+            bar.update(counted())
+        return self._learn_summary(ep0, st0, time.perf_counter() - t0, last)
+
+    def _row_every(self, episodes: int | None, end: int) -> int:
+        """The episodes between two metrics rows. Rows fall on a grid of episode counts over
+        the learner's life, so a resumed run logs exactly the rows an unbroken one does (the
+        episodes since the last row are kept in the checkpoint)."""
+        cfg = self.config
+        if cfg.log_every > 0:
+            return int(cfg.log_every)
+        if episodes is not None:
+            return max(1, (cfg.horizon or end) // 100)
+        return 1000
+
+    def _chunk_to_row(self, every: int, episodes_left: int, steps_left: int) -> bool:
+        """Run the episodes up to the next row or evaluation (within the budget); whether
+        any episode ran. Their returns and lengths join those of the current row."""
+        e, ev = self.episodes_done, self.config.eval_every
+        to_row = every - e % every
+        if ev > 0:
+            to_row = min(to_row, ev - e % ev)
+        # an episode takes at least one step; cap the per-call schedule arrays
+        n = min(to_row, episodes_left, steps_left, 1_000_000)
+        steps_before = self.steps_done
+        rets, lens = self._run_chunk(n, steps_left)
+        self._row_steps += self.steps_done - steps_before
+        if len(rets):
+            self._row_returns.append(np.asarray(rets, dtype=np.float64))
+            self._row_lengths.append(np.asarray(lens, dtype=np.int64))
+        return bool(len(rets))
+
+    def _rows_due(
+        self, ran: bool, every: int, last: bool, truth: GroundTruth | None
+    ) -> dict[str, Any]:
+        """The row due after a chunk: the training row on the grid (or the run's last,
+        partial interval's, when ``last``) and the periodic evaluation when that is due."""
+        e, ev = self.episodes_done, self.config.eval_every
+        row: dict[str, Any] = {}
+        if ran and (e % every == 0 or last):
+            row = self._train_row(truth)
+        if ran and ev > 0 and e % ev == 0:
+            res = self._periodic_eval()
+            row["eval/mean_return"] = res.mean_return
+            row["eval/std_return"] = res.std_return
+            if self.on_eval is not None:
+                self.on_eval(self.steps_done, res)
+        return row
+
+    def _learn_summary(
+        self, ep0: int, st0: int, seconds: float, last: dict[str, Any]
+    ) -> dict[str, Any]:
         steps = self.steps_done - st0
         summary: dict[str, Any] = {
             "episodes": self.episodes_done - ep0,
