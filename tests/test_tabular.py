@@ -385,3 +385,32 @@ def test_periodic_evaluation_logs_without_touching_training_streams(tmp_path):
     assert len(train_rows) == 100  # every 6 episodes; an evaluation between has a row of its own
     assert all(np.isfinite(r[sps]) and r[sps] > 0 for r in train_rows)
     assert all(np.isfinite(r["train/mean_q"]) for r in train_rows)
+
+
+def test_a_short_compiled_run_takes_a_few_kernel_calls_and_their_sizes_change_nothing():
+    # calls are sized from the time the last one took (numba cannot be interrupted, so a
+    # call must stay well under a second); a run of 300k steps on the maze takes
+    # milliseconds, and doubling from 16 episodes spent it in a dozen calls. However the
+    # episodes are cut into calls, the tables and counters are those of one call.
+    sizes: list[int] = []
+
+    def learner() -> QLearning:
+        agent = QLearning(make_env("markovrl/GridMaze-v0"), TabularConfig(alpha=0.1, gamma=0.9,
+                          epsilon=0.1, backend="compiled", log_every=10**9, seed=3))  # fmt: skip
+        return agent
+
+    a = learner()
+    chunk = a._compiled_chunk
+
+    def counted(n: int, max_steps: int):  # type: ignore[no-untyped-def]
+        sizes.append(n)
+        return chunk(n, max_steps)
+
+    a._compiled_chunk = counted  # type: ignore[method-assign]
+    a.learn(total_steps=300_000)
+    assert len(sizes) <= 4, sizes
+    b = learner()
+    b._call_episodes = 7  # another cut into calls, the same episodes
+    b.learn(total_steps=300_000)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.counts, b.counts)
+    assert (a.episodes_done, a.steps_done) == (b.episodes_done, b.steps_done)
