@@ -169,14 +169,14 @@ def test_short_run_beats_the_random_policy() -> None:
 
 
 @pytest.mark.slow
-def test_train_command_runs_the_preset(tmp_path: Path) -> None:
+def test_train_command_runs_the_preset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from markovrl.cli import main
 
     out = tmp_path / "run"
     argv = ["train", "dqn", "--env", ID, "--preset", "minatar", "--steps", "600"]
-    with pytest.warns(UserWarning, match="learning_starts 5000 is beyond the run of 600 steps"):
-        rc = main([*argv, "--quiet", "--out", str(out)])
+    rc = main([*argv, "--quiet", "--out", str(out)])
     assert rc == 0
+    assert "warning: learning_starts 5000 is beyond the run of 600 steps" in capsys.readouterr().err
     saved = tomllib.loads((out / "config.toml").read_text())
     assert saved["agent"]["network"] == "minatar_cnn"
     assert (out / "checkpoint").is_dir()
