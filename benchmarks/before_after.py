@@ -729,7 +729,9 @@ def main() -> None:
                 "after_args": bench.after_args,
                 "pairs": pairs,
                 "note": "; ".join(
-                    x for x in (bench.note, "full mode (no --quick)" * (bench.name in args.full)) if x
+                    x
+                    for x in (bench.note, "full mode (no --quick)" * (bench.name in args.full))
+                    if x
                 ),
                 "full": bench.name in args.full,
                 "runs": runs,

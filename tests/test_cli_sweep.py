@@ -246,7 +246,9 @@ def test_sigterm_stops_a_trial_with_a_checkpoint_and_resume_carries_it_on_bit_fo
     assert f"carry on with: markovrl sweep --resume {d}" in err
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] and 0 < summary["steps_done"] < 1_500_000
-    assert [t["status"] for t in json.loads((d / "sweep.json").read_text())["trials"]] == ["pending"]
+    assert [t["status"] for t in json.loads((d / "sweep.json").read_text())["trials"]] == [
+        "pending"
+    ]
 
     assert main(["sweep", "--resume", str(d), "--quiet", "--no-plot"]) == 0
     ref = tmp_path / "ref"
