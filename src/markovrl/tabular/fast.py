@@ -4,9 +4,9 @@
 ``v(s') = max_a' Q(s', a')``) is the definition. :func:`q_learning_episodes` here does the
 same draws and the same arithmetic with the loop laid out by hand for Q-learning only
 (the greedy action of the next state is known from the target's pass unless the update
-changed that row, and no branch for the other methods is left to fold), and runs
-measurably faster on markovrl's grids when the two are timed side by side, so
-:class:`markovrl.tabular.QLearning` runs it. ``tests/test_tabular.py`` checks that both
+changed that row, and no branch for the other methods is left to fold), and
+:class:`markovrl.tabular.QLearning` runs it; ``benchmarks/tabular.py`` times the two side
+by side (docs/benchmarks.md, section tabular). ``tests/test_tabular.py`` checks that both
 kernels leave the same tables, counts, returns, lengths and generator states on fixed
 inputs. It stays only while such a measurement shows it pays (at least 10%).
 """
