@@ -3,8 +3,9 @@
 Each named run folder (a batch of seeds, ``markovrl train ... --seeds``, stands for its
 seeds' runs) gives a row: seed, steps, the final and the best greedy evaluation. Below the
 table, the IQM, mean and median of each score with 95% stratified bootstrap intervals
-(Agarwal et al. 2021), for each algorithm's runs apart; ``--figure PATH`` also writes the performance profile (the fraction
-of runs above each return tau) as a PNG. The work is :mod:`markovrl.report`'s.
+(Agarwal et al. 2021), for each algorithm's runs apart; ``--figure PATH`` also writes the
+performance profile (the fraction of runs above each return tau) as a PNG. The work is
+:mod:`markovrl.report`'s.
 """
 
 from __future__ import annotations
