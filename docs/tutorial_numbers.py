@@ -198,3 +198,23 @@ def minatar_greedy_words(data: dict) -> str:
         if len(g) == 1 or round(g[0]) == round(g[-1])
         else f"{g[0]:.0f} to {g[-1]:.0f}"
     )
+
+
+MINATAR_5M_RESULTS = ROOT / "benchmarks" / "results" / "minatar_breakout_5m.json"
+
+
+def minatar_5m_words(data: dict) -> dict[str, str]:
+    """The figures of the tutorial's 5M-frame sentence, from that benchmark's JSON: the
+    training return at 5M frames, the curve's mean over its last 500k frames, the greedy
+    return and the hours the seed took."""
+    (run,) = data["runs"]
+    curve = run["curve"]
+    end = curve[-1]["frames"]
+    tail = [p["mean_return_100"] for p in curve if p["frames"] > end - 500_000]
+    return {
+        "seed": str(run["seed"]),
+        "at_end": f"{curve[-1]['mean_return_100']:.2f}",
+        "tail": f"{sum(tail) / len(tail):.2f}",
+        "greedy": f"{run['greedy_eval']['mean_return']:.1f}",
+        "hours": f"{run['command_seconds'] / 3600:.1f}",
+    }
