@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import sys
 import time
@@ -108,6 +109,51 @@ def test_ray_failing_trial_is_isolated(tmp_path: Path, ray_backend: RayBackend) 
         "c01-seed1": ("done", 1),
     }
     assert "simulated crash in c00-seed1" in state.trials[1]["error"]
+
+
+def test_stopping_a_ray_sweep_checkpoints_its_running_trial_which_carries_on_bit_for_bit(
+    tmp_path: Path, ray_backend: RayBackend
+) -> None:
+    # Ctrl-C on `markovrl sweep --backend ray` closes the backend with cancel: Ray cancels
+    # the running task without force, which reaches the trial's run engine as SIGINT, so it
+    # stops with a checkpoint (no kill); carried on, it ends as an uninterrupted trial does
+    from markovrl.checkpoint import load_checkpoint
+
+    spec = sw.sweep_from_mapping(
+        {
+            "algo": "q-learning",
+            "env": "markovrl/GridMaze-v0",
+            "steps": 1_500_000,
+            "eval_episodes": 3,
+            "seeds": [0],
+            "config": {"backend": "generic"},
+        }
+    )
+    state = sw.create_state(spec, tmp_path / "sw")
+    trial = sw.payload(spec, state.trials[0], state.directory)
+    backend = RayBackend(workers=1)  # joins the fixture's instance
+    fut = backend.submit(sw.run_trial, trial)
+    run_dir = Path(trial["run_dir"])
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not (run_dir / "metrics.csv").exists():
+        time.sleep(0.1)
+    time.sleep(1.0)  # inside the training loop
+    assert not fut.done()
+    backend.close(cancel=True)
+    out = fut.result(timeout=5)  # a killed task would raise here instead
+    assert not out["ok"] and "training was interrupted" in out["error"]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["interrupted"] and summary["signal"] == "SIGINT"
+    assert 0 < summary["steps_done"] < 1_500_000
+
+    carried = sw.run_trial(trial)  # what `--resume` runs: on from the checkpoint
+    assert carried["steps_done"] == 1_500_000 and not carried["interrupted"]
+    ref = sw.create_state(spec, tmp_path / "ref")
+    sw.run_trial(sw.payload(spec, ref.trials[0], ref.directory))
+    xa, sa = load_checkpoint(run_dir / "checkpoint")
+    xb, sb = load_checkpoint(tmp_path / "ref" / ref.trials[0]["run_dir"] / "checkpoint")
+    assert sa == sb and xa.keys() == xb.keys()
+    assert all(np.array_equal(xa[k], xb[k]) for k in xb)
 
 
 def test_an_address_that_does_not_answer_is_refused_within_seconds() -> None:

@@ -22,7 +22,7 @@ import signal
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -290,15 +290,25 @@ class RayBackend:
     def restart(self) -> None:  # Ray replaces dead workers itself
         pass
 
-    def close(self, cancel: bool = False) -> None:
+    def close(self, cancel: bool = False, grace: float = STOP_GRACE_S) -> None:
+        """Leave Ray (shutting it down if this backend started it); with ``cancel``, stop
+        the running trials first: ``ray.cancel`` without force reaches a running task as
+        SIGINT, on which the trial's run engine checkpoints and ends (a resumed sweep
+        carries it on), and any trial still running ``grace`` seconds later is killed."""
         if cancel:
-            for ref in list(self._refs.values()):
-                with contextlib.suppress(Exception):  # already finished
-                    self._ray.cancel(ref, force=True)
+            running = dict(self._refs)
+            self._cancel(running.values(), force=False)
+            wait([f for f in running if not f.done()], timeout=grace)
+            self._cancel([ref for f, ref in running.items() if not f.done()], force=True)
         self._refs.clear()
         if self._owns:
             self._ray.shutdown()
             self._owns = False
+
+    def _cancel(self, refs: Iterable[Any], force: bool) -> None:
+        for ref in refs:
+            with contextlib.suppress(Exception):  # finished meanwhile
+                self._ray.cancel(ref, force=force)
 
     def __enter__(self) -> RayBackend:
         return self
