@@ -14,6 +14,9 @@ actions, alternating, three pairs.
 
     .venv/bin/python -m benchmarks.minatar_breakout --seeds 0 1 2 --frames 5000000
 
+Seeds may also run as separate commands (``--seeds 1 --name PART``, one core each, side by
+side) and then be merged: ``--merge PART... --name minatar_breakout_5m``.
+
 Without arguments (as ``make bench`` runs it) it trains seed 0 for 100k frames, a quick
 run whose results are named ``minatar_breakout_100k``; a run of the paper's 5M frames
 writes ``minatar_breakout``. A figure of the curves goes beside the table (``.png``).
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -195,7 +199,23 @@ def main() -> None:
         default=None,
         help="only rewrite results/NAME.md and .png from results/NAME.json",
     )
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="NAME",
+        default=None,
+        help="only merge results/NAME.json files (seeds run apart) into results/<--name>.json",
+    )
+    ap.add_argument("--note", default=None, help="with --merge: how the seeds were run")
     args = ap.parse_args()
+    if args.merge is not None:
+        if args.name is None:
+            ap.error("--merge needs --name, the results to merge into")
+        data = merge(args.name, args.merge, args.note)
+        write_results(args.name, data, render(data))
+        plot_curves(args.name, data["runs"])
+        print(render(data))
+        return
     if args.render is not None:
         data = json.loads((RESULTS / f"{args.render}.json").read_text())
         data["settings"]["name"] = args.render
@@ -275,6 +295,57 @@ def _collect(
     }
 
 
+def merge(into: str, parts: list[str], note: str | None = None) -> dict[str, Any]:
+    """One results file of the seeds in ``results/<into>.json`` (if any) and each part's.
+
+    Seeds run as separate commands (each ``--seeds S --name PART``) come together here:
+    the runs sorted by seed, the loop's steps/s over every seed's stretches, the env
+    timings as the median of the parts' medians, each part's load average kept. A seed
+    found twice must be the same run, and a merged file keeps its parts' records, so
+    merging again changes nothing.
+    """
+    sources = ([into] if (RESULTS / f"{into}.json").exists() else []) + parts
+    datas = [json.loads((RESULTS / f"{n}.json").read_text()) for n in sources]
+    by_seed: dict[int, dict[str, Any]] = {}
+    records: dict[str, dict[str, Any]] = {}
+    for name, d in zip(sources, datas, strict=True):
+        for run in d["runs"]:
+            seen = by_seed.setdefault(run["seed"], run)
+            if seen != run:
+                raise SystemExit(f"seed {run['seed']} is in two different runs ({name})")
+        for rec in d.get("parts") or [
+            {
+                "name": name,
+                "seeds": d["settings"]["seeds"],
+                "env_steps_per_second": d["env_steps_per_second"],
+                "load_average": d["load_average"],
+            }
+        ]:
+            records.setdefault(rec["name"], rec)
+    frames = {d["settings"]["frames_per_seed"] for d in datas}
+    loops = {d["settings"].get("loop", "python") for d in datas}
+    if len(frames) != 1 or len(loops) != 1:
+        raise SystemExit(f"parts differ in frames {sorted(frames)} or loop {sorted(loops)}")
+    runs = [by_seed[k] for k in sorted(by_seed)]
+    env = [r["env_steps_per_second"] for r in records.values()]
+    first = datas[0]
+    return {
+        **{k: v for k, v in first.items() if k != "note"},
+        "settings": {**first["settings"], "seeds": sorted(by_seed), "name": into},
+        "env_steps_per_second": {
+            k: summary([e[k]["median"] for e in env]) for k in ("markovrl", "minatar")
+        }
+        | {"ratio_median": statistics.median(e["ratio_median"] for e in env)},
+        "training_loop_steps_per_second": summary(
+            [c["steps_per_second"] for r in runs for c in r["curve"][1:]]
+        ),
+        "runs": runs,
+        "load_average": "; ".join(f"{r['name']}: {r['load_average']}" for r in records.values()),
+        "parts": list(records.values()),
+        **({"note": note or first.get("note")} if note or first.get("note") else {}),
+    }
+
+
 def render(data: dict[str, Any]) -> str:
     """The markdown table of one run's results (also from a saved JSON)."""
     runs, st = data["runs"], data["settings"]
@@ -315,6 +386,10 @@ def render(data: dict[str, Any]) -> str:
     scope = f"{st['frames_per_seed']:,} frames per seed, seeds {', '.join(map(str, st['seeds']))}"
     if st["frames_per_seed"] < 5_000_000 or len(st["seeds"]) < 3:
         scope += " (a short run: the target, 3 seeds of the paper's 5M frames, was not run)"
+    else:
+        hours = sorted(r["command_seconds"] / 3600 for r in runs)
+        met = "met" if hours[-1] <= 0.75 else "MISSED"
+        scope += f"; {hours[0]:.1f} to {hours[-1]:.1f} hours a seed (target at most 45 min: {met})"
     if st.get("optimizer", "the preset's") != "the preset's":
         scope += f"; optimizer {st['optimizer']} in place of the preset's"
     if data.get("note"):
