@@ -203,18 +203,39 @@ def minatar_greedy_words(data: dict) -> str:
 MINATAR_5M_RESULTS = ROOT / "benchmarks" / "results" / "minatar_breakout_5m.json"
 
 
+def _and(xs: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
+
+
 def minatar_5m_words(data: dict) -> dict[str, str]:
-    """The figures of the tutorial's 5M-frame sentence, from that benchmark's JSON: the
-    training return at 5M frames, the curve's mean over its last 500k frames, the greedy
-    return and the hours the seed took."""
-    (run,) = data["runs"]
-    curve = run["curve"]
-    end = curve[-1]["frames"]
-    tail = [p["mean_return_100"] for p in curve if p["frames"] > end - 500_000]
+    """The tutorial's 5M-frame sentences, from that benchmark's JSON: per seed, the training
+    return at 5M frames, the curve's mean over its last 500k frames, the greedy return and
+    the hours the seed took; and the range the curves wander in from 1M frames on."""
+    runs = data["runs"]
+    at_end, tail, greedy, hours = [], [], [], []
+    for run in runs:
+        curve = run["curve"]
+        end = curve[-1]["frames"]
+        last = [p["mean_return_100"] for p in curve if p["frames"] > end - 500_000]
+        at_end.append(f"{curve[-1]['mean_return_100']:.2f}")
+        tail.append(f"{sum(last) / len(last):.2f}")
+        greedy.append(f"{run['greedy_eval']['mean_return']:.1f}")
+        hours.append(f"{run['command_seconds'] / 3600:.1f}")
+    later = [p["mean_return_100"] for r in runs for p in r["curve"] if p["frames"] >= 1_000_000]
+    one = len(runs) == 1
+    seeds = _and([str(r["seed"]) for r in runs])
     return {
-        "seed": str(run["seed"]),
-        "at_end": f"{curve[-1]['mean_return_100']:.2f}",
-        "tail": f"{sum(tail) / len(tail):.2f}",
-        "greedy": f"{run['greedy_eval']['mean_return']:.1f}",
-        "hours": f"{run['command_seconds'] / 3600:.1f}",
+        "sentence": (
+            f"{'Seed' if one else 'Seeds'} {seeds} carried on to the paper's 5M frames "
+            f"{'ends with a training return' if one else 'end with training returns'} of "
+            f"{_and(at_end)} (the paper's 10.0; {_and(tail)} averaged over "
+            f"{'the curve' if one else 'each curve'}'s last 500k frames) and "
+            f"{'a greedy return' if one else 'greedy returns'} of {_and(greedy)}, after "
+            f"{_and(hours)} hours"
+        ),
+        "wander": (
+            f"{'its moving average wanders' if one else 'their moving averages wander'} "
+            f"between {min(later):.1f} and {max(later):.1f}"
+        ),
     }

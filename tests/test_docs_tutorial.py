@@ -155,7 +155,7 @@ def test_minatar_ablation_figures_of_the_prose_are_the_runs() -> None:
 
 
 def test_minatar_5m_sentence_is_the_benchmarks_results() -> None:
-    """The sentence on the seed carried on to the paper's 5M frames quotes that run's JSON
+    """The sentences on the seeds carried on to the paper's 5M frames quote that run's JSON
     (benchmarks/results/minatar_breakout_5m.json)."""
     import json
 
@@ -163,13 +163,8 @@ def test_minatar_5m_sentence_is_the_benchmarks_results() -> None:
 
     data = json.loads(MINATAR_5M_RESULTS.read_text())
     assert data["settings"]["frames_per_seed"] == 5_000_000
+    assert all(r["curve"][-1]["frames"] == 5_000_000 for r in data["runs"])
     w = minatar_5m_words(data)
     words = " ".join(TEXT.split())
-    want = (
-        f"Seed {w['seed']} carried on to the paper's 5M frames ends with a training return of "
-        f"{w['at_end']} (the paper's 10.0; {w['tail']} averaged over the curve's last 500k "
-        f"frames) and a greedy return of {w['greedy']}, after {w['hours']} hours"
-    )
-    assert want in words
-    later = [p["mean_return_100"] for p in data["runs"][0]["curve"] if p["frames"] >= 1_000_000]
-    assert f"wanders between {min(later):.1f} and {max(later):.1f}" in words
+    assert w["sentence"] in words
+    assert f"From 1M frames on, {w['wander']}" in words
