@@ -168,3 +168,8 @@ def test_minatar_5m_sentence_is_the_benchmarks_results() -> None:
     words = " ".join(TEXT.split())
     assert w["sentence"] in words
     assert f"From 1M frames on, {w['wander']}" in words
+    # "mostly one or two below the paper's plateau": each curve's mean from 1M frames on
+    for run in data["runs"]:
+        later = [p["mean_return_100"] for p in run["curve"] if p["frames"] >= 1_000_000]
+        assert 1.0 <= 10.0 - sum(later) / len(later) <= 2.0, run["seed"]
+    assert "mostly one or two below the paper's plateau" in words
