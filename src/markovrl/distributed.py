@@ -42,8 +42,9 @@ __all__ = [
 INSTALL_HINT = "pip install 'markovrl[distributed]'"
 CONNECT_TIMEOUT_S = 2.0  # each of the two checks of a Ray address (HTTP/2, then the GCS)
 STOP_GRACE_S = 30.0
-"""How long a stopped sweep waits for its running trials to checkpoint and end (SIGTERM
-reaches a trial's run engine, which stops within about a second and saves its state)."""
+"""How long a stopped sweep waits for its running trials to checkpoint and end (the stop
+signal, SIGTERM on the local pool and SIGINT through Ray, reaches a trial's run engine,
+which stops within about a second and saves its state)."""
 
 
 def default_workers() -> int:
