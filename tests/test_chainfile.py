@@ -200,6 +200,64 @@ def test_matrix_errors_from_a_file_name_the_file(tmp_path: Path) -> None:
         MarkovChain.from_file(f)
 
 
+def test_a_labelled_table_as_pandas_writes_it_is_the_same_chain(tmp_path: Path) -> None:
+    """pandas' ``DataFrame.to_csv`` of P (an empty corner, each row led by its state)
+    reads as the plain matrix with those labels. The text's corrected chain has
+    pi_2 = pi_1 / 2 and pi_3 / 2 = pi_1 / 4 + (2/3) pi_2, so pi = (3/8, 3/16, 7/16)."""
+    rows = [["1/4", "1/2", "1/4"], ["1/3", "0", "2/3"], ["1/2", "0", "1/2"]]
+    plain = _write(
+        tmp_path, "plain.csv", "sun,rain,snow\n" + "".join(",".join(r) + "\n" for r in rows)
+    )
+    table = _write(
+        tmp_path,
+        "table.csv",
+        ",sun,rain,snow\n"
+        + "".join(
+            f"{s},{','.join(r)}\n" for s, r in zip(("sun", "rain", "snow"), rows, strict=True)
+        ),
+    )
+    p1, l1 = read_chain_file(plain)
+    p2, l2 = read_chain_file(table)
+    np.testing.assert_array_equal(p1, p2)
+    assert l1 == l2 == ["sun", "rain", "snow"]
+    pi = MarkovChain.from_file(table).stationary_distribution()
+    np.testing.assert_allclose(pi, [3 / 8, 3 / 16, 7 / 16], rtol=1e-14)
+    # integer states, as to_csv writes a default index: the corner says the rows are labelled
+    ints = _write(tmp_path, "ints.csv", ",0,1\n0,0.5,0.5\n1,0.2,0.8\n")
+    p3, l3 = read_chain_file(ints)
+    np.testing.assert_array_equal(p3, [[0.5, 0.5], [0.2, 0.8]])
+    assert l3 == [0, 1]
+    # a header whose corner says "from": the rows still begin with text
+    named = _write(tmp_path, "from.csv", "from,a,b\na,0.5,0.5\nb,0.2,0.8\n")
+    assert read_chain_file(named)[1] == ["a", "b"]
+
+
+def test_what_pandas_to_csv_writes_is_read_back(tmp_path: Path) -> None:
+    """A transition matrix kept as a pandas DataFrame (states as index and columns),
+    saved with ``to_csv``: the file markovrl reads is the same matrix, the same labels."""
+    pd = pytest.importorskip("pandas")
+    oz = MarkovChain.from_file(
+        Path(__file__).resolve().parents[1] / "examples" / "land_of_oz_chain.csv"
+    )
+    labels = list(oz.states)
+    f = tmp_path / "oz_table.csv"
+    pd.DataFrame(oz.P, index=labels, columns=labels).to_csv(f)
+    P, read = read_chain_file(f)
+    np.testing.assert_array_equal(P, oz.P)
+    assert read == labels == ["R", "N", "S"]
+
+
+def test_a_labelled_table_must_list_its_states_alike(tmp_path: Path) -> None:
+    f = _write(tmp_path, "swapped.csv", ",a,b\nb,0.5,0.5\na,0.2,0.8\n")
+    with pytest.raises(
+        ChainFileError, match=r"swapped.csv: row 1 is labelled 'b' but column 1 is 'a'"
+    ):
+        read_chain_file(f)
+    f = _write(tmp_path, "cell.csv", ",a,b\na,0.5,x\nb,0.2,0.8\n")  # the file's own column
+    with pytest.raises(ChainFileError, match=r"cell.csv: row 1, column 3: 'x' is not a number"):
+        read_chain_file(f)
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.text("0123456789.eE+-", min_size=1, max_size=12))
 def test_a_row_read_at_once_agrees_with_the_cell_grammar(cell: str) -> None:

@@ -15,9 +15,11 @@ the row, column or key.
 
 CSV: one row per line, numbers or fractions such as ``1/3``; lines starting with ``#``
 are comments, except ``# states: 1, 2, 3``, which labels the states (a first line of
-non-numeric cells, such as ``sun,rain``, does too). JSON: ``{"P": [[...]], "states":
-[...]}`` (``"Q"`` for a generator) or a bare list of rows; entries are numbers or
-fraction strings, labels are strings or integers.
+non-numeric cells, such as ``sun,rain``, does too). A labelled table, as pandas'
+``DataFrame.to_csv`` writes one (a header line with an empty corner cell, each row
+beginning with its state's label), is read too; its row labels must be its column
+labels. JSON: ``{"P": [[...]], "states": [...]}`` (``"Q"`` for a generator) or a bare
+list of rows; entries are numbers or fraction strings, labels are strings or integers.
 """
 
 from __future__ import annotations
@@ -265,6 +267,36 @@ def _lines(text: str) -> Iterator[str]:
         start = end
 
 
+def _is_header(cells: list[str]) -> bool:
+    """A first line of labels: no cell is a number (``sun,rain``), or its first cell is
+    empty (the corner of a labelled table, as pandas' ``DataFrame.to_csv`` writes it)."""
+    return not any(_is_number(c) for c in cells) or (len(cells) > 1 and cells[0] == "")
+
+
+def _labels_rows(header: list[str], first_row: list[str]) -> bool:
+    """Whether the rows of a table under ``header`` each begin with their state's label:
+    the header has a corner cell (empty) or a row begins with text, and the first row is
+    as long as the header."""
+    if len(first_row) != len(header) or len(header) < 2:
+        return False
+    return header[0] == "" or not _is_number(first_row[0])
+
+
+def _table_labels(header: list[str], row_labels: list[Any] | None, name: str) -> list[Any]:
+    """The states' labels from a header (and a labelled table's first column, which must
+    name the same states in the same order: the matrix is square in its states)."""
+    if row_labels is None:
+        return [label_from_text(c) for c in header]
+    columns = [label_from_text(c) for c in header[1:]]
+    for i, (r, c) in enumerate(zip(row_labels, columns, strict=False)):
+        if r != c:
+            raise ChainFileError(
+                f"{name}: row {i + 1} is labelled {r!r} but column {i + 1} is {c!r}: "
+                "the rows and the columns must list the same states in the same order"
+            )
+    return columns
+
+
 def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[Any] | None]:
     labels: list[Any] | None = None
 
@@ -284,15 +316,19 @@ def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[A
     n_cols = 0
     n_rows = 0
     reader = csv.reader(lines())
-    first = True
+    header: list[str] | None = None  # the first line, when it holds labels
+    row_labels: list[Any] | None = None  # a labelled table's first column
     try:
         for raw in reader:
             cells = [c.strip() for c in raw]
-            if first:
-                first = False
-                if not any(_is_number(c) for c in cells):
-                    labels = [label_from_text(c) for c in cells]
-                    continue
+            if n_rows == 0 and header is None and _is_header(cells):
+                header = cells
+                continue
+            if n_rows == 0 and header is not None and _labels_rows(header, cells):
+                row_labels = []
+            if row_labels is not None:
+                row_labels.append(label_from_text(cells[0]))
+                cells = cells[1:]
             if n_rows == 0:
                 n_cols = len(cells)
                 _square_limit(name, n_cols, max_cells)
@@ -308,8 +344,9 @@ def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[A
             n_rows += 1
             row = _plain_decimals(cells)
             if row is None:  # fractions, or a cell to refuse: cell by cell, with its place
+                first = 2 if row_labels is not None else 1  # the file's own column numbers
                 row = [
-                    parse_number(c, f"{name}: row {n_rows}, column {j + 1}")
+                    parse_number(c, f"{name}: row {n_rows}, column {j + first}")
                     for j, c in enumerate(cells)
                 ]
             values.extend(row)
@@ -317,6 +354,8 @@ def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[A
         raise ChainFileError(f"{name}: line {reader.line_num} is not CSV: {exc}") from None
     if n_rows == 0:
         raise ChainFileError(f"{name} holds no matrix rows")
+    if header is not None:
+        labels = _table_labels(header, row_labels, name)
     matrix = np.frombuffer(values, dtype=np.float64).reshape(n_rows, n_cols)
     return matrix, labels
 

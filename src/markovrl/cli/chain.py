@@ -40,7 +40,12 @@ def register(subparsers: Any) -> None:
         "With --generator the file is a continuous-time chain's generator Q (rows sum to 0). "
         "With no analysis flag, prints the matrix and the stationary distribution(s).",
     )
-    p.add_argument("file", metavar="FILE", help="CSV (fractions like 1/3 allowed) or JSON file")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        help="CSV (fractions like 1/3 allowed; the states named by a first line of labels, "
+        "or by the first column too, as pandas' to_csv writes a table) or JSON file",
+    )
     p.add_argument(
         "--states",
         nargs="+",
