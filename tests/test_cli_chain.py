@@ -52,6 +52,25 @@ def test_refusal_as_a_subprocess() -> None:
     assert "Traceback" not in proc.stderr
 
 
+def test_a_reader_that_leaves_early_ends_the_command_quietly() -> None:
+    """``markovrl chain FILE --walk N | head -1``: the pipe closes under a long walk's
+    output; the command ends as a Unix tool ended by SIGPIPE (status 141), no error line."""
+    script = Path(sys.executable).parent / "markovrl"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-c", _MAIN]
+    proc = subprocess.Popen(
+        [*cmd, "chain", CORRECTED, "--walk", "100000"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()  # what head does after its line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141
+    assert first.startswith(b"P (3 states")
+    assert err == ""
+
+
 def test_stationary_of_the_corrected_chain(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["chain", CORRECTED, "--stationary"]) == 0
     out = capsys.readouterr().out

@@ -141,10 +141,15 @@ def _run(args_list: list[str], debug: bool, packages: list[str]) -> int:
         if getattr(args, "func", None) is None:
             parser.print_help()
             return 0
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the handlers below
+        return status
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader left (`markovrl chain big.csv | head`): end quietly
+        _quiet_stdout()
+        return 141  # as the shell reports a command ended by SIGPIPE
     except Exception as exc:
         if debug:
             raise
@@ -158,6 +163,18 @@ def _run(args_list: list[str], debug: bool, packages: list[str]) -> int:
             file=sys.stderr,
         )
         return 1
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's last flush of what the
+    closed pipe could not take raises nothing more."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is no file (captured): nothing left to flush
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover
