@@ -225,6 +225,8 @@ def td_episodes(v_next, next_action_first, two_tables, tables, model, run):  # t
             coin = rng.random() if two_tables else 0.0  # double Q's: which table to update
             v, which = v_next(q, qb, s2, a2, m, g, eps, coin)
             target = r + (0.0 if term else gamma) * v
+            # the update, written out once per table: every way of folding the two into one
+            # (a helper, a table chosen by `which`) ran this loop markedly slower
             if which == 0:
                 if one_over_n:
                     counts[s, a] += 1
