@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from markovrl.runs import Run, read_metrics
@@ -32,3 +34,21 @@ def test_half_written_metrics_still_read(tmp_path):
     p = tmp_path / "r" / "metrics.csv"
     p.write_text(p.read_text() + "3,")
     assert [r["loss"] for r in read_metrics(p)] == [0.0, 1.0, 2.0]
+
+
+def test_a_run_folder_that_cannot_be_made_is_one_clear_error(tmp_path):
+    """A folder under ``/proc`` (which takes no new entries) or under a file: the error
+    names the folder and the reason, and nothing is left behind."""
+    import pytest
+
+    from markovrl.errors import ConfigError
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ConfigError, match=r"cannot create the run folder .*a-file/run: "):
+        Run(blocker / "run", tensorboard=False)
+    assert blocker.read_text() == "not a folder"
+    proc = Path("/proc/markovrl-run")
+    if Path("/proc/self").exists():
+        with pytest.raises(ConfigError, match=r"cannot create the run folder /proc/markovrl-run: "):
+            Run(proc, tensorboard=False)

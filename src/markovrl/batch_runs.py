@@ -26,7 +26,7 @@ from typing import Any
 from markovrl.config import SEED_MAX
 from markovrl.engine import CHECKPOINT_SECONDS, Budget, StopOnSignal, run_learner
 from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import Run, atomic_write_json
+from markovrl.runs import Run, atomic_write_json, make_folder
 
 __all__ = [
     "MAX_SEEDS",
@@ -186,7 +186,7 @@ def train_seeds(
     else:
         root = Path(out)
         _prepare_out(root, force)
-    root.mkdir(parents=True, exist_ok=True)
+    make_folder(root)
     record = {"algo": spec.info.name, "env": spec.env_id, "seeds": list(seeds)}
     atomic_write_json(root / SEEDS_FILE, record)
     runs = [start_run(sp, out=root / f"seed-{s}") for sp, s in zip(specs, seeds, strict=True)]

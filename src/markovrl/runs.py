@@ -25,7 +25,7 @@ from typing import Any
 
 import tomli_w
 
-from markovrl.errors import CheckpointError
+from markovrl.errors import CheckpointError, ConfigError
 from markovrl.events import EventWriter
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
     "atomic_write_text",
     "current_umask",
     "jsonable",
+    "make_folder",
     "progress",
     "read_metrics",
 ]
@@ -285,12 +286,24 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "run"
 
 
+def make_folder(path: Path, what: str = "run folder") -> None:
+    """Create the folder ``path`` (and its parents) that a command writes to; where it
+    cannot be made, one error naming ``what`` it is, the path and the reason."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigError(f"cannot create the {what} {path}: a file is in the way") from None
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError(f"cannot create the {what} {path}: {reason}") from None
+
+
 class Run:
     """A run directory: config, metrics, checkpoints, figures and summary in one place."""
 
     def __init__(self, path: Path, tensorboard: bool = True) -> None:
         self.path = path
-        self.path.mkdir(parents=True, exist_ok=True)
+        make_folder(self.path)
         self._tensorboard = tensorboard
         self._metrics: MetricsLogger | None = None
 

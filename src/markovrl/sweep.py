@@ -41,7 +41,7 @@ import numpy as np
 from markovrl.config import INT_MAX, SEED_MAX, load_toml
 from markovrl.envs.make import check_env_id, env_packages, import_env_package
 from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import atomic_write_bytes, atomic_write_json
+from markovrl.runs import atomic_write_bytes, atomic_write_json, make_folder
 
 __all__ = [
     "MAX_ATTEMPTS",
@@ -651,7 +651,7 @@ def create_state(spec: SweepSpec, directory: str | os.PathLike[str]) -> SweepSta
     state = SweepState(
         d, spec, expand(spec), created=_dt.datetime.now().isoformat(timespec="seconds")
     )
-    d.mkdir(parents=True, exist_ok=True)
+    make_folder(d, "sweep folder")
     state.save()
     return state
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.cli.helptext import plain_text
+from markovrl.runs import make_folder
 
 TEXT_MATRIX = "1/4,1/2,1/4\n1/3,0,2/3\n1/4,0,1/2\n"
 CORRECTED = "1/4,1/2,1/4\n1/3,0,2/3\n1/2,0,1/2\n"
@@ -51,7 +52,7 @@ def _step(title: str, argv: list[str]) -> int:
 def run(args: argparse.Namespace) -> int:
     keep = args.out is not None
     root = Path(args.out) if keep else Path(tempfile.mkdtemp(prefix="markovrl-demo-"))
-    root.mkdir(parents=True, exist_ok=True)
+    make_folder(root, "demo folder")
     (root / "text_chain.csv").write_text(TEXT_MATRIX)
     (root / "corrected_chain.csv").write_text(CORRECTED)
     steps: list[tuple[str, list[str], int]] = [

@@ -33,7 +33,7 @@ import numpy as np
 from markovrl.cli._common import bounded_int
 from markovrl.cli.helptext import plain_text
 from markovrl.errors import CheckpointError
-from markovrl.runs import Run, read_metrics
+from markovrl.runs import Run, make_folder, read_metrics
 
 #: Return columns, best first: an evaluation of the greedy policy beats training returns
 #: (the names of :data:`markovrl.runs.VOCABULARY`, then those of older runs).
@@ -228,7 +228,7 @@ def draw(
     figs: dict[Path, Any] = {}
     planned = [x for x in loaded if x[1].get("command") == "solve"]
     loaded = [x for x in loaded if x[1].get("command") != "solve"]
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, "figures folder")
     for run_dir, conf, rows in planned:
         name = "planning.png" if len(planned) == 1 else f"planning-{run_dir.path.name}.png"
         figs.update(_planning_figure(run_dir, conf, rows, out / name))
@@ -365,7 +365,7 @@ def _grid_figures(run_dir: Run, conf: dict[str, Any], out: Path) -> dict[Path, A
     shape = grid_shape(env)
     if shape is None or shape[0] * shape[1] != q.shape[0]:
         return {}
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, "figures folder")
     acts = np.argmax(q, axis=1)
     v = q.max(axis=1)
     marks = grid_labels(env, acts)
