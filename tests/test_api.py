@@ -100,6 +100,25 @@ def test_presets_are_loadable_in_python() -> None:
     assert "[env]" in markovrl.presets("nature").text()
 
 
+def test_a_table_answers_only_for_its_states() -> None:
+    """A tabular agent's state is a row of Q: an integer as Gymnasium's ``Discrete``
+    holds one (Python's, numpy's, a 0-d array) gives ``argmax_a Q(s, a)``; a float, a
+    string or ``None`` is refused by name, not rounded to some row."""
+    from markovrl import QLearning
+    from markovrl.errors import ValidationError
+
+    agent = QLearning("markovrl/GridMaze-v0", preset="gridmaze")
+    agent.q[3] = [0.0, 0.0, 5.0, 0.0]  # in state 3 the greedy action is 2
+    for s in (3, np.int64(3), np.array(3, dtype=np.int32)):
+        assert agent.predict(s, deterministic=True) == (2, None)
+    assert agent.predict(np.array([3, 3]), deterministic=True)[0].tolist() == [2, 2]
+    for bad in (2.5, 3.0, np.float32(3), "3", None):
+        with pytest.raises(ValidationError, match="is not a state of this table: .* 0..24"):
+            agent.predict(bad, deterministic=True)
+    with pytest.raises(ValidationError, match="state 25 is not in 0..24"):
+        agent.predict(25, deterministic=True)
+
+
 def test_dqn_predict_is_the_argmax_of_q_and_survives_save_load(tmp_path) -> None:
     from markovrl import DQN
 

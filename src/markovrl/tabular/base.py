@@ -279,11 +279,25 @@ class TabularLearner(Predictor):
             return self._acting[s]
         return list(self._table_for_acting()[s].tolist())
 
-    def act(self, obs: Any, explore: bool = False) -> int:
-        """The greedy action in state ``obs`` (epsilon-greedy with the current epsilon if ``explore``)."""
+    def _state_index(self, obs: Any) -> int:
+        """``obs`` as a row of the table: an integer (Python's, numpy's, or a 0-d integer
+        array, as Gymnasium's ``Discrete`` holds them) in ``0..n_states-1``."""
+        integral = isinstance(obs, (int, np.integer)) or (
+            isinstance(obs, np.ndarray) and obs.shape == () and np.issubdtype(obs.dtype, np.integer)
+        )
+        if not integral:
+            raise ValidationError(
+                f"state {obs!r} is not a state of this table: states are the integers "
+                f"0..{self.n_states - 1}"
+            )
         s = int(obs)
         if not 0 <= s < self.n_states:
             raise ValidationError(f"state {obs!r} is not in 0..{self.n_states - 1}")
+        return s
+
+    def act(self, obs: Any, explore: bool = False) -> int:
+        """The greedy action in state ``obs`` (epsilon-greedy with the current epsilon if ``explore``)."""
+        s = self._state_index(obs)
         if explore:
             return self.select_action(s, self.epsilon_at(self.episodes_done))
         return int(np.argmax(self._table_for_acting()[s]))
