@@ -113,9 +113,9 @@ def test_a_table_answers_only_for_its_states() -> None:
         assert agent.predict(s, deterministic=True) == (2, None)
     assert agent.predict(np.array([3, 3]), deterministic=True)[0].tolist() == [2, 2]
     for bad in (2.5, 3.0, np.float32(3), "3", None):
-        with pytest.raises(ValidationError, match="is not a state of this table: .* 0..24"):
+        with pytest.raises(ValidationError, match=r"is not a state of this table: .* 0\.\.24"):
             agent.predict(bad, deterministic=True)
-    with pytest.raises(ValidationError, match="state 25 is not in 0..24"):
+    with pytest.raises(ValidationError, match=r"state 25 is not in 0\.\.24"):
         agent.predict(25, deterministic=True)
 
 
