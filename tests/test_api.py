@@ -112,8 +112,11 @@ def test_a_table_answers_only_for_its_states() -> None:
     for s in (3, np.int64(3), np.array(3, dtype=np.int32)):
         assert agent.predict(s, deterministic=True) == (2, None)
     assert agent.predict(np.array([3, 3]), deterministic=True)[0].tolist() == [2, 2]
-    for bad in (2.5, 3.0, np.float32(3), "3", None):
+    for bad in (2.5, 3.0, np.float32(3)):
         with pytest.raises(ValidationError, match=r"is not a state of this table: .* 0\.\.24"):
+            agent.predict(bad, deterministic=True)
+    for bad in ("3", None):
+        with pytest.raises(ValidationError, match=r"is not numbers"):
             agent.predict(bad, deterministic=True)
     with pytest.raises(ValidationError, match=r"state 25 is not in 0\.\.24"):
         agent.predict(25, deterministic=True)
@@ -131,6 +134,21 @@ def test_dqn_predict_is_the_argmax_of_q_and_survives_save_load(tmp_path) -> None
     assert action == int(np.argmax(agent.q_values(obs)))
     batch, _ = agent.predict(np.stack([obs, obs]), deterministic=True)
     assert batch.tolist() == [action, action]
+    # an observation of another shape, or not numbers, is refused naming the shapes
+    from markovrl.errors import ValidationError
+
+    for bad, needle in (
+        (
+            np.zeros(5),
+            r"shape \(5,\) is neither one of .* shape \(4,\) nor a batch of them \(n, 4\)",
+        ),
+        (np.zeros((2, 5)), r"shape \(2, 5\)"),
+        (np.zeros((1, 2, 4)), r"shape \(1, 2, 4\)"),
+        ("x", r"observation 'x' is not numbers"),
+        (None, r"observation None is not numbers"),
+    ):
+        with pytest.raises(ValidationError, match=needle):
+            agent.predict(bad, deterministic=True)
     agent.save(tmp_path / "dqn")
     again = markovrl.load(tmp_path / "dqn")
     np.testing.assert_allclose(again.q_values(obs), agent.q_values(obs), rtol=1e-6)

@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from markovrl.errors import ValidationError
+
 if TYPE_CHECKING:
     from markovrl.runs import Run
 
@@ -119,13 +121,42 @@ class Predictor:
         deterministic: bool = False,
     ) -> tuple[Any, Any]:
         """``(action, None)``: the agent's action for ``observation`` (or a batch of them)."""
-        shape = getattr(getattr(self, "env", None), "observation_space", None)
-        shape = getattr(shape, "shape", None)
-        arr = np.asarray(observation)
-        if shape is not None and arr.ndim == len(shape) + 1:
-            actions = [self.act(o, explore=not deterministic) for o in arr]
+        space = getattr(getattr(self, "env", None), "observation_space", None)
+        if observation_is_batch(observation, getattr(space, "shape", None)):
+            actions = [self.act(o, explore=not deterministic) for o in np.asarray(observation)]
             return np.asarray(actions), None
         return self.act(observation, explore=not deterministic), None
+
+
+def observation_is_batch(observation: Any, shape: tuple[int, ...] | None) -> bool:
+    """Whether ``observation`` is a batch of observations of ``shape`` (one more leading
+    axis) rather than one; where it is neither, one error naming both shapes.
+
+    ``shape`` is the observation space's (``()`` for ``Discrete``; ``None`` for a space
+    without one, whose observations pass through unchecked). Observations are numbers.
+    """
+    if shape is None:
+        return False
+    arr = np.asarray(observation)
+    if arr.dtype.kind not in "biuf":
+        raise ValidationError(
+            f"observation {_short(observation)} is not numbers (the observation space's "
+            f"shape is {tuple(shape)})"
+        )
+    shape = tuple(shape)
+    if arr.shape == shape:
+        return False
+    if arr.ndim == len(shape) + 1 and arr.shape[1:] == shape:
+        return True
+    raise ValidationError(
+        f"an observation of shape {arr.shape} is neither one of the observation space's "
+        f"shape {shape} nor a batch of them {('n', *shape)}".replace("'n'", "n")
+    )
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def preset_settings(
@@ -225,8 +256,6 @@ def evaluate_policy_in_env(
     terminal state. ``success_rate`` counts episodes whose last ``info`` has a true
     ``is_success`` (``None`` when the env never reports it).
     """
-    from markovrl.errors import ValidationError
-
     if episodes < 1:
         raise ValidationError(f"episodes must be >= 1; got {episodes}")
     if max_episode_steps is not None and max_episode_steps < 1:
