@@ -256,3 +256,69 @@ def test_the_installed_command_runs() -> None:
     assert proc.returncode == 0, proc.stderr
     obj = json.loads(proc.stdout)
     assert obj["converged"] and len(obj["policy"]) == 16
+
+
+def test_eval_plays_a_solved_greedy_policy(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``markovrl eval`` of a ``solve --out`` run plays ``argmax_a Q*(s, a)``: on the
+    deterministic maze the text's optimal path (seven +1 steps, then +1000); on
+    FrozenLake the share of episodes that reach the goal within the 100-step limit is the
+    probability the model gives, computed exactly by stepping the distribution of states
+    under the policy 100 times."""
+    maze = tmp_path / "maze"
+    solve_json(capsys, "markovrl/GridMaze-v0", "--gamma", "0.9", "--out", str(maze))
+    assert main(["eval", str(maze), "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["mean_return"] == 1007.0 and obj["std_return"] == 0.0 and obj["mean_length"] == 8
+    assert obj["algo"] == "value-iteration" and obj["best"] is None  # auto: a small model
+    gif = tmp_path / "optimal.gif"
+    assert main(["eval", str(maze), "--episodes", "1", "--record", str(gif)]) == 0
+    assert "recorded 9 frames (8 steps, return 1007.00)" in capsys.readouterr().out
+    assert gif.stat().st_size > 0
+
+    lake = tmp_path / "lake"
+    solve_json(capsys, "FrozenLake-v1", "--gamma", "0.9", "--out", str(lake))
+    actions = load_checkpoint(lake / "checkpoint")[0]["actions"]
+    model = gym.make("FrozenLake-v1").unwrapped.P
+    dist = np.zeros(16)
+    dist[0] = 1.0
+    reached = 0.0
+    for _ in range(100):
+        nxt = np.zeros(16)
+        for s in np.flatnonzero(dist):
+            for p, s2, r, done in model[s][int(actions[s])]:
+                if done:
+                    reached += dist[s] * p * r  # r = 1 at the goal, 0 in a hole
+                else:
+                    nxt[s2] += dist[s] * p
+        dist = nxt
+    n = 2000
+    assert main(["eval", str(lake), "--episodes", str(n), "--json"]) == 0
+    played = json.loads(capsys.readouterr().out)
+    sd = np.sqrt(reached * (1 - reached) / n)
+    assert abs(played["mean_return"] - reached) < 4 * sd, (played["mean_return"], reached)
+    assert 0.5 < reached < 0.9  # a real test: neither always nor never
+
+
+def test_eval_of_a_solve_run_refuses_what_it_cannot_play(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_dir = tmp_path / "maze"
+    solve_json(capsys, "markovrl/GridMaze-v0", "--gamma", "0.9", "--out", str(run_dir))
+    conf = run_dir / "config.toml"
+    text = conf.read_text()
+    conf.write_text(text.replace('"markovrl/GridMaze-v0"', '"FrozenLake-v1"'))
+    assert main(["eval", str(run_dir)]) == 2
+    assert (
+        "'actions' must be 16 integers (one per state); got int64 (25,)" in capsys.readouterr().err
+    )
+    conf.write_text(text.replace('"markovrl/GridMaze-v0"', '"CartPole-v1"'))
+    assert main(["eval", str(run_dir)]) == 2
+    assert "has no discrete states and actions" in capsys.readouterr().err
+    uniform_run = tmp_path / "uniform"
+    solve_json(
+        capsys, "markovrl/GridMaze-v0", "--method", "evaluate-uniform", "--out", str(uniform_run)
+    )
+    assert main(["eval", str(uniform_run)]) == 2
+    assert "holds no greedy policy to play" in capsys.readouterr().err

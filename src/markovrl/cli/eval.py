@@ -1,7 +1,10 @@
 """``markovrl eval RUN_DIR``: evaluate a trained run's greedy policy (mean, std, success rate).
 
 A run that evaluated periodically keeps its best policy in ``best/``: that one is
-evaluated by default (and the output says so); ``--final`` picks the last checkpoint.
+evaluated by default (and the output says so); ``--final`` picks the last checkpoint. A
+``markovrl solve --out`` run is evaluated too: its greedy policy ``argmax_a Q*(s, a)``
+(text 2.3) played in the environment, the yardstick a learned policy's evaluation is
+read against.
 """
 
 from __future__ import annotations
@@ -25,9 +28,14 @@ def register(sub: Any) -> None:
         help="evaluate a trained run",
         description="Evaluate a trained run's greedy policy: the mean and standard deviation "
         "of the return and the success rate, over --episodes episodes. A run with periodic "
-        "evaluation is evaluated at its best checkpoint (best/) unless --final is given.",
+        "evaluation is evaluated at its best checkpoint (best/) unless --final is given. "
+        "A markovrl solve --out run is evaluated too: its optimal greedy policy, played.",
     )
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by markovrl train")
+    p.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a run directory written by markovrl train (or markovrl solve --out)",
+    )
     p.add_argument(
         "--episodes", type=bounded_int(1), default=10, help="greedy episodes to play (default: 10)"
     )
@@ -57,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--episodes must be >= 1; got {args.episodes}")
     run_dir = Run.open(args.run_dir)
     conf = run_dir.read_config()
+    if conf.get("command") == "solve":
+        return _run_solved(args, run_dir, conf)
     r = conf.get("run", {})
     if "algo" not in r or "env" not in r:
         raise CheckpointError(f"{args.run_dir}/config.toml has no [run] algo and env")
@@ -98,6 +108,96 @@ def run(args: argparse.Namespace) -> int:
             )
         print(f"{info.name} on {r['env']}: " + format_eval(result))
     if recording is not None and not args.json:
+        print(
+            f"recorded {recording.frames} frames ({recording.length} steps, return "
+            f"{recording.episode_return:.2f}) to {recording.path}"
+        )
+    return 0
+
+
+class _TablePolicy:
+    """A deterministic policy of a tabular model, ``actions[s]``, as an agent acts."""
+
+    def __init__(self, actions: Any) -> None:
+        self.actions = actions
+
+    def act(self, obs: Any, explore: bool = False) -> int:
+        return int(self.actions[int(obs)])
+
+
+def _solved_actions(run_dir: Run, conf: dict[str, Any], env: Any) -> Any:
+    """The greedy policy a solve run saved, checked against ``env``'s spaces."""
+    import numpy as np
+    from gymnasium import spaces
+
+    from markovrl.checkpoint import load_checkpoint
+
+    where = f"{run_dir.path}/{CHECKPOINT}"
+    if conf.get("method") == "evaluate-uniform":
+        raise ConfigError(
+            f"{run_dir.path} evaluated the uniform random policy; it holds no greedy policy "
+            "to play (solve with --method value-iteration or policy-iteration)"
+        )
+    arrays, _state = load_checkpoint(Path(run_dir.path) / CHECKPOINT)
+    actions = arrays.get("actions")
+    obs, act = env.observation_space, env.action_space
+    if not isinstance(obs, spaces.Discrete) or not isinstance(act, spaces.Discrete):
+        raise CheckpointError(
+            f"{where}: {conf.get('env_id')} has no discrete states and actions for the "
+            "saved table of actions"
+        )
+    n, m = int(obs.n), int(act.n)
+    if actions is None or actions.shape != (n,) or actions.dtype.kind not in "iu":
+        shown = "none" if actions is None else f"{actions.dtype} {actions.shape}"
+        raise CheckpointError(
+            f"{where}: 'actions' must be {n} integers (one per state); got {shown}"
+        )
+    if actions.size and not (0 <= int(actions.min()) and int(actions.max()) < m):
+        raise CheckpointError(f"{where}: 'actions' holds an action outside 0..{m - 1}")
+    return np.asarray(actions, dtype=np.int64)
+
+
+def _run_solved(args: argparse.Namespace, run_dir: Run, conf: dict[str, Any]) -> int:
+    """Play a ``markovrl solve --out`` run's greedy policy (``--final`` changes nothing:
+    planning keeps one policy)."""
+    from markovrl.agent import evaluate_policy_in_env
+    from markovrl.envs.make import parse_env_kwargs
+
+    env_id, kwargs = conf.get("env_id"), conf.get("env_kwargs") or None
+    if not isinstance(env_id, str) or not (kwargs is None or isinstance(kwargs, str)):
+        raise CheckpointError(f"{run_dir.path}/config.toml: env_id must be a string")
+    env_kwargs = parse_env_kwargs(kwargs)
+    render_env = None
+    if args.record:
+        from markovrl.record import prepare_recording
+
+        render_env = prepare_recording(args.record, env_id, env_kwargs)
+    env = make_env(env_id, **env_kwargs)
+    policy = _TablePolicy(_solved_actions(run_dir, conf, env))
+    result = evaluate_policy_in_env(env, policy.act, episodes=args.episodes, seed=args.seed)
+    env.close()
+    recording = None
+    if render_env is not None:
+        from markovrl.record import record_episode
+
+        recording = record_episode(policy, render_env, args.record, seed=args.seed)
+        render_env.close()
+    name = f"the greedy policy of {conf.get('method')} (gamma {conf.get('gamma')})"
+    if args.json:
+        print_json(
+            {
+                "run_dir": str(run_dir.path),
+                "algo": conf.get("method"),
+                "env": env_id,
+                "checkpoint": CHECKPOINT,
+                "best": None,
+                **result.as_dict(),
+                **({"recording": vars(recording)} if recording is not None else {}),
+            }
+        )
+        return 0
+    print(f"{name} on {env_id}: " + format_eval(result))
+    if recording is not None:
         print(
             f"recorded {recording.frames} frames ({recording.length} steps, return "
             f"{recording.episode_return:.2f}) to {recording.path}"
