@@ -136,3 +136,12 @@ def test_two_algorithms_are_reported_apart_never_pooled(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "dqn: final (2 runs" in out and "ppo: final (2 runs" in out
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+def test_runs_without_a_score_are_counted_in_words(tmp_path, capsys):
+    # three runs, one without a best evaluation (no periodic evaluation): "1 of 3 runs has"
+    paths = [_run(tmp_path / f"r{s}", "CartPole-v1", s, 100.0, b) for s, b in enumerate((None, 5.0, 6.0))]  # fmt: skip
+    assert main(["report", *map(str, paths)]) == 0
+    assert "best: 1 of 3 runs has no best evaluation" in capsys.readouterr().out
+    assert main(["report", *map(str, paths[:1]), str(_run(tmp_path / "r9", "CartPole-v1", 9, 1.0, None))]) == 0  # fmt: skip
+    assert "best: 2 of 2 runs have no best evaluation" in capsys.readouterr().out

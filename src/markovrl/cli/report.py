@@ -94,7 +94,10 @@ def run(args: argparse.Namespace) -> int:
         for which, v in st.items():
             if v is None:
                 missing = sum(s.score(which) is None for s in runs)  # type: ignore[arg-type]
-                print(f"{head}{which}: {missing} of {_runs(len(runs))} have no {which} evaluation")
+                verb = "has" if missing == 1 else "have"
+                print(
+                    f"{head}{which}: {missing} of {_runs(len(runs))} {verb} no {which} evaluation"
+                )
                 continue
             parts = "; ".join(f"{k} {i}" for k, i in v.items())
             print(f"{head}{which} ({_runs(len(runs))}, 95% stratified bootstrap{pooled}): {parts}")
