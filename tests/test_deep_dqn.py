@@ -168,6 +168,38 @@ def test_rigged_target_network_is_copied_every_c_updates() -> None:
     assert not leaves_equal(b.target_params, b.params)
 
 
+@pytest.mark.parametrize("tau", [1.0, 0.5])
+def test_theta_minus_follows_theta_at_every_c_th_update_only(tau: float) -> None:
+    """Counted in updates (MinAtar's DQN), theta- <- tau theta + (1 - tau) theta- at updates
+    C, 2C, ... and stays put at every other one (C = 3, seven updates of plain SGD)."""
+    import optax
+
+    from markovrl.deep import losses
+    from markovrl.deep.dqn import update_fn
+
+    def loss_fn(params, target, b, q_next):  # type: ignore[no-untyped-def]
+        err = params["w"] - b
+        return jnp.sum(err**2), err
+
+    one = jax.jit(
+        update_fn(
+            loss_fn, optax.sgd(0.1), lambda t, p: losses.polyak_update(t, p, tau), True, True, 3
+        )
+    )
+    b = jnp.array([1.0, -2.0])
+    params, target = {"w": jnp.zeros(2)}, {"w": jnp.array([5.0, 5.0])}
+    state = (params, target, optax.sgd(0.1).init(params), jnp.int32(0))
+    for n in range(1, 8):
+        before = np.asarray(state[1]["w"])
+        state, _ = one(state, (b, None))
+        theta, theta_minus = np.asarray(state[0]["w"]), np.asarray(state[1]["w"])
+        if n % 3 == 0:
+            np.testing.assert_array_equal(theta_minus, tau * theta + (1 - tau) * before)
+        else:
+            np.testing.assert_array_equal(theta_minus, before)
+    assert int(state[3]) == 7
+
+
 def test_without_target_network_the_target_is_theta() -> None:
     flat = {"exploration_initial_eps": 0.3, "exploration_final_eps": 0.3, "target_network": False}
     a = rigged(80, **flat)

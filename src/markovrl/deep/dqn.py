@@ -82,7 +82,6 @@ def update_fn(
 ) -> Callable[..., Any]:
     """One optimiser step on ``L(theta)``; every C updates (if counted so) ``theta- <- theta``."""
     import jax
-    import jax.numpy as jnp
     import optax
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
@@ -98,9 +97,8 @@ def update_fn(
         params = optax.apply_updates(params, updates)
         n = n + 1
         if target_network and per_update_target:
-            due = (n % interval) == 0
-            new_t = polyak(target, params)
-            target = jax.tree.map(lambda a, c: jnp.where(due, a, c), new_t, target)
+            due = (n % interval) == 0  # theta- <- theta only then: the other updates skip it
+            target = jax.lax.cond(due, polyak, lambda t, _p: t, target, params)
         return (params, target, opt_state, n), (loss, delta)
 
     return one_update
