@@ -70,11 +70,7 @@ def run(args: argparse.Namespace) -> int:
     r = conf.get("run", {})
     if "algo" not in r or "env" not in r:
         raise CheckpointError(f"{args.run_dir}/config.toml has no [run] algo and env")
-    render_env = None
-    if args.record:  # every check that can fail, before any evaluation work
-        from markovrl.record import prepare_recording
-
-        render_env = prepare_recording(args.record, r["env"], r.get("env_kwargs", {}))
+    render_env = _recorder(args, r["env"], r.get("env_kwargs", {}))
     info = get_algorithm(r["algo"])
     cls = info.load()
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
@@ -82,37 +78,69 @@ def run(args: argparse.Namespace) -> int:
     which = BEST if best is not None else CHECKPOINT
     agent = cls.load(Path(run_dir.path) / which, env=env)
     result = agent.evaluate(episodes=args.episodes, seed=args.seed)
-    recording = None
-    if render_env is not None:
-        from markovrl.record import record_episode
+    recording = _record(args, render_env, agent)
+    if best is not None and not args.json:
+        print(
+            f"evaluating {which}/, the best periodic evaluation (mean return "
+            f"{best['mean_return']:.2f} at step {best['step']}); --final for the last"
+        )
+    _report(args, run_dir, (info.name, info.name), r["env"], which, best, result, recording)
+    return 0
 
-        recording = record_episode(agent, render_env, args.record, seed=args.seed)
-        render_env.close()
+
+def _recorder(args: argparse.Namespace, env_id: str, env_kwargs: Any) -> Any:
+    """The env ``--record`` plays in (``None`` without it), made before any evaluation work,
+    so that every check that can fail runs first."""
+    if not args.record:
+        return None
+    from markovrl.record import prepare_recording
+
+    return prepare_recording(args.record, env_id, env_kwargs)
+
+
+def _record(args: argparse.Namespace, render_env: Any, agent: Any) -> Any:
+    """One greedy episode of ``agent`` (seed ``--seed``) into ``--record``'s file."""
+    if render_env is None:
+        return None
+    from markovrl.record import record_episode
+
+    recording = record_episode(agent, render_env, args.record, seed=args.seed)
+    render_env.close()
+    return recording
+
+
+def _report(
+    args: argparse.Namespace,
+    run_dir: Run,
+    names: tuple[str, str],
+    env_id: str,
+    which: str,
+    best: Any,
+    result: Any,
+    recording: Any,
+) -> None:
+    """Print one evaluation: a JSON object with ``--json``, else its line (``names``: the
+    algorithm's and the policy's) and the recording's."""
+    algo, policy = names
     if args.json:
         print_json(
             {
                 "run_dir": str(run_dir.path),
-                "algo": info.name,
-                "env": r["env"],
+                "algo": algo,
+                "env": env_id,
                 "checkpoint": which,
                 "best": best,
                 **result.as_dict(),
                 **({"recording": vars(recording)} if recording is not None else {}),
             }
         )
-    else:
-        if best is not None:
-            print(
-                f"evaluating {which}/, the best periodic evaluation (mean return "
-                f"{best['mean_return']:.2f} at step {best['step']}); --final for the last"
-            )
-        print(f"{info.name} on {r['env']}: " + format_eval(result))
-    if recording is not None and not args.json:
+        return
+    print(f"{policy} on {env_id}: " + format_eval(result))
+    if recording is not None:
         print(
             f"recorded {recording.frames} frames ({recording.length} steps, return "
             f"{recording.episode_return:.2f}) to {recording.path}"
         )
-    return 0
 
 
 class _TablePolicy:
@@ -167,39 +195,13 @@ def _run_solved(args: argparse.Namespace, run_dir: Run, conf: dict[str, Any]) ->
     if not isinstance(env_id, str) or not (kwargs is None or isinstance(kwargs, str)):
         raise CheckpointError(f"{run_dir.path}/config.toml: env_id must be a string")
     env_kwargs = parse_env_kwargs(kwargs)
-    render_env = None
-    if args.record:
-        from markovrl.record import prepare_recording
-
-        render_env = prepare_recording(args.record, env_id, env_kwargs)
+    render_env = _recorder(args, env_id, env_kwargs)
     env = make_env(env_id, **env_kwargs)
     policy = _TablePolicy(_solved_actions(run_dir, conf, env))
     result = evaluate_policy_in_env(env, policy.act, episodes=args.episodes, seed=args.seed)
     env.close()
-    recording = None
-    if render_env is not None:
-        from markovrl.record import record_episode
-
-        recording = record_episode(policy, render_env, args.record, seed=args.seed)
-        render_env.close()
-    name = f"the greedy policy of {conf.get('method')} (gamma {conf.get('gamma')})"
-    if args.json:
-        print_json(
-            {
-                "run_dir": str(run_dir.path),
-                "algo": conf.get("method"),
-                "env": env_id,
-                "checkpoint": CHECKPOINT,
-                "best": None,
-                **result.as_dict(),
-                **({"recording": vars(recording)} if recording is not None else {}),
-            }
-        )
-        return 0
-    print(f"{name} on {env_id}: " + format_eval(result))
-    if recording is not None:
-        print(
-            f"recorded {recording.frames} frames ({recording.length} steps, return "
-            f"{recording.episode_return:.2f}) to {recording.path}"
-        )
+    recording = _record(args, render_env, policy)
+    method = str(conf.get("method"))
+    name = f"the greedy policy of {method} (gamma {conf.get('gamma')})"
+    _report(args, run_dir, (method, name), env_id, CHECKPOINT, None, result, recording)
     return 0
