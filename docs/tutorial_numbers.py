@@ -201,6 +201,17 @@ def minatar_greedy_words(data: dict) -> str:
 
 
 MINATAR_5M_RESULTS = ROOT / "benchmarks" / "results" / "minatar_breakout_5m.json"
+MINATAR_ROOFLINE_RESULTS = ROOT / "benchmarks" / "results" / "minatar_roofline.json"
+
+
+def minatar_roofline_words(data: dict) -> str:
+    """The tutorial's sentence on what a 5M-frame seed's hours are spent on, from
+    ``benchmarks/minatar_roofline.py``'s JSON (the median round)."""
+    return (
+        f"one gradient step a frame, {data['update_flops'] / 1e6:.0f}M floating-point "
+        f"operations each, which this core runs at about {data['update_gflops']:.0f} GFLOP/s, "
+        f"so 5M frames of updates alone take about {data['minutes_at_update_rate']:.0f} minutes"
+    )
 
 
 def _and(xs: list[str]) -> str:

@@ -173,3 +173,16 @@ def test_minatar_5m_sentence_is_the_benchmarks_results() -> None:
         later = [p["mean_return_100"] for p in run["curve"] if p["frames"] >= 1_000_000]
         assert 1.0 <= 10.0 - sum(later) / len(later) <= 2.0, run["seed"]
     assert "mostly one or two below the paper's plateau" in words
+
+
+def test_minatar_roofline_sentence_is_the_benchmarks_results() -> None:
+    """Why a 5M-frame seed takes hours, quoted from benchmarks/results/minatar_roofline.json."""
+    import json
+
+    from docs.tutorial_numbers import MINATAR_ROOFLINE_RESULTS, minatar_roofline_words
+
+    data = json.loads(MINATAR_ROOFLINE_RESULTS.read_text())
+    assert minatar_roofline_words(data) in " ".join(TEXT.split())
+    # the minutes are the frames times the measured seconds of an update and an action
+    per_frame = data["update_seconds"] + data["action_seconds"]
+    assert data["minutes_at_update_rate"] == data["frames"] * per_frame / 60
