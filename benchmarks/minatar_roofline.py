@@ -7,10 +7,10 @@ on a minibatch of 32, the target network's forward pass on the next states, RMSP
 of one greedy action; the update is timed alone (compiled, steady state, one thread, 100
 updates a call carried through ``lax.scan`` as the compiled loop carries them), and so is
 a float32 matrix product of 1024x1024 matrices (XLA, one thread): the fastest this core
-runs XLA's arithmetic. From these, the minutes 5M frames take at the update's
-measured rate and, at the very best, at the matrix product's rate, beside the issue's
-target of 45 minutes a seed (1,852 frames a second). Threads: one (the two vCPUs of this
-machine behave as one physical core; see docs/benchmarks.md, minatar_breakout_5m).
+runs XLA's arithmetic. The three are timed in turn, round by round. From these, the
+minutes 5M frames take at the update's measured rate (the median round and the best)
+and, at the very best, at the matrix product's rate, beside the target of 45 minutes a
+seed (1,852 frames a second). Threads: one, as a MinAtar seed runs on one core.
 
     .venv/bin/python -m benchmarks.minatar_roofline [--quick]
 """

@@ -148,9 +148,10 @@ def observation_is_batch(observation: Any, shape: tuple[int, ...] | None) -> boo
         return False
     if arr.ndim == len(shape) + 1 and arr.shape[1:] == shape:
         return True
+    batch = "(" + ", ".join(["n", *map(str, shape)]) + ("," if not shape else "") + ")"
     raise ValidationError(
         f"an observation of shape {arr.shape} is neither one of the observation space's "
-        f"shape {shape} nor a batch of them {('n', *shape)}".replace("'n'", "n")
+        f"shape {shape} nor a batch of them {batch}"
     )
 
 
