@@ -51,7 +51,7 @@ import scipy.sparse.linalg as spla
 
 from markovrl.chainfile import read_chain_file
 from markovrl.errors import ChainFileError, IllConditioned, InvalidTransitionMatrix, ValidationError
-from markovrl.gth import gth_solve, gth_solve_banded, to_band
+from markovrl.gth import gth_solve, gth_solve_banded, markowitz_order, to_band
 
 __all__ = [
     "DENSE_RESULT_LIMIT",
@@ -320,6 +320,13 @@ STATIONARY_TOL = 1e-9
 """The largest ``||pi P - pi||_1`` a stationary distribution is returned with."""
 
 
+def _dense_in_order(coo: sp.coo_matrix, perm: np.ndarray) -> np.ndarray:
+    """``P[perm][:, perm]`` as a dense array, from ``P``'s triplets."""
+    at = np.empty_like(perm)
+    at[perm] = np.arange(perm.size)
+    return sp.coo_matrix((coo.data, (at[coo.row], at[coo.col])), shape=coo.shape).toarray()
+
+
 def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.ndarray:
     """The stationary distribution of an irreducible (sub)chain ``Pc``, normalised.
 
@@ -365,8 +372,9 @@ def _stationary_of_class(Pc: sp.csr_matrix, tol: float = STATIONARY_TOL) -> np.n
         method = "GTH elimination" if dense else f"banded GTH elimination (band width {width})"
         pi = np.empty(m)
         try:
-            if dense:
-                pi[perm] = gth_solve(Pc[perm][:, perm].toarray())
+            if dense:  # in an order that keeps a sparse class sparse as long as it can
+                perm, core = markowitz_order(Pc)
+                pi[perm] = gth_solve(_dense_in_order(coo, perm), core, overwrite_a=True)
             else:
                 pi[perm] = gth_solve_banded(to_band(Pc[perm][:, perm], width), width)
         except InvalidTransitionMatrix:  # a censored rate underflowed to 0 in this order
