@@ -71,6 +71,28 @@ def test_a_reader_that_leaves_early_ends_the_command_quietly() -> None:
     assert err == ""
 
 
+def test_stationary_names_the_transient_states_it_gives_no_mass(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # state a is left at once and never re-entered: pi = (0, 1/2, 1/2), and the output
+    # says where the missing mass went rather than leave pi(a) out without a word
+    f = tmp_path / "leave.csv"
+    f.write_text("a,b,c\n0,1,0\n0,1/2,1/2\n0,1/2,1/2\n")
+    assert main(["chain", str(f), "--stationary"]) == 0
+    out = capsys.readouterr().out
+    assert "pi(b) = 0.5  pi(c) = 0.5" in out and "pi(a)" not in out
+    assert "pi = 0 on the transient state a" in out
+    # gambler's ruin: two absorbing classes, each with its own pi; both leave 1 and 2 empty
+    f.write_text("1,0,0,0\n1/2,0,1/2,0\n0,1/2,0,1/2\n0,0,0,1\n")
+    assert main(["chain", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "one per recurrent class" in out
+    assert "pi = 0 on the 2 transient states: 1, 2" in out
+    # an irreducible chain has no such line
+    assert main(["chain", CORRECTED]) == 0
+    assert "transient" not in capsys.readouterr().out
+
+
 def test_stationary_of_the_corrected_chain(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["chain", CORRECTED, "--stationary"]) == 0
     out = capsys.readouterr().out

@@ -317,6 +317,15 @@ def _stationary(
             + "  ".join(f"pi({chain.states[i]}) = {pi[i]:.6g}" for i in shown)
             + ("  ..." if len(c.indices) > _SHOW_LIMIT else "")
         )
+    recurrent = {i for c in rec for i in c.indices}
+    transient = [chain.states[i] for i in range(chain.n_states) if i not in recurrent]
+    if transient:  # a stationary distribution puts no mass on a transient state
+        named = ", ".join(str(s) for s in transient[:_SHOW_LIMIT])
+        more = ", ..." if len(transient) > _SHOW_LIMIT else ""
+        if len(transient) == 1:
+            out.append(f"  pi = 0 on the transient state {named}")
+        else:
+            out.append(f"  pi = 0 on the {len(transient)} transient states: {named}{more}")
 
 
 def _classify(chain: MarkovChain, result: dict[str, Any], out: list[str]) -> None:
