@@ -92,6 +92,27 @@ def test_markowitz_order_accepts_sparse_input() -> None:
     perm_d, dense_d = markowitz_order(A)
     perm_s, dense_s = markowitz_order(sp.csr_matrix(A))
     assert perm_d.tolist() == perm_s.tolist() and dense_d == dense_s
+    # stored zeros and duplicate triplets are the same pattern, and the input is left as
+    # is: a star (hub last) with a stored zero from leaf 0 to leaf 1 and leaf 0's rate to
+    # the hub split in two (a stored zero counted as a rate would put leaf 2 first)
+    n = 20
+    star = np.zeros((n, n))
+    star[:-1, -1] = 1.0
+    star[-1, :-1] = 1.0 / (n - 1)
+    C = sp.csr_matrix(star)
+    indptr = C.indptr + 2
+    indptr[0] = 0
+    indices = np.r_[1, n - 1, C.indices]
+    data = np.r_[0.0, 0.5, C.data]
+    data[2] = 0.5
+    messy = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    assert not messy.has_canonical_format and np.allclose(messy.toarray(), star)
+    kept = messy.copy()
+    perm_m, dense_m = markowitz_order(messy)
+    perm_d, dense_d = markowitz_order(star)
+    assert perm_d[-1] == 0  # leaf 0 is censored first
+    assert perm_m.tolist() == perm_d.tolist() and dense_m == dense_d
+    assert messy.nnz == kept.nnz and np.array_equal(messy.data, kept.data)
 
 
 @pytest.mark.parametrize("n", [50, 3 * _PANEL + 5])

@@ -240,15 +240,13 @@ def _markowitz(
     into = np.zeros((n, n), dtype=np.bool_)
     n_out = np.zeros(n, dtype=np.int64)
     n_in = np.zeros(n, dtype=np.int64)
-    edges = 0
-    for i in range(n):
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j != i and not out_of[i, j]:
+    for i in range(n):  # the rates of a canonical CSR matrix: each (i, j) once
+        for j in indices[indptr[i] : indptr[i + 1]]:
+            if j != i:
                 out_of[i, j] = into[j, i] = True
                 n_out[i] += 1
                 n_in[j] += 1
-                edges += 1
+    edges = n_out.sum()
     alive = np.ones(n, dtype=np.bool_)
     order = np.empty(n, dtype=np.int64)
     succ = np.empty(n, dtype=np.int64)
@@ -303,7 +301,9 @@ def markowitz_order(A: object) -> tuple[np.ndarray, int]:
     """
     import scipy.sparse as sp
 
-    C = sp.csr_matrix(A)
+    C = sp.csr_matrix(A, copy=True)  # its stored zeros and duplicates go, not the caller's
+    C.sum_duplicates()
+    C.eliminate_zeros()
     n = C.shape[0]
     order, dense = _markowitz(C.indptr.astype(np.int64), C.indices.astype(np.int64), n, _DENSE_AT)
     return np.ascontiguousarray(order[::-1]), int(dense)
