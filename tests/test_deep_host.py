@@ -191,3 +191,20 @@ def test_the_mode_runs_no_critic_layers_and_equals_the_forward_pass_bit_for_bit(
     out, _ = host.forward(obs)
     want = np.argmax(out, axis=1) if discrete else out
     assert np.array_equal(host.mode(obs), want)
+
+
+@pytest.mark.parametrize(("shared", "activation"), [(False, "tanh"), (True, "relu")])
+def test_the_compiled_mode_of_a_few_rows_is_the_logits_argmax(
+    shared: bool, activation: str
+) -> None:
+    # greedy evaluation asks for one row at a time: the compiled argmax must pick the
+    # action the logits of the numpy forward pass pick, row by row and in a batch of 4
+    net, params = _net(True, shared, activation, action_dim=3)
+    obs = np.random.default_rng(6).normal(size=(200, 5)).astype(np.float32)
+    host = HostActorCritic(net, params)
+    want = np.argmax(host.forward(obs)[0], axis=1)
+    assert len(set(want.tolist())) == 3  # every action is somebody's mode
+    one_by_one = [int(host.mode(obs[i : i + 1])[0]) for i in range(len(obs))]
+    assert one_by_one == want.tolist()
+    fours = np.concatenate([host.mode(obs[i : i + 4]) for i in range(0, len(obs), 4)])
+    assert fours.tolist() == want.tolist()

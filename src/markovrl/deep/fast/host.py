@@ -136,6 +136,7 @@ class HostActorCritic:
         self.v_head = (np.asarray(p["v_head"]["kernel"]), np.asarray(p["v_head"]["bias"]))
         self.log_std = None if self.discrete else np.asarray(p["log_std"], np.float32)
         self._joint: Layers | None = None  # [(actor | critic) first layer]
+        self._mode_packed: tuple[np.ndarray, np.ndarray] | None = None
         self._split = 0
         if self.critic is not None:
             (wa, ba), (wc, bc) = self.actor[0], self.critic[0]
@@ -201,6 +202,12 @@ class HostActorCritic:
 
     def mode(self, obs: np.ndarray) -> np.ndarray:
         """The greedy action: argmax of the logits, or the Gaussian's mean (the critic's
-        own layers are not run: the same numbers as :meth:`forward`'s, for less work)."""
-        out = _affine(self.pi_head, self._torsos(obs, critic=False)[0])
-        return np.argmax(out, axis=1) if self.discrete else out
+        own layers are not run). A few rows of discrete logits go through DQN's compiled
+        argmax (:func:`mlp_argmax`): one call where numpy takes eight, each row summed in
+        the order a row-by-row product takes, whatever the batch."""
+        if not self.discrete:
+            return _affine(self.pi_head, self._torsos(obs, critic=False)[0])
+        layers = [*self.actor, self.pi_head]
+        if self._mode_packed is None:
+            self._mode_packed = pack_layers(layers)
+        return mlp_argmax(layers, obs, self._mode_packed, self.activation)
