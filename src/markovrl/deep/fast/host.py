@@ -32,6 +32,7 @@ __all__ = [
 #: batches of at most this many rows take their greedy action from the compiled kernel
 #: (:mod:`markovrl.deep.fast.host_kernels`); on more rows numpy's matrix products win.
 COMPILED_ROWS = 4
+_argmax_kernel: Any = None
 
 Layers = list[tuple[np.ndarray, np.ndarray]]
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -102,10 +103,15 @@ def mlp_argmax(
     (integer one-hot indices, larger batches) through :func:`mlp_forward`.
     """
     if packed is not None and x.shape[0] <= COMPILED_ROWS and x.dtype.kind == "f":
-        from markovrl.deep.fast.host_kernels import mlp_argmax as kernel
+        global _argmax_kernel
+        if _argmax_kernel is None:  # numba's, loaded at the first greedy action
+            from markovrl.deep.fast.host_kernels import mlp_argmax as kernel
 
-        x2 = x.reshape(x.shape[0], -1) if x.ndim != 2 else x
-        return kernel(x2.astype(np.float32, copy=False), packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
+            _argmax_kernel = kernel
+        x2 = x if x.ndim == 2 else x.reshape(x.shape[0], -1)
+        if x2.dtype != np.float32:
+            x2 = x2.astype(np.float32)
+        return _argmax_kernel(x2, packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
     return mlp_forward(layers, x, activation, last_activation=False).argmax(axis=-1)  # type: ignore[no-any-return]
 
 
