@@ -309,10 +309,11 @@ def _solve_sparse(Ms: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
     return out.reshape(b.shape)
 
 
-# GTH on the dense class when it has at most this many states (n^3/3 work) and a banded
-# GTH is no cheaper; banded GTH while its n w^2 work and n w memory stay below these; the
-# rest (large classes of wide band: random graphs, where Krylov methods take a few dozen
-# sparse products) by Krylov, then sparse LU.
+# GTH on the dense class when it has at most this many states and a banded GTH is no
+# cheaper (n^3/3 work at most: in Markowitz's order a sparse class censors many of its
+# states one by one before the rest turns dense); banded GTH while its n w^2 work and n w
+# memory stay below these; the rest (large classes of wide band: random graphs, where
+# Krylov methods take a few dozen sparse products) by Krylov, then sparse LU.
 _GTH_DENSE_LIMIT = 1000
 _GTH_BAND_WORK = 2_000_000_000
 _GTH_BAND_CELLS = 50_000_000
