@@ -136,10 +136,13 @@ def test_overwrite_a_works_in_place_only_when_asked() -> None:
     assert np.array_equal(A, keep)
     np.testing.assert_array_equal(gth_solve(A, overwrite_a=True), pi)
     assert not np.array_equal(A, keep)  # the censored chain is left in A
-    # an integer or Fortran-ordered matrix is copied whatever the flag says
+    # a Fortran-ordered or read-only matrix is copied whatever the flag says
     F = np.asfortranarray(keep)
     np.testing.assert_array_equal(gth_solve(F, overwrite_a=True), pi)
     assert np.array_equal(F, keep)
+    frozen = keep.copy()
+    frozen.flags.writeable = False
+    np.testing.assert_array_equal(gth_solve(frozen, overwrite_a=True), pi)
 
 
 def test_markov_chain_stationary_distribution_is_the_plain_eliminations() -> None:

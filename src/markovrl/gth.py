@@ -67,7 +67,8 @@ _DENSE_AT = 0.3
 
 def _checked(A: np.ndarray, overwrite: bool = False) -> np.ndarray:
     ours = overwrite and isinstance(A, np.ndarray) and A.dtype == np.float64
-    M = A if ours and A.flags.c_contiguous else np.array(A, dtype=np.float64, copy=True)
+    ours = ours and A.flags.c_contiguous and A.flags.writeable
+    M = A if ours else np.array(A, dtype=np.float64, copy=True)
     if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
         raise InvalidTransitionMatrix(f"GTH needs a non-empty square matrix; got {M.shape}")
     return M
@@ -211,7 +212,7 @@ def gth_solve(A: np.ndarray, dense: int | None = None, overwrite_a: bool = False
 
     States ``dense`` and beyond (none by default) are censored first, one at a time,
     skipping zeros: the order :func:`markowitz_order` returns keeps them sparse. The
-    first ``dense`` states are censored in panels. With ``overwrite_a`` a float64
+    first ``dense`` states are censored in panels. With ``overwrite_a`` a writeable float64
     C-ordered ``A`` is worked on in place (as scipy.linalg's flag of that name).
 
     >>> gth_solve(np.array([[0.0, 1.0], [1e-20, 1.0]])).tolist()  # pi_0 = 1e-20 pi_1
