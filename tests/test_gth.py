@@ -87,6 +87,12 @@ def test_markowitz_order_keeps_a_star_sparse() -> None:
     assert perm.tolist() == [0, 1, 2, 3, 4] and dense == 5
 
 
+def test_markowitz_order_refuses_what_is_not_a_square_matrix() -> None:
+    for bad in (np.ones((3, 5)), np.ones(3), sp.csr_matrix(np.ones((2, 4)))):
+        with pytest.raises(InvalidTransitionMatrix, match="square matrix"):
+            markowitz_order(bad)
+
+
 def test_markowitz_order_accepts_sparse_input() -> None:
     A = _random_chain(120, 0.02, 4)
     perm_d, dense_d = markowitz_order(A)

@@ -38,6 +38,8 @@ formed, and the accuracy argument above still holds.
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import numpy as np
 import scipy.linalg as sla
 from numba import njit
@@ -302,6 +304,9 @@ def markowitz_order(A: object) -> tuple[np.ndarray, int]:
     """
     import scipy.sparse as sp
 
+    shape = np.shape(cast(Any, A))  # a scipy matrix's own shape, or an array's
+    if len(shape) != 2 or shape[0] != shape[1]:
+        raise InvalidTransitionMatrix(f"an elimination order needs a square matrix; got {shape}")
     C = sp.csr_matrix(A, copy=True)  # its stored zeros and duplicates go, not the caller's
     C.sum_duplicates()
     C.eliminate_zeros()
