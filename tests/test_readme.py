@@ -67,6 +67,23 @@ def test_readme_dqn_command_delivers_what_it_says(tmp_path, monkeypatch, capsys)
     assert f"mean return {claimed} " in out and "over 10 episodes" in out
 
 
+def test_readme_absorbing_chain_row_prints_what_it_says(monkeypatch, capsys) -> None:
+    # the ladder's drunkard's-walk row, run as written from the repository root
+    import shlex
+
+    from markovrl.cli import main
+
+    row = next(ln for ln in README.read_text(encoding="utf-8").splitlines() if "drunkards" in ln)
+    (command,) = re.findall(r"`(markovrl [^`]+)`", row)
+    monkeypatch.chdir(README.parent)
+    assert main(shlex.split(command)[1:]) == 0
+    out = capsys.readouterr().out
+    assert "one per recurrent class" in out and "pi(0) = 1" in out and "pi(4) = 1" in out
+    assert "pi = 0 on the 3 transient states: 1, 2, 3" in out  # none on the corners between
+    assert "t(1) = 3  t(2) = 4  t(3) = 3" in out  # when the walk ends
+    assert "absorption probabilities" in out  # and where
+
+
 def test_readme_seeds_claim_is_the_benchmarks() -> None:
     """ "ten DQN seeds ... train five times faster than SBX trains them one after another,
     and end exactly as each seed trained alone": benchmarks/results/seeds_cartpole_dqn.json."""
