@@ -135,6 +135,18 @@ def test_a_reducible_chain_is_refused_whichever_path_finds_it(n: int) -> None:
         gth_solve(A[perm][:, perm], dense)
 
 
+def test_a_sparse_matrix_is_solved_as_its_dense_copy() -> None:
+    A = _random_chain(250, 0.02, 9)
+    C = sp.csr_matrix(A)
+    np.testing.assert_array_equal(gth_solve(C), gth_solve(A))
+    np.testing.assert_array_equal(gth_solve_reference(C), gth_solve_reference(A))
+    perm, dense = markowitz_order(C)
+    pi = np.empty(250)
+    pi[perm] = gth_solve(C[perm][:, perm], dense, overwrite_a=True)  # as the docstring says
+    np.testing.assert_allclose(pi, gth_solve_reference(A), rtol=1e-13)
+    assert np.array_equal(C.toarray(), A)  # overwrite_a worked on the copy, not on C
+
+
 def test_overwrite_a_works_in_place_only_when_asked() -> None:
     A = _random_chain(250, 0.1, 7)
     keep = A.copy()

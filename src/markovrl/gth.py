@@ -67,7 +67,11 @@ _PANEL = 96
 _DENSE_AT = 0.3
 
 
-def _checked(A: np.ndarray, overwrite: bool = False) -> np.ndarray:
+def _checked(A: Any, overwrite: bool = False) -> np.ndarray:
+    import scipy.sparse as sp
+
+    if sp.issparse(A):  # GTH fills the matrix in: it works on a dense copy
+        return _checked(A.toarray(), overwrite=True)
     ours = overwrite and isinstance(A, np.ndarray) and A.dtype == np.float64
     ours = ours and A.flags.c_contiguous and A.flags.writeable
     M = A if ours else np.array(A, dtype=np.float64, copy=True)
@@ -86,8 +90,8 @@ def _reducible(k: int) -> InvalidTransitionMatrix:
 def gth_solve_reference(A: np.ndarray) -> np.ndarray:
     """The stationary distribution of the irreducible chain with off-diagonal rates ``A``.
 
-    ``A`` is a transition matrix or a generator (only its off-diagonal entries are read).
-    Plain numpy, one rank-one update per eliminated state.
+    ``A`` is a transition matrix or a generator (only its off-diagonal entries are read),
+    dense or scipy sparse. Plain numpy, one rank-one update per eliminated state.
 
     >>> gth_solve_reference(np.array([[0.4, 0.6], [0.2, 0.8]])).round(15).tolist()
     [0.25, 0.75]
