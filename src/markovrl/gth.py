@@ -87,7 +87,7 @@ def _reducible(k: int) -> InvalidTransitionMatrix:
     )
 
 
-def gth_solve_reference(A: np.ndarray) -> np.ndarray:
+def gth_solve_reference(A: Any) -> np.ndarray:
     """The stationary distribution of the irreducible chain with off-diagonal rates ``A``.
 
     ``A`` is a transition matrix or a generator (only its off-diagonal entries are read),
@@ -213,7 +213,7 @@ def _back_substitute(M: np.ndarray, x: np.ndarray) -> None:  # pragma: no cover 
                 x[i] *= _SMALL
 
 
-def gth_solve(A: np.ndarray, dense: int | None = None, overwrite_a: bool = False) -> np.ndarray:
+def gth_solve(A: Any, dense: int | None = None, overwrite_a: bool = False) -> np.ndarray:
     """:func:`gth_solve_reference`, compiled: the stationary distribution of ``A``.
 
     States ``dense`` and beyond (none by default) are censored first, one at a time,
