@@ -180,13 +180,15 @@ class StepCollector:
         rewards = np.empty(n, dtype=np.float32)
         terms = np.empty(n, dtype=bool)
         truncs = np.empty(n, dtype=bool)
+        ended: list[int] = []
         for i, env in enumerate(self.envs):
             o2, r, te, tr, _ = env.step(actions[i])
             next_obs[i], rewards[i], terms[i], truncs[i] = o2, r, te, tr
             self.episode_return[i] += r
             self.episode_length[i] += 1
+            if te or tr:
+                ended.append(i)
         self.obs = next_obs
-        ended = np.flatnonzero(terms | truncs).tolist()
         if ended:  # s_0 of the next episode replaces s' in obs, never in the transitions
             self.obs = next_obs.copy()
             for i in ended:
