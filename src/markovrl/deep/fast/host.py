@@ -142,7 +142,8 @@ class HostActorCritic:
         self.v_head = (np.asarray(p["v_head"]["kernel"]), np.asarray(p["v_head"]["bias"]))
         self.log_std = None if self.discrete else np.asarray(p["log_std"], np.float32)
         self._joint: Layers | None = None  # [(actor | critic) first layer]
-        self._mode_packed: tuple[np.ndarray, np.ndarray] | None = None
+        # the actor's layers and pi head, and their packed copy: made at the first mode()
+        self._mode_layers: tuple[Layers, tuple[np.ndarray, np.ndarray]] | None = None
         self._split = 0
         if self.critic is not None:
             (wa, ba), (wc, bc) = self.actor[0], self.critic[0]
@@ -213,7 +214,8 @@ class HostActorCritic:
         the order a row-by-row product takes, whatever the batch."""
         if not self.discrete:
             return _affine(self.pi_head, self._torsos(obs, critic=False)[0])
-        layers = [*self.actor, self.pi_head]
-        if self._mode_packed is None:
-            self._mode_packed = pack_layers(layers)
-        return mlp_argmax(layers, obs, self._mode_packed, self.activation)
+        if self._mode_layers is None:
+            layers = [*self.actor, self.pi_head]
+            self._mode_layers = (layers, pack_layers(layers))
+        layers, packed = self._mode_layers
+        return mlp_argmax(layers, obs, packed, self.activation)
