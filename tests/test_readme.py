@@ -1,4 +1,5 @@
-"""The README's Python section runs as written: a doctest, in a scratch directory."""
+"""The README runs as written: its Python section as a doctest in a scratch directory, and
+its commands print what it says they do."""
 
 from __future__ import annotations
 
