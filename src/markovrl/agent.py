@@ -20,7 +20,7 @@ fills its config from a preset shipped in ``markovrl/presets/``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
@@ -39,6 +39,7 @@ __all__ = [
     "EvalResult",
     "Predictor",
     "evaluate_policy_in_env",
+    "evaluation_cap",
     "preset_settings",
     "time_limit_of",
 ]
@@ -206,6 +207,30 @@ class EvalResult:
     truncated: int = 0  # episodes cut by a time limit or the evaluation's step cap
     max_episode_steps: int | None = None  # the cap every episode ran under
 
+    @classmethod
+    def from_episodes(
+        cls,
+        returns: Sequence[float],
+        lengths: Sequence[int],
+        truncated: int,
+        max_episode_steps: int,
+        successes: Sequence[bool] | None = None,
+    ) -> EvalResult:
+        """The result of episodes with these returns and lengths (in order), ``truncated``
+        of them cut short, each capped at ``max_episode_steps``; ``successes`` where the env
+        reports ``is_success``."""
+        arr = np.asarray(returns, dtype=np.float64)
+        return cls(
+            mean_return=float(arr.mean()),
+            std_return=float(arr.std()),
+            mean_length=float(np.mean(lengths)),
+            success_rate=None if successes is None else float(np.mean(successes)),
+            episodes=len(returns),
+            returns=tuple(float(x) for x in returns),
+            truncated=int(truncated),
+            max_episode_steps=int(max_episode_steps),
+        )
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "truncated": self.truncated,
@@ -239,6 +264,18 @@ def time_limit_of(env: Any) -> int:
     return min(limits) if limits else 0
 
 
+def evaluation_cap(env: Any, max_episode_steps: int | None = None) -> int:
+    """The step cap of a greedy evaluation episode in ``env``: ``max_episode_steps`` when
+    given, else the env's time limit, else :data:`EVAL_MAX_STEPS`.
+
+    Raises:
+        ValidationError: ``max_episode_steps`` is below 1.
+    """
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise ValidationError(f"max_episode_steps must be >= 1; got {max_episode_steps}")
+    return int(max_episode_steps or time_limit_of(env) or EVAL_MAX_STEPS)
+
+
 def evaluate_policy_in_env(
     env: Any,
     act: Callable[[Any], Any],
@@ -259,9 +296,7 @@ def evaluate_policy_in_env(
     """
     if episodes < 1:
         raise ValidationError(f"episodes must be >= 1; got {episodes}")
-    if max_episode_steps is not None and max_episode_steps < 1:
-        raise ValidationError(f"max_episode_steps must be >= 1; got {max_episode_steps}")
-    cap = max_episode_steps or time_limit_of(env) or EVAL_MAX_STEPS
+    cap = evaluation_cap(env, max_episode_steps)
     rng = rng if rng is not None else np.random.default_rng(seed)
     returns: list[float] = []
     lengths: list[int] = []
@@ -287,16 +322,8 @@ def evaluate_policy_in_env(
         successes.append(bool(info.get("is_success", False)))
         returns.append(total)
         lengths.append(n)
-    arr = np.asarray(returns)
-    return EvalResult(
-        mean_return=float(arr.mean()),
-        std_return=float(arr.std()),
-        mean_length=float(np.mean(lengths)),
-        success_rate=float(np.mean(successes)) if reported else None,
-        episodes=episodes,
-        returns=tuple(float(x) for x in returns),
-        truncated=cut,
-        max_episode_steps=int(cap),
+    return EvalResult.from_episodes(
+        returns, lengths, cut, cap, successes=successes if reported else None
     )
 
 

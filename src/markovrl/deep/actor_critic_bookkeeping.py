@@ -96,6 +96,9 @@ class OnPolicyBookkeeping:
     config: Any
     env: Any
     obs_rms: Any
+    discrete: bool
+    _encode: Callable[[Any], np.ndarray]
+    _action_start: int
     opt_state: Any
     steps: int
     updates: int
@@ -117,6 +120,12 @@ class OnPolicyBookkeeping:
         raise NotImplementedError
 
     def act(self, obs: Any, explore: bool = False) -> Any:  # pragma: no cover - the agent's
+        raise NotImplementedError
+
+    def _acts_on_host(self) -> bool:  # pragma: no cover - the agent's
+        raise NotImplementedError
+
+    def _host_net(self) -> Any:  # pragma: no cover - the agent's
         raise NotImplementedError
 
     def metric_columns(self) -> tuple[str, ...]:
@@ -191,6 +200,10 @@ class OnPolicyBookkeeping:
                 self._eval_env = gymnasium.make(self.env.spec)
         env = self._eval_env if self._eval_env is not None else self.env
         if self._atari is None:
+            if env is not self.env:
+                lockstep = self._lockstep_evaluation(env, episodes, seed)
+                if lockstep is not None:
+                    return lockstep
             return evaluate_policy_in_env(env, self.act, episodes=episodes, seed=seed)
         from markovrl.deep.atari import EVAL_EPSILON
 
@@ -203,6 +216,22 @@ class OnPolicyBookkeeping:
             epsilon=EVAL_EPSILON,
             rng=np.random.default_rng(seed),
         )
+
+    def _lockstep_evaluation(self, env: Any, episodes: int, seed: int) -> EvalResult | None:
+        """The same greedy evaluation with its episodes in lockstep, where the env and the
+        policy allow it (:mod:`markovrl.deep.fast.evaluation`: a discrete MLP policy acting
+        on the host), else None."""
+        if not (self.discrete and self._acts_on_host()):
+            return None
+        from markovrl.deep.fast.evaluation import lockstep_evaluation
+
+        host, encode, rms, start = self._host_net(), self._encode, self.obs_rms, self._action_start
+
+        def rows(obs: np.ndarray) -> np.ndarray:
+            x = encode(obs)
+            return host.mode_rows(x if rms is None else rms.normalize(x)) + start  # type: ignore[no-any-return]
+
+        return lockstep_evaluation(env, rows, episodes=episodes, seed=seed)
 
     # -- checkpoints
     def _model_arrays(self) -> dict[str, np.ndarray]:

@@ -256,6 +256,10 @@ class DQNBookkeeping:
             from markovrl.deep.atari import EVAL_EPSILON
 
             epsilon = EVAL_EPSILON if self._atari is not None else 0.0
+        if epsilon == 0.0 and env is not self.env:
+            lockstep = self._lockstep_evaluation(env, episodes, seed)
+            if lockstep is not None:
+                return lockstep
         result = evaluate_policy_in_env(
             env,
             act,
@@ -267,6 +271,17 @@ class DQNBookkeeping:
         if env is self.env:
             self.collector.obs = None
         return result
+
+    def _lockstep_evaluation(self, env: Any, episodes: int, seed: int) -> EvalResult | None:
+        """The same greedy evaluation with its episodes in lockstep, where the env and the
+        network allow it (:mod:`markovrl.deep.fast.evaluation`), else None."""
+        from markovrl.deep.fast.dqn import host_greedy
+        from markovrl.deep.fast.evaluation import lockstep_evaluation
+
+        rows = host_greedy(self.net, self.params, rows=True) if self.config.fast else None
+        if rows is None or self.obs_dtype != np.float32:
+            return None
+        return lockstep_evaluation(env, rows, episodes=episodes, seed=seed)
 
     def record(
         self, path: str | Path, seed: int = 0, epsilon: float | None = None

@@ -40,19 +40,30 @@ def targets_at_once(q_values: Callable[[Any, Any], Any], target_params: Any, nex
     return jax.lax.map(lambda x: q_values(target_params, x), slices).reshape(g, rows, -1)
 
 
-def host_greedy(net: Any, params: Any) -> Callable[[np.ndarray], np.ndarray] | None:
+def host_greedy(
+    net: Any, params: Any, rows: bool = False
+) -> Callable[[np.ndarray], np.ndarray] | None:
     """``argmax_a Q(s, a; theta)`` of an MLP :class:`QNetwork` on the host, else None.
 
     The hidden layers and the Q head go through one compiled call
     (:func:`markovrl.deep.fast.host.mlp_argmax`); the dueling head ``V + A - mean A`` is
-    numpy. The parameters are numpy views of the device's CPU buffers, not copies.
+    numpy. The parameters are numpy views of the device's CPU buffers, not copies. With
+    ``rows=True`` every batch goes through the compiled kernel, so each row's action is
+    the one it gets alone (:func:`markovrl.deep.fast.host.argmax_rows`); a dueling head
+    then gives None.
     """
     import jax
 
-    from markovrl.deep.fast.host import dense_layers, mlp_argmax, mlp_forward, pack_layers
+    from markovrl.deep.fast.host import (
+        argmax_rows,
+        dense_layers,
+        mlp_argmax,
+        mlp_forward,
+        pack_layers,
+    )
     from markovrl.deep.networks import QNetwork
 
-    if type(net) is not QNetwork or net.torso != "mlp":
+    if type(net) is not QNetwork or net.torso != "mlp" or (rows and net.dueling):
         return None
     p = jax.tree.map(np.asarray, params)["params"]
     hidden = dense_layers(p["MLP_0"], len(net.features))
@@ -65,7 +76,10 @@ def host_greedy(net: Any, params: Any) -> Callable[[np.ndarray], np.ndarray] | N
         def greedy(obs: np.ndarray) -> np.ndarray:
             return mlp_argmax(layers, obs, packed)
 
-        return greedy
+        def greedy_rows(obs: np.ndarray) -> np.ndarray:
+            return argmax_rows(packed, obs)
+
+        return greedy_rows if rows else greedy
 
     def dueling(obs: np.ndarray) -> np.ndarray:
         h = mlp_forward(hidden, obs, "relu") if hidden else obs

@@ -23,6 +23,7 @@ import numpy as np
 __all__ = [
     "COMPILED_ROWS",
     "HostActorCritic",
+    "argmax_rows",
     "dense_layers",
     "mlp_argmax",
     "mlp_forward",
@@ -103,16 +104,28 @@ def mlp_argmax(
     (integer one-hot indices, larger batches) through :func:`mlp_forward`.
     """
     if packed is not None and x.shape[0] <= COMPILED_ROWS and x.dtype.kind == "f":
-        global _argmax_kernel
-        if _argmax_kernel is None:  # numba's, loaded at the first greedy action
-            from markovrl.deep.fast.host_kernels import mlp_argmax as kernel
-
-            _argmax_kernel = kernel
-        x2 = x if x.ndim == 2 else x.reshape(x.shape[0], -1)
-        if x2.dtype != np.float32:
-            x2 = x2.astype(np.float32)
-        return _argmax_kernel(x2, packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
+        return argmax_rows(packed, x, activation)
     return mlp_forward(layers, x, activation, last_activation=False).argmax(axis=-1)  # type: ignore[no-any-return]
+
+
+def argmax_rows(
+    packed: tuple[np.ndarray, np.ndarray], x: np.ndarray, activation: str = "relu"
+) -> np.ndarray:
+    """:func:`mlp_argmax` through the compiled kernel for any number of float rows.
+
+    Each row is summed on its own, so a row's action is the one it gets alone, whatever
+    rows stand beside it (numpy's matrix products give no such promise): what playing
+    many episodes in lockstep needs (:mod:`markovrl.deep.fast.evaluation`).
+    """
+    global _argmax_kernel
+    if _argmax_kernel is None:  # numba's, loaded at the first greedy action
+        from markovrl.deep.fast.host_kernels import mlp_argmax as kernel
+
+        _argmax_kernel = kernel
+    x2 = x if x.ndim == 2 else x.reshape(x.shape[0], -1)
+    if x2.dtype != np.float32:
+        x2 = x2.astype(np.float32)
+    return _argmax_kernel(x2, packed[0], packed[1], activation == "relu")  # type: ignore[no-any-return]
 
 
 def _affine(layer: tuple[np.ndarray, np.ndarray], h: np.ndarray) -> np.ndarray:
@@ -214,8 +227,16 @@ class HostActorCritic:
         the order a row-by-row product takes, whatever the batch."""
         if not self.discrete:
             return _affine(self.pi_head, self._torsos(obs, critic=False)[0])
+        layers, packed = self._mode_packed()
+        return mlp_argmax(layers, obs, packed, self.activation)
+
+    def mode_rows(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`mode` of a discrete policy, each row's action the one it gets alone
+        (:func:`argmax_rows`), for any number of rows."""
+        return argmax_rows(self._mode_packed()[1], obs, self.activation)
+
+    def _mode_packed(self) -> tuple[Layers, tuple[np.ndarray, np.ndarray]]:
         if self._mode_layers is None:
             layers = [*self.actor, self.pi_head]
             self._mode_layers = (layers, pack_layers(layers))
-        layers, packed = self._mode_layers
-        return mlp_argmax(layers, obs, packed, self.activation)
+        return self._mode_layers
