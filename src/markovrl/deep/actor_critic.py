@@ -421,7 +421,7 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
 
     def _ensure_collector(self) -> RolloutCollector:
         if self._collector is None:
-            self._venv = make_vector_env(self.env, self.config.n_envs)
+            self._venv = make_vector_env(self.env, self.config.n_envs, fast=self.config.fast)
             if self._acts_on_host():
                 policy_step: Callable[[Any, Any], tuple[Any, Any]] = lambda o, k: (  # noqa: E731
                     self._host_net().step(o, self._act_rng),

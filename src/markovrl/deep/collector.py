@@ -22,7 +22,7 @@ import warnings
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import gymnasium
 import numpy as np
@@ -31,6 +31,7 @@ from markovrl.errors import CheckpointError, ConfigError
 
 __all__ = [
     "EpisodeRecorder",
+    "Recorder",
     "Rollout",
     "RolloutCollector",
     "RunningMeanStd",
@@ -93,6 +94,19 @@ class EpisodeRecorder(gymnasium.Wrapper[Any, Any, Any, Any]):
             obs, r, _, _, _ = self.step(a)
             ret += float(r)
         return obs, ret
+
+
+@runtime_checkable
+class Recorder(Protocol):
+    """How a vector env's copy tells its episode under way (:class:`EpisodeRecorder`'s face)."""
+
+    start: dict[str, Any] | None
+
+    def action_array(self) -> np.ndarray: ...
+
+    def replay(self, start: dict[str, Any], actions: np.ndarray) -> tuple[Any, float]: ...
+
+    def reset(self) -> tuple[Any, Any]: ...
 
 
 def copy_env(env: Any) -> Any:
@@ -241,13 +255,15 @@ class RunningMeanStd:
         return np.clip(out, -clip, clip).astype(np.float32)
 
 
-def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, Any, Any]:
+def make_vector_env(env: Any, n_envs: int, fast: bool = False) -> Any:
     """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
 
     Autoreset is same-step: when an episode ends, ``step`` returns the first observation
     of the next one and puts the last one in ``info["final_obs"]``. Each copy is wrapped
     in an :class:`EpisodeRecorder` (``venv.envs[i]``), so a checkpoint can hold the
-    episodes under way and a resumed agent can rebuild them.
+    episodes under way and a resumed agent can rebuild them. With ``fast``, a plain
+    CartPole's copies are one :class:`~markovrl.envs.cartpole_copies.CartPoleVector`
+    instead, stepped in one compiled call and bit for bit the same vector env.
     """
     from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
@@ -261,6 +277,13 @@ def make_vector_env(env: Any, n_envs: int) -> gymnasium.vector.VectorEnv[Any, An
         fns = [lambda: EpisodeRecorder(gymnasium.make(spec)) for _ in range(n_envs)]
     else:
         fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
+    if fast and (isinstance(env, str) or getattr(env, "spec", None) is not None):
+        from markovrl.envs.cartpole_copies import CartPoleCopies, CartPoleVector
+
+        probe = fns[0]().env
+        if CartPoleCopies.twin_of(probe, n_envs) is not None:
+            return CartPoleVector(probe, n_envs)
+        probe.close()
     return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 
 
@@ -311,9 +334,9 @@ class RolloutCollector:
         self._ep_ret[:] = 0.0
         self._ep_len[:] = 0
 
-    def _recorders(self) -> list[EpisodeRecorder] | None:
+    def _recorders(self) -> list[Recorder] | None:
         envs = getattr(self.venv, "envs", None)
-        if envs is None or not all(isinstance(e, EpisodeRecorder) for e in envs):
+        if envs is None or not all(isinstance(e, Recorder) for e in envs):
             return None
         return list(envs)
 

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["CartPoleCopies"]
+__all__ = ["CartPoleCopies", "CartPoleVector"]
 
 #: Gymnasium's wrappers that pass CartPole's observations, rewards and ends through unchanged
 _TRANSPARENT = ("TimeLimit", "OrderEnforcing", "PassiveEnvChecker")
@@ -148,3 +148,136 @@ class CartPoleCopies:
         if bad >= 0:
             raise ValueError(f"CartPole's actions are 0 and 1; copy {bad} got {acts[bad]}")
         return self.obs
+
+
+class CartPoleVector:
+    """``n`` CartPole copies as a vector env with same-step autoreset, the env A2C and PPO
+    roll out in: bit for bit what :func:`markovrl.deep.collector.make_vector_env` builds
+    from Gymnasium's ``SyncVectorEnv`` over ``EpisodeRecorder(CartPoleEnv)`` copies.
+
+    ``reset(seed=[...])`` seeds copy ``i`` from its own seed; an episode that ends restarts
+    from the copy's own generator in the same step, its last observation in
+    ``info["final_obs"]``. ``envs[i]`` records how copy ``i``'s episode began and its
+    actions, as ``EpisodeRecorder`` does (``start``, ``action_array``, ``replay``,
+    ``reset``), so a checkpoint of either holds the same episodes under way.
+    """
+
+    def __init__(self, env: Any, n: int) -> None:
+        copies = CartPoleCopies.twin_of(env, n)
+        if copies is None:
+            raise ValueError("CartPoleVector copies a plain CartPole env only")
+        self.copies = copies
+        self.num_envs = n
+        self.single_observation_space = env.observation_space
+        self.single_action_space = env.action_space
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._starts: list[dict[str, Any] | None] = [None] * n
+        self._elapsed = np.zeros(n, np.int64)
+        self._actions = np.zeros((max(copies.time_limit, 64), n), np.int64)
+        self._columns = np.arange(n)
+        self._every = np.ones(n, np.bool_)  # (every copy plays: autoreset)
+        self.envs = [_CopyRecorder(self, i) for i in range(n)]
+
+    def reset(
+        self, *, seed: Sequence[int] | None = None, options: Any = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options is not None:
+            raise ValueError("CartPoleVector takes no reset options")
+        for i in range(self.num_envs):
+            self._reset_copy(i, None if seed is None else int(seed[i]))
+        return self.copies.obs.copy(), {}
+
+    def _reset_copy(self, i: int, seed: int | None) -> None:
+        """``CartPoleEnv.reset(seed=seed)`` of copy ``i``, its start recorded."""
+        from gymnasium.utils import seeding
+
+        rng = self._rngs[i]
+        if seed is not None:
+            rng, _ = seeding.np_random(seed)
+            self._starts[i] = {"seed": seed}
+        else:
+            if rng is None:
+                rng, _ = seeding.np_random(None)
+            self._starts[i] = {"rng": rng.bit_generator.state}
+        self._rngs[i] = rng
+        self.copies.state[i] = rng.uniform(low=-0.05, high=0.05, size=(4,))
+        self.copies.obs[i] = self.copies.state[i]
+        self.copies.terminated[i] = False
+        self._elapsed[i] = 0
+
+    def _record(self, actions: np.ndarray, playing: np.ndarray | None = None) -> None:
+        """Step the copies with ``playing`` (None: all) by ``actions``, the actions recorded."""
+        if self._elapsed.max() >= self._actions.shape[0]:  # no time limit: grow the history
+            grown = np.zeros((2 * self._actions.shape[0], self.num_envs), np.int64)
+            grown[: self._actions.shape[0]] = self._actions
+            self._actions = grown
+        if playing is None:
+            self._actions[self._elapsed, self._columns] = actions
+            self.copies.step(actions, self._every)
+            self._elapsed += 1
+            return
+        cols = self._columns[playing]
+        self._actions[self._elapsed[cols], cols] = actions[cols]
+        self.copies.step(actions, playing)
+        self._elapsed[cols] += 1
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        self._record(acts)
+        obs = self.copies.obs.copy()
+        terminated = self.copies.terminated.copy()
+        limit = self.copies.time_limit
+        truncated = self._elapsed >= limit if limit else np.zeros(self.num_envs, np.bool_)
+        info: dict[str, Any] = {}
+        done = terminated | truncated
+        if done.any():
+            info = {"final_obs": obs.copy(), "_final_obs": done}
+            for i in np.flatnonzero(done):
+                self._reset_copy(int(i), None)
+                obs[i] = self.copies.obs[i]
+        return obs, np.ones(self.num_envs, np.float64), terminated, truncated, info
+
+    def close(self) -> None:
+        """Nothing to release (no window, no process)."""
+
+
+class _CopyRecorder:
+    """Copy ``i`` of a :class:`CartPoleVector` as an ``EpisodeRecorder`` is seen."""
+
+    def __init__(self, vector: CartPoleVector, i: int) -> None:
+        self._vector = vector
+        self._i = i
+
+    @property
+    def start(self) -> dict[str, Any] | None:
+        return self._vector._starts[self._i]
+
+    def action_array(self) -> np.ndarray:
+        """The episode's actions, shaped ``(steps,)``."""
+        v, i = self._vector, self._i
+        return v._actions[: v._elapsed[i], i].copy()
+
+    def reset(self) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode from the copy's own generator."""
+        self._vector._reset_copy(self._i, None)
+        return self._vector.copies.obs[self._i].copy(), {}
+
+    def replay(self, start: dict[str, Any], actions: np.ndarray) -> tuple[np.ndarray, float]:
+        """Begin the episode ``start`` again and take ``actions``: ``(last obs, summed reward)``."""
+        v, i = self._vector, self._i
+        if "seed" in start:
+            v._reset_copy(i, int(start["seed"]))
+        else:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = start["rng"]
+            v._rngs[i] = rng
+            v._reset_copy(i, None)
+        only = np.zeros(v.num_envs, np.bool_)
+        only[i] = True
+        acts = np.zeros(v.num_envs, np.int64)
+        for a in np.asarray(actions, np.int64):
+            acts[i] = a
+            v._record(acts, only)
+        return v.copies.obs[i].copy(), float(len(actions))
