@@ -22,7 +22,7 @@ Mann-Whitney U test of the two sets of final scores. Threads: XLA's default (bot
 
     .venv/bin/python -m benchmarks.seeds_cartpole [--algo dqn|ppo] [--seeds 0-9]
         [--steps N] [--rounds 3] [--modes separate,vmap] [--lone] [--quick]
-    .venv/bin/python -m benchmarks.seeds_cartpole --updates     # one training phase only
+    .venv/bin/python -m benchmarks.seeds_cartpole --updates [--algo ppo]  # one training phase
 """
 
 from __future__ import annotations
@@ -242,28 +242,56 @@ def table(res: dict[str, Any], algo: str, seeds: list[int], steps: int, preset: 
     return text
 
 
-def time_updates(counts: list[int], rounds: int) -> dict[str, Any]:
-    """Training only: one DQN training phase of ``--preset cartpole`` (128 updates) for N seeds,
-    each seed's own compiled update in turn against one vmap-ed call, alternating."""
-    import jax
+def _update_members(algo: str, n: int) -> tuple[Any, list[tuple[Any, ...]], Any, int]:
+    """N seeds' agents at ``--preset cartpole`` and one update's arguments per seed: the
+    agents, the members, the config and the number of such updates in a whole run."""
     import jax.numpy as jnp
+    import numpy as np
 
-    from markovrl.deep.dqn import DQN
-    from markovrl.deep.dqn_update import train_phase
-    from markovrl.deep.seeds import batched_call, seed_agents
+    from markovrl.deep.seeds import seed_agents
     from markovrl.training import resolve
 
-    cfg = resolve("dqn", "CartPole-v1", preset="cartpole", steps=50_000).config
-    out: dict[str, Any] = {}
-    for n in counts:
+    cfg = resolve(algo, "CartPole-v1", preset="cartpole", steps=STEPS[algo]).config
+    if algo == "dqn":
+        from markovrl.deep.dqn import DQN
+
         agents = seed_agents(DQN, "CartPole-v1", cfg, range(n))
-        members = []
+        members: list[tuple[Any, ...]] = []
         for a in agents:
             a.learn(cfg.learning_starts + 1)  # the replay memory filled, nothing learned yet
             batch = a.buffer.sample(a.rng, cfg.batch_size, n_batches=cfg.gradient_steps)
             state = (a.params, a.target_params, a.opt_state, jnp.asarray(0, jnp.int32))
             members.append((state, batch, None))
-        calls = {m: batched_call(train_phase(agents[0]), m) for m in ("separate", "vmap")}
+        phases = (STEPS[algo] - cfg.learning_starts) // cfg.train_freq
+        return agents, members, cfg, phases
+    from markovrl.deep.ppo import PPO
+
+    agents = seed_agents(PPO, "CartPole-v1", cfg, range(n))
+    members = []
+    for a in agents:
+        collector = a._ensure_collector()
+        collector.reset(a.config.seed)
+        rollout, _ = collector.collect(cfg.n_steps, a._key)
+        extras = {k: np.float32(v) for k, v in a._update_extras(1.0).items()}
+        members.append((a._theta, a.opt_state, a._key, a._batch(rollout), np.float32(1e-3), extras))
+    return agents, members, cfg, STEPS[algo] // (cfg.n_steps * cfg.n_envs)
+
+
+def time_updates(algo: str, counts: list[int], rounds: int) -> dict[str, Any]:
+    """Training only: one training phase of ``--preset cartpole`` (DQN: ``gradient_steps``
+    updates; PPO: ``n_epochs`` over one rollout) for N seeds, each seed's own compiled
+    update in turn against one vmap-ed call, alternating; and that times a whole run's
+    phases, the arithmetic a batch of N seeds cannot do without."""
+    import jax
+
+    from markovrl.deep import actor_critic_update, dqn_update
+    from markovrl.deep.seeds import batched_call
+
+    take = dqn_update.train_phase if algo == "dqn" else actor_critic_update.train_step
+    out: dict[str, Any] = {}
+    for n in counts:
+        agents, members, cfg, phases = _update_members(algo, n)
+        calls = {m: batched_call(take(agents[0]), m) for m in ("separate", "vmap")}
         seconds: dict[str, list[float]] = {m: [] for m in calls}
         for call in calls.values():
             jax.block_until_ready(call(tuple(members)))  # compile
@@ -274,25 +302,49 @@ def time_updates(counts: list[int], rounds: int) -> dict[str, Any]:
                 seconds[m].append(time.perf_counter() - t0)
         out[str(n)] = {m: summary(v) for m, v in seconds.items()}
         out[str(n)]["vmap_over_separate"] = ratio_median(seconds["vmap"], seconds["separate"])
+        out[str(n)]["phases_per_run"] = phases
         print(f"{n} seeds: " + ", ".join(f"{m} {summary(v)['median'] * 1e3:.0f} ms"
                                          for m, v in seconds.items()), flush=True)  # fmt: skip
+    out["net_arch"] = list(cfg.net_arch)
+    if algo == "dqn":
+        out["phase"] = (
+            f"{cfg.gradient_steps} updates on minibatches of {cfg.batch_size}, "
+            f"one phase every {cfg.train_freq} env steps"
+        )
+    else:
+        out["phase"] = (
+            f"{cfg.n_epochs} epochs over a rollout of {cfg.n_steps * cfg.n_envs} steps in "
+            f"minibatches of {cfg.batch_size}"
+        )
     return out
 
 
-def main_updates(rounds: int) -> None:
-    res = time_updates([1, 3, 10], rounds)
-    head = ["seeds", "separate ms (median)", "vmap ms (median)", "vmap / separate"]
-    rows = [[n, f"{r['separate']['median'] * 1e3:.0f}", f"{r['vmap']['median'] * 1e3:.0f}",
-             f"{r['vmap_over_separate']:.2f}"] for n, r in res.items()]  # fmt: skip
+def main_updates(algo: str, rounds: int) -> None:
+    res = time_updates(algo, [1, 3, 10], rounds)
+    phases = res["1"]["phases_per_run"]
+    one_seed = run_command(algo, STEPS[algo], "cartpole", ["--seed", "0"])["wall_seconds"]
+    head = ["seeds", "separate ms (median)", "vmap ms (median)", "vmap / separate",
+            f"a run's {phases} phases, s (faster mode)", "over one seed's whole command"]  # fmt: skip
+    rows = []
+    for n in ("1", "3", "10"):
+        r = res[n]
+        run_s = min(r["separate"]["median"], r["vmap"]["median"]) * phases
+        rows.append([n, f"{r['separate']['median'] * 1e3:.1f}", f"{r['vmap']['median'] * 1e3:.1f}",
+                     f"{r['vmap_over_separate']:.2f}", f"{run_s:.1f}", f"{run_s / one_seed:.2f}"])  # fmt: skip
+    what = res["phase"]
+    arch = "x".join(str(w) for w in res["net_arch"])
     text = md_table(head, rows) + (
-        "\n\nTraining only (labelled so): one training phase of DQN at --preset cartpole "
-        "(128 updates of the 256x256 MLP on minibatches of 64) for N seeds, on XLA:CPU; "
-        f"median of {rounds} alternating calls. `--seed-updates auto` takes separate on a CPU.\n"
+        f"\n\nTraining only (labelled so): one training phase of {algo.upper()} at --preset "
+        f"cartpole ({what}; hidden layers {arch}) for N seeds, on XLA:CPU; median of {rounds} "
+        f"alternating calls; `--seed-updates auto` takes separate on a CPU. The last column is "
+        f"a run's phases for N seeds over the whole one-seed command, timed in the same sitting "
+        f"({one_seed:.1f} s): where it exceeds 2 the issue's target (N seeds in at most 2x one "
+        f"seed's wall time) is out of reach on this CPU whatever the host does.\n"
     )
-    data = {"benchmark": NAME, "settings": {"rounds": rounds, "threads": "XLA default"},
-            "updates": res, "load_average": os.getloadavg(),
+    data = {"benchmark": NAME, "settings": {"algo": algo, "rounds": rounds, "threads": "XLA default"},
+            "updates": res, "one_seed_command_seconds": one_seed, "load_average": os.getloadavg(),
             "machine": machine(["jax", "flax", "optax"])}  # fmt: skip
-    write_results(f"{NAME}_updates", data, text)
+    write_results(f"{NAME}_updates" + ("" if algo == "dqn" else f"_{algo}"), data, text)
     print(text)
 
 
@@ -309,7 +361,7 @@ def main() -> None:
     ap.add_argument("--updates", action="store_true", help="time one training phase only")
     args = ap.parse_args()
     if args.updates:
-        main_updates(3 if args.quick else 5)
+        main_updates(args.algo, 3 if args.quick else 5)
         return
     from markovrl.batch_runs import parse_seeds
 
