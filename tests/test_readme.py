@@ -85,15 +85,19 @@ def test_readme_absorbing_chain_row_prints_what_it_says(monkeypatch, capsys) -> 
     assert "absorption probabilities" in out  # and where
 
 
-def test_readme_seeds_claim_is_the_benchmarks() -> None:
-    """ "ten DQN seeds ... train five times faster than SBX trains them one after another,
-    and end exactly as each seed trained alone": benchmarks/results/seeds_cartpole_dqn.json."""
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_readme_seeds_claim_is_the_benchmarks(algo: str) -> None:
+    """ "ten DQN seeds, or ten PPO seeds, ... train more than five times faster than SBX
+    trains them one after another, and end exactly as each seed trained alone":
+    benchmarks/results/seeds_cartpole_{dqn,ppo}.json."""
     import json
 
     text = " ".join(README.read_text().split())
-    assert "train five times faster than SBX trains them one after another" in text
-    data = json.loads((README.parent / "benchmarks/results/seeds_cartpole_dqn.json").read_text())
+    assert "ten DQN seeds, or ten PPO seeds, at `--preset cartpole` in one command" in text
+    assert "train more than five times faster than SBX trains them one after another" in text
+    path = README.parent / f"benchmarks/results/seeds_cartpole_{algo}.json"
+    data = json.loads(path.read_text())
     assert data["settings"]["seeds"] == list(range(10))
     assert data["settings"]["preset"] == "cartpole"
-    assert data["ratios"]["separate"]["sbx_sequence_over_batch"] >= 5.0
+    assert data["ratios"]["separate"]["sbx_sequence_over_batch"] > 5.0
     assert data["lone_comparison"]["separate"]["seeds_equal"] == list(range(10))
