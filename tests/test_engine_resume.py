@@ -158,3 +158,29 @@ def test_a_fresh_deep_run_fixes_its_horizon_at_its_budget(tmp_path):
     assert Run.open(tmp_path / "r").read_config()["agent"]["schedule_steps"] == 256
     _, state = load_checkpoint(tmp_path / "r" / "checkpoint")
     assert state["config"]["schedule_steps"] == 256  # and a resume keeps it
+
+
+def test_an_on_policy_first_budget_inside_a_rollout_is_noted_and_does_not_retrace(tmp_path, capsys):
+    # PPO_SMALL's rollout is 2 envs x 32 steps = 64: a first budget of 150 ends with a short
+    # rollout the run trained to 640 at once never takes, and `train` says so beforehand
+    pytest.importorskip("jax")
+    from markovrl.cli import main
+
+    sets = [f"{k}={v}" for k, v in {**PPO_SMALL, "net_arch": [16]}.items()]
+    flags = ["--env", "CartPole-v1", "--seed", "3", "--quiet", "--eval-episodes", "0"]
+    for s in [*sets, "schedule_steps=640"]:
+        flags += ["--set", s]
+    whole = resolve("ppo", "CartPole-v1", steps=640, seed=3, overrides=PPO_SMALL)
+    train(whole, out=tmp_path / "whole", eval_episodes=0)
+    assert main(["train", "ppo", *flags, "--steps", "150", "--out", str(tmp_path / "off")]) == 0
+    err = capsys.readouterr().err
+    assert "note: --steps 150 ends inside a rollout (n_envs x n_steps = 64 steps)" in err
+    assert "(128 or 192 would)" in err
+    assert main(["train", "ppo", *flags, "--steps", "192", "--out", str(tmp_path / "on")]) == 0
+    assert "note:" not in capsys.readouterr().err
+    for leg in ("off", "on"):
+        assert main(["train", "ppo", "--resume", str(tmp_path / leg), "--steps", "640", "--quiet",
+                     "--eval-episodes", "0"]) == 0  # fmt: skip
+    _same_runs(tmp_path / "whole", tmp_path / "on")
+    with pytest.raises(AssertionError):
+        _same_runs(tmp_path / "whole", tmp_path / "off")

@@ -12,6 +12,7 @@ resume, every flag that would change the run is refused by name. The work itself
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm, trainable
@@ -160,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
             seed=ns.seed,
             device=ns.device,
         )
+        budget_note = getattr(spec.config, "budget_note", None)
+        note = budget_note(spec.steps) if budget_note is not None and spec.steps else None
+        if note:
+            print(f"note: {note}", file=sys.stderr)
         summary = train(
             spec,
             out=ns.out,

@@ -84,6 +84,24 @@ class OnPolicyConfig:
         ),
     )
 
+    def budget_note(self, steps: int) -> str | None:
+        """Why a first budget of ``steps`` will not continue exactly to the horizon, or None.
+
+        A run ends at its budget, its last rollout shortened to fit; one that stops short
+        of ``schedule_steps`` (to be resumed) and ends inside a rollout has then taken a
+        rollout the run trained to the horizon at once does not take.
+        """
+        rollout = self.n_envs * self.n_steps
+        if not (0 < steps < self.schedule_steps) or steps % rollout == 0:
+            return None
+        below, above = steps - steps % rollout, steps - steps % rollout + rollout
+        nearest = f"{below} or {above}" if below else str(above)
+        return (
+            f"--steps {steps} ends inside a rollout (n_envs x n_steps = {rollout} steps): "
+            f"resumed to {self.schedule_steps}, this run will not retrace the run "
+            f"--steps {self.schedule_steps} trains ({nearest} would)"
+        )
+
     def __post_init__(self) -> None:
         if self.schedule_steps < 0:
             raise ConfigError(f"schedule_steps must be >= 0; got {self.schedule_steps}")
