@@ -109,8 +109,10 @@ def test_a_dqn_evaluation_is_the_plain_one(dueling: bool) -> None:
     assert len(set(plain.returns)) > 1  # a policy whose episodes differ
 
 
-def test_a_ppo_evaluation_is_the_plain_one() -> None:
-    agent = PPO(gym.make("CartPole-v1"), PPO.Config(seed=4, n_envs=2, n_steps=64, net_arch=(16,)))
+@pytest.mark.parametrize("normalize_obs", [False, True])
+def test_a_ppo_evaluation_is_the_plain_one(normalize_obs: bool) -> None:
+    cfg = PPO.Config(seed=4, n_envs=2, n_steps=64, net_arch=(16,), normalize_obs=normalize_obs)
+    agent = PPO(gym.make("CartPole-v1"), cfg)
     agent.learn(1024)
     env = gym.make("CartPole-v1")
     for seed in (0, 77):
