@@ -72,3 +72,30 @@ def test_nature_cnn_goes_through_flax() -> None:
     np.testing.assert_array_equal(
         np.asarray(q_forward(net, params, obs)), np.asarray(net.apply(params, obs))
     )
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("channels", [4, 7])
+def test_q_forward_is_net_apply_for_the_minatar_cnn(dueling: bool, channels: int) -> None:
+    # the convolution as one product of 3x3 patches (im2col): nn.Conv's values and gradients
+    net = QNetwork(n_actions=6, torso="minatar_cnn", dueling=dueling)
+    obs = (jax.random.uniform(jax.random.PRNGKey(3), (32, 10, 10, channels)) < 0.2).astype(
+        jnp.uint8
+    )
+    params = net.init(jax.random.PRNGKey(4), obs[:1])
+    # non-trivial values: random weights and biases, so the ReLUs cut and actions differ
+    leaves, tree = jax.tree.flatten(params)
+    params = jax.tree.unflatten(tree, [0.5 * _rand(10 + i, *x.shape) for i, x in enumerate(leaves)])
+    q = np.asarray(q_forward(net, params, obs))
+    np.testing.assert_allclose(q, np.asarray(net.apply(params, obs)), rtol=1e-5, atol=1e-5)
+    assert np.unique(q.argmax(axis=1)).size > 1
+    w = _rand(5, 32, 6)
+
+    def loss(fn: Any, p: Any) -> Any:
+        return jnp.sum(w * jnp.tanh(fn(p, obs) / 10.0))
+
+    ours = jax.grad(lambda p: loss(lambda q, o: q_forward(net, q, o), p))(params)
+    ref = jax.grad(lambda p: loss(net.apply, p))(params)
+    assert jax.tree.structure(ours) == jax.tree.structure(ref)
+    for a, r in zip(jax.tree.leaves(ours), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-4, atol=1e-4)

@@ -196,17 +196,43 @@ class QNetwork(nn.Module):
         return v + a - a.mean(axis=-1, keepdims=True)
 
 
+def patch_conv(x: Any, kernel: Any, bias: Any) -> Any:
+    """``nn.Conv``'s stride-1 ``VALID`` convolution of ``x`` (batch, H, W, C) with ``kernel``
+    (kh, kw, C, F), as one product of its kh x kw patches with the kernel (im2col).
+
+    The same sums as the convolution, through :func:`dense`: XLA:CPU runs a convolution's
+    gradient in a loop far slower than this product's.
+    """
+    kh, kw = kernel.shape[0], kernel.shape[1]
+    h, w = x.shape[1] - kh + 1, x.shape[2] - kw + 1
+    patches = jnp.concatenate(
+        [x[:, i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1
+    )
+    rows = dense(
+        patches.reshape((-1, patches.shape[-1])), kernel.reshape((-1, kernel.shape[-1])), bias
+    )
+    return rows.reshape((x.shape[0], h, w, -1))
+
+
 def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     """``Q(s, . ; theta)`` of a batch: what ``net.apply(params, x)`` computes.
 
-    An MLP torso is evaluated here from the parameter tree, layer by layer through
-    :func:`dense`, so that its gradient avoids XLA:CPU's slow thin products.
-    The CNNs go through ``net.apply``.
+    An MLP torso and the MinAtar CNN are evaluated here from the parameter tree, every
+    product through :func:`dense` (the MinAtar convolution through :func:`patch_conv`), so
+    that their gradients avoid XLA:CPU's slow thin products and convolution loops. The
+    Nature CNN goes through ``net.apply``.
     """
-    if net.torso != "mlp":
+    if net.torso not in ("mlp", "minatar_cnn"):
         return net.apply(params, x)
     p = params["params"]
-    h = mlp_layers(p["MLP_0"], x.reshape((x.shape[0], -1)).astype(jnp.float32), len(net.features))
+    if net.torso == "mlp":
+        flat = x.reshape((x.shape[0], -1)).astype(jnp.float32)
+        h = mlp_layers(p["MLP_0"], flat, len(net.features))
+    else:
+        t = p["MinAtarCNN_0"]
+        z = jax.nn.relu(patch_conv(x.astype(jnp.float32), t["conv"]["kernel"], t["conv"]["bias"]))
+        z = z.reshape((x.shape[0], -1))
+        h = jax.nn.relu(dense(z, t["dense"]["kernel"], t["dense"]["bias"]))
     if not net.dueling:
         return dense(h, p["q"]["kernel"], p["q"]["bias"])
     v = dense(h, p["value"]["kernel"], p["value"]["bias"])

@@ -28,7 +28,7 @@ import numpy as np
 from markovrl.deep import losses
 from markovrl.deep.dqn import DQNConfig, td_loss_fn, update_fn
 from markovrl.deep.dqn_config import make_optimizer
-from markovrl.deep.networks import QNetwork, dense
+from markovrl.deep.networks import QNetwork, q_forward
 from markovrl.deep.replay import ReplaySample
 from markovrl.envs import minatar_jax as mj
 from markovrl.envs.minatar import BREAKOUT_CHANNELS, BREAKOUT_MAX_STEPS, MinAtarBreakoutEnv
@@ -164,27 +164,10 @@ class ScanDQN:
 
     # ------------------------------------------------------------------ pieces
     def q_values(self, params: Any, obs: Any) -> Any:
-        """``Q(s, . ; theta)`` of a batch of observations: ``net.apply`` by matrix products.
-
-        The convolution is computed as one product of its 3x3 patches with the kernel
-        (im2col), the same sums as ``nn.Conv``, and every product goes through
-        :func:`~markovrl.deep.networks.dense` (whose gradient avoids XLA:CPU's slow thin
-        products); XLA:CPU runs a convolution's gradient inside a loop far slower.
-        """
-        p = params["params"]
-        x = obs.astype(jnp.float32)
-        k = p["MinAtarCNN_0"]["conv"]["kernel"]  # (3, 3, channels, 16)
-        kh, kw = k.shape[0], k.shape[1]
-        h, w = x.shape[1] - kh + 1, x.shape[2] - kw + 1
-        patches = jnp.concatenate(
-            [x[:, i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1
-        )
-        rows = patches.reshape((-1, patches.shape[-1]))
-        conv = dense(rows, k.reshape((-1, k.shape[-1])), p["MinAtarCNN_0"]["conv"]["bias"])
-        z = jax.nn.relu(conv).reshape((x.shape[0], -1))
-        d = p["MinAtarCNN_0"]["dense"]
-        z = jax.nn.relu(dense(z, d["kernel"], d["bias"]))
-        return dense(z, p["q"]["kernel"], p["q"]["bias"])
+        """``Q(s, . ; theta)`` of a batch of observations: ``net.apply`` by matrix products
+        (:func:`~markovrl.deep.networks.q_forward`, the convolution as one product of its
+        3x3 patches with the kernel), as the Python loop's fast path computes it."""
+        return q_forward(self.net, params, obs)
 
     def sample(self, batch: Replay) -> ReplaySample:
         """The minibatch as the reference DQN's: termination folded into the discount."""
