@@ -11,9 +11,10 @@ Gaussian with a learned, state-independent log standard deviation) and a value h
 ``V(s; w)`` on one shared torso or two separate ones (an MLP, or the Nature CNN);
 :func:`forward` evaluates it from its parameter tree.
 Pixel inputs arrive as uint8 and are scaled to [0, 1] inside the network, so replay
-buffers can keep bytes. :func:`q_forward` evaluates an MLP :class:`QNetwork` straight from
+buffers can keep bytes. :func:`q_forward` evaluates a :class:`QNetwork` straight from
 its parameter tree with :func:`dense`, an affine layer whose kernel gradient is written in
-the form XLA:CPU runs fastest; the flax modules stay the definitions the tests hold them to.
+the form XLA:CPU runs fastest, and :func:`patch_conv`, a convolution as one product of its
+patches; the flax modules stay the definitions the tests hold them to.
 """
 
 from __future__ import annotations
