@@ -99,23 +99,3 @@ def test_q_forward_is_net_apply_for_the_minatar_cnn(dueling: bool, channels: int
     assert jax.tree.structure(ours) == jax.tree.structure(ref)
     for a, r in zip(jax.tree.leaves(ours), jax.tree.leaves(ref), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-4, atol=1e-4)
-
-
-@pytest.mark.parametrize("dueling", [False, True])
-def test_q_forward_is_net_apply_for_the_nature_cnn(dueling: bool) -> None:
-    # strided patches (8x8/4, 4x4/2, 3x3/1) on 84x84 frames: nn.Conv's values and gradients
-    net = QNetwork(n_actions=4, torso="nature_cnn", dueling=dueling)
-    frames = jax.random.randint(jax.random.PRNGKey(3), (8, 84, 84, 4), 0, 256).astype(jnp.uint8)
-    params = net.init(jax.random.PRNGKey(4), frames[:1])
-    q = np.asarray(q_forward(net, params, frames))
-    np.testing.assert_allclose(q, np.asarray(net.apply(params, frames)), rtol=1e-4, atol=1e-5)
-    w = _rand(5, 8, 4)
-
-    def loss(fn: Any, p: Any) -> Any:
-        return jnp.sum(w * fn(p, frames))
-
-    ours = jax.grad(lambda p: loss(lambda q, o: q_forward(net, q, o), p))(params)
-    ref = jax.grad(lambda p: loss(net.apply, p))(params)
-    for a, r in zip(jax.tree.leaves(ours), jax.tree.leaves(ref), strict=True):
-        scale = float(np.abs(np.asarray(r)).max())
-        np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-3, atol=1e-4 * scale)

@@ -197,24 +197,19 @@ class QNetwork(nn.Module):
         return v + a - a.mean(axis=-1, keepdims=True)
 
 
-def patch_conv(x: Any, kernel: Any, bias: Any, stride: int = 1) -> Any:
-    """``nn.Conv``'s ``VALID`` convolution of ``x`` (batch, H, W, C) with ``kernel``
-    (kh, kw, C, F) at ``stride``, as one product of its kh x kw patches with the kernel
-    (im2col).
+def patch_conv(x: Any, kernel: Any, bias: Any) -> Any:
+    """``nn.Conv``'s stride-1 ``VALID`` convolution of ``x`` (batch, H, W, C) with ``kernel``
+    (kh, kw, C, F), as one product of its kh x kw patches with the kernel (im2col).
 
-    The same sums as the convolution, through :func:`dense`: XLA:CPU runs a convolution's
-    gradient in a loop far slower than this product's.
+    The same sums as the convolution, through :func:`dense`: XLA:CPU runs a small
+    convolution's gradient in a loop far slower than this product's
+    (``benchmarks/patch_conv.py``: the MinAtar CNN's update; the Nature CNN's larger,
+    strided convolutions gain nothing and stay ``nn.Conv``).
     """
     kh, kw = kernel.shape[0], kernel.shape[1]
-    h, w = (x.shape[1] - kh) // stride + 1, (x.shape[2] - kw) // stride + 1
-    reach_h, reach_w = stride * (h - 1) + 1, stride * (w - 1) + 1
+    h, w = x.shape[1] - kh + 1, x.shape[2] - kw + 1
     patches = jnp.concatenate(
-        [
-            x[:, i : i + reach_h : stride, j : j + reach_w : stride, :]
-            for i in range(kh)
-            for j in range(kw)
-        ],
-        axis=-1,
+        [x[:, i : i + h, j : j + w, :] for i in range(kh) for j in range(kw)], axis=-1
     )
     rows = dense(
         patches.reshape((-1, patches.shape[-1])), kernel.reshape((-1, kernel.shape[-1])), bias
@@ -222,34 +217,25 @@ def patch_conv(x: Any, kernel: Any, bias: Any, stride: int = 1) -> Any:
     return rows.reshape((x.shape[0], h, w, -1))
 
 
-def _cnn_torso(tree: Any, x: Any, layers: Sequence[tuple[str, int]]) -> Any:
-    """A CNN torso from its parameter tree: each ``(name, stride)`` convolution and a ReLU
-    (:func:`patch_conv`), then the ``dense`` layer and a ReLU."""
-    for name, stride in layers:
-        x = jax.nn.relu(patch_conv(x, tree[name]["kernel"], tree[name]["bias"], stride))
-    x = x.reshape((x.shape[0], -1))
-    return jax.nn.relu(dense(x, tree["dense"]["kernel"], tree["dense"]["bias"]))
-
-
 def q_forward(net: QNetwork, params: Any, x: Any) -> Any:
     """``Q(s, . ; theta)`` of a batch: what ``net.apply(params, x)`` computes.
 
-    Every torso is evaluated here from the parameter tree, every product through
-    :func:`dense` and every convolution through :func:`patch_conv`, so that the gradients
-    avoid XLA:CPU's slow thin products and convolution loops (the Nature CNN on XLA:CPU
-    only; elsewhere it goes through ``net.apply``).
+    An MLP torso and the MinAtar CNN are evaluated here from the parameter tree, every
+    product through :func:`dense` (the MinAtar convolution through :func:`patch_conv`), so
+    that their gradients avoid XLA:CPU's slow thin products and convolution loops. The
+    Nature CNN goes through ``net.apply``.
     """
+    if net.torso not in ("mlp", "minatar_cnn"):
+        return net.apply(params, x)
     p = params["params"]
     if net.torso == "mlp":
         flat = x.reshape((x.shape[0], -1)).astype(jnp.float32)
         h = mlp_layers(p["MLP_0"], flat, len(net.features))
-    elif net.torso == "minatar_cnn":
-        h = _cnn_torso(p["MinAtarCNN_0"], x.astype(jnp.float32), [("conv", 1)])
-    elif net.torso == "nature_cnn" and jax.default_backend() == "cpu":  # (a GPU has cuDNN)
-        scaled = x.astype(jnp.float32) / 255.0
-        h = _cnn_torso(p["NatureCNN_0"], scaled, [("conv_0", 4), ("conv_1", 2), ("conv_2", 1)])
     else:
-        return net.apply(params, x)
+        t = p["MinAtarCNN_0"]
+        conv = patch_conv(x.astype(jnp.float32), t["conv"]["kernel"], t["conv"]["bias"])
+        z = jax.nn.relu(conv).reshape((x.shape[0], -1))
+        h = jax.nn.relu(dense(z, t["dense"]["kernel"], t["dense"]["bias"]))
     if not net.dueling:
         return dense(h, p["q"]["kernel"], p["q"]["bias"])
     v = dense(h, p["value"]["kernel"], p["value"]["bias"])
