@@ -278,11 +278,12 @@ def make_vector_env(env: Any, n_envs: int, fast: bool = False) -> Any:
     else:
         fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
     if fast and (isinstance(env, str) or getattr(env, "spec", None) is not None):
-        from markovrl.envs.cartpole_copies import CartPoleCopies, CartPoleVector
+        from markovrl.envs.cartpole_copies import CartPoleVector
 
         probe = fns[0]().env
-        if CartPoleCopies.twin_of(probe, n_envs) is not None:
-            return CartPoleVector(probe, n_envs)
+        twin = CartPoleVector.twin_of(probe, n_envs)
+        if twin is not None:
+            return twin
         probe.close()
     return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 

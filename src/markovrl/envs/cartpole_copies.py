@@ -162,10 +162,8 @@ class CartPoleVector:
     ``reset``), so a checkpoint of either holds the same episodes under way.
     """
 
-    def __init__(self, env: Any, n: int) -> None:
-        copies = CartPoleCopies.twin_of(env, n)
-        if copies is None:
-            raise ValueError("CartPoleVector copies a plain CartPole env only")
+    def __init__(self, env: Any, copies: CartPoleCopies) -> None:
+        n = copies.n
         self.copies = copies
         self.num_envs = n
         self.single_observation_space = env.observation_space
@@ -177,6 +175,12 @@ class CartPoleVector:
         self._columns = np.arange(n)
         self._every = np.ones(n, np.bool_)  # (every copy plays: autoreset)
         self.envs = [_CopyRecorder(self, i) for i in range(n)]
+
+    @classmethod
+    def twin_of(cls, env: Any, n: int) -> CartPoleVector | None:
+        """``n`` copies of ``env`` as a vector env when it is a plain CartPole, else None."""
+        copies = CartPoleCopies.twin_of(env, n)
+        return None if copies is None else cls(env, copies)
 
     def reset(
         self, *, seed: Sequence[int] | None = None, options: Any = None
@@ -207,7 +211,8 @@ class CartPoleVector:
 
     def _record(self, actions: np.ndarray, playing: np.ndarray | None = None) -> None:
         """Step the copies with ``playing`` (None: all) by ``actions``, the actions recorded."""
-        if self._elapsed.max() >= self._actions.shape[0]:  # no time limit: grow the history
+        if not self.copies.time_limit and self._elapsed.max() >= self._actions.shape[0]:
+            # no time limit: grow the history (a limit bounds it from the start)
             grown = np.zeros((2 * self._actions.shape[0], self.num_envs), np.int64)
             grown[: self._actions.shape[0]] = self._actions
             self._actions = grown

@@ -44,7 +44,7 @@ def lockstep_evaluation(
     if copies is None:
         return None
     cap = evaluation_cap(env, max_episode_steps)
-    limit = copies.time_limit or cap
+    last = min(cap, copies.time_limit or cap)  # the step an episode is cut at, if it lasts
     obs = copies.reset([seed + i for i in range(episodes)])
     returns = np.zeros(episodes, np.float64)
     lengths = np.zeros(episodes, np.int64)
@@ -54,7 +54,7 @@ def lockstep_evaluation(
         copies.step(rows(obs), playing)
         returns += playing  # CartPole's reward: 1.0 for every step, the last included
         lengths += playing
-        ended = playing & (copies.terminated | (lengths >= min(cap, limit)))
+        ended = playing & (copies.terminated | (lengths >= last))
         cut += int(np.count_nonzero(ended & ~copies.terminated))
         playing &= ~ended
     return EvalResult.from_episodes(returns.tolist(), lengths.tolist(), cut, cap)
