@@ -28,13 +28,14 @@ NAME = "patch_conv"
 CALLS = 20
 
 
-def _agents(case: str) -> tuple[Any, Any]:
+def _agents() -> tuple[Any, Any]:
+    """A ``fast=True`` and a ``fast=False`` agent at ``--preset minatar``, replay filled."""
     from markovrl.deep.dqn import DQN
     from markovrl.envs.make import make_env
     from markovrl.training import resolve
 
-    env_id = {"minatar": "markovrl/MinAtar-Breakout-v0"}[case]
-    cfg = resolve("dqn", env_id, preset=case, steps=10_000).config
+    env_id = "markovrl/MinAtar-Breakout-v0"
+    cfg = resolve("dqn", env_id, preset="minatar", steps=10_000).config
     cfg = dataclasses.replace(cfg, learning_starts=500, seed=0)
     fast, plain = (DQN(make_env(env_id), dataclasses.replace(cfg, fast=f)) for f in (True, False))
     for a in (fast, plain):
@@ -42,13 +43,13 @@ def _agents(case: str) -> tuple[Any, Any]:
     return fast, plain
 
 
-def update_pair(case: str) -> tuple[Any, Any]:
+def update_pair() -> tuple[Any, Any]:
     import jax
     import jax.numpy as jnp
 
     from markovrl.deep.dqn_update import train_phase
 
-    fast, plain = _agents(case)
+    fast, plain = _agents()
     batch = fast.buffer.sample(fast.rng, fast.config.batch_size, n_batches=1)
     state = (fast.params, fast.target_params, fast.opt_state, jnp.asarray(0, jnp.int32))
     calls = {"fast": train_phase(fast), "plain": train_phase(plain)}
@@ -71,18 +72,16 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     set_threads(1)
-    rows, res = [], {}
-    for case, label in (("minatar", "MinAtar CNN (16x3x3/1, 128)"),):
-        plain, fast = update_pair(case)
-        xs, ys = [], []
-        for _ in range(args.rounds):
-            xs.append(plain())
-            ys.append(fast())
-        res[case] = {"plain_ms": summary(xs), "fast_ms": summary(ys),
-                     "fast_over_plain": ratio_median(ys, xs)}  # fmt: skip
-        rows.append([label, f"{summary(xs)['median']:.2f}", f"{summary(ys)['median']:.2f}",
-                     f"{ratio_median(ys, xs):.2f}"])  # fmt: skip
-        print(rows[-1], flush=True)
+    label = "MinAtar CNN (16x3x3/1, 128)"
+    plain, fast = update_pair()
+    xs, ys = [], []
+    for _ in range(args.rounds):
+        xs.append(plain())
+        ys.append(fast())
+    res = {"minatar": {"plain_ms": summary(xs), "fast_ms": summary(ys),
+                       "fast_over_plain": ratio_median(ys, xs)}}  # fmt: skip
+    rows = [[label, f"{summary(xs)['median']:.2f}", f"{summary(ys)['median']:.2f}",
+             f"{ratio_median(ys, xs):.2f}"]]  # fmt: skip
     head = ["network", "nn.Conv (fast=False), ms", "patch_conv (fast=True), ms", "fast / plain"]
     text = md_table(head, rows) + (
         f"\n\nOne DQN update (batch 32: the loss on Q(s, a; theta) and the target network's "
