@@ -16,9 +16,6 @@ Side by side in one run, on one core (numba and BLAS pinned to one thread):
 - **the floor**: a minimal hand-written numba Q-learning loop doing the same work on the
   same arrays (epsilon-greedy with random tie-breaking, as the learner's default), with no
   episode bookkeeping: how close the compiled path is to what the arithmetic allows.
-- **the speed kernel**: :class:`QLearning` runs :mod:`markovrl.tabular.fast`'s kernel;
-  the same learner through the one TD kernel (:mod:`markovrl.tabular.kernels`), alternating
-  over 7 pairs, shows what it buys (it is kept while that is at least 10%).
 - for scale, the fastest hand-written pure-Python 5x5 grid loop (lists, a
   ``random.Random`` instance, no gymnasium). These machines are shared: the load average
   before and after the run is recorded, and this figure (1.47M/s on a quiet machine)
@@ -63,30 +60,19 @@ from markovrl.tabular import (  # noqa: E402
     MonteCarloControl,
     QLearning,
     TabularConfig,
-    kernels,
 )
 
 ALPHA, GAMMA, EPS = 0.1, 0.9, 0.1
-KERNEL_PAIRS = 7
 ENVS: dict[str, tuple[str, dict[str, Any]]] = {
     "GridMaze (5x5)": ("markovrl/GridMaze-v0", {}),
     "Grid 100x100": ("markovrl/Grid-v0", {"size": 100}),
 }
 
 
-class _TDKernelQLearning(QLearning):
-    """Q-learning through the one TD kernel (:func:`markovrl.tabular.kernels.td_episodes`
-    with ``v(s') = max Q``), not the speed kernel :class:`QLearning` runs."""
-
-    kernel = staticmethod(kernels.q_learning_episodes)
-
-
-def compiled_rate(
-    env_id: str, kwargs: dict[str, Any], steps: int, td_kernel: bool = False
-) -> float:
+def compiled_rate(env_id: str, kwargs: dict[str, Any], steps: int) -> float:
     env = gymnasium.make(env_id, **kwargs)
     cfg = TabularConfig(alpha=ALPHA, gamma=GAMMA, epsilon=EPS, backend="compiled", log_every=10**9)
-    agent = (_TDKernelQLearning if td_kernel else QLearning)(env, cfg)
+    agent = QLearning(env, cfg)
     agent.learn(total_steps=1000)  # first reset, JIT (cached) outside the clock
     t0 = time.perf_counter()
     agent.learn(total_steps=steps)
@@ -277,12 +263,6 @@ def main() -> None:
             comp.append(compiled_rate(env_id, kw, n_fast))
             ref.append(reference_rate(env_id, kw, n_slow))
             flo.append(floor_rate(env_id, kw, n_fast))
-        # the speed kernel against the TD kernel: a ratio near 1.1, so more pairs than the rest
-        fast_k, td = alternate(
-            lambda e=env_id, k=kw: compiled_rate(e, k, n_fast),
-            lambda e=env_id, k=kw: compiled_rate(e, k, n_fast, td_kernel=True),
-            KERNEL_PAIRS,
-        )
         speedup = ratio_median(comp, ref)
         of_floor = ratio_median(comp, flo)
         r: dict[str, Any] = {
@@ -291,9 +271,6 @@ def main() -> None:
             "floor_numba_loop_updates_per_s": summary(flo),
             "compiled_over_reference": speedup,
             "compiled_over_floor": of_floor,
-            "td_kernel_updates_per_s": summary(td),
-            "speed_kernel_updates_per_s": summary(fast_k),
-            "speed_kernel_over_td_kernel": ratio_median(fast_k, td),
             "meets_100x": speedup >= 100,
             "generic": {},
         }
@@ -349,12 +326,6 @@ def main() -> None:
         f"(target 20M: {'met' if g >= 20e6 else 'missed'}). Medians of 3, alternating; "
         f"alpha {ALPHA}, gamma {GAMMA}, epsilon {EPS}, ties broken at random; "
         f"{results['machine']['cpu']}, {results['machine']['cores']} cores. "
-        "Q-learning's speed kernel (markovrl.tabular.fast, kept while it buys at least 10%) "
-        "over the one TD kernel it restates: "
-        + ", ".join(
-            f"{e} {r['speed_kernel_over_td_kernel']:.2f}x" for e, r in results["envs"].items()
-        )
-        + ". "
         f"Load average (1/5/15 min) before {load_before}, after {load_after}"
         + (
             ": the machine was shared and loaded, so absolute rates are low; "

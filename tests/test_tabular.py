@@ -24,7 +24,6 @@ from markovrl.tabular import (
     MonteCarloControl,
     QLearning,
     TabularConfig,
-    fast,
     kernels,
 )
 from markovrl.tabular.base import Uniforms, epsilon_greedy_action
@@ -153,14 +152,19 @@ def test_v_next_equals_markovrl_bellman_named_targets():
         assert (m, g, n) == (a.max(), int(np.argmax(a)), int(np.sum(a == a.max())))
 
 
-def test_epsilon_greedy_draws_are_the_kernels():
+def test_epsilon_greedy_draws_follow_the_protocol_the_kernels_restate():
+    """One ``u``; below epsilon the action ``int(u' * A)``; else the greedy action, a tie
+    among ``k`` maxima broken by ``int(u' * k)`` (the order the compiled loops draw in)."""
     row = [1.0, 3.0, 0.0, 3.0]  # ties between actions 1 and 3
-    q = np.array([row])
     for seed in range(50):
         for eps, tie in ((0.0, True), (0.5, True), (0.5, False), (1.0, True)):
             r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
             a = epsilon_greedy_action(row, eps, r1.random, tie)
-            assert a == kernels.select_in_row(q, 0, 4, eps, r2, tie)
+            if r2.random() < eps:
+                want = int(r2.random() * 4)
+            else:
+                want = (1, 3)[int(r2.random() * 2)] if tie else 1
+            assert a == want
             assert r1.random() == r2.random()
             assert a in ((1, 3) if eps == 0.0 else range(4))
     # every action tied: the draw indexes the actions themselves
@@ -202,30 +206,6 @@ def test_deterministic_models_step_without_draws_as_the_grid_does():
     assert not cliff.deterministic  # toy-text draws for every step, one-entry rows too
     S, A = maze.n_states, maze.n_actions
     np.testing.assert_array_equal(maze.indptr, np.arange(S * A + 1))  # entry s*A+a is the step
-
-
-@pytest.mark.parametrize("one_over_n", [False, True])
-def test_fast_q_learning_kernel_equals_the_td_kernel(one_over_n):
-    """tabular/fast.py's Q-learning kernel is kernels.q_learning_episodes, draw for draw."""
-    env = make_env("markovrl/Grid-v0", size=6, slippery=0.2)
-    m = steppable_model(env)[0]
-    assert m is not None
-    out = []
-    for kernel in (fast.q_learning_episodes, kernels.q_learning_episodes):
-        q = np.zeros((m.n_states, m.n_actions))
-        counts = np.zeros(q.shape, dtype=np.int64)
-        rng, env_rng = np.random.default_rng(1), np.random.default_rng(2)
-        rets, lens = np.zeros(200), np.zeros(200, dtype=np.int64)
-        run = (m.start, 0.9, np.full(200, 0.3), np.full(200, 0.2), one_over_n, True, 5000,
-               rng, env_rng, rets, lens)  # fmt: skip
-        res = kernel((q, q, counts, counts), m.kernel_arrays(50), run)
-        out.append((res, q, counts, rets, lens, rng.random(), env_rng.random()))
-    (r1, q1, c1, re1, l1, u1, v1), (r2, q2, c2, re2, l2, u2, v2) = out
-    assert r1 == r2 and r1[1] == 5000 and (u1, v1) == (u2, v2)
-    np.testing.assert_array_equal(q1, q2)
-    np.testing.assert_array_equal(c1, c2)
-    np.testing.assert_array_equal(re1, re2)
-    np.testing.assert_array_equal(l1, l2)
 
 
 def test_toy_text_model_is_the_raw_transition_list():

@@ -36,7 +36,6 @@ __all__ = [
     "reset_state",
     "row_best",
     "sarsa_episodes",
-    "select_in_row",
     "td_episodes",
     "tie_pick",
 ]
@@ -102,18 +101,6 @@ def tie_pick(q, s, A, m, n, u):  # type: ignore[no-untyped-def]
                 return b
             j -= 1
     return 0
-
-
-@njit(cache=True, inline="always")
-def select_in_row(q, s, A, eps, rng, tie_random):  # type: ignore[no-untyped-def]
-    """Epsilon-greedy in row ``s`` of ``q`` (the draws of
-    :func:`markovrl.tabular.base.epsilon_greedy_action`)."""
-    if rng.random() < eps:
-        return int(rng.random() * A)
-    m, a, n = row_best(q, s, A)
-    if tie_random and n > 1:
-        a = tie_pick(q, s, A, m, n, rng.random())
-    return a
 
 
 # ---------------------------------------------------------------- the targets' v(s')
@@ -200,8 +187,23 @@ def td_episodes(v_next, next_action_first, two_tables, tables, model, run):  # t
             s = reset_state(start, reset_draws, init_cum, env_rng)
         ret = 0.0
         t = 0
-        a = select_in_row(acting, s, A, eps, rng, tie_random)
+        known = False  # whether (m, g, n) is the row best of the acting row of s
+        chosen = False  # whether a2 is already the action in s (SARSA's a')
+        m = 0.0
+        g = 0
+        n = 1
+        a2 = 0
         while True:
+            if chosen:
+                a = a2
+            elif rng.random() < eps:  # epsilon-greedy, on the row best at hand
+                a = int(rng.random() * A)
+            else:
+                if not known:
+                    m, g, n = row_best(acting, s, A)
+                a = g
+                if tie_random and n > 1:
+                    a = tie_pick(acting, s, A, m, n, rng.random())
             row = s * A + a
             if deterministic:
                 k = row
@@ -215,7 +217,7 @@ def td_episodes(v_next, next_action_first, two_tables, tables, model, run):  # t
             ret += r
             m, g, n = row_best(acting, s2, A)
             a2 = 0
-            if next_action_first and not term:  # select_in_row, on the row best at hand
+            if next_action_first and not term:  # SARSA's a', drawn before the update
                 if rng.random() < eps:
                     a2 = int(rng.random() * A)
                 else:
@@ -249,17 +251,9 @@ def td_episodes(v_next, next_action_first, two_tables, tables, model, run):  # t
                 ep_returns[e] = ret
                 ep_lengths[e] = t
                 return e + 1, steps, True
-            if not next_action_first:  # likewise, the row best redone if the update changed it
-                if rng.random() < eps:
-                    a2 = int(rng.random() * A)
-                else:
-                    if s2 == s:
-                        m, g, n = row_best(acting, s2, A)
-                    a2 = g
-                    if tie_random and n > 1:
-                        a2 = tie_pick(acting, s2, A, m, n, rng.random())
+            known = s2 != s  # the update changed the row best only if s' == s
+            chosen = next_action_first
             s = s2
-            a = a2
         if steps >= max_steps:
             return e + 1, steps, False
     return n_ep, steps, False
@@ -316,7 +310,7 @@ def mc_episodes(tables, model, run, first_visit, buffers):  # type: ignore[no-un
         T = 0
         ret = 0.0
         while True:
-            if rng.random() < eps:  # select_in_row, written out (see the note above)
+            if rng.random() < eps:  # epsilon-greedy, written out as in td_episodes
                 a = int(rng.random() * A)
             else:
                 m, a, n = row_best(q, s, A)

@@ -35,7 +35,7 @@ import numpy as np
 
 from markovrl.bellman import bellman_error, bellman_target
 from markovrl.mdp import discounted_return
-from markovrl.tabular import fast, kernels
+from markovrl.tabular import kernels
 from markovrl.tabular.base import TabularLearner, epsilon_greedy_action
 from markovrl.tabular.config import MonteCarloConfig, TabularConfig
 
@@ -239,7 +239,7 @@ class QLearning(_TDLearner):
 
     name = "q-learning"
     value = staticmethod(q_learning_value)
-    kernel = staticmethod(fast.q_learning_episodes)  # kernels.q_learning_episodes, faster
+    kernel = staticmethod(kernels.q_learning_episodes)
 
 
 class SARSA(_TDLearner):
