@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -36,6 +35,7 @@ from markovrl.checkpoint import (
     unflatten_tree,
 )
 from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.envs.make import copy_env
 from markovrl.errors import CheckpointError, TrainingDiverged
 
 __all__ = ["OnPolicyBookkeeping", "Row", "explained_variance"]
@@ -197,7 +197,7 @@ class OnPolicyBookkeeping:
             if self._atari is not None:
                 self._eval_env = self._atari.make_eval()
             elif getattr(self.env, "spec", None) is not None:
-                self._eval_env = gymnasium.make(self.env.spec)
+                self._eval_env = copy_env(self.env)
         env = self._eval_env if self._eval_env is not None else self.env
         if self._atari is None:
             if env is not self.env:

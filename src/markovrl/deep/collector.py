@@ -27,7 +27,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import gymnasium
 import numpy as np
 
-from markovrl.errors import CheckpointError, ConfigError
+from markovrl.errors import CheckpointError
 
 __all__ = [
     "EpisodeRecorder",
@@ -37,7 +37,6 @@ __all__ = [
     "RunningMeanStd",
     "StepCollector",
     "Transitions",
-    "copy_env",
     "make_vector_env",
 ]
 
@@ -107,16 +106,6 @@ class Recorder(Protocol):
     def replay(self, start: dict[str, Any], actions: np.ndarray) -> tuple[Any, float]: ...
 
     def reset(self) -> tuple[Any, Any]: ...
-
-
-def copy_env(env: Any) -> Any:
-    """A fresh env made from ``env``'s registered spec (another copy to step or evaluate in)."""
-    spec = getattr(env, "spec", None)
-    if spec is None:
-        raise ConfigError(
-            "n_envs > 1 and periodic evaluation need an env made from a registered id"
-        )
-    return gymnasium.make(spec)
 
 
 class Transitions(NamedTuple):
@@ -256,7 +245,8 @@ class RunningMeanStd:
 
 
 def make_vector_env(env: Any, n_envs: int, fast: bool = False) -> Any:
-    """``n_envs`` copies of ``env`` (an id or an env with a spec) in a SyncVectorEnv.
+    """``n_envs`` copies of ``env`` (an id, or an env: each copy made by
+    :func:`~markovrl.envs.make.copy_env`, or deep-copied when it has no spec) in a SyncVectorEnv.
 
     Autoreset is same-step: when an episode ends, ``step`` returns the first observation
     of the next one and puts the last one in ``info["final_obs"]``. Each copy is wrapped
@@ -267,14 +257,13 @@ def make_vector_env(env: Any, n_envs: int, fast: bool = False) -> Any:
     """
     from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-    from markovrl.envs.make import make_env
+    from markovrl.envs.make import copy_env, make_env
 
     fns: list[Callable[[], Any]]
     if isinstance(env, str):
         fns = [lambda: EpisodeRecorder(make_env(env)) for _ in range(n_envs)]
     elif getattr(env, "spec", None) is not None:
-        spec = env.spec
-        fns = [lambda: EpisodeRecorder(gymnasium.make(spec)) for _ in range(n_envs)]
+        fns = [lambda: EpisodeRecorder(copy_env(env)) for _ in range(n_envs)]
     else:
         fns = [lambda: EpisodeRecorder(copy.deepcopy(env)) for _ in range(n_envs)]
     if fast and (isinstance(env, str) or getattr(env, "spec", None) is not None):

@@ -33,10 +33,11 @@ from markovrl.checkpoint import (
     save_checkpoint,
 )
 from markovrl.config import config_from_mapping, config_to_dict
-from markovrl.deep.collector import StepCollector, copy_env
+from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_config import DQNConfig, q_spaces
 from markovrl.deep.fast.dqn import host_greedy
 from markovrl.engine import CHECKPOINT
+from markovrl.envs.make import copy_env
 from markovrl.errors import CheckpointError, ConfigError, MarkovRLError, TrainingDiverged
 
 if TYPE_CHECKING:

@@ -15,6 +15,7 @@ names are in the registry like any other.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import importlib
 import json
@@ -26,6 +27,7 @@ from markovrl.errors import ConfigError
 
 __all__ = [
     "check_env_id",
+    "copy_env",
     "env_packages",
     "import_env_package",
     "make_env",
@@ -146,3 +148,35 @@ def make_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> Any:
         raise ConfigError(f"bad keyword for {env_id}: {exc}") from None
     except (KeyError, IndexError) as exc:  # e.g. FrozenLake's map_name="9x9"
         raise ConfigError(f"bad keyword value for {env_id} ({', '.join(kwargs)}): {exc}") from None
+
+
+def copy_env(env: Any) -> Any:
+    """Another copy of ``env`` to step or evaluate in.
+
+    Made again from the env's registered spec, with the wrappers the spec records; where
+    Gymnasium cannot remake one of them from it (a wrapper that does not record its
+    constructor's arguments, such as a ``gymnasium.Wrapper`` subclass of the user's own), a
+    deep copy of ``env`` itself, so that every copy returns what ``env`` returns.
+
+    Raises:
+        ConfigError: ``env`` has no spec, or it holds such a wrapper and cannot be copied.
+    """
+    import gymnasium
+
+    spec = getattr(env, "spec", None)
+    if spec is None:
+        raise ConfigError(
+            "n_envs > 1 and periodic evaluation need an env made from a registered id"
+        )
+    fixed = [w.name for w in spec.additional_wrappers if w.kwargs is None]
+    if not fixed:
+        return gymnasium.make(spec)
+    try:
+        return copy.deepcopy(env)
+    except Exception as exc:  # an env holding a handle that cannot be copied
+        raise ConfigError(
+            f"cannot make another copy of this env: gymnasium cannot remake its wrapper "
+            f"{', '.join(fixed)} from the env's spec (it does not record its arguments with "
+            f"gymnasium.utils.RecordConstructorArgs) and copying the env failed ({exc}); "
+            "use n_envs=1, or build the wrapper on RecordConstructorArgs"
+        ) from exc

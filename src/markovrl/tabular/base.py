@@ -51,6 +51,7 @@ from markovrl.checkpoint import (
     restore_rng,
     save_checkpoint,
 )
+from markovrl.envs.make import copy_env
 from markovrl.errors import CheckpointError, ConfigError, EnvironmentMismatch, ValidationError
 from markovrl.planning.truth import GroundTruth
 from markovrl.policies import greedy, greedy_actions
@@ -678,10 +679,8 @@ class TabularLearner(Predictor):
     def _periodic_eval(self) -> EvalResult:
         """Greedy episodes on a separate copy of the env, so training's RNG streams are untouched."""
         if getattr(self, "_eval_env", None) is None:
-            import gymnasium
-
-            spec = getattr(self.env, "spec", None)
-            self._eval_env = gymnasium.make(spec) if spec is not None else self.env
+            has_spec = getattr(self.env, "spec", None) is not None
+            self._eval_env = copy_env(self.env) if has_spec else self.env
         return evaluate_policy_in_env(
             self._eval_env,
             self.act,
