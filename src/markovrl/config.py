@@ -7,7 +7,9 @@ shipped in ``markovrl/presets/`` fill them by name (:func:`config_from_mapping`)
 ``--set key=value`` overrides them (:func:`parse_set`). Unknown keys are refused with
 the closest known names; values are converted to the field's type or refused with the
 key named (integers exact and within int64, seeds within [0, 2**32 - 1], floats finite,
-so no file or ``--set`` value can ask for a billion-digit number). Each dataclass validates its own ranges in ``__post_init__``.
+so no file or ``--set`` value can ask for a billion-digit number). A config built in Python is
+typed the same way (:func:`check_types`, the first step of every config's ``__post_init__``),
+after which each dataclass validates its own ranges.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import dataclasses
 import difflib
 import json
 import math
+import numbers
 import os
 import tomllib
 import types
@@ -26,6 +29,8 @@ from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
+
+import numpy as np
 
 from markovrl.errors import ConfigError
 
@@ -40,6 +45,7 @@ __all__ = [
     "MAX_TOML_BYTES",
     "SEED_MAX",
     "add_config_arguments",
+    "check_types",
     "config_from_args",
     "config_from_mapping",
     "config_to_dict",
@@ -50,9 +56,15 @@ __all__ = [
 ]
 
 
+_FIELD_TYPES: dict[type, dict[str, Any]] = {}
+
+
 def _field_types(cls: type) -> dict[str, Any]:
-    hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
+    """The type hint of each ``__init__`` field of the dataclass ``cls`` (read once a class)."""
+    if cls not in _FIELD_TYPES:
+        hints = typing.get_type_hints(cls)
+        _FIELD_TYPES[cls] = {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
+    return _FIELD_TYPES[cls]
 
 
 def _unknown_key(key: str, known: Iterable[str], where: str) -> ConfigError:
@@ -102,8 +114,8 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
         items = [_convert(key, v, inner) for v in seq]
         return tuple(items) if origin is tuple else items
     if tp is bool:
-        if isinstance(value, bool):
-            return value
+        if isinstance(value, bool | np.bool_):  # numpy's bool too
+            return bool(value)
         if isinstance(value, str) and value.lower() in ("true", "1", "yes", "on"):
             return True
         if isinstance(value, str) and value.lower() in ("false", "0", "no", "off"):
@@ -115,7 +127,7 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
         if isinstance(value, bool):
             raise ConfigError(f"{key} must be a number; got {value!r}")
         x: float | None = None
-        if isinstance(value, int | float):
+        if isinstance(value, numbers.Real):  # numpy's numbers too
             try:
                 x = float(value)
             except OverflowError:
@@ -146,8 +158,8 @@ def _show(value: Any) -> str:
 def _integer(key: str, value: Any) -> int:
     """An integer field's value: exact, within int64 (a seed within [0, 2**32 - 1])."""
     n: int | None = None
-    if isinstance(value, int) and not isinstance(value, bool):
-        n = value
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        n = int(value)  # numpy's integers too
     elif isinstance(value, float) and value.is_integer() and abs(value) <= 2**53:
         n = int(value)
     elif isinstance(value, str) and len(value) <= 100:
@@ -173,6 +185,18 @@ def _integer(key: str, value: Any) -> int:
 def described(text: str) -> dict[str, str]:
     """A config field's metadata giving its help string: ``field(default=..., metadata=described(...))``."""
     return {"help": text}
+
+
+def check_types(cfg: Any) -> None:
+    """Convert every field of the config dataclass ``cfg`` to its type as a file's value
+    would be, or refuse it by name: a config built in Python (``DQNConfig(learning_rate="x")``,
+    ``n_envs=2.5``) gets the same one-line error as a TOML file or ``--set``, before its
+    ``__post_init__`` compares a value with a bound. Each config's ``__post_init__`` calls it."""
+    for key, tp in _field_types(type(cfg)).items():
+        value = getattr(cfg, key)
+        new = _convert(key, value, tp)
+        if new is not value:
+            object.__setattr__(cfg, key, new)  # a frozen dataclass, still being built
 
 
 def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T:

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from markovrl.config import described
+from markovrl.config import check_types, described
 from markovrl.errors import ConfigError
 
 __all__ = ["OnPolicyConfig"]
@@ -103,6 +103,7 @@ class OnPolicyConfig:
         )
 
     def __post_init__(self) -> None:
+        check_types(self)
         if self.schedule_steps < 0:
             raise ConfigError(f"schedule_steps must be >= 0; got {self.schedule_steps}")
         for name in ("n_envs", "n_steps", "log_interval", "periodic_eval_episodes"):

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from markovrl.config import described
+from markovrl.config import check_types, described
 from markovrl.deep.replay import ReplayBuffer
 from markovrl.errors import ConfigError, EnvironmentMismatch
 
@@ -167,6 +167,8 @@ class DQNConfig:
     )
 
     def __post_init__(self) -> None:
+        check_types(self)
+
         def need(ok: bool, key: str, what: str) -> None:
             if not ok:
                 raise ConfigError(f"{key} {what}; got {getattr(self, key)!r}")

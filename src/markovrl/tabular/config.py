@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+from markovrl.config import check_types
 from markovrl.errors import ConfigError
 from markovrl.policies import Schedule
 
@@ -132,6 +133,7 @@ class TabularConfig:
     seed: int = field(default=0, metadata={"help": "random seed (learner and environment)"})
 
     def __post_init__(self) -> None:
+        check_types(self)
         _check(self, _RULES)
 
     def epsilon_schedule_obj(self) -> Schedule:
@@ -165,6 +167,7 @@ class MonteCarloConfig(TabularConfig):
     )
 
     def __post_init__(self) -> None:
+        check_types(self)
         _check(self, {**_RULES, "visit": ("choice", Visit)})
 
 
