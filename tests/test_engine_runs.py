@@ -140,3 +140,29 @@ def test_every_learner_follows_the_engines_contract(algo):
     assert (agent.steps_done, agent.episodes_done) == (0, 0)
     assert set(agent.metric_columns()) <= set(VOCABULARY)
     assert "train/episode_return" in agent.metric_columns()
+
+
+@pytest.mark.parametrize("algo", ["q-learning", "dqn", "ppo"])
+def test_every_learner_reads_its_budget_one_way(algo):
+    """A budget is a whole number >= 1 for every family: ``learn(100.5)`` is one
+    ConfigError naming it (DQN used to run 100 steps, PPO to compare a float), and numpy's
+    integers count as the numbers they are."""
+    import gymnasium as gym
+    import numpy as np
+
+    from markovrl.algorithms import get_algorithm
+    from markovrl.errors import ConfigError
+
+    cls = get_algorithm(algo).load()
+    tabular = algo == "q-learning"
+    agent = cls(gym.make("FrozenLake-v1" if tabular else "CartPole-v1"))
+    for bad, message in ((100.5, r"must be an integer; got 100\.5"), (0, "must be >= 1; got 0"),
+                         ("lots", "must be an integer; got 'lots'")):  # fmt: skip
+        with pytest.raises(ConfigError, match=f"total_steps {message}"):
+            agent.learn(bad)
+    if tabular:
+        with pytest.raises(ConfigError, match=r"episodes must be an integer; got 2\.5"):
+            agent.learn(episodes=2.5)
+    agent = cls(gym.make("FrozenLake-v1" if tabular else "CartPole-v1"))
+    agent.learn(np.int64(16) if tabular else np.int64(128))
+    assert agent.steps_done == (16 if tabular else 128)

@@ -27,7 +27,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from markovrl.errors import ValidationError
+from markovrl.config import as_integer
+from markovrl.errors import ConfigError, ValidationError
 
 if TYPE_CHECKING:
     from markovrl.runs import Run
@@ -41,6 +42,7 @@ __all__ = [
     "evaluate_policy_in_env",
     "evaluation_cap",
     "preset_settings",
+    "run_budget",
     "time_limit_of",
 ]
 
@@ -341,3 +343,12 @@ def format_eval(result: EvalResult) -> str:
             f"{result.max_episode_steps} steps"
         )
     return s
+
+
+def run_budget(name: str, value: Any) -> int:
+    """A learner's budget, ``total_steps`` or ``episodes``: a whole number >= 1 (numpy's
+    integers and a float such as ``1e5`` included), or one ConfigError naming it."""
+    n = as_integer(name, value)
+    if n < 1:
+        raise ConfigError(f"{name} must be >= 1; got {n}")
+    return n

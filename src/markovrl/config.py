@@ -45,6 +45,7 @@ __all__ = [
     "MAX_TOML_BYTES",
     "SEED_MAX",
     "add_config_arguments",
+    "as_integer",
     "check_types",
     "config_from_args",
     "config_from_mapping",
@@ -122,7 +123,7 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
             return False
         raise ConfigError(f"{key} must be true or false; got {_show(value)}")
     if tp is int:
-        return _integer(key, value)
+        return as_integer(key, value)
     if tp is float:
         if isinstance(value, bool):
             raise ConfigError(f"{key} must be a number; got {value!r}")
@@ -155,7 +156,7 @@ def _show(value: Any) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def _integer(key: str, value: Any) -> int:
+def as_integer(key: str, value: Any) -> int:
     """An integer field's value: exact, within int64 (a seed within [0, 2**32 - 1])."""
     n: int | None = None
     if isinstance(value, numbers.Integral) and not isinstance(value, bool):

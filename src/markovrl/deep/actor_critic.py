@@ -44,7 +44,7 @@ import numpy as np
 import optax
 from gymnasium import spaces
 
-from markovrl.agent import Callback, EvalResult, Predictor, preset_settings
+from markovrl.agent import Callback, EvalResult, Predictor, preset_settings, run_budget
 from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.actor_critic_bookkeeping import OnPolicyBookkeeping, Row, explained_variance
@@ -510,9 +510,7 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
                     f"{self.algo} trains for a number of steps: give --steps, not --episodes"
                 )
             raise ConfigError("give a budget: total_steps")
-        if total_steps < 1:
-            raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
-        return self._learn(total_steps, run, callbacks, show_progress)
+        return self._learn(run_budget("total_steps", total_steps), run, callbacks, show_progress)
 
     def _learn(
         self,

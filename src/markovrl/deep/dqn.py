@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, Predictor, preset_settings
+from markovrl.agent import Callback, EvalResult, Predictor, preset_settings, run_budget
 from markovrl.deep import dqn_update
 from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_bookkeeping import DQNBookkeeping, Due
@@ -235,9 +235,7 @@ class DQN(DQNBookkeeping, Predictor):
             raise ConfigError(
                 "DQN needs a step budget (--steps N): its epsilon schedule spans the run"
             )
-        total = int(total_steps)
-        if total < 1:
-            raise ConfigError(f"total_steps must be >= 1; got {total_steps}")
+        total = run_budget("total_steps", total_steps)
         self.config = self.config.for_run(self.config.horizon(total))
         return self._learn(total, episodes, run, callbacks or [], show_progress)
 

@@ -41,6 +41,7 @@ from markovrl.agent import (
     Predictor,
     evaluate_policy_in_env,
     preset_settings,
+    run_budget,
     time_limit_of,
 )
 from markovrl.checkpoint import (
@@ -337,11 +338,8 @@ class TabularLearner(Predictor):
         """
         if total_steps is None and episodes is None:
             raise ValidationError("give a budget: total_steps or episodes")
-        for label, val in (("total_steps", total_steps), ("episodes", episodes)):
-            if val is not None and int(val) < 1:
-                raise ValidationError(f"{label} must be >= 1; got {val}")
-        ep_budget = int(episodes) if episodes is not None else _BIG
-        step_budget = int(total_steps) if total_steps is not None else _BIG
+        ep_budget = run_budget("episodes", episodes) if episodes is not None else _BIG
+        step_budget = run_budget("total_steps", total_steps) if total_steps is not None else _BIG
         ep0, st0 = self.episodes_done, self.steps_done
         every = self._row_every(episodes, ep0 + ep_budget)
         truth = self.ground_truth() if (self.config.track_truth and run is not None) else None
