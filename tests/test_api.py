@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -64,6 +65,36 @@ def test_preset_makes_its_environment_and_refuses_config_too() -> None:
         SARSA(preset="nope")
     with pytest.raises(ConfigError, match="needs an environment"):
         SARSA()
+
+
+def test_settings_as_keywords_override_the_defaults_a_config_or_a_preset() -> None:
+    """``SARSA(env, alpha=0.3)``, as Stable-Baselines3 takes hyperparameters; an unknown
+    keyword is one ConfigError with the closest names, a bad value one naming the field."""
+    from markovrl import SARSA, QLearning
+
+    assert SARSA("FrozenLake-v1", alpha=0.3).config.alpha == 0.3
+    assert SARSA("FrozenLake-v1", SARSA.Config(gamma=0.5), alpha="0.25").config == SARSA.Config(
+        gamma=0.5, alpha=0.25
+    )
+    agent = QLearning(preset="gridmaze", seed=9)  # the preset's table, then the keyword
+    assert agent.config == dataclasses.replace(QLearning(preset="gridmaze").config, seed=9)
+    assert agent.config.alpha == 0.5 != QLearning.Config().alpha  # the preset's own
+    with pytest.raises(
+        ConfigError, match=r"unknown config key 'gama' in SARSA\(\.\.\.\); did you mean gamma"
+    ):
+        SARSA("FrozenLake-v1", gama=0.9)
+    with pytest.raises(ConfigError, match="alpha must be a number"):
+        QLearning(preset="gridmaze", alpha="fast")
+
+
+def test_deep_agents_take_settings_as_keywords() -> None:
+    pytest.importorskip("jax")
+    from markovrl import DQN, PPO
+
+    assert PPO("CartPole-v1", n_steps=128).config.n_steps == 128  # the README's example
+    assert DQN("CartPole-v1", buffer_size=5_000).config.buffer_size == 5_000
+    with pytest.raises(ConfigError, match="did you mean n_envs"):
+        PPO("CartPole-v1", n_env=2)
 
 
 def test_load_finds_the_checkpoint_of_a_run_folder(tmp_path) -> None:

@@ -20,7 +20,7 @@ fills its config from a preset shipped in ``markovrl/presets/``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
@@ -164,36 +164,51 @@ def _short(value: Any) -> str:
 
 
 def preset_settings(
-    cls: Any, algo: str, env: Any, config: Any, preset: str | None
+    cls: Any,
+    algo: str,
+    env: Any,
+    config: Any,
+    preset: str | None,
+    settings: Mapping[str, Any] | None = None,
 ) -> tuple[Any, Any]:
-    """``(env, config)`` for an agent built as ``cls(env, config, preset=NAME)``.
+    """``(env, config)`` for an agent built as ``cls(env, config, preset=NAME, **settings)``.
 
     Without a preset both pass through (``env`` must be given). With one, the config is
     the preset's ``[algo]`` table over ``cls.Config``'s defaults, and ``env`` (an id or an
     env) wins over the preset's ``[env]`` table; with ``env=None`` the preset's
     environment is made. Passing a ``config`` as well is refused: it would silently
-    discard the preset.
+    discard the preset. ``settings`` (keywords, as Stable-Baselines3 takes them:
+    ``PPO("CartPole-v1", n_steps=128)``) override the config, the preset's or the
+    defaults, each typed as a file's value is; an unknown name is refused with the closest.
     """
+    from markovrl.config import config_from_mapping, config_to_dict, load_preset
     from markovrl.errors import ConfigError
 
+    table: dict[str, Any] = {}
     if preset is None:
         if env is None:
             raise ConfigError(f"{cls.__name__} needs an environment (an id or an env), or preset=")
-        return env, config
-    from markovrl.config import config_from_mapping, load_preset
+        if not settings:
+            return env, config
+        if config is not None:
+            table = config_to_dict(config)
+    else:
+        if config is not None:
+            raise ConfigError(f"give either config= or preset={preset!r}, not both")
+        table = load_preset(algo, preset)
+        penv = table.pop("__env__", {})
+        table.pop("__run__", None)
+        if env is None:
+            if not penv.get("id"):
+                raise ConfigError(f"preset {preset!r} names no environment; pass env=")
+            from markovrl.envs.make import make_env
 
-    if config is not None:
-        raise ConfigError(f"give either config= or preset={preset!r}, not both")
-    table = load_preset(algo, preset)
-    penv = table.pop("__env__", {})
-    table.pop("__run__", None)
-    if env is None:
-        if not penv.get("id"):
-            raise ConfigError(f"preset {preset!r} names no environment; pass env=")
-        from markovrl.envs.make import make_env
-
-        env = make_env(penv["id"], **dict(penv.get("kwargs", {})))
-    return env, config_from_mapping(cls.Config, table, where=f"preset {preset!r} [{algo}]")
+            env = make_env(penv["id"], **dict(penv.get("kwargs", {})))
+    where = f"preset {preset!r} [{algo}]"
+    if settings:
+        table.update(settings)
+        where = f"{cls.__name__}(...)"
+    return env, config_from_mapping(cls.Config, table, where=where)
 
 
 @dataclass(frozen=True)

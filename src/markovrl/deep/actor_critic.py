@@ -180,8 +180,10 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
     algo: ClassVar[str] = "on-policy"
     on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
-    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
-        env, config = preset_settings(type(self), self.algo, env, config, preset)
+    def __init__(
+        self, env: Any = None, config: Any = None, *, preset: str | None = None, **settings: Any
+    ) -> None:
+        env, config = preset_settings(type(self), self.algo, env, config, preset, settings)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 

@@ -127,11 +127,12 @@ class DQN(DQNBookkeeping, Predictor):
         network: Any = None,
         *,
         preset: str | None = None,
+        **settings: Any,
     ) -> None:
         from markovrl.deep._jax import enable_compilation_cache
 
         enable_compilation_cache()  # persistent XLA cache, before the first compile
-        env, config = preset_settings(type(self), "dqn", env, config, preset)
+        env, config = preset_settings(type(self), "dqn", env, config, preset, settings)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 

@@ -201,8 +201,10 @@ class TabularLearner(Predictor):
     budget_is_relative: ClassVar[bool] = True  # learn(episodes=N) runs N more
     on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
-    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
-        env, config = preset_settings(type(self), self.name, env, config, preset)
+    def __init__(
+        self, env: Any = None, config: Any = None, *, preset: str | None = None, **settings: Any
+    ) -> None:
+        env, config = preset_settings(type(self), self.name, env, config, preset, settings)
         if isinstance(env, str):
             from markovrl.envs.make import make_env
 
