@@ -98,8 +98,14 @@ def test_an_existing_run_is_kept_unless_forced(
     first = (run_dir / "summary.json").read_bytes()
     assert main(["solve", "FrozenLake-v1", "--gamma", "0.5", "--out", str(run_dir)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "already holds a markovrl run" in err
+    assert err.count("\n") == 1
+    assert "already holds a markovrl value-iteration run (markovrl solve)" in err
     assert "--resume" not in err  # solving has nothing to continue
+    for argv in (["train", "q-learning", "--resume", str(run_dir)], ["report", str(run_dir)]):
+        assert main(argv) == 2  # a planner's answer is neither resumed nor reported
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "is a value-iteration run of markovrl solve" in err
+        assert f"markovrl eval {run_dir}" in err
     assert (run_dir / "summary.json").read_bytes() == first
     solve_json(capsys, "FrozenLake-v1", "--gamma", "0.5", "--out", str(run_dir), "--force")
     assert "gamma = 0.5" in (run_dir / "config.toml").read_text()

@@ -26,7 +26,8 @@ def test_out_on_an_existing_run_is_refused_unless_force(tmp_path, capsys):
     before = (run / "config.toml").read_text()
     code, _, err = _train(["train", "sarsa", *FL, "--episodes", "20", "--out", str(run)], capsys)
     assert code == 2 and err.count("\n") == 1 and err.startswith("error: ")
-    assert "--resume" in err and "--force" in err
+    assert "--force" in err and "already holds a markovrl q-learning run" in err
+    assert f"markovrl train q-learning --resume {run}" in err  # its own algorithm, not sarsa
     assert (run / "config.toml").read_text() == before  # the q-learning run is untouched
     code, _, _ = _train(
         ["train", "sarsa", *FL, "--episodes", "20", "--out", str(run), "--force"], capsys

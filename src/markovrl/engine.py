@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import threading
@@ -134,11 +135,29 @@ def check_new_out(
             f"{p} exists and is not a markovrl {what} folder; choose another --out"
         )
     if not force:
-        resume = f"continue it with --resume {p}, " if resumable else ""
+        resume_with = "--resume"
+        if marker == "config.toml":  # name what the folder holds
+            there = Run.open(p)
+            method, algo = there.planning_method(), _algo_of(there)
+            if method is not None:  # a solve folder: nothing in it to continue
+                what, resumable = f"{method} run (markovrl solve)", False
+            elif algo is not None:
+                what, resume_with = f"{algo} run", f"markovrl train {algo} --resume"
+        resume = f"continue it with {resume_with} {p}, " if resumable else ""
         raise CheckpointError(
             f"{p} already holds a markovrl {what}; {resume}replace it with --force, "
             "or choose another --out"
         )
+
+
+def _algo_of(run: Run) -> str | None:
+    """The algorithm a training run's config names, or None (unreadable, or none named)."""
+    try:
+        algo = run.read_config().get("run", {}).get("algo")
+    except CheckpointError:
+        return None
+    ok = isinstance(algo, str) and re.fullmatch(r"[a-z0-9][a-z0-9-]{0,39}", algo) is not None
+    return algo if ok else None  # a name fit to print, whatever the file says
 
 
 def new_run(

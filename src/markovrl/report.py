@@ -85,6 +85,12 @@ def read_scores(paths: Iterable[str | os.PathLike[str]]) -> list[RunScore]:
     for d in run_dirs(paths):
         run = Run.open(d)
         conf = run.read_config()
+        method = run.planning_method()
+        if method is not None:
+            raise CheckpointError(
+                f"{d} is a {method} run of markovrl solve: it has no learning to report "
+                f"(markovrl eval {d} plays its policy, the learners' yardstick)"
+            )
         summary = run.read_summary()
         if not summary:
             raise CheckpointError(f"{d} has no summary.json yet (the run has not ended)")

@@ -370,6 +370,18 @@ class Run:
                 f"{p} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
             ) from None
 
+    def planning_method(self) -> str | None:
+        """The method of a ``markovrl solve`` folder (``value-iteration``, ...), which holds a
+        planner's exact answer, not a training run; None for any other folder, or one whose
+        config cannot be read."""
+        try:
+            conf = self.read_config()
+        except CheckpointError:
+            return None
+        if conf.get("command") != "solve":
+            return None
+        return str(conf.get("method", "planning"))
+
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         return atomic_write_json(self.path / "summary.json", summary)
 

@@ -304,6 +304,12 @@ def reopen(
     run = Run.open(run_dir)
     conf = run.read_config()
     r = conf.get("run", {})
+    method = run.planning_method()
+    if method is not None:
+        raise CheckpointError(
+            f"{run_dir} is a {method} run of markovrl solve, not a training run: it has "
+            f"nothing to resume (markovrl eval {run_dir} plays its policy)"
+        )
     if "algo" not in r or "env" not in r:
         raise CheckpointError(f"{run_dir}/config.toml has no [run] algo and env")
     if algo is not None and r.get("algo") != algo:
