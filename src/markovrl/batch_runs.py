@@ -142,6 +142,10 @@ def _prepare_out(out: Path, force: bool) -> None:
             f"{out} already holds a batch of seeds; continue it with --resume {out}, "
             "replace it with --force, or choose another --out"
         )
+    for d in seed_dirs(out):
+        busy = Run.in_use(d)
+        if busy is not None:
+            raise CheckpointError(busy)
     ours = {SEEDS_FILE, *(p.name for p in seed_dirs(out))}
     other = sorted(p.name for p in out.iterdir() if p.name not in ours)
     if other:

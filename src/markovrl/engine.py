@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import Run, atomic_write_json
+from markovrl.runs import LOCK_FILE, Run, atomic_write_json
 
 __all__ = [
     "BEST",
@@ -128,12 +128,15 @@ def check_new_out(
     if out is None:
         return
     p = Path(out)
-    if not p.exists() or (p.is_dir() and not any(p.iterdir())):
+    if not p.exists() or (p.is_dir() and not any(x.name != LOCK_FILE for x in p.iterdir())):
         return
     if not p.is_dir() or not (p / marker).exists():
         raise CheckpointError(
             f"{p} exists and is not a markovrl {what} folder; choose another --out"
         )
+    busy = Run.in_use(p)
+    if busy is not None:
+        raise CheckpointError(busy)
     if not force:
         resume_with = "--resume"
         if marker == "config.toml":  # name what the folder holds
@@ -180,7 +183,9 @@ def new_run(
     check_new_out(out, force=force)
     if out is not None and Path(out).is_dir() and any(Path(out).iterdir()):
         shutil.rmtree(out)
-    return Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
+    run = Run.create(algo, env_id, out=out, base=base, tensorboard=tensorboard)
+    run.hold()  # before its config is written: a second process cannot write its own
+    return run
 
 
 class PeriodicCheckpoint:
@@ -275,10 +280,12 @@ def run_learner(
     Raises:
         ConfigError: a fresh run's budget is already used up.
     """
+    run.hold()  # a second process on this folder stops here, before it writes anything
     done = counters(agent)
     prev = run.read_summary()
     if budget.reached(done):
         if resumed:  # (a run killed outright has no summary yet)
+            run.close()
             budget_dict = {"steps": budget.steps, "episodes": budget.episodes}
             return {**prev, "budget": budget_dict, "already_finished": True}
         raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")

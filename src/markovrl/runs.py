@@ -5,7 +5,11 @@ another, holding the resolved ``config.toml``, ``metrics.csv`` (and TensorBoard 
 files, :mod:`markovrl.events`), checkpoints and a ``summary.json``. Nothing
 outside it is written. Every file is written atomically (a temporary file in the same
 folder, fsync, rename), so a killed run never leaves a half-written config or summary.
-Signals, budgets and checkpoints are :mod:`markovrl.engine`'s.
+Signals, budgets and checkpoints are :mod:`markovrl.engine`'s. A run being trained is held
+by its process (:meth:`Run.hold`, an advisory lock on the folder's ``.lock``), so a second
+``--resume`` or a ``--force`` over it from another terminal is refused instead of
+interleaving two runs' checkpoints; the operating system lets the lock go when the process
+ends, however it ends.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import sys
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import tomli_w
 
@@ -29,6 +33,7 @@ from markovrl.errors import CheckpointError, ConfigError
 from markovrl.events import EventWriter
 
 __all__ = [
+    "LOCK_FILE",
     "TIMING_COLUMNS",
     "VOCABULARY",
     "MetricsLogger",
@@ -147,6 +152,9 @@ VOCABULARY: dict[str, str] = {
 TensorBoard tags alike, so that runs of any two algorithms plot together."""
 
 TIMING_COLUMNS = ("time/steps_per_second",)
+
+#: the file in a run folder that the process training it holds (:meth:`Run.hold`)
+LOCK_FILE = ".lock"
 """Columns that measure the machine, not the learning (two identical runs differ there)."""
 
 
@@ -306,6 +314,30 @@ class Run:
         make_folder(self.path)
         self._tensorboard = tensorboard
         self._metrics: MetricsLogger | None = None
+        self._lock: IO[bytes] | None = None
+
+    def hold(self) -> None:
+        """Take the folder for this process until :meth:`close` (see the module's note).
+
+        Raises:
+            CheckpointError: another process holds it.
+        """
+        if self._lock is not None:
+            return
+        held = _take(self.path)
+        if isinstance(held, str):
+            raise CheckpointError(held)
+        self._lock = held
+
+    @staticmethod
+    def in_use(path: str | os.PathLike[str]) -> str | None:
+        """Why the run folder ``path`` may not be touched now (another process holds it), or None."""
+        held = _take(Path(path), write_pid=False)
+        if isinstance(held, str):
+            return held
+        if held is not None:
+            held.close()
+        return None
 
     @classmethod
     def create(
@@ -401,12 +433,43 @@ class Run:
         if self._metrics is not None:
             self._metrics.close()
             self._metrics = None
+        if self._lock is not None:
+            self._lock.close()  # lets the folder go
+            self._lock = None
 
     def __enter__(self) -> Run:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _take(path: Path, write_pid: bool = True) -> IO[bytes] | str | None:
+    """The locked ``path/.lock`` (holding this process's id), the reason it is held
+    elsewhere, or None where the folder is gone or the platform has no ``flock``."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX
+        return None
+    if not path.is_dir():
+        return None
+    fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until Run.close
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        pid = fh.read(20).decode("ascii", "replace").strip()
+        fh.close()
+        who = f" (pid {pid})" if pid.isdigit() else ""
+        return (
+            f"{path} is in use by another markovrl process{who}; let it end or stop it "
+            "(Ctrl-C) first"
+        )
+    if write_pid:
+        fh.truncate(0)
+        fh.write(str(os.getpid()).encode())
+        fh.flush()
+    return fh
 
 
 # --------------------------------------------------------------------------- progress

@@ -302,9 +302,11 @@ def reopen(
         CheckpointError, ConfigError: as :func:`resume`.
     """
     run = Run.open(run_dir)
+    method = run.planning_method()
+    if method is None:
+        run.hold()  # before its checkpoint is read: another process may be writing it
     conf = run.read_config()
     r = conf.get("run", {})
-    method = run.planning_method()
     if method is not None:
         raise CheckpointError(
             f"{run_dir} is a {method} run of markovrl solve, not a training run: it has "
