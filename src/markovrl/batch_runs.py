@@ -25,8 +25,8 @@ from typing import Any
 
 from markovrl.config import SEED_MAX
 from markovrl.engine import CHECKPOINT_SECONDS, Budget, StopOnSignal, run_learner
-from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import Run, atomic_write_json, make_folder
+from markovrl.errors import CheckpointError, ConfigError, RunInUse
+from markovrl.runs import Run, atomic_write_json, folder_in_use, make_folder
 
 __all__ = [
     "MAX_SEEDS",
@@ -143,9 +143,9 @@ def _prepare_out(out: Path, force: bool) -> None:
             "replace it with --force, or choose another --out"
         )
     for d in seed_dirs(out):
-        busy = Run.in_use(d)
+        busy = folder_in_use(d)
         if busy is not None:
-            raise CheckpointError(busy)
+            raise RunInUse(busy)
     ours = {SEEDS_FILE, *(p.name for p in seed_dirs(out))}
     other = sorted(p.name for p in out.iterdir() if p.name not in ours)
     if other:

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import LOCK_FILE, Run, atomic_write_json
+from markovrl.errors import CheckpointError, ConfigError, RunInUse
+from markovrl.runs import LOCK_FILE, Run, atomic_write_json, folder_in_use
 
 __all__ = [
     "BEST",
@@ -134,9 +134,9 @@ def check_new_out(
         raise CheckpointError(
             f"{p} exists and is not a markovrl {what} folder; choose another --out"
         )
-    busy = Run.in_use(p)
+    busy = folder_in_use(p)
     if busy is not None:
-        raise CheckpointError(busy)
+        raise RunInUse(busy)
     if not force:
         resume_with = "--resume"
         if marker == "config.toml":  # name what the folder holds

@@ -60,5 +60,9 @@ class CheckpointError(MarkovRLError, ValueError):
     """A checkpoint or run directory is missing, truncated, corrupted or of the wrong kind."""
 
 
+class RunInUse(CheckpointError):
+    """A run or sweep folder is held by another process that is training in it."""
+
+
 class TrainingDiverged(MarkovRLError, RuntimeError):
     """A loss became NaN or infinite during training."""

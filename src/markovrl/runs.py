@@ -29,7 +29,7 @@ from typing import IO, Any
 
 import tomli_w
 
-from markovrl.errors import CheckpointError, ConfigError
+from markovrl.errors import CheckpointError, ConfigError, RunInUse
 from markovrl.events import EventWriter
 
 __all__ = [
@@ -43,6 +43,8 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "current_umask",
+    "folder_in_use",
+    "hold_folder",
     "jsonable",
     "make_folder",
     "progress",
@@ -320,24 +322,10 @@ class Run:
         """Take the folder for this process until :meth:`close` (see the module's note).
 
         Raises:
-            CheckpointError: another process holds it.
+            RunInUse: another process holds it.
         """
-        if self._lock is not None:
-            return
-        held = _take(self.path)
-        if isinstance(held, str):
-            raise CheckpointError(held)
-        self._lock = held
-
-    @staticmethod
-    def in_use(path: str | os.PathLike[str]) -> str | None:
-        """Why the run folder ``path`` may not be touched now (another process holds it), or None."""
-        held = _take(Path(path), write_pid=False)
-        if isinstance(held, str):
-            return held
-        if held is not None:
-            held.close()
-        return None
+        if self._lock is None:
+            self._lock = hold_folder(self.path)
 
     @classmethod
     def create(
@@ -444,16 +432,38 @@ class Run:
         self.close()
 
 
-def _take(path: Path, write_pid: bool = True) -> IO[bytes] | str | None:
-    """The locked ``path/.lock`` (holding this process's id), the reason it is held
-    elsewhere, or None where the folder is gone or the platform has no ``flock``."""
+def hold_folder(path: Path) -> IO[bytes] | None:
+    """Hold the folder ``path`` for this process until the returned file is closed: an
+    advisory ``flock`` on ``path/.lock``, which holds this process's id (None where the
+    platform has no ``flock``).
+
+    Raises:
+        RunInUse: another process holds it (the message names its pid).
+    """
+    held = _lock(path, write_pid=True)
+    if isinstance(held, str):
+        raise RunInUse(held)
+    return held
+
+
+def folder_in_use(path: str | os.PathLike[str]) -> str | None:
+    """Why the folder ``path`` may not be touched now (another process holds it), or None."""
+    held = _lock(Path(path), write_pid=False)
+    if isinstance(held, str):
+        return held
+    if held is not None:
+        held.close()
+    return None
+
+
+def _lock(path: Path, write_pid: bool) -> IO[bytes] | str | None:
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not on POSIX
         return None
     if not path.is_dir():
         return None
-    fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until Run.close
+    fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until the caller closes it
     try:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:

@@ -40,8 +40,8 @@ import numpy as np
 
 from markovrl.config import INT_MAX, SEED_MAX, load_toml
 from markovrl.envs.make import check_env_id, env_packages, import_env_package
-from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import atomic_write_bytes, atomic_write_json, make_folder
+from markovrl.errors import CheckpointError, ConfigError, RunInUse
+from markovrl.runs import atomic_write_bytes, atomic_write_json, hold_folder, make_folder
 
 __all__ = [
     "MAX_ATTEMPTS",
@@ -480,6 +480,8 @@ def _carry_on(run_dir: Path, eval_episodes: int) -> dict[str, Any] | None:
         return None
     try:
         return resume(run_dir, show_progress=False, eval_episodes=eval_episodes)
+    except RunInUse:  # another process is training it: never removed
+        raise
     except CheckpointError:  # half-written before its first checkpoint, or damaged
         shutil.rmtree(run_dir)
         return None
@@ -764,8 +766,27 @@ def execute(
     had ``max_attempts`` attempts, then marked failed with its error; the rest go on.
     ``max_trials`` stops after starting that many trials (the rest stay pending, to resume).
     On Ctrl-C the running trials go back to pending, the state is saved, and the
-    KeyboardInterrupt propagates.
+    KeyboardInterrupt propagates. The sweep folder is held for the whole call
+    (:func:`markovrl.runs.hold_folder`): a second ``execute`` on it from another process
+    raises :class:`~markovrl.errors.RunInUse` before it changes anything.
     """
+    held = hold_folder(state.directory)  # one process runs a sweep folder at a time
+    try:
+        return _execute(state, backend, fn, max_trials, on_event, max_attempts, batch_seeds)
+    finally:
+        if held is not None:
+            held.close()
+
+
+def _execute(
+    state: SweepState,
+    backend: Backend,
+    fn: Callable[[dict[str, Any]], dict[str, Any]],
+    max_trials: int | None,
+    on_event: Event | None,
+    max_attempts: int,
+    batch_seeds: bool,
+) -> SweepState:
     grouping = batch_seeds and fn is run_trial and max_trials is None
     runner = _Runner(state, backend, fn, on_event or (lambda kind, rec: None), grouping)
     state.history.append(
