@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -78,3 +79,29 @@ def test_scalars_keep_their_shape(tmp_path):
     arrays, _ = load_checkpoint(tmp_path / "ck")
     assert arrays["count"].shape == () and int(arrays["count"]) == 7
     np.testing.assert_array_equal(arrays["view"], [0, 2, 4])
+
+
+def test_a_save_replaces_only_a_checkpoint_never_a_users_file_or_folder(tmp_path):
+    """``agent.save(".")`` or ``agent.save("notes")`` used to swap the folder for the
+    checkpoint whole, deleting what it held; now anything but a checkpoint is left alone."""
+    (tmp_path / "notes.txt").write_text("mine")
+    folder = tmp_path / "stuff"
+    folder.mkdir()
+    (folder / "data.csv").write_text("1,2")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text("[run]\n")
+    for target, needle in (
+        (tmp_path / "notes.txt", "is a file, not a checkpoint folder"),
+        (folder, "holds data.csv, so it is not a checkpoint folder"),
+        (run, f"it is a run folder, whose checkpoint is {run / 'checkpoint'}"),
+    ):
+        with pytest.raises(CheckpointError, match=re.escape(needle)):
+            save_checkpoint(target, {"q": np.ones(3)}, {"step": 1})
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert (folder / "data.csv").read_text() == "1,2" and (run / "config.toml").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # nothing left behind
+    (tmp_path / "empty").mkdir()
+    for target in (tmp_path / "empty", tmp_path / "new", tmp_path / "new"):  # and over itself
+        save_checkpoint(target, {"q": np.ones(3)}, {"step": 2})
+        assert load_checkpoint(target)[1]["step"] == 2

@@ -4,7 +4,8 @@ A checkpoint is a directory holding ``arrays.safetensors`` (every array, named; 
 parameter trees are flattened to ``"params/Dense_0/kernel"``-style names) and
 ``state.json`` (config, counters, RNG states, a sequence number, and the SHA-256 and
 size of the arrays file). Loading a checkpoint can never execute code: safetensors holds
-only tensors and JSON only data. A save writes a new sibling folder (``.NAME.new-*``),
+only tensors and JSON only data. A save goes only to a new path, an empty folder or an earlier checkpoint (a file, or a
+folder holding anything else, is refused and left as it was); it writes a new sibling folder (``.NAME.new-*``),
 fsyncs its files and the folder, moves the previous checkpoint aside (``.NAME.old``),
 renames the new one into place and fsyncs the parent; ``state.json``, written last, is
 the manifest that makes a folder complete. A crash at any instant therefore leaves at
@@ -120,6 +121,30 @@ def _sequence(path: Path) -> int:
         return -1
 
 
+def _check_replaceable(target: Path) -> None:
+    """Refuse a save over anything but nothing, an empty folder or a checkpoint: a save
+    replaces the folder whole, and a user's file or folder is never removed."""
+    if not target.exists() and not target.is_symlink():
+        return
+    if target.is_symlink() or not target.is_dir():
+        raise CheckpointError(
+            f"{target} is a file, not a checkpoint folder: save to a new path (a save never "
+            "replaces anything but a checkpoint)"
+        )
+    other = sorted(p.name for p in target.iterdir() if p.name not in (ARRAYS, STATE))
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        hint = (
+            f"; it is a run folder, whose checkpoint is {target / 'checkpoint'}"
+            if (target / "config.toml").is_file()
+            else ""
+        )
+        raise CheckpointError(
+            f"{target} holds {shown}, so it is not a checkpoint folder: save to a new path "
+            f"(a save never replaces anything but a checkpoint){hint}"
+        )
+
+
 def save_checkpoint(
     directory: str | os.PathLike[str], arrays: Mapping[str, Any], state: Mapping[str, Any]
 ) -> Path:
@@ -127,6 +152,7 @@ def save_checkpoint(
     from safetensors.numpy import save_file
 
     target = Path(directory)
+    _check_replaceable(target)
     parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     seq = 1 + max([_sequence(p) for p in [target, *_siblings(target)]] + [0])
