@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import pytest
@@ -17,6 +18,28 @@ def test_demo_tour_without_dqn(capsys, tmp_path):
     assert "the text's numbers: 0.5, -50, 0.75" in out.out
     assert "success rate 100%" in out.out
     assert (tmp_path / "q-learning" / "checkpoint").is_dir()
+    steps = json.loads((tmp_path / "demo.json").read_text())["steps"]
+    assert [s["status"] for s in steps] == [s["expected"] for s in steps] and steps[0][
+        "status"
+    ] == 2
+
+
+def test_a_kept_tour_is_replaced_only_with_force_and_a_users_folder_never(capsys, tmp_path):
+    tour = tmp_path / "tour"
+    assert main(["demo", "--dqn-steps", "0", "--out", str(tour)]) == 0
+    capsys.readouterr()
+    assert main(["demo", "--dqn-steps", "0", "--out", str(tour)]) == 2  # it used to run and
+    err = capsys.readouterr().err  # fail on its own earlier runs ("unexpected exit status")
+    assert err.count("\n") == 1 and "already holds a markovrl demo" in err and "--force" in err
+    assert main(["demo", "--dqn-steps", "0", "--out", str(tour), "--force"]) == 0
+    capsys.readouterr()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "text_chain.csv").write_text("my own chain")
+    assert main(["demo", "--dqn-steps", "0", "--out", str(mine), "--force"]) == 2
+    assert "is not a markovrl demo folder" in capsys.readouterr().err
+    assert sorted(p.name for p in mine.iterdir()) == ["text_chain.csv"]
+    assert (mine / "text_chain.csv").read_text() == "my own chain"  # it used to be overwritten
 
 
 @pytest.mark.slow

@@ -4,7 +4,8 @@ Markov chain (1.2: the text's matrix refused, a corrected one walked and solved)
 maze solved by value iteration (2.3), the text's Q-learning numbers (4.3), Q-learning
 trained on the maze and evaluated (4), DQN trained on CartPole with its delivered (best)
 policy evaluated (5) and the taxonomy (3.4). Files go to a temporary folder (or
-``--out DIR``).
+``--out DIR``: a new or empty folder, or with ``--force`` an earlier tour's, which
+``demo.json`` marks; a folder holding anything else is never written into).
 """
 
 from __future__ import annotations
@@ -18,7 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.cli.helptext import plain_text
-from markovrl.runs import make_folder
+from markovrl.engine import check_new_out
+from markovrl.runs import atomic_write_json, make_folder
+
+#: the file that marks a folder as a tour's (``--force`` may replace such a folder)
+MARKER = "demo.json"
 
 TEXT_MATRIX = "1/4,1/2,1/4\n1/3,0,2/3\n1/4,0,1/2\n"
 CORRECTED = "1/4,1/2,1/4\n1/3,0,2/3\n1/2,0,1/2\n"
@@ -29,6 +34,9 @@ def register(sub: Any) -> None:
         "demo", help="a short tour: chain, DP, Q-learning, DQN", description=plain_text(__doc__)
     )
     p.add_argument("--out", default=None, metavar="DIR", help="keep the tour's files here")
+    p.add_argument(
+        "--force", action="store_true", help="replace the earlier tour kept in --out DIR"
+    )
     p.add_argument(
         "--dqn-steps",
         type=int,
@@ -51,8 +59,13 @@ def _step(title: str, argv: list[str]) -> int:
 
 def run(args: argparse.Namespace) -> int:
     keep = args.out is not None
+    if keep:  # before anything is written: a user's folder is never written into
+        check_new_out(args.out, force=args.force, marker=MARKER, what="demo", resumable=False)
+        if Path(args.out).is_dir() and any(Path(args.out).iterdir()):
+            shutil.rmtree(args.out)
     root = Path(args.out) if keep else Path(tempfile.mkdtemp(prefix="markovrl-demo-"))
     make_folder(root, "demo folder")
+    atomic_write_json(root / MARKER, {"command": "demo", "steps": []})  # first: a tour's now
     (root / "text_chain.csv").write_text(TEXT_MATRIX)
     (root / "corrected_chain.csv").write_text(CORRECTED)
     steps: list[tuple[str, list[str], int]] = [
@@ -130,11 +143,14 @@ def run(args: argparse.Namespace) -> int:
         )
     steps.append(("3.4  Where each algorithm sits in the text's taxonomy", ["algorithms"], 0))
     failures = 0
+    record = []
     for title, argv, expected in steps:
         rc = _step(title, argv)
+        record.append({"title": title, "argv": argv, "status": rc, "expected": expected})
         if rc != expected:
             failures += 1
             print(f"(unexpected exit status {rc}; expected {expected})")
+    atomic_write_json(root / MARKER, {"command": "demo", "steps": record})
     print(f"\nThe tour's files are in {root}" if keep else "")
     if not keep:
         shutil.rmtree(root, ignore_errors=True)
