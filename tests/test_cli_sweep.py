@@ -289,3 +289,13 @@ def test_a_running_sweep_is_not_resumed_from_another_process(tmp_path: Path) -> 
         holder.kill()
         holder.wait()
     assert main(["sweep", "--resume", str(d), "--quiet", "--no-plot"]) == 0
+
+
+def test_a_new_sweep_never_writes_into_a_users_folder(tmp_path: Path, capsys) -> None:
+    mine = tmp_path / "mine"
+    (mine / "trials").mkdir(parents=True)
+    (mine / "trials" / "notes.txt").write_text("mine")
+    assert main(["sweep", str(write(tmp_path, TINY)), "--out", str(mine), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists and is not a markovrl sweep folder" in err
+    assert [p.name for p in mine.rglob("*")] == ["trials", "notes.txt"]  # untouched

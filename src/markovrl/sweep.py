@@ -50,6 +50,7 @@ __all__ = [
     "SweepSpec",
     "SweepState",
     "aggregate",
+    "check_new_dir",
     "create_state",
     "execute",
     "expand",
@@ -643,13 +644,29 @@ class SweepState:
         return out
 
 
-def create_state(spec: SweepSpec, directory: str | os.PathLike[str]) -> SweepState:
-    """A fresh sweep directory with every trial pending (refuses a directory holding a sweep)."""
+def check_new_dir(directory: str | os.PathLike[str]) -> None:
+    """Refuse, before any work, a folder a new sweep may not write into: one holding a
+    sweep (continue it with ``--resume``) or anything else (a user's files stay theirs).
+
+    Raises:
+        ConfigError: ``directory`` exists and is not empty.
+    """
     d = Path(directory)
     if (d / STATE_FILE).exists():
         raise ConfigError(
             f"{d} already holds a sweep; continue it with: markovrl sweep --resume {d}"
         )
+    if d.exists() and (not d.is_dir() or any(d.iterdir())):
+        raise ConfigError(
+            f"{d} exists and is not a markovrl sweep folder; choose another --out "
+            "(a sweep writes only into a new or empty folder)"
+        )
+
+
+def create_state(spec: SweepSpec, directory: str | os.PathLike[str]) -> SweepState:
+    """A fresh sweep directory with every trial pending (refuses a directory holding a sweep)."""
+    d = Path(directory)
+    check_new_dir(d)
     state = SweepState(
         d, spec, expand(spec), created=_dt.datetime.now().isoformat(timespec="seconds")
     )

@@ -107,10 +107,7 @@ def run(args: argparse.Namespace) -> int:
         spec = sw.load_sweep(args.sweep_file)
         sw.validate(spec)
         out = Path(args.out) if args.out else _fresh_dir(spec.name)
-        if (out / sw.STATE_FILE).exists():
-            raise ConfigError(
-                f"{out} already holds a sweep; continue it with: markovrl sweep --resume {out}"
-            )
+        sw.check_new_dir(out)
     backend = make_backend(args.backend, args.workers, args.address)
     if not args.resume:
         state = sw.create_state(spec, out)
