@@ -40,7 +40,7 @@ def run_markovrl(seed: int, warm: int, steps: int) -> tuple[float, float]:
     t0 = time.perf_counter()
     agent.learn(warm)
     t1 = time.perf_counter()
-    agent.learn(warm + steps)
+    agent.learn(steps)  # that many more
     t2 = time.perf_counter()
     return warm / (t1 - t0), steps / (t2 - t1)
 

@@ -104,7 +104,7 @@ def train_seed(
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # short_runs: a quick run's notice
-            out = agent.learn(target)
+            out = agent.learn(target - agent.steps_done)  # to `target` frames in all
         seconds = time.perf_counter() - t0
         curve.append(
             {

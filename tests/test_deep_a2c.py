@@ -138,7 +138,7 @@ def test_resume_is_identical_to_an_uninterrupted_run(tmp_path: Any, over: dict[s
     first.save(tmp_path / "ckpt")
     second = A2C.load(tmp_path / "ckpt")
     assert second._restore is not None
-    second.learn(total)
+    second.learn(total - half)  # learn(N) trains N more steps
     assert second.steps == whole.steps == total and second.updates == whole.updates
     assert _same_arrays(second.params, whole.params)
     assert _same_arrays(second.opt_state, whole.opt_state)
@@ -172,6 +172,6 @@ def test_sigterm_stops_between_rollouts_and_the_checkpoint_resumes_exactly(
     run.close()
     again = A2C.load(tmp_path / "run" / "checkpoint")
     assert again.steps == 300
-    again.learn(600)
+    again.learn(300)  # the 300 steps left
     assert _same_arrays(again.params, whole.params)
     assert signal.getsignal(signal.SIGTERM) is not None

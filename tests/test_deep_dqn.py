@@ -292,7 +292,7 @@ def test_save_load_same_greedy_actions_and_training_continues(tmp_path: Path) ->
     np.testing.assert_array_equal(a.act(obs), b.act(obs))
     np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))
     assert b.num_timesteps == 600 and b.n_updates == a.n_updates
-    b.learn(900)
+    b.learn(300)  # 300 more, as Stable-Baselines3's learn trains
     assert b.num_timesteps == 900 and b.n_updates > a.n_updates
     assert not leaves_equal(a.params, b.params)
 
@@ -310,7 +310,7 @@ def test_resume_is_identical_to_an_uninterrupted_run(tmp_path: Path, over) -> No
     assert first.num_timesteps == half
     path = first.save(tmp_path / "ckpt")
     second = DQN.load(path, env=make_env("CartPole-v1"))
-    second.learn(total)
+    second.learn(total - half)  # learn(N) trains N more steps
     assert second.num_timesteps == total
     assert leaves_equal(whole.params, second.params)
     assert leaves_equal(whole.target_params, second.target_params)

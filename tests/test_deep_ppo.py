@@ -86,7 +86,7 @@ def test_save_load_same_actions_and_resume_continues(tmp_path: Path) -> None:
     assert [agent.act(o) for o in obs] == [loaded.act(o) for o in obs]
     np.testing.assert_array_equal(loaded.obs_rms.mean, agent.obs_rms.mean)  # type: ignore[union-attr]
     before = [np.asarray(x).copy() for x in jax.tree_util.tree_leaves(loaded.params)]
-    out = loaded.learn(512)  # absolute target: one more rollout of 128 steps... until 512
+    out = loaded.learn(256)  # 256 more: two more rollouts of 128 steps, to 512
     assert out["steps"] == 512 and loaded.updates == agent.updates + 2
     after = jax.tree_util.tree_leaves(loaded.params)
     assert any(not np.array_equal(x, np.asarray(y)) for x, y in zip(before, after, strict=False))
@@ -262,7 +262,7 @@ def test_resume_is_identical_to_an_uninterrupted_run(
     lengths = [len(arrays[f"env/{i}/actions"]) for i in range(4)]
     assert any(n > 0 for n in lengths)  # episodes were under way: the replay matters
     second = PPO.load(tmp_path / "ckpt")
-    second.learn(total)
+    second.learn(total - half)  # learn(N) trains N more steps
     assert second.steps == whole.steps == total and second.updates == whole.updates
     assert _same_arrays(second.params, whole.params)
     assert _same_arrays(second.opt_state, whole.opt_state)
@@ -289,7 +289,7 @@ def test_a_replay_that_misses_the_saved_observation_warns_and_starts_afresh(
     _, arrays = loaded._restore
     arrays["env/obs"] = arrays["env/obs"] + 1.0  # not where env 0..3 replay to
     with pytest.warns(RuntimeWarning, match="did not replay to its saved observation"):
-        loaded.learn(384)
+        loaded.learn(128)
     assert loaded.steps == 384
 
 

@@ -205,3 +205,29 @@ def test_a_run_being_trained_is_not_resumed_or_replaced_from_another_process(tmp
     code, _, _ = _train(["train", "q-learning", "--resume", str(run), "--episodes", "60"], capsys)
     assert code == 0
     assert json.loads((run / "summary.json").read_text())["episodes_done"] == 60
+
+
+@pytest.mark.parametrize("algo", ["q-learning", "dqn", "a2c", "ppo"])
+def test_learn_trains_that_many_more_for_every_family(algo):
+    """``learn(N)`` twice is 2N steps, as Stable-Baselines3's ``learn`` is: DQN and the
+    actor-critics used to read N as a total and make the second call a silent no-op."""
+    import gymnasium as gym
+
+    from markovrl.algorithms import get_algorithm
+
+    cls = get_algorithm(algo).load()
+    tabular = algo == "q-learning"
+    agent = cls(gym.make("FrozenLake-v1" if tabular else "CartPole-v1"))
+    n = 40 if algo in ("a2c", "ppo") else 150
+    if algo == "dqn":
+        agent = cls(gym.make("CartPole-v1"), learning_starts=50)
+    if algo == "ppo":  # one whole rollout a call: 8 envs x 5 steps, as A2C's default
+        agent = cls(gym.make("CartPole-v1"), n_steps=5, batch_size=40)
+    agent.learn(n)
+    assert agent.steps_done == n
+    agent.learn(n)
+    assert agent.steps_done == 2 * n
+    if tabular:
+        before = agent.episodes_done
+        agent.learn(episodes=3)
+        assert agent.episodes_done == before + 3

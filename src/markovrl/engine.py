@@ -337,12 +337,10 @@ def _learn(
     show_progress: bool,
     callbacks: list[Any] | None,
 ) -> dict[str, Any]:
-    """One ``learn`` call towards the run's totals (tabular learners count from their start)."""
-    if getattr(agent, "budget_is_relative", False):
-        steps = None if budget.steps is None else budget.steps - done["steps"]
-        episodes = None if budget.episodes is None else budget.episodes - done["episodes"]
-    else:
-        steps, episodes = budget.steps, budget.episodes
+    """One ``learn`` call towards the run's totals: what is left of them (every learner's
+    ``learn`` counts from where it stands, as Stable-Baselines3's does)."""
+    steps = None if budget.steps is None else budget.steps - done["steps"]
+    episodes = None if budget.episodes is None else budget.episodes - done["episodes"]
     out: dict[str, Any] = agent.learn(
         total_steps=steps,
         episodes=episodes,

@@ -485,7 +485,8 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
         callbacks: list[Callback] | None = None,
         show_progress: bool = False,
     ) -> dict[str, Any]:
-        """Train until the step counter reaches ``total_steps`` (an absolute target).
+        """Train for ``total_steps`` more env steps, as Stable-Baselines3's ``learn`` does
+        (the counters carry on from what earlier calls, or the checkpoint loaded, did).
 
         Each iteration collects ``n_envs * n_steps`` steps (the last one fewer, so that the
         run ends at ``total_steps``, or past it by less than ``n_envs`` when ``n_envs`` does
@@ -512,7 +513,8 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
                     f"{self.algo} trains for a number of steps: give --steps, not --episodes"
                 )
             raise ConfigError("give a budget: total_steps")
-        return self._learn(run_budget("total_steps", total_steps), run, callbacks, show_progress)
+        total = self.steps_done + run_budget("total_steps", total_steps)
+        return self._learn(total, run, callbacks, show_progress)
 
     def _learn(
         self,

@@ -221,11 +221,12 @@ class DQN(DQNBookkeeping, Predictor):
         callbacks: list[Callback] | None = None,
         show_progress: bool = False,
     ) -> dict[str, Any]:
-        """Train until the agent has taken ``total_steps`` env steps in all (an absolute target).
+        """Train for ``total_steps`` more env steps, as Stable-Baselines3's ``learn`` does
+        (the counters carry on from what earlier calls, or the checkpoint loaded, did).
 
-        ``episodes`` (also absolute) stops earlier once that many episodes have ended.
-        Epsilon's (and beta's) schedule spans ``schedule_steps``, or ``total_steps`` when
-        that is 0 or larger. With ``run``, metrics go to ``run.log`` every
+        ``episodes`` stops earlier once that many more episodes have ended. Epsilon's (and
+        beta's) schedule spans ``schedule_steps``, or the steps done at the end of this call
+        when that is 0 or larger. With ``run``, metrics go to ``run.log`` every
         ``log_interval`` steps, and once at the end of a run that reaches its horizon (see
         :meth:`_last_row_due`), and checkpoints to ``run.path / "checkpoint"`` (every
         ``checkpoint_every`` steps). A stop request (``self._stop``, which
@@ -236,7 +237,9 @@ class DQN(DQNBookkeeping, Predictor):
             raise ConfigError(
                 "DQN needs a step budget (--steps N): its epsilon schedule spans the run"
             )
-        total = run_budget("total_steps", total_steps)
+        total = self.steps_done + run_budget("total_steps", total_steps)
+        if episodes is not None:
+            episodes = self.episodes_done + run_budget("episodes", episodes)
         self.config = self.config.for_run(self.config.horizon(total))
         return self._learn(total, episodes, run, callbacks or [], show_progress)
 

@@ -198,7 +198,6 @@ class TabularLearner(Predictor):
     Config: ClassVar[type] = TabularConfig
     name: ClassVar[str] = "tabular"
     method: ClassVar[int] = 0
-    budget_is_relative: ClassVar[bool] = True  # learn(episodes=N) runs N more
     on_eval: Callable[[int, EvalResult], None] | None = None  # markovrl.engine's best/
 
     def __init__(
