@@ -143,6 +143,8 @@ def test_run_with_no_metrics_yet(tabular_run, tmp_path, capsys):
     header = (tabular_run / "metrics.csv").read_text().splitlines()[0]
     (run / "metrics.csv").write_text(header + "\n")
     _one_line_error(capsys, ["plot", str(run)], "has no metrics yet")
+    (run / "metrics.csv").write_bytes(b"\x00\xff not text")  # a file of someone else's
+    _one_line_error(capsys, ["plot", str(run)], f"{run / 'metrics.csv'} is not UTF-8 text")
 
 
 def test_unknown_metric_names_the_columns(tabular_run, tmp_path, capsys):

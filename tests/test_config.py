@@ -43,6 +43,8 @@ def test_types_are_converted_or_refused_by_key():
         config_from_mapping(Toy, {"batch_size": "a lot"})
     with pytest.raises(ConfigError, match="loss must be one of"):
         config_from_mapping(Toy, {"loss": "l1"})
+    with pytest.raises(ConfigError, match=r"^checkpoint runs/x: batch_size must be an integer"):
+        config_from_mapping(Toy, {"batch_size": 2.5}, where="checkpoint runs/x")  # said where
 
 
 @pytest.mark.parametrize(

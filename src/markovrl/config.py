@@ -208,7 +208,10 @@ def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "con
         key = raw_key.replace("-", "_")
         if key not in types_:
             raise _unknown_key(raw_key, types_, where)
-        kwargs[key] = _convert(key, value, types_[key])
+        try:
+            kwargs[key] = _convert(key, value, types_[key])
+        except ConfigError as exc:  # the value's error, said where it was read
+            raise ConfigError(f"{where}: {exc}") from None
     try:
         return cls(**kwargs)
     except (TypeError, OverflowError) as exc:

@@ -270,7 +270,12 @@ def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, float | str]]:
     if not p.exists():
         raise CheckpointError(f"{p.parent} has no metrics.csv (is it a markovrl run directory?)")
     rows: list[dict[str, float | str]] = []
-    text = p.read_text(encoding="utf-8")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise CheckpointError(
+            f"{p} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start})"
+        ) from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # a last line cut short by a killed writer
     import io

@@ -215,13 +215,12 @@ def draw(
     for path in expand(run_dirs):
         run_dir = Run.open(path)
         conf = run_dir.read_config()
-        try:
-            rows = read_metrics(path)
-        except CheckpointError:
+        if not (Path(path) / "metrics.csv").exists():
             if conf.get("command") == "solve":  # exact policy evaluation has no sweeps
                 loaded.append((run_dir, conf, []))
                 continue
-            raise CheckpointError(f"{path} has no metrics yet (no metrics.csv)") from None
+            raise CheckpointError(f"{path} has no metrics yet (no metrics.csv)")
+        rows = read_metrics(path)  # a file that is not CSV text is an error naming it
         if not rows and conf.get("command") != "solve":
             raise CheckpointError(f"{path} has no metrics yet (metrics.csv has no complete row)")
         loaded.append((run_dir, conf, rows))
