@@ -183,3 +183,36 @@ def test_dqn_predict_is_the_argmax_of_q_and_survives_save_load(tmp_path) -> None
     agent.save(tmp_path / "dqn")
     again = markovrl.load(tmp_path / "dqn")
     np.testing.assert_allclose(again.q_values(obs), agent.q_values(obs), rtol=1e-6)
+
+
+def test_what_is_not_one_env_is_refused_by_what_it_is() -> None:
+    import gymnasium as gym
+
+    from markovrl import SARSA
+    from markovrl.errors import EnvironmentMismatch
+
+    vec = gym.make_vec("FrozenLake-v1", num_envs=2)
+    with pytest.raises(
+        EnvironmentMismatch, match="not a vector env of 2; it steps one: pass 'FrozenLake-v1'"
+    ):
+        SARSA(vec)
+    for bad, shown in ((5, "int 5"), (gym.Env, "got Env")):
+        with pytest.raises(EnvironmentMismatch, match=f"an id such as 'CartPole-v1'.*{shown}"):
+            SARSA(bad)
+
+
+def test_deep_agents_name_n_envs_for_a_vector_env_and_evaluations_check_their_counts() -> None:
+    pytest.importorskip("jax")
+    import gymnasium as gym
+
+    from markovrl import PPO
+    from markovrl.errors import EnvironmentMismatch, ValidationError
+
+    with pytest.raises(EnvironmentMismatch, match="pass 'CartPole-v1' with n_envs=4"):
+        PPO(gym.make_vec("CartPole-v1", num_envs=4))
+    agent = PPO("Acrobot-v1", n_envs=2, n_steps=8, batch_size=16)
+    for episodes, seed, needle in ((2.5, 0, "episodes must be an integer; got 2.5"),
+                                   (2, -1, "seed must be an integer in"),
+                                   (3, 2**32 - 2, "runs past the largest seed")):  # fmt: skip
+        with pytest.raises(ValidationError, match=needle):
+            agent.evaluate(episodes=episodes, seed=seed)  # it used to be gymnasium's or numpy's

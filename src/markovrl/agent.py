@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from markovrl.config import as_integer
+from markovrl.config import SEED_MAX, as_integer
 from markovrl.errors import ConfigError, ValidationError
 
 if TYPE_CHECKING:
@@ -39,8 +39,10 @@ __all__ = [
     "Callback",
     "EvalResult",
     "Predictor",
+    "check_one_env",
     "evaluate_policy_in_env",
     "evaluation_cap",
+    "evaluation_counts",
     "preset_settings",
     "run_budget",
     "time_limit_of",
@@ -185,6 +187,8 @@ def preset_settings(
     from markovrl.errors import ConfigError
 
     table: dict[str, Any] = {}
+    if env is not None:
+        check_one_env(cls, env)
     if preset is None:
         if env is None:
             raise ConfigError(f"{cls.__name__} needs an environment (an id or an env), or preset=")
@@ -209,6 +213,41 @@ def preset_settings(
         table.update(settings)
         where = f"{cls.__name__}(...)"
     return env, config_from_mapping(cls.Config, table, where=where)
+
+
+def check_one_env(cls: Any, env: Any) -> None:
+    """Refuse, by what it is, an ``env`` that is neither an id nor one Gymnasium env for
+    the agent class ``cls``: a vector env (a deep agent makes its ``n_envs`` copies itself),
+    a class, a number.
+
+    Raises:
+        EnvironmentMismatch: ``env`` is not an id or an env.
+    """
+    from markovrl.errors import EnvironmentMismatch
+
+    if isinstance(env, str):
+        return
+    import dataclasses
+
+    import gymnasium
+
+    agent = cls.__name__
+    if isinstance(env, gymnasium.vector.VectorEnv):
+        spec = getattr(env, "spec", None)
+        name = repr(spec.id) if spec is not None else "its id"
+        if "n_envs" in {f.name for f in dataclasses.fields(cls.Config)}:
+            how = f"makes its n_envs copies itself: pass {name} with n_envs={env.num_envs}"
+        else:
+            how = f"steps one: pass {name}"
+        raise EnvironmentMismatch(
+            f"{agent} takes one environment, not a vector env of {env.num_envs}; it {how}"
+        )
+    if isinstance(env, type) or not all(hasattr(env, a) for a in ("reset", "step", "action_space")):
+        shown = env.__name__ if isinstance(env, type) else f"{type(env).__name__} {env!r:.60}"
+        raise EnvironmentMismatch(
+            f"{agent} needs an environment: an id such as 'CartPole-v1' or a gymnasium.Env "
+            f"instance; got {shown}"
+        )
 
 
 @dataclass(frozen=True)
@@ -311,8 +350,7 @@ def evaluate_policy_in_env(
     terminal state. ``success_rate`` counts episodes whose last ``info`` has a true
     ``is_success`` (``None`` when the env never reports it).
     """
-    if episodes < 1:
-        raise ValidationError(f"episodes must be >= 1; got {episodes}")
+    episodes, seed = evaluation_counts(episodes, seed)
     cap = evaluation_cap(env, max_episode_steps)
     rng = rng if rng is not None else np.random.default_rng(seed)
     returns: list[float] = []
@@ -367,3 +405,17 @@ def run_budget(name: str, value: Any) -> int:
     if n < 1:
         raise ConfigError(f"{name} must be >= 1; got {n}")
     return n
+
+
+def evaluation_counts(episodes: Any, seed: Any) -> tuple[int, int]:
+    """An evaluation's ``episodes`` (a whole number >= 1) and first reset seed (episode
+    ``i`` is reset with ``seed + i``, each a seed Gymnasium takes), or one error naming which."""
+    n = as_integer("episodes", episodes)
+    if n < 1:
+        raise ValidationError(f"episodes must be >= 1; got {n}")
+    s = as_integer("seed", seed)
+    if s + n - 1 > SEED_MAX:
+        raise ValidationError(
+            f"seed {s} + {n} episodes runs past the largest seed {SEED_MAX}: give a smaller seed"
+        )
+    return n, s

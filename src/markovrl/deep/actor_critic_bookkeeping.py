@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from markovrl.agent import EvalResult, evaluate_policy_in_env
+from markovrl.agent import EvalResult, evaluate_policy_in_env, evaluation_counts
 from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
@@ -193,6 +193,7 @@ class OnPolicyBookkeeping:
         An Atari agent plays whole games with raw scores and the Nature protocol's
         epsilon 0.05 (:data:`markovrl.deep.atari.EVAL_EPSILON`).
         """
+        episodes, seed = evaluation_counts(episodes, seed)
         if self._eval_env is None:
             if self._atari is not None:
                 self._eval_env = self._atari.make_eval()

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env
+from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env, evaluation_counts
 from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
@@ -246,6 +246,7 @@ class DQNBookkeeping:
         self, episodes: int = 10, seed: int = 0, epsilon: float | None = None
     ) -> EvalResult:
         """Greedy return over ``episodes`` episodes (seeds ``seed .. seed+episodes-1``)."""
+        episodes, seed = evaluation_counts(episodes, seed)
         env = self._evaluation_env()
         greedy = self._greedy_fn(self.params)
         dtype = self.obs_dtype

@@ -18,9 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from markovrl.agent import EvalResult, evaluation_cap
+from markovrl.agent import EvalResult, evaluation_cap, evaluation_counts
 from markovrl.envs.cartpole_copies import CartPoleCopies
-from markovrl.errors import ValidationError
 
 __all__ = ["lockstep_evaluation"]
 
@@ -38,8 +37,7 @@ def lockstep_evaluation(
     ``env`` itself is not stepped. The arguments mean what they mean for
     :func:`markovrl.agent.evaluate_policy_in_env` (greedy only: no epsilon).
     """
-    if episodes < 1:
-        raise ValidationError(f"episodes must be >= 1; got {episodes}")
+    episodes, seed = evaluation_counts(episodes, seed)
     copies = CartPoleCopies.twin_of(env, episodes)
     if copies is None:
         return None
