@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import gymnasium as gym
@@ -70,9 +71,10 @@ def test_a_missing_array_is_refused_by_name(tmp_path):
 @pytest.mark.parametrize(
     "state,needle",
     [
-        ({"episodes_done": -3}, "'episodes_done' must be a non-negative integer"),
-        ({"steps_done": 2.5}, "'steps_done' must be a non-negative integer"),
-        ({"steps_done": True}, "'steps_done' must be a non-negative integer"),
+        ({"episodes_done": -3}, "'episodes_done' must be an integer in [0, 2**63 - 1]"),
+        ({"steps_done": 2.5}, "'steps_done' must be an integer in [0, 2**63 - 1]"),
+        ({"steps_done": True}, "'steps_done' must be an integer in [0, 2**63 - 1]"),
+        ({"steps_done": 10**24}, "got an integer of 80 bits"),  # past what a kernel counts
         ({"env_seeded": "yes"}, "'env_seeded' must be bool"),
         ({"rng": {"bit_generator": "MT19937"}}, "'rng' is not a generator state"),
         ({"rng": [1, 2]}, "'rng' must be dict"),
@@ -81,7 +83,7 @@ def test_a_missing_array_is_refused_by_name(tmp_path):
 def test_a_json_field_of_the_wrong_type_is_refused_by_name(state, needle, tmp_path):
     _, path = _tabular(tmp_path)
     _rewrite(path, state=state)
-    with pytest.raises(CheckpointError, match=needle):
+    with pytest.raises(CheckpointError, match=re.escape(needle)):
         QLearning.load(path, env=gym.make("FrozenLake-v1"))
 
 

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from markovrl.config import INT_MAX
 from markovrl.errors import CheckpointError
 from markovrl.runs import current_umask, jsonable
 
@@ -50,7 +51,7 @@ __all__ = [
 ]
 
 COUNTER = "counter"
-"""In a :func:`check_state` schema: a non-negative integer (not a bool)."""
+"""In a :func:`check_state` schema: an integer in [0, 2**63 - 1] (not a bool)."""
 
 
 def flatten_tree(tree: Mapping[str, Any], prefix: str = "") -> dict[str, np.ndarray]:
@@ -297,9 +298,11 @@ def check_state(
             raise CheckpointError(f"checkpoint {where} has no field {key!r}")
         v = state[key]
         if kind == COUNTER:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= INT_MAX:
+                shown = f"an integer of {v.bit_length()} bits" if isinstance(v, int) else repr(v)
                 raise CheckpointError(
-                    f"checkpoint {where}: field {key!r} must be a non-negative integer; got {v!r}"
+                    f"checkpoint {where}: field {key!r} must be an integer in [0, 2**63 - 1]; "
+                    f"got {shown}"
                 )
             continue
         kinds = kind if isinstance(kind, tuple) else (kind,)
