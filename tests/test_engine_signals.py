@@ -121,3 +121,26 @@ def _kill_after_rows(argv, out, rows):
         if proc.poll() is None:
             proc.kill()
     return proc.returncode, None, None
+
+
+def test_a_ctrl_c_after_the_command_has_ended_prints_no_traceback():
+    """Ctrl-C pressed again while the program shuts down (it happens to people who press
+    it three times) used to print a KeyboardInterrupt traceback from JAX's clean-up."""
+    code = (
+        "import atexit, os, signal, sys, time\n"
+        "from markovrl.cli import entry\n"
+        "def late():\n"
+        "    os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C during the shutdown\n"
+        "    time.sleep(0.2)\n"
+        "    print('shut down', flush=True)\n"
+        "atexit.register(late)\n"
+        "sys.argv = ['markovrl', 'algorithms']\n"
+        "entry()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (
+        proc.returncode == 0
+        and "Traceback" not in proc.stderr
+        and "KeyboardInterrupt" not in proc.stderr
+    )
+    assert proc.stdout.rstrip().endswith("shut down")

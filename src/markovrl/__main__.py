@@ -5,8 +5,6 @@ takes it off before importing anything, so that a ``.py`` file in a downloaded r
 is never imported in place of a library when ``python -m markovrl eval .`` runs inside it.
 """
 
-import sys
+from markovrl.cli import entry
 
-from markovrl.cli import main
-
-sys.exit(main())
+entry()

@@ -165,6 +165,19 @@ def _run(args_list: list[str], debug: bool, packages: list[str]) -> int:
         return 1
 
 
+def entry() -> None:
+    """The ``markovrl`` program: :func:`main`, then exit with its status.
+
+    A Ctrl-C pressed again after the command has ended (while the interpreter shuts down:
+    JAX's clean-up, the last flush) is ignored, so it prints no traceback and the status
+    stays the command's."""
+    import signal
+
+    status = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(status)
+
+
 def _quiet_stdout() -> None:
     """Point stdout at the null device, so that the interpreter's last flush of what the
     closed pipe could not take raises nothing more."""
@@ -178,4 +191,4 @@ def _quiet_stdout() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()
