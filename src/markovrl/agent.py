@@ -184,7 +184,6 @@ def preset_settings(
     defaults, each typed as a file's value is; an unknown name is refused with the closest.
     """
     from markovrl.config import config_from_mapping, config_to_dict, load_preset
-    from markovrl.errors import ConfigError
 
     table: dict[str, Any] = {}
     if env is not None:

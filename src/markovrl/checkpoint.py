@@ -4,10 +4,11 @@ A checkpoint is a directory holding ``arrays.safetensors`` (every array, named; 
 parameter trees are flattened to ``"params/Dense_0/kernel"``-style names) and
 ``state.json`` (config, counters, RNG states, a sequence number, and the SHA-256 and
 size of the arrays file). Loading a checkpoint can never execute code: safetensors holds
-only tensors and JSON only data. A save goes only to a new path, an empty folder or an earlier checkpoint (a file, or a
-folder holding anything else, is refused and left as it was); it writes a new sibling folder (``.NAME.new-*``),
-fsyncs its files and the folder, moves the previous checkpoint aside (``.NAME.old``),
-renames the new one into place and fsyncs the parent; ``state.json``, written last, is
+only tensors and JSON only data. A save goes only to a new path, an empty folder or an
+earlier checkpoint (a file, or a folder holding anything else, is refused and left as it
+was). It writes a new sibling folder (``.NAME.new-*``), fsyncs its files and the folder,
+moves the previous checkpoint aside (``.NAME.old``), renames the new one into place and
+fsyncs the parent; ``state.json``, written last, is
 the manifest that makes a folder complete. A crash at any instant therefore leaves at
 least one complete checkpoint, and :func:`load_checkpoint` falls back to the newest
 complete sibling when ``NAME`` itself is missing or incomplete. Stale siblings are

@@ -154,10 +154,10 @@ VOCABULARY: dict[str, str] = {
 TensorBoard tags alike, so that runs of any two algorithms plot together."""
 
 TIMING_COLUMNS = ("time/steps_per_second",)
+"""Columns that measure the machine, not the learning (two identical runs differ there)."""
 
 #: the file in a run folder that the process training it holds (:meth:`Run.hold`)
 LOCK_FILE = ".lock"
-"""Columns that measure the machine, not the learning (two identical runs differ there)."""
 
 
 class MetricsLogger:
