@@ -468,7 +468,10 @@ def _lock(path: Path, write_pid: bool) -> IO[bytes] | str | None:
         return None
     if not path.is_dir():
         return None
-    fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until the caller closes it
+    try:
+        fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until the caller closes it
+    except OSError:  # a folder this process may not write in: nothing to hold it with
+        return None
     try:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
