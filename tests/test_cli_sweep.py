@@ -263,31 +263,22 @@ def test_sigterm_stops_a_trial_with_a_checkpoint_and_resume_carries_it_on_bit_fo
     assert steps[0] == steps[1] and len(steps[0]) > 10
 
 
-def test_a_running_sweep_is_not_resumed_from_another_process(tmp_path: Path) -> None:
+def test_a_running_sweep_is_not_resumed_from_another_process(
+    tmp_path: Path, held_elsewhere
+) -> None:
     """``markovrl sweep --resume DIR`` in a second terminal while the sweep runs is one
     error naming the holder; it used to run the 'running' trials again beside the first
     process and remove their folders under it."""
     d = tmp_path / "sw"
     assert main(["sweep", str(write(tmp_path, TINY)), "--out", str(d), "--quiet", "--no-plot"]) == 0
     before = (d / "sweep.json").read_bytes()
-    holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import sys, time; from markovrl.runs import hold_folder\n"
-         "h = hold_folder(__import__('pathlib').Path(sys.argv[1])); print('held', flush=True)\n"
-         "time.sleep(60)", str(d)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+    with held_elsewhere(d) as pid:
         proc = subprocess.run(
             _sweep_cmd("--resume", str(d), "--quiet"), capture_output=True, text=True
         )
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1
-        assert f"is in use by another markovrl process (pid {holder.pid})" in proc.stderr
+        assert f"is in use by another markovrl process (pid {pid})" in proc.stderr
         assert (d / "sweep.json").read_bytes() == before  # not even its history was touched
-    finally:
-        holder.kill()
-        holder.wait()
     assert main(["sweep", "--resume", str(d), "--quiet", "--no-plot"]) == 0
 
 

@@ -169,27 +169,17 @@ def test_every_learner_reads_its_budget_one_way(algo):
     assert agent.steps_done == (16 if tabular else 128)
 
 
-def test_a_run_being_trained_is_not_resumed_or_replaced_from_another_process(tmp_path, capsys):
+def test_a_run_being_trained_is_not_resumed_or_replaced_from_another_process(
+    tmp_path, capsys, held_elsewhere
+):
     """Two terminals on one run folder: the second ``--resume`` or ``--force`` is refused
     while the first process holds it, and works once that process is gone (even killed
     outright: the lock is the operating system's, so it never goes stale)."""
-    import os
-    import signal
-    import subprocess
-    import sys
-
     run = tmp_path / "Q1"
     assert (
         _train(["train", "q-learning", *FL, "--episodes", "30", "--out", str(run)], capsys)[0] == 0
     )
-    holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import sys, time; from markovrl.runs import Run\n"
-         "r = Run.open(sys.argv[1]); r.hold(); print('held', flush=True); time.sleep(60)", str(run)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+    with held_elsewhere(run) as pid:
         before = sorted(p.name for p in run.iterdir())
         for argv in (
             ["train", "q-learning", "--resume", str(run), "--episodes", "60"],
@@ -197,11 +187,8 @@ def test_a_run_being_trained_is_not_resumed_or_replaced_from_another_process(tmp
         ):
             code, _, err = _train(argv, capsys)
             assert code == 2 and err.count("\n") == 1
-            assert f"is in use by another markovrl process (pid {holder.pid})" in err
+            assert f"is in use by another markovrl process (pid {pid})" in err
         assert sorted(p.name for p in run.iterdir()) == before
-    finally:
-        os.kill(holder.pid, signal.SIGKILL)
-        holder.wait()
     code, _, _ = _train(["train", "q-learning", "--resume", str(run), "--episodes", "60"], capsys)
     assert code == 0
     assert json.loads((run / "summary.json").read_text())["episodes_done"] == 60
