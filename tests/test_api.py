@@ -216,3 +216,25 @@ def test_deep_agents_name_n_envs_for_a_vector_env_and_evaluations_check_their_co
                                    (3, 2**32 - 2, "runs past the largest seed")):  # fmt: skip
         with pytest.raises(ValidationError, match=needle):
             agent.evaluate(episodes=episodes, seed=seed)  # it used to be gymnasium's or numpy's
+
+
+def test_an_agent_class_loads_a_run_folder_and_finds_its_env(tmp_path) -> None:
+    """``QLearning.load("runs/x")`` reads the run's checkpoint/ as ``markovrl.load`` does,
+    on the env the run's config.toml names with its keyword arguments (it used to say the
+    folder had no state.json, and a checkpoint alone needed env=)."""
+    from markovrl import QLearning
+    from markovrl.cli import main
+
+    run = tmp_path / "big"
+    argv = ["train", "q-learning", "--env", "FrozenLake-v1", "--env-kwargs",
+            '{"map_name": "8x8"}', "--episodes", "30", "--out", str(run), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    want = markovrl.load(run)
+    for path in (run, run / "checkpoint"):
+        agent = QLearning.load(path)
+        assert agent.n_states == 64 and agent.episodes_done == 30
+        np.testing.assert_array_equal(agent.q, want.q)
+    alone = tmp_path / "alone"
+    want.save(alone)  # outside any run: the id the checkpoint recorded, FrozenLake's 4x4
+    with pytest.raises(CheckpointError, match="was trained with 64 states"):
+        QLearning.load(alone)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -23,7 +24,16 @@ from typing import Any
 from markovrl.algorithms import get_algorithm
 from markovrl.errors import CheckpointError, ConfigError
 
-__all__ = ["AGENT_NAMES", "PresetInfo", "agent_class", "find_checkpoint", "load", "presets"]
+__all__ = [
+    "AGENT_NAMES",
+    "PresetInfo",
+    "agent_class",
+    "checkpoint_of",
+    "env_of",
+    "find_checkpoint",
+    "load",
+    "presets",
+]
 
 AGENT_NAMES: dict[str, str] = {
     "QLearning": "q-learning",
@@ -74,6 +84,46 @@ def find_checkpoint(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
         f"{p} is neither a markovrl run directory (config.toml and {CHECKPOINT_DIR}/) nor a "
         f"checkpoint directory ({STATE_FILE})"
     )
+
+
+def checkpoint_of(path: str | os.PathLike[str], env: Any = None) -> tuple[Path, Any]:
+    """Where an agent class's ``load(path, env)`` reads, and on which env: a run directory
+    means its ``checkpoint/``; when ``env`` is None, a run directory, or a checkpoint in
+    one (``checkpoint/``, ``best/``), gives the environment the run's ``config.toml``
+    names, id and keyword arguments. Any other path is read as it is, so that a checkpoint
+    cut short by a crash still falls back to the complete one a save left beside it
+    (:func:`markovrl.checkpoint.load_checkpoint`)."""
+    p = Path(path)
+    run_dir: Path | None = None
+    if (p / "config.toml").is_file() and not (p / STATE_FILE).is_file():
+        run_dir, p = p, p / CHECKPOINT_DIR
+    elif (p.parent / "config.toml").is_file():
+        run_dir = p.parent
+    if env is None and run_dir is not None:
+        from markovrl.envs.make import make_env
+        from markovrl.runs import Run
+
+        r = Run.open(run_dir).read_config().get("run", {})
+        if isinstance(r, dict) and isinstance(r.get("env"), str):
+            kwargs = r.get("env_kwargs", {})
+            env = make_env(r["env"], **(dict(kwargs) if isinstance(kwargs, dict) else {}))
+    return p, env
+
+
+def env_of(state: Mapping[str, Any], env: Any, checkpoint: str | os.PathLike[str]) -> Any:
+    """The environment a loaded checkpoint's agent is built on: ``env`` (an id or an env),
+    else the id the checkpoint recorded (a registry name only: it imports nothing).
+
+    Raises:
+        CheckpointError: neither is there.
+    """
+    from markovrl.envs.make import make_env
+
+    if env is None:
+        env = state.get("env_id")
+        if not isinstance(env, str) or not env:
+            raise CheckpointError(f"checkpoint {checkpoint} names no environment; pass env=")
+    return make_env(env) if isinstance(env, str) else env
 
 
 def _saved_state(checkpoint: Path) -> dict[str, Any]:

@@ -316,6 +316,9 @@ class OnPolicyBookkeeping:
         agent next trains; a checkpoint without them (saved before training began) starts
         new episodes, seeded by the step count.
         """
+        from markovrl.api import checkpoint_of, env_of
+
+        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.algo:
             raise CheckpointError(
@@ -324,11 +327,7 @@ class OnPolicyBookkeeping:
         policy_only = state.get("policy_only") is True
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
-        if env is None:
-            if not state.get("env_id"):
-                raise CheckpointError(f"{directory} does not name its environment; pass env=")
-            env = state["env_id"]
-        agent: Any = cls(env, cfg)  # type: ignore[call-arg]
+        agent: Any = cls(env_of(state, env, directory), cfg)  # type: ignore[call-arg]
         # every array as this agent's own, exactly: nothing is reshaped or cast
         check_arrays(
             arrays, agent._policy_arrays() if policy_only else agent._model_arrays(), directory

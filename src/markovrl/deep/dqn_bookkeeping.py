@@ -559,6 +559,9 @@ class DQNBookkeeping:
 
         ``env`` defaults to the environment id the checkpoint names.
         """
+        from markovrl.api import checkpoint_of, env_of
+
+        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != "dqn":
             raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
@@ -566,13 +569,7 @@ class DQNBookkeeping:
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
         cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
-        if env is None:
-            if not state.get("env_id"):
-                raise CheckpointError(f"checkpoint {directory} names no environment; pass env=")
-            from markovrl.envs.make import make_env
-
-            env = make_env(state["env_id"])
-        agent = cls(env, cfg)  # type: ignore[call-arg]
+        agent = cls(env_of(state, env, directory), cfg)  # type: ignore[call-arg]
         if policy_only:
             agent._restore_policy(arrays, state, directory)
             return agent

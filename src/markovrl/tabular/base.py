@@ -754,13 +754,15 @@ class TabularLearner(Predictor):
             CheckpointError: the checkpoint is of another learner, or a field or array is
                 missing or of the wrong type, shape or dtype (the message names it).
         """
+        from markovrl.api import checkpoint_of, env_of
+
+        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
         arrays, state = load_checkpoint(directory)
         if state.get("algo") != cls.name:
             raise CheckpointError(
                 f"{directory} holds a {state.get('algo')} learner, not {cls.name}"
             )
-        if env is None:
-            raise CheckpointError(f"loading a {cls.name} learner needs its environment (env=...)")
+        env = env_of(state, env, directory)
         check_state(state, cls._STATE_SCHEMA, directory)
         from markovrl.config import config_from_mapping
 
