@@ -145,9 +145,7 @@ def load(path: str | os.PathLike[str], env: Any = None) -> Any:
     (id and keyword arguments), or the id the checkpoint recorded. The agent acts as the
     saved one did; ``learn`` goes on training it.
     """
-    from markovrl.envs.make import make_env
-
-    checkpoint, run_dir = find_checkpoint(path)
+    checkpoint, _ = find_checkpoint(path)
     state = _saved_state(checkpoint)
     algo = state.get("algo")
     if not isinstance(algo, str):
@@ -156,19 +154,7 @@ def load(path: str | os.PathLike[str], env: Any = None) -> Any:
         cls = get_algorithm(algo).load()
     except ConfigError as exc:
         raise CheckpointError(f"{checkpoint}: {exc}") from None
-    if env is None and run_dir is not None:
-        from markovrl.runs import Run
-
-        r = Run.open(run_dir).read_config().get("run", {})
-        if "env" in r:
-            env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
-    if env is None and state.get("env_id"):
-        env = make_env(str(state["env_id"]))
-    if env is None:
-        raise CheckpointError(f"{checkpoint} does not name its environment; pass env=")
-    if isinstance(env, str):
-        env = make_env(env)
-    return cls.load(checkpoint, env=env)
+    return cls.load(checkpoint, env=env)  # the env as checkpoint_of and env_of find it
 
 
 @dataclass(frozen=True)
