@@ -145,3 +145,15 @@ def test_runs_without_a_score_are_counted_in_words(tmp_path, capsys):
     assert "best: 1 of 3 runs has no best evaluation" in capsys.readouterr().out
     assert main(["report", *map(str, paths[:1]), str(_run(tmp_path / "r9", "CartPole-v1", 9, 1.0, None))]) == 0  # fmt: skip
     assert "best: 2 of 2 runs have no best evaluation" in capsys.readouterr().out
+
+
+def test_a_run_named_twice_counts_once(tmp_path, capsys):
+    """``report runs/b runs/b/seed-1`` (overlapping globs) used to count seed 1 twice and
+    move the IQM; each run now counts once, with a warning."""
+    batch = _batch(tmp_path / "b", "CartPole-v1", [0.0, 100.0, 0.0], [None] * 3)
+    assert main(["report", str(batch), str(batch / "seed-1"), "--json", "--reps", "200"]) == 0
+    out, err = capsys.readouterr()
+    rep = json.loads(out)
+    assert [r["seed"] for r in rep["runs"]] == [0, 1, 2]
+    assert rep["final"]["mean"]["value"] == 100.0 / 3
+    assert "1 of the runs named were named already; each run is counted once" in err

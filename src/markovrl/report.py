@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from markovrl.errors import CheckpointError, ConfigError
-from markovrl.runs import Run
+from markovrl.runs import Run, each_once
 from markovrl.stats import Interval, aggregate, performance_profile
 
 __all__ = [
@@ -54,7 +54,8 @@ class RunScore:
 
 
 def run_dirs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """The run folders named by ``paths``; a batch of seeds stands for its seeds' runs.
+    """The run folders named by ``paths``, each once; a batch of seeds stands for its seeds'
+    runs (see :func:`markovrl.runs.each_once`).
 
     Raises:
         CheckpointError: a path that is neither a run folder nor a batch of seeds.
@@ -72,7 +73,7 @@ def run_dirs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
                 f"{p} is neither a markovrl run folder (config.toml) nor a batch of seeds "
                 "(seeds.json)"
             )
-    return out
+    return each_once(out)
 
 
 def read_scores(paths: Iterable[str | os.PathLike[str]]) -> list[RunScore]:

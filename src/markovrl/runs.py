@@ -43,6 +43,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "current_umask",
+    "each_once",
     "folder_in_use",
     "hold_folder",
     "jsonable",
@@ -435,6 +436,25 @@ class Run:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def each_once(paths: Sequence[Path]) -> list[Path]:
+    """``paths`` with each run folder once, in order: one named twice (``runs/cp10
+    runs/cp10/seed-3``, two globs that overlap) would weigh twice in every statistic and
+    band, so the repeats are dropped, with a warning."""
+    import warnings
+
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        seen.setdefault(p.resolve(), p)
+    if len(seen) < len(paths):
+        warnings.warn(
+            f"{len(paths) - len(seen)} of the runs named were named already; each run is "
+            "counted once",
+            UserWarning,
+            stacklevel=2,
+        )
+    return list(seen.values())
 
 
 def hold_folder(path: Path) -> IO[bytes] | None:

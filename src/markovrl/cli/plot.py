@@ -33,7 +33,7 @@ import numpy as np
 from markovrl.cli._common import bounded_int
 from markovrl.cli.helptext import plain_text
 from markovrl.errors import CheckpointError
-from markovrl.runs import Run, make_folder, read_metrics
+from markovrl.runs import Run, each_once, make_folder, read_metrics
 
 #: Return columns, best first: an evaluation of the greedy policy beats training returns
 #: (the names of :data:`markovrl.runs.VOCABULARY`, then those of older runs).
@@ -154,8 +154,9 @@ def pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> s
 
 
 def expand(paths: list[str]) -> list[Path]:
-    """Run directories named by ``paths``: a sweep directory stands for its trials, a batch
-    of seeds (``train --seeds``) for its seeds' runs."""
+    """Run directories named by ``paths``, each once (:func:`markovrl.runs.each_once`): a
+    sweep directory stands for its trials, a batch of seeds (``train --seeds``) for its
+    seeds' runs."""
     from markovrl.batch_runs import is_batch, seed_dirs
 
     found: list[Path] = []
@@ -173,7 +174,7 @@ def expand(paths: list[str]) -> list[Path]:
             found.extend(kids)
         else:
             found.append(path)
-    return found
+    return each_once(found)
 
 
 def _column(rows: list[dict[str, Any]], col: str) -> tuple[np.ndarray, np.ndarray]:
