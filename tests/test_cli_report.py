@@ -157,3 +157,11 @@ def test_a_run_named_twice_counts_once(tmp_path, capsys):
     assert [r["seed"] for r in rep["runs"]] == [0, 1, 2]
     assert rep["final"]["mean"]["value"] == 100.0 / 3
     assert "1 of the runs named were named already; each run is counted once" in err
+
+
+def test_the_figure_must_be_named_as_the_png_it_is(tmp_path, capsys):
+    run = _run(tmp_path / "a", "CartPole-v1", 0, 1.0, 1.0)
+    assert main(["report", str(run), "--figure", str(tmp_path / "profile.txt")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the figure is a PNG; name a .png file" in err
+    assert not (tmp_path / "profile.txt").exists()  # it used to hold PNG bytes

@@ -14,6 +14,7 @@ import argparse
 from typing import Any
 
 from markovrl.cli._common import bounded_int, check_out_dir, print_json, seed_int
+from markovrl.errors import ConfigError
 
 
 def register(sub: Any) -> None:
@@ -56,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.figure is not None:
         check_out_dir(args.figure, "--figure")
+        if not args.figure.lower().endswith(".png"):
+            raise ConfigError(f"--figure {args.figure}: the figure is a PNG; name a .png file")
     scores = read_scores(args.run_dirs)
     groups = by_algorithm(scores)
     stats = {a: summarize(g, reps=args.reps, seed=args.bootstrap_seed) for a, g in groups.items()}
