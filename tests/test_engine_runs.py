@@ -146,7 +146,7 @@ def test_every_learner_follows_the_engines_contract(algo):
 @pytest.mark.parametrize("algo", ["q-learning", "dqn", "ppo"])
 def test_every_learner_reads_its_budget_one_way(algo):
     """A budget is a whole number >= 1 for every family: ``learn(100.5)`` is one
-    ConfigError naming it (DQN used to run 100 steps, PPO to compare a float), and numpy's
+    ConfigError naming it (DQN used to read it as 100, then blame learning_starts), and numpy's
     integers count as the numbers they are."""
     import gymnasium as gym
     import numpy as np
@@ -204,12 +204,12 @@ def test_learn_trains_that_many_more_for_every_family(algo):
 
     cls = get_algorithm(algo).load()
     tabular = algo == "q-learning"
-    agent = cls(gym.make("FrozenLake-v1" if tabular else "CartPole-v1"))
+    settings = {  # PPO: one whole rollout a call, 8 envs x 5 steps, as A2C's default
+        "dqn": {"learning_starts": 50},
+        "ppo": {"n_steps": 5, "batch_size": 40},
+    }.get(algo, {})
+    agent = cls(gym.make("FrozenLake-v1" if tabular else "CartPole-v1"), **settings)
     n = 40 if algo in ("a2c", "ppo") else 150
-    if algo == "dqn":
-        agent = cls(gym.make("CartPole-v1"), learning_starts=50)
-    if algo == "ppo":  # one whole rollout a call: 8 envs x 5 steps, as A2C's default
-        agent = cls(gym.make("CartPole-v1"), n_steps=5, batch_size=40)
     agent.learn(n)
     assert agent.steps_done == n
     agent.learn(n)
