@@ -184,3 +184,94 @@ def test_an_on_policy_first_budget_inside_a_rollout_is_noted_and_does_not_retrac
     _same_runs(tmp_path / "whole", tmp_path / "on")
     with pytest.raises(AssertionError):
         _same_runs(tmp_path / "whole", tmp_path / "off")
+
+
+# a run killed outright (SIGKILL, a crash) between two checkpoints: the rows its last
+# session logged past the checkpoint are logged again by the resumed run, and dropped
+class _Killed(BaseException):
+    pass
+
+
+def _killed_at(call: int):
+    """A callback that kills the run at its ``call``-th call: nothing after it runs, not
+    even the engine's final save (the cadence checkpoint of the call before stands)."""
+    calls = [0]
+
+    def cb(_s: int, _m: object) -> bool:
+        calls[0] += 1
+        if calls[0] == call:
+            raise _Killed
+        return True
+
+    return cb
+
+
+def _tensorboard_scalars(run_dir):
+    from tensorboard.backend.event_processing import event_accumulator as ea
+    from tensorboard.backend.event_processing import plugin_event_accumulator as pea
+
+    out = []
+    for module in (ea, pea):
+        acc = module.EventAccumulator(str(run_dir / "tensorboard"))
+        acc.Reload()
+        tags = acc.Tags()["scalars" if module is ea else "tensors"]
+        got = {}
+        for tag in sorted(t for t in tags if t not in TIMING_COLUMNS):
+            if module is ea:
+                got[tag] = [(e.step, e.value) for e in acc.Scalars(tag)]
+            else:
+                got[tag] = [(e.step, float(e.tensor_proto.float_val[0])) for e in acc.Tensors(tag)]
+        out.append(got)
+    return out
+
+
+KILLED = [
+    (
+        "q-learning",
+        "FrozenLake-v1",
+        {
+            "backend": "compiled",
+            "log_every": 20,
+            "eval_every": 50,
+            "periodic_eval_episodes": 2,
+            "horizon": 200,
+        },
+        200,
+        4,
+    ),
+    ("sarsa", "FrozenLake-v1", {"backend": "generic", "log_every": 20, "horizon": 200}, 200, 7),
+    ("dqn", "CartPole-v1", DQN_SMALL, 600, 300),  # a callback every step: the row at 300
+    ("ppo", "CartPole-v1", PPO_SMALL, 640, 4),  # a callback every rollout: rows at 256
+]
+
+
+@pytest.mark.parametrize("algo,env_id,overrides,budget,call", KILLED)
+def test_a_run_killed_between_checkpoints_resumes_without_repeated_rows(
+    algo, env_id, overrides, budget, call, tmp_path
+):
+    from markovrl.engine import Budget, counters, new_run, run_learner
+    from markovrl.envs.make import make_env
+    from markovrl.runs import Run
+
+    if algo in ("dqn", "ppo"):
+        pytest.importorskip("jax")
+    tabular = env_id == "FrozenLake-v1"
+    size = {"episodes": budget} if tabular else {"steps": budget}
+    spec = resolve(algo, env_id, seed=3, overrides=overrides, **size)
+    train(spec, out=tmp_path / "whole", eval_episodes=0)
+    run = new_run(algo, env_id, out=tmp_path / "split")
+    run.write_config(Run.open(tmp_path / "whole").read_config())
+    agent = spec.agent_cls(make_env(env_id), spec.config)
+    with pytest.raises(_Killed):  # every callback saves the checkpoint, the last one aside
+        run_learner(agent, run, Budget(**size), eval_episodes=0, checkpoint_seconds=0.0,
+                    callbacks=[_killed_at(call)])  # fmt: skip
+    run.close()
+    logged = read_metrics(tmp_path / "split")
+    held = counters(spec.agent_cls.load(tmp_path / "split" / "checkpoint", env=make_env(env_id)))
+    assert logged[-1]["step"] > held["steps"]  # the killed session logged past its checkpoint
+    resume(tmp_path / "split", eval_episodes=0)
+    _same_runs(tmp_path / "whole", tmp_path / "split")
+    steps = [r["step"] for r in read_metrics(tmp_path / "split")]
+    assert steps == sorted(steps)
+    assert len(list((tmp_path / "split" / "tensorboard").iterdir())) == 2  # two sessions
+    assert _tensorboard_scalars(tmp_path / "split") == _tensorboard_scalars(tmp_path / "whole")

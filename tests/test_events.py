@@ -58,6 +58,9 @@ def test_record_framing(tmp_path):
     data = w.path.read_bytes()
     (length,) = struct.unpack("<Q", data[:8])
     assert len(data) == 8 + 4 + length + 4  # the file-version record alone
+    session = EventWriter(tmp_path / "run", start=0)  # a run's session: + its START record
+    session.close()
+    assert session.path.stat().st_size > len(data)
     assert b"brain.Event:2" in data[12 : 12 + length]
 
 
@@ -66,3 +69,21 @@ def test_closed_writer_refuses(tmp_path):
     w.close()
     with pytest.raises(ValueError, match="closed"):
         w.add_scalar("train/loss", 1.0, global_step=1)
+
+
+def test_a_session_start_drops_what_earlier_sessions_logged_from_that_step(tmp_path):
+    # a run killed after its checkpoint at step 150 had logged 200; resumed from 150, its
+    # session starts at 151 and logs 200 again: each reader keeps one 200, the new one
+    plugin = pytest.importorskip("tensorboard.backend.event_processing.plugin_event_accumulator")
+    first = EventWriter(tmp_path, start=0)
+    for step, v in [(100, 1.0), (150, 2.0), (200, 3.0)]:
+        first.add_scalar("eval/mean_return", v, global_step=step)
+    first.close()
+    second = EventWriter(tmp_path, start=151)
+    second.add_scalar("eval/mean_return", 4.0, global_step=200)
+    second.close()
+    assert _scalars(tmp_path, "eval/mean_return") == [(100, 1.0), (150, 2.0), (200, 4.0)]
+    acc = plugin.EventAccumulator(str(tmp_path))
+    acc.Reload()
+    got = [(e.step, e.tensor_proto.float_val[0]) for e in acc.Tensors("eval/mean_return")]
+    assert got == [(100, 1.0), (150, 2.0), (200, 4.0)]

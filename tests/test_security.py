@@ -590,3 +590,34 @@ def test_a_damaged_run_folder_file_is_named(
     assert main(["train", "q-learning", "--resume", str(run), "--episodes", "5", "--quiet"]) == 2
     err = one_error(capsys)
     assert str(run / name) in err and says in err, err
+
+
+@pytest.mark.parametrize("entry", ["metrics.csv", "checkpoint", "tensorboard", ".lock"])
+def test_a_link_in_a_run_folder_is_refused_before_a_resume_writes_through_it(
+    entry: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a run folder from elsewhere whose metrics.csv (checkpoint, event folder, lock file)
+    # is a link: a resume would append rows, write a checkpoint or a pid where it points
+    run = tmp_path / "run"
+    assert main([*TRAIN, "--episodes", "50", "--seed", "1", "--out", str(run)]) == 0
+    capsys.readouterr()
+    victim = tmp_path / "victim"
+    real = run / entry
+    if real.exists():
+        real.rename(victim)
+    else:
+        victim.write_text("someone's file\n")
+
+    def snapshot() -> dict[str, bytes]:
+        files = sorted(victim.rglob("*")) if victim.is_dir() else [victim]
+        return {str(p): p.read_bytes() for p in files if p.is_file()}
+
+    before = snapshot()
+    real.symlink_to(victim)
+    kept = (run / "checkpoint").resolve()
+    counters = json.loads((kept / "state.json").read_text())["state"]["episodes_done"]
+    assert main(["train", "q-learning", "--resume", str(run), "--episodes", "100"]) == 2
+    err = one_error(capsys)
+    assert f"{real}" in err and "symbolic link" in err
+    assert snapshot() == before
+    assert json.loads((kept / "state.json").read_text())["state"]["episodes_done"] == counters

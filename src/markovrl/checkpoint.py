@@ -129,8 +129,9 @@ def _check_replaceable(target: Path) -> None:
     if not target.exists() and not target.is_symlink():
         return
     if target.is_symlink() or not target.is_dir():
+        what = "a symbolic link" if target.is_symlink() else "a file"
         raise CheckpointError(
-            f"{target} is a file, not a checkpoint folder: save to a new path (a save never "
+            f"{target} is {what}, not a checkpoint folder: save to a new path (a save never "
             "replaces anything but a checkpoint)"
         )
     other = sorted(p.name for p in target.iterdir() if p.name not in (ARRAYS, STATE))

@@ -41,6 +41,7 @@ __all__ = [
     "Budget",
     "StopOnSignal",
     "check_new_out",
+    "check_own_entries",
     "counters",
     "new_run",
     "read_best",
@@ -51,6 +52,8 @@ CHECKPOINT = "checkpoint"
 CHECKPOINT_SECONDS = 300.0  # the longest a run goes without writing its checkpoint
 BEST = "best"
 BEST_RECORD = "best.json"
+#: what a run writes into rather than replacing whole: none may be a symbolic link
+WRITTEN_IN_PLACE = ("metrics.csv", "tensorboard", CHECKPOINT, BEST)
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,24 @@ def check_new_out(
             f"{p} already holds a markovrl {what}; {resume}replace it with --force, "
             "or choose another --out"
         )
+
+
+def check_own_entries(run: Run) -> None:
+    """Refuse, before any work, a run folder in which something the run writes into is a
+    symbolic link: its rows, event files or checkpoints would land outside the folder
+    (a folder passed around, say as a tarball, can hold one).
+
+    Raises:
+        CheckpointError: the message names the link and where it points.
+    """
+    for name in WRITTEN_IN_PLACE:
+        p = run.path / name
+        if p.is_symlink():
+            raise CheckpointError(
+                f"{p} is a symbolic link (to {os.readlink(p)}); a run writes only inside its "
+                "folder: replace the link by a copy of what it points to, or train into a "
+                "new --out"
+            )
 
 
 def _algo_of(run: Run) -> str | None:
@@ -281,6 +302,7 @@ def run_learner(
         ConfigError: a fresh run's budget is already used up.
     """
     run.hold()  # a second process on this folder stops here, before it writes anything
+    check_own_entries(run)
     done = counters(agent)
     prev = run.read_summary()
     if budget.reached(done):
@@ -291,7 +313,7 @@ def run_learner(
         raise ConfigError(f"the budget ({budget.describe()}) is already used up: {done}")
     guard = StopOnSignal(agent) if guard is None else guard
     t0 = time.perf_counter()
-    run.start_metrics(agent.metric_columns())
+    run.start_metrics(agent.metric_columns(), upto=done["steps"] if resumed else None)
     cadence = PeriodicCheckpoint(agent, run.path / CHECKPOINT, checkpoint_seconds)
     callbacks = [*(callbacks or []), cadence]
     best = BestCheckpoint(agent, run)

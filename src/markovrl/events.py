@@ -6,11 +6,15 @@ event file in the run's ``tensorboard/`` folder. The only records markovrl write
 scalars, so the file format is written here directly rather than through a logging
 package that imports a deep-learning framework on start-up: a file is a sequence of
 TFRecords (length, masked CRC-32C of the length, payload, masked CRC-32C of the payload)
-whose payloads are ``Event`` protocol buffers, the first one naming the file version,
-each later one holding ``Summary.Value(tag, simple_value)`` at a step. The encoding
-follows TensorBoard's ``event.proto`` and ``summary.proto`` field numbers; the tests read
-the files back with TensorBoard's own reader. Records are flushed as they are written,
-so a killed run keeps every scalar it logged.
+whose payloads are ``Event`` protocol buffers: the file version first, then (a run's
+session) a ``SessionLog`` START at the session's first step, then one ``Summary.Value(tag,
+simple_value)`` per scalar at its step. The encoding follows TensorBoard's ``event.proto``
+and ``summary.proto`` field numbers; the tests read the files back with TensorBoard's own
+reader. Records are flushed as they are written, so a killed run keeps every scalar it
+logged. A resumed run's session starts one step past its checkpoint, and TensorBoard's
+readers then drop what earlier sessions logged at or past that step (the scalars of a run
+killed between two checkpoints, which the resumed run logs again), as they do for a
+restarted TensorFlow session.
 """
 
 from __future__ import annotations
@@ -90,9 +94,13 @@ def _record(payload: bytes) -> bytes:
 
 
 class EventWriter:
-    """Scalars for TensorBoard: one new event file in ``logdir`` per writer (per session)."""
+    """Scalars for TensorBoard: one new event file in ``logdir`` per writer (per session).
 
-    def __init__(self, logdir: str | os.PathLike[str]) -> None:
+    ``start``, when given, is the session's first step, marked by a ``SessionLog`` START:
+    TensorBoard discards what earlier files of the folder hold at that step or later.
+    """
+
+    def __init__(self, logdir: str | os.PathLike[str], start: int | None = None) -> None:
         path = Path(logdir)
         path.mkdir(parents=True, exist_ok=True)
         ns = time.time_ns()
@@ -102,6 +110,8 @@ class EventWriter:
         self.path = path / name
         self._fh: Any = open(self.path, "xb")  # noqa: SIM115
         self._fh.write(_record(_event(now, 0, _field(3, b"brain.Event:2"))))
+        if start is not None:  # Event.session_log = 7: SessionLog{status = 1: START = 1}
+            self._fh.write(_record(_event(now, int(start), _field(7, b"\x08\x01"))))
         self._fh.flush()
 
     def add_scalar(self, tag: str, value: float, global_step: int) -> None:

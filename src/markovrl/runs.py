@@ -170,11 +170,17 @@ class MetricsLogger:
     file under the same header and never rewrites it (a different header is refused).
     Without ``columns`` the header is the union of the keys seen so far, and a new key
     rewrites the file with the widened header. Every row is flushed, so a killed run
-    keeps what it logged.
+    keeps what it logged. ``upto`` (a resumed run: the step its checkpoint holds) drops
+    the rows logged past it, by a session killed before its next checkpoint, which the
+    resumed run logs again; TensorBoard is told the same (:class:`EventWriter`'s ``start``).
     """
 
     def __init__(
-        self, directory: Path, tensorboard: bool = True, columns: Sequence[str] | None = None
+        self,
+        directory: Path,
+        tensorboard: bool = True,
+        columns: Sequence[str] | None = None,
+        upto: int | None = None,
     ) -> None:
         self.path = directory / "metrics.csv"
         self._fields: list[str] = []
@@ -185,11 +191,12 @@ class MetricsLogger:
         self._fixed = columns is not None
         self.rows = 0  # data rows in the file (those of earlier sessions of the run too)
         if tensorboard:
-            self._tb = EventWriter(directory / "tensorboard")
+            start = None if columns is None else 0 if upto is None else upto + 1
+            self._tb = EventWriter(directory / "tensorboard", start=start)
         if columns is not None:
-            self._open_fixed(["step", *columns])
+            self._open_fixed(["step", *columns], upto)
 
-    def _open_fixed(self, fields: list[str]) -> None:
+    def _open_fixed(self, fields: list[str], upto: int | None) -> None:
         unknown = [c for c in fields[1:] if c not in VOCABULARY]
         if unknown:
             raise ValueError(f"metric names outside the vocabulary: {', '.join(unknown)}")
@@ -203,8 +210,9 @@ class MetricsLogger:
                     f"{', '.join(fields)}: it was written by another markovrl version or run"
                 )
             text = self.path.read_text(encoding="utf-8")
-            if not text.endswith("\n"):  # a last row cut short by a killed writer
-                text = text[: text.rfind("\n") + 1]
+            kept = _rows_upto(text, upto)
+            if kept != text:  # a last row cut short, or rows past the checkpoint
+                text = kept
                 atomic_write_text(self.path, text)
             self.rows = max(0, text.count("\n") - 1)
             self._fh = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115
@@ -261,6 +269,22 @@ class MetricsLogger:
         if self._tb is not None:
             self._tb.close()
             self._tb = None
+
+
+def _rows_upto(text: str, upto: int | None) -> str:
+    """``metrics.csv``'s text without a last row cut short by a killed writer and, with
+    ``upto``, without the rows whose step is past it (the header and the rows kept are
+    left byte for byte)."""
+    text = text[: text.rfind("\n") + 1]
+    if upto is None:
+        return text
+    lines = text.splitlines(keepends=True)
+    keep = [lines[0]]
+    for line in lines[1:]:
+        head = line.split(",", 1)[0]
+        if not (head.lstrip("-").isdigit() and int(head) > upto):
+            keep.append(line)
+    return "".join(keep)
 
 
 def read_metrics(path: str | os.PathLike[str]) -> list[dict[str, float | str]]:
@@ -368,11 +392,14 @@ class Run:
             self._metrics = MetricsLogger(self.path, tensorboard=self._tensorboard)
         return self._metrics
 
-    def start_metrics(self, columns: Sequence[str]) -> MetricsLogger:
-        """Open ``metrics.csv`` with these fixed columns (appending on resume) and TensorBoard."""
+    def start_metrics(self, columns: Sequence[str], upto: int | None = None) -> MetricsLogger:
+        """Open ``metrics.csv`` with these fixed columns and TensorBoard: appending on
+        resume, past the rows after ``upto`` (the step of the checkpoint resumed from)."""
         if self._metrics is not None:
             self._metrics.close()
-        self._metrics = MetricsLogger(self.path, tensorboard=self._tensorboard, columns=columns)
+        self._metrics = MetricsLogger(
+            self.path, tensorboard=self._tensorboard, columns=columns, upto=upto
+        )
         return self._metrics
 
     def log(self, step: int, **values: Any) -> None:
@@ -488,10 +515,17 @@ def _lock(path: Path, write_pid: bool) -> IO[bytes] | str | None:
         return None
     if not path.is_dir():
         return None
-    try:
-        fh = open(path / LOCK_FILE, "a+b")  # noqa: SIM115 - held until the caller closes it
+    lock = path / LOCK_FILE
+    if lock.is_symlink():  # its pid would be written wherever the link points
+        raise CheckpointError(
+            f"{lock} is a symbolic link (to {os.readlink(lock)}); markovrl writes in a "
+            "folder's own files only: remove the link"
+        )
+    try:  # (O_NOFOLLOW: a link made since the check is not followed either)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o666)
     except OSError:  # a folder this process may not write in: nothing to hold it with
         return None
+    fh = os.fdopen(fd, "a+b")
     try:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
