@@ -188,3 +188,42 @@ def test_a_signal_at_a_random_point_ends_consistent_and_resumes_exactly(
     assert sa == sb
     assert all(np.array_equal(a[k], b[k]) and a[k].dtype == b[k].dtype for k in a)
     assert get_algorithm(algo).name == algo
+
+
+# --------------------------------------------------------------------------- SIGKILL
+def test_a_run_killed_outright_resumes_to_the_unbroken_runs_checkpoint_and_rows(tmp_path):
+    # the README's promise through the command itself: SIGKILL (no handler runs) between
+    # two cadence checkpoints, then --resume; every row logged past the checkpoint is
+    # logged again once, and the run ends as the unbroken one
+    import subprocess
+    import sys
+    import time
+
+    from markovrl.runs import TIMING_COLUMNS, read_metrics
+
+    argv = [sys.executable, "-m", "markovrl", "train", "sarsa", "--env", "FrozenLake-v1",
+            "--episodes", "30000", "--seed", "2", "--set", "backend=generic",
+            "--set", "log_every=500", "--quiet", "--eval-episodes", "0"]  # fmt: skip
+    subprocess.run([*argv, "--out", str(tmp_path / "whole")], check=True)
+    split = tmp_path / "split"
+    proc = subprocess.Popen([*argv, "--out", str(split), "--checkpoint-seconds", "0.3"])
+    deadline = time.monotonic() + 60
+    while not (split / "checkpoint").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
+    proc.kill()
+    proc.wait()
+    if (split / "summary.json").exists():  # it ended before the kill: nothing to show
+        pytest.skip("the run ended before it was killed")
+    held = ck.load_checkpoint(split / "checkpoint")[1]["steps_done"]
+    assert read_metrics(split)[-1]["step"] > held  # rows past the checkpoint, to drop
+    subprocess.run([sys.executable, "-m", "markovrl", "train", "sarsa", "--resume", str(split),
+                    "--quiet", "--eval-episodes", "0"], check=True)  # fmt: skip
+    a, sa = ck.load_checkpoint(tmp_path / "whole" / "checkpoint")
+    b, sb = ck.load_checkpoint(split / "checkpoint")
+    assert sa == sb and all(np.array_equal(a[k], b[k]) for k in a)
+
+    def rows(d):
+        return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in read_metrics(d)]
+
+    assert rows(split) == rows(tmp_path / "whole")

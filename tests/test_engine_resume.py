@@ -275,3 +275,45 @@ def test_a_run_killed_between_checkpoints_resumes_without_repeated_rows(
     assert steps == sorted(steps)
     assert len(list((tmp_path / "split" / "tensorboard").iterdir())) == 2  # two sessions
     assert _tensorboard_scalars(tmp_path / "split") == _tensorboard_scalars(tmp_path / "whole")
+
+
+@pytest.mark.parametrize("algo,env_id,overrides,budget,call", [KILLED[0], KILLED[2]])
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_its_config(
+    algo, env_id, overrides, budget, call, tmp_path
+):
+    from markovrl.engine import Budget, new_run, run_learner
+    from markovrl.envs.make import make_env
+    from markovrl.runs import Run
+
+    if algo == "dqn":
+        pytest.importorskip("jax")
+    size = {"episodes": budget} if env_id == "FrozenLake-v1" else {"steps": budget}
+    spec = resolve(algo, env_id, seed=3, overrides=overrides, **size)
+    train(spec, out=tmp_path / "whole", eval_episodes=0)
+    run = new_run(algo, env_id, out=tmp_path / "split")
+    run.write_config(Run.open(tmp_path / "whole").read_config())
+    agent = spec.agent_cls(make_env(env_id), spec.config)
+    with pytest.raises(_Killed):  # no cadence checkpoint before the kill
+        run_learner(agent, run, Budget(**size), eval_episodes=0, checkpoint_seconds=1e9,
+                    callbacks=[_killed_at(call)])  # fmt: skip
+    run.close()
+    assert not (tmp_path / "split" / "checkpoint").exists()
+    assert read_metrics(tmp_path / "split")  # rows that the run logs again
+    with pytest.warns(RuntimeWarning, match="before its first"):
+        resume(tmp_path / "split", eval_episodes=0)
+    _same_runs(tmp_path / "whole", tmp_path / "split")
+    assert _tensorboard_scalars(tmp_path / "split") == _tensorboard_scalars(tmp_path / "whole")
+
+
+def test_a_finished_run_whose_checkpoint_was_removed_is_not_trained_again(tmp_path):
+    import shutil
+
+    from markovrl.errors import CheckpointError
+
+    spec = resolve("q-learning", "FrozenLake-v1", episodes=50, seed=3)
+    train(spec, out=tmp_path / "r", eval_episodes=0)
+    shutil.rmtree(tmp_path / "r" / "checkpoint")
+    rows = (tmp_path / "r" / "metrics.csv").read_bytes()
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        resume(tmp_path / "r", episodes=100, eval_episodes=0)
+    assert (tmp_path / "r" / "metrics.csv").read_bytes() == rows

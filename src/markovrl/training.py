@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -258,7 +259,9 @@ def resume(
     (the summary comes back with ``already_finished`` true); a new total at or below
     what is done is refused. A larger total is written to the run's ``config.toml``.
     A batch of seeds (a folder with ``seeds.json``) continues every seed together
-    (:func:`markovrl.batch_runs.resume_seeds`).
+    (:func:`markovrl.batch_runs.resume_seeds`). A run killed outright before its first
+    checkpoint (no checkpoint and no summary) is trained again from its ``config.toml``,
+    with a warning.
 
     Raises:
         CheckpointError: ``run_dir`` is not a run folder, or its checkpoint is missing or bad.
@@ -288,6 +291,17 @@ def resume(
         resumed=True,
         checkpoint_seconds=checkpoint_seconds,
     )
+
+
+def _killed_before_its_first_checkpoint(run: Run) -> bool:
+    """A training run folder with no checkpoint, no save cut short beside it, and no
+    summary: the process training it was killed outright (SIGKILL, a crash, the power)
+    before it first saved; its config is all there is to go on, and all it needs."""
+    if (run.path / CHECKPOINT).exists() or (run.path / CHECKPOINT).is_symlink():
+        return False
+    if (run.path / "summary.json").exists():
+        return False  # it ended once: its checkpoint was removed since
+    return not any(p.name.startswith(f".{CHECKPOINT}.") for p in run.path.iterdir())
 
 
 def reopen(
@@ -323,7 +337,17 @@ def reopen(
     set_device(r.get("device", "auto"))
     cls = info.load()
     env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
-    agent = cls.load(Path(run.path) / CHECKPOINT, env=env)
+    if _killed_before_its_first_checkpoint(run):
+        warnings.warn(
+            f"{run_dir} has no checkpoint: it was stopped outright before its first; "
+            "training it again from the start",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        where = f"{run.path / 'config.toml'} [agent]"
+        agent = cls(env, config_from_mapping(cls.Config, conf.get("agent", {}), where=where))
+    else:
+        agent = cls.load(Path(run.path) / CHECKPOINT, env=env)
     done = counters(agent)
     for name, v in (("steps", steps), ("episodes", episodes)):
         if v is not None and v <= done[name]:
