@@ -408,6 +408,11 @@ def test_ale_banner_does_not_precede_the_error(tmp_path: Path) -> None:
         ([*TRAIN, "--episodes", "0"], "--episodes: must be >= 1"),
         ([*TRAIN, "--episodes", "1", "--seed", "-1"], "--seed: must be in [0, 4294967295]"),
         (["eval", "x", "--episodes", "-3"], "--episodes: must be >= 1"),
+        (
+            ["eval", "x", "--episodes", "9" * 20],
+            "--episodes: must be in [1, 9223372036854775807]; got an integer of 67 bits",
+        ),
+        (["eval", "x", "--episodes", "9" * 5000], "--episodes: expected an integer"),
         (["eval", "x", "--seed", "-1"], "--seed"),
         (["sweep", "x.toml", "--max-trials", "-1"], "--max-trials: must be >= 0"),
         (["sweep", "x.toml", "--workers", "0"], "--workers: must be in [1, 4096]"),

@@ -54,6 +54,7 @@ __all__ = [
     "load_preset",
     "load_toml",
     "parse_set",
+    "show_value",
 ]
 
 
@@ -97,7 +98,7 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
         if value in allowed:
             return value
         raise ConfigError(
-            f"{key} must be one of {', '.join(map(repr, allowed))}; got {_show(value)}"
+            f"{key} must be one of {', '.join(map(repr, allowed))}; got {show_value(value)}"
         )
     if origin in (tuple, list):
         seq = value
@@ -110,7 +111,9 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
                     f"{key} must be a list such as [256, 256]; got {value!r}"
                 ) from None
         if not isinstance(seq, list | tuple):
-            raise ConfigError(f"{key} must be a list; got {type(value).__name__} {_show(value)}")
+            raise ConfigError(
+                f"{key} must be a list; got {type(value).__name__} {show_value(value)}"
+            )
         inner = args[0] if args else Any
         items = [_convert(key, v, inner) for v in seq]
         return tuple(items) if origin is tuple else items
@@ -121,7 +124,7 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
             return True
         if isinstance(value, str) and value.lower() in ("false", "0", "no", "off"):
             return False
-        raise ConfigError(f"{key} must be true or false; got {_show(value)}")
+        raise ConfigError(f"{key} must be true or false; got {show_value(value)}")
     if tp is int:
         return as_integer(key, value)
     if tp is float:
@@ -137,18 +140,18 @@ def _convert(key: str, value: Any, tp: Any) -> Any:
             with contextlib.suppress(ValueError):
                 x = float(value.strip().replace("_", ""))
         if x is None:
-            raise ConfigError(f"{key} must be a number; got {_show(value)}")
+            raise ConfigError(f"{key} must be a number; got {show_value(value)}")
         if not math.isfinite(x):
-            raise ConfigError(f"{key} must be a finite number; got {_show(value)}")
+            raise ConfigError(f"{key} must be a finite number; got {show_value(value)}")
         return x
     if tp is str:
         if isinstance(value, str):
             return value
-        raise ConfigError(f"{key} must be a string; got {_show(value)}")
+        raise ConfigError(f"{key} must be a string; got {show_value(value)}")
     return value
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
     """``repr(value)`` cut to a readable length (a huge integer is described, not printed)."""
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
         return f"an integer of {value.bit_length()} bits"
@@ -176,10 +179,10 @@ def as_integer(key: str, value: Any) -> int:
                 if f.is_integer() and abs(f) <= 2**53:
                     n = int(f)
     if n is None:
-        raise ConfigError(f"{key} must be an integer; got {_show(value)}")
+        raise ConfigError(f"{key} must be an integer; got {show_value(value)}")
     lo, hi = (0, SEED_MAX) if key == "seed" else (-INT_MAX - 1, INT_MAX)
     if not lo <= n <= hi:
-        raise ConfigError(f"{key} must be an integer in [{lo}, {hi}]; got {_show(n)}")
+        raise ConfigError(f"{key} must be an integer in [{lo}, {hi}]; got {show_value(n)}")
     return n
 
 

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
-from markovrl.config import SEED_MAX
+from markovrl.config import INT_MAX, SEED_MAX, show_value
 from markovrl.envs.make import make_env, parse_env_kwargs
 from markovrl.errors import ConfigError
 from markovrl.runs import jsonable
@@ -39,16 +39,22 @@ class Parser(argparse.ArgumentParser):
 
 
 def bounded_int(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
-    """An argparse ``type`` for an integer in ``[minimum, maximum]``; argparse names the flag."""
+    """An argparse ``type`` for an integer in ``[minimum, maximum]`` (``maximum`` at most,
+    and by default, the largest int64: every count is one); argparse names the flag."""
+    top = INT_MAX if maximum is None else min(maximum, INT_MAX)
 
     def convert(text: str) -> int:
         try:
-            value = int(text.replace("_", ""))
+            value = int(text.replace("_", "")) if len(text) <= 100 else None
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer; got {text!r}") from None
-        if value < minimum or (maximum is not None and value > maximum):
-            bound = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
-            raise argparse.ArgumentTypeError(f"must be {bound}; got {value}")
+            value = None
+        if value is None:
+            raise argparse.ArgumentTypeError(f"expected an integer; got {show_value(text)}")
+        if value < minimum or value > top:
+            bound = f"in [{minimum}, {top}]" if maximum is not None or value > top else None
+            raise argparse.ArgumentTypeError(
+                f"must be {bound or f'>= {minimum}'}; got {show_value(value)}"
+            )
         return value
 
     convert.__name__ = "integer"
