@@ -73,6 +73,8 @@ def test_random_search_is_reproducible_and_respects_bounds() -> None:
         ({"grid": {}}, "[grid] is empty"),
         ({"grid": {"alpha": []}}, "grid.alpha is an empty list"),
         ({"grid": {"alpha": 0.1}}, "grid.alpha must be a list"),
+        ({"grid": {"alpha": [0.1, 0.5, 0.1]}}, "grid.alpha lists 0.1 twice"),
+        ({"grid": {"max_episode_steps": [10, 10.0]}}, "grid.max_episode_steps lists 10.0 twice"),
         ({"seeds": "0,1"}, "seeds must be a non-empty list"),
         ({"seeds": [0, 0]}, "duplicates"),
         ({"episodes": -5}, "episodes must be >= 1"),

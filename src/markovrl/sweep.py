@@ -242,6 +242,9 @@ def _parse_grid(grid: dict[str, Any], where: str) -> dict[str, list[Any]]:
             )
         if not values:
             raise ConfigError(f"{where}: grid.{key} is an empty list; give at least one value")
+        twice = next((v for i, v in enumerate(values) if v in values[:i]), None)
+        if twice is not None:  # two configurations alike: a trial trained twice, weighed twice
+            raise ConfigError(f"{where}: grid.{key} lists {twice!r} twice; give each value once")
         out[key] = list(values)
     return out
 
