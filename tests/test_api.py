@@ -87,6 +87,15 @@ def test_settings_as_keywords_override_the_defaults_a_config_or_a_preset() -> No
         QLearning(preset="gridmaze", alpha="fast")
 
 
+@pytest.mark.parametrize(
+    "name", ["QLearning", "SARSA", "ExpectedSARSA", "DoubleQLearning", "MonteCarlo"]
+)
+def test_every_tabular_agent_takes_settings_as_keywords(name: str) -> None:
+    cls = getattr(markovrl, name)
+    agent = cls("FrozenLake-v1", seed=5, gamma=0.5)
+    assert (agent.config.seed, agent.config.gamma) == (5, 0.5)
+
+
 def test_deep_agents_take_settings_as_keywords() -> None:
     pytest.importorskip("jax")
     from markovrl import DQN, PPO

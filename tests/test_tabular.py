@@ -3,6 +3,8 @@ the text's 4.3 numbers, settings validation, environment checks, and checkpoints
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -394,3 +396,47 @@ def test_a_short_compiled_run_takes_a_few_kernel_calls_and_their_sizes_change_no
     b.learn(total_steps=300_000)
     assert np.array_equal(a.q, b.q) and np.array_equal(a.counts, b.counts)
     assert (a.episodes_done, a.steps_done) == (b.episodes_done, b.steps_done)
+
+
+@pytest.mark.parametrize("cls", [QLearning, SARSA, ExpectedSARSA, DoubleQLearning])
+def test_update_refuses_what_would_index_or_poison_the_table(cls):
+    # a negative state or action indexes the table from its end, a NaN reward spreads
+    # through every later target: each is refused by name, and the table is untouched
+    agent = cls("FrozenLake-v1", seed=0)
+    before = agent.q.copy()
+    for args, needle in [
+        ((-1, 0, 1.0, 1, False), "state -1 is not in 0..15"),
+        ((0, 4, 1.0, 1, False), "action 4 is not in 0..3"),
+        ((0, -1, 1.0, 1, False), "action -1 is not in 0..3"),
+        ((0, 0, 1.0, 16, False), "state 16 is not in 0..15"),
+        ((0, 0, float("nan"), 1, False), "a reward is a finite number"),
+        ((0, True, 1.0, 1, False), "action True is not an action"),
+    ]:
+        with pytest.raises(ValidationError, match=re.escape(needle)):
+            agent.update(*args)
+    assert np.array_equal(agent.q, before)
+    agent.update(np.int64(0), np.int32(1), np.float32(-1.0), np.int64(4), False, alpha=0.5)
+    changed = np.argwhere(agent.q != before)  # numpy's integers are states and actions too
+    assert changed.tolist() == [[0, 1]] and agent.q[0, 1] < 0
+
+
+@pytest.mark.parametrize("cls", [QLearning, DoubleQLearning, MonteCarloControl])
+def test_a_q_table_set_by_hand_is_the_learners_shape_and_finite(cls):
+    agent = cls("FrozenLake-v1", seed=0)
+    with pytest.raises(ValidationError, match=r"shape \(16, 4\).*got \(25, 4\)"):
+        agent.q = np.zeros((25, 4))
+    with pytest.raises(ValidationError, match=r"Q\(2, 3\) is inf"):
+        agent.q = np.where(np.arange(64).reshape(16, 4) == 11, np.inf, 0.0)
+    table = np.arange(64.0).reshape(16, 4)
+    agent.q = table
+    table[0, 0] = -7.0  # the learner holds a copy
+    assert agent.q[0, 0] == 0.0 and agent.greedy_actions()[0] == 3
+
+
+def test_a_monte_carlo_episode_is_states_actions_and_rewards_alike():
+    agent = MonteCarloControl("FrozenLake-v1", seed=0)
+    with pytest.raises(ValidationError, match="got 2, 1 and 2"):
+        agent.update_episode([0, 1], [0], [1.0, 2.0])
+    with pytest.raises(ValidationError, match=re.escape("action -1 is not in 0..3")):
+        agent.update_episode([0], [-1], [1.0])
+    assert not agent.q.any()

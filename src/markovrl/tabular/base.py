@@ -282,6 +282,18 @@ class TabularLearner(Predictor):
             return self._acting[s]
         return list(self._table_for_acting()[s].tolist())
 
+    def _action_index(self, a: Any) -> int:
+        """``a`` as a column of the table: an integer in ``0..n_actions-1`` (a negative one
+        would silently index from the end)."""
+        if isinstance(a, bool) or not isinstance(a, (int, np.integer)):
+            raise ValidationError(
+                f"action {a!r} is not an action of this table: actions are the integers "
+                f"0..{self.n_actions - 1}"
+            )
+        if not 0 <= int(a) < self.n_actions:
+            raise ValidationError(f"action {a!r} is not in 0..{self.n_actions - 1}")
+        return int(a)
+
     def _state_index(self, obs: Any) -> int:
         """``obs`` as a row of the table: an integer (Python's, numpy's, or a 0-d integer
         array, as Gymnasium's ``Discrete`` holds them) in ``0..n_states-1``."""
@@ -697,6 +709,39 @@ class TabularLearner(Predictor):
             seed=seed,
             max_episode_steps=self.time_limit or None,
         )
+
+    # ------------------------------------------------------------------ the Q-table
+    @property
+    def q(self) -> np.ndarray:
+        """The Q-table ``Q(s, a)``: a row per state, a column per action (float64)."""
+        return self._q
+
+    @q.setter
+    def q(self, value: Any) -> None:
+        self._q = self._checked_table(value)
+
+    def _checked_table(self, value: Any) -> np.ndarray:
+        """``value`` as a float64 copy, refused unless it is this learner's shape
+        (``n_states x n_actions``) and finite: a table the learner can bootstrap from.
+
+        Raises:
+            ValidationError: the shape or an entry is wrong (named).
+        """
+        try:
+            table = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValidationError(f"a Q-table holds numbers: {exc}") from None
+        want = (self.n_states, self.n_actions)
+        if table.shape != want:
+            raise ValidationError(
+                f"a Q-table here has shape {want} ({want[0]} states x {want[1]} actions); "
+                f"got {table.shape}"
+            )
+        bad = np.argwhere(~np.isfinite(table))
+        if len(bad):
+            s, a = (int(i) for i in bad[0])
+            raise ValidationError(f"a Q-table holds finite numbers; Q({s}, {a}) is {table[s, a]}")
+        return table
 
     # ------------------------------------------------------------------ persistence
     def _arrays(self) -> dict[str, np.ndarray]:

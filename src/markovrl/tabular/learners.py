@@ -26,6 +26,8 @@ from, and its compiled restatement in :mod:`markovrl.tabular.kernels` the same n
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable
 from functools import reduce
 from operator import add, mul
@@ -34,6 +36,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from markovrl.bellman import bellman_error, bellman_target
+from markovrl.errors import ValidationError
 from markovrl.mdp import discounted_return
 from markovrl.tabular import kernels
 from markovrl.tabular.base import TabularLearner, epsilon_greedy_action
@@ -112,6 +115,13 @@ def double_q_value(
 # ---------------------------------------------------------------- the TD learners
 
 
+def _reward(r: Any) -> float:
+    """A reward handed to ``update``: a finite number (a NaN would spread through Q)."""
+    if isinstance(r, bool) or not isinstance(r, numbers.Real) or not math.isfinite(float(r)):
+        raise ValidationError(f"a reward is a finite number; got {r!r}")
+    return float(r)
+
+
 class _ArrayRows:
     """Rows of an ndarray read as lists, for :meth:`_TDLearner.update` outside a run."""
 
@@ -154,6 +164,9 @@ class _TDLearner(TabularLearner):
         with that schedule); ``a2`` is SARSA's next action; ``epsilon`` is expected
         SARSA's target policy (default: the current episode's).
         """
+        s, s2 = self._state_index(s), self._state_index(s2)
+        a, a2 = self._action_index(a), self._action_index(a2)
+        r = _reward(r)
         if alpha is None:
             alpha = self.alpha_at(self.episodes_done)
         if epsilon is None:
@@ -273,20 +286,23 @@ class DoubleQLearning(_TDLearner):
     value = staticmethod(double_q_value)
     kernel = staticmethod(kernels.double_q_episodes)
 
-    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
+    def __init__(
+        self, env: Any = None, config: Any = None, *, preset: str | None = None, **settings: Any
+    ) -> None:
         self.q_a = np.zeros((1, 1))
         self.q_b = np.zeros((1, 1))
-        super().__init__(env, config, preset=preset)
+        super().__init__(env, config, preset=preset, **settings)
         self.counts_b = np.zeros_like(self.counts)
 
-    @property  # type: ignore[override]
+    @property
     def q(self) -> np.ndarray:
+        """``(Q_A + Q_B) / 2``; setting it sets both tables."""
         return 0.5 * (self.q_a + self.q_b)
 
     @q.setter
-    def q(self, value: np.ndarray) -> None:
-        self.q_a = np.array(value, dtype=np.float64)
-        self.q_b = np.array(value, dtype=np.float64)
+    def q(self, value: Any) -> None:
+        self.q_a = self._checked_table(value)
+        self.q_b = self.q_a.copy()
 
     def _tables_list(self) -> list[np.ndarray]:
         return [self.q_a, self.q_b]
@@ -370,8 +386,10 @@ class MonteCarloControl(TabularLearner):
     Config: ClassVar[type] = MonteCarloConfig
     name = "monte-carlo"
 
-    def __init__(self, env: Any = None, config: Any = None, *, preset: str | None = None) -> None:
-        super().__init__(env, config, preset=preset)
+    def __init__(
+        self, env: Any = None, config: Any = None, *, preset: str | None = None, **settings: Any
+    ) -> None:
+        super().__init__(env, config, preset=preset, **settings)
         self._first_t = np.full(self.n_states * self.n_actions, -1, dtype=np.int64)
         cap = self.time_limit if self.time_limit > 0 else 1024
         self._buf = (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap))
@@ -397,9 +415,16 @@ class MonteCarloControl(TabularLearner):
         alpha: float | None = None,
     ) -> np.ndarray:
         """Apply the Monte Carlo update for one finished episode; return its returns ``G_t``."""
+        if not len(states) == len(actions) == len(rewards):
+            raise ValidationError(
+                f"an episode has as many states, actions and rewards (S_t, A_t, R_t+1); got "
+                f"{len(states)}, {len(actions)} and {len(rewards)}"
+            )
+        states = [self._state_index(x) for x in states]
+        actions = [self._action_index(x) for x in actions]
+        rewards = [_reward(r) for r in rewards]
         if alpha is None:
             alpha = self.alpha_at(self.episodes_done)
-        rewards = [float(r) for r in rewards]
         if self._rows is not None and self._crows is not None:
             self._update(self._rows[0], self._crows[0], (states, actions, rewards), alpha)
         else:
