@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import markovrl
-from markovrl.errors import CheckpointError, ConfigError
+from markovrl.errors import CheckpointError, ConfigError, ValidationError
 
 
 def test_import_is_light_and_core_only() -> None:
@@ -247,3 +247,22 @@ def test_an_agent_class_loads_a_run_folder_and_finds_its_env(tmp_path) -> None:
     want.save(alone)  # outside any run: the id the checkpoint recorded, FrozenLake's 4x4
     with pytest.raises(CheckpointError, match="was trained with 64 states"):
         QLearning.load(alone)
+
+
+@pytest.mark.parametrize("name", ["DQN", "PPO", "A2C"])
+def test_act_refuses_what_is_not_an_observation_of_the_env(name: str) -> None:
+    # a CartPole observation of 3 numbers was read as a batch of three; a FrozenLake state
+    # of -1 one-hot-encoded as state 15, 16 as no state at all
+    pytest.importorskip("jax")
+    cls = getattr(markovrl, name)
+    cart = cls("CartPole-v1", seed=0, net_arch=[8])
+    with pytest.raises(ValidationError, match=r"shape \(3,\) is neither .* \(4,\)"):
+        cart.act(np.zeros(3))
+    assert cart.act(np.zeros(4)) in (0, 1) and cart.act([0.0, 0.0, 0.0, 0.0]) in (0, 1)
+    actions, _ = cart.predict(np.zeros((2, 4)), deterministic=True)
+    assert actions.shape == (2,)
+    lake = cls("FrozenLake-v1", seed=0, net_arch=[8])
+    for bad in (-1, 16, 3.0):
+        with pytest.raises(ValidationError, match=r"is not a state of Discrete\(16\)"):
+            lake.act(bad)
+    assert lake.act(np.int64(3)) == lake.act(3)

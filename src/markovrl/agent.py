@@ -160,6 +160,30 @@ def observation_is_batch(observation: Any, shape: tuple[int, ...] | None) -> boo
     )
 
 
+def observation_batch(observation: Any, space: Any) -> tuple[np.ndarray, bool]:
+    """``observation`` as a batch for a network, and whether it was one observation (then a
+    batch of one): it must be one of ``space``'s shape or a batch of them
+    (:func:`observation_is_batch`), and a ``Discrete`` space's observations its states (a
+    negative one would index a one-hot table from its end).
+
+    Raises:
+        ValidationError: the shape, or a state, is not the space's (named).
+    """
+    from gymnasium import spaces
+
+    batch = observation_is_batch(observation, getattr(space, "shape", None))
+    arr = np.asarray(observation)
+    if isinstance(space, spaces.Discrete):
+        lo, hi = int(space.start), int(space.start) + int(space.n) - 1
+        bad = arr.dtype.kind not in "iu" or bool(((arr < lo) | (arr > hi)).any())
+        if bad:
+            raise ValidationError(
+                f"observation {_short(observation)} is not a state of {space}: states are "
+                f"the integers {lo}..{hi}"
+            )
+    return (arr if batch else arr[None]), not batch
+
+
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."

@@ -44,7 +44,14 @@ import numpy as np
 import optax
 from gymnasium import spaces
 
-from markovrl.agent import Callback, EvalResult, Predictor, preset_settings, run_budget
+from markovrl.agent import (
+    Callback,
+    EvalResult,
+    Predictor,
+    observation_batch,
+    preset_settings,
+    run_budget,
+)
 from markovrl.deep import losses
 from markovrl.deep._jax import enable_compilation_cache
 from markovrl.deep.actor_critic_bookkeeping import OnPolicyBookkeeping, Row, explained_variance
@@ -59,7 +66,7 @@ from markovrl.deep.collector import (
 )
 from markovrl.deep.fast.host import HostActorCritic
 from markovrl.deep.networks import ActorCritic, forward, mlp_param_shapes
-from markovrl.errors import ConfigError, EnvironmentMismatch
+from markovrl.errors import ConfigError, EnvironmentMismatch, ValidationError
 
 __all__ = [
     "ActorCritic",
@@ -602,7 +609,12 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
         return m, batch, lr
 
     def _obs_batch(self, obs: Any) -> np.ndarray:
-        x = self._encode(np.asarray(obs)[None] if not np.isscalar(obs) else np.asarray([obs]))
+        arr, single = observation_batch(obs, self.env.observation_space)
+        if not single:
+            raise ValidationError(
+                f"act takes one observation; got a batch of {len(arr)} (predict takes a batch)"
+            )
+        x = self._encode(arr)
         if self.obs_rms is not None:
             x = self.obs_rms.normalize(x)
         return x

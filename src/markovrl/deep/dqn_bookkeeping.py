@@ -22,7 +22,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from markovrl.agent import Callback, EvalResult, evaluate_policy_in_env, evaluation_counts
+from markovrl.agent import (
+    Callback,
+    EvalResult,
+    evaluate_policy_in_env,
+    evaluation_counts,
+    observation_batch,
+)
 from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
@@ -196,9 +202,8 @@ class DQNBookkeeping:
 
     def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
         """``obs`` as a batch, and whether it was one observation (a batch of one)."""
-        arr = np.asarray(obs, dtype=self.obs_dtype)
-        single = arr.shape == self.obs_shape
-        return (arr[None] if single else arr), single
+        arr, single = observation_batch(obs, self.env.observation_space)
+        return np.asarray(arr, dtype=self.obs_dtype), single
 
     def q_values(self, obs: Any) -> np.ndarray:
         """``Q(s, . ; theta)`` for one observation or a batch of them."""
