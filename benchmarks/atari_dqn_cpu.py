@@ -46,7 +46,7 @@ def child(kind: str, threads: int, warmup: int, measure: int) -> dict[str, Any]:
         from markovrl.envs.make import make_env
 
         cfg = DQNConfig(
-            network="nature_cnn",
+            torso="nature_cnn",
             optimizer="rmsprop",
             learning_rate=2.5e-4,
             buffer_size=BUFFER,

@@ -67,7 +67,7 @@ def run_collection_only(steps: int) -> tuple[float, float]:
     from markovrl.deep.fast.minatar_scan import ScanDQN
     from markovrl.envs.minatar import MinAtarBreakoutEnv
 
-    cfg = DQNConfig(network="minatar_cnn", buffer_size=100_000, learning_starts=10**9)
+    cfg = DQNConfig(torso="minatar_cnn", buffer_size=100_000, learning_starts=10**9)
     algo = ScanDQN(cfg, steps, chunk=1000)
     carry = algo.init()
     carry, _ = algo.run_chunk(carry)

@@ -104,6 +104,9 @@ def test_deep_agents_take_settings_as_keywords() -> None:
     assert DQN("CartPole-v1", buffer_size=5_000).config.buffer_size == 5_000
     with pytest.raises(ConfigError, match="did you mean n_envs"):
         PPO("CartPole-v1", n_env=2)
+    # one name for the network's body in every config: a keyword setting, never mistaken
+    # for DQN's network argument (a flax module of the user's own)
+    assert DQN("CartPole-v1", torso="mlp").config.torso == PPO("CartPole-v1").config.torso
 
 
 def test_load_finds_the_checkpoint_of_a_run_folder(tmp_path) -> None:

@@ -13,7 +13,7 @@ from markovrl.errors import ConfigError
 from markovrl.training import resolve
 
 SMALL = {
-    "network": "nature_cnn",
+    "torso": "nature_cnn",
     "buffer_size": 2_000,
     "learning_starts": 100,
     "batch_size": 8,
@@ -61,7 +61,7 @@ def test_presets_state_the_papers_settings():
         1_000_000,
     )
     assert (c.exploration_final_eps, c.gamma, c.batch_size, c.train_freq) == (0.1, 0.99, 32, 4)
-    assert c.loss == "huber" and c.replay == "frames" and c.network == "nature_cnn"
+    assert c.loss == "huber" and c.replay == "frames" and c.torso == "nature_cnn"
     fast = resolve("dqn", preset="atari-fast", steps=20_000).config
     assert (fast.optimizer, fast.learning_rate, fast.learning_starts) == ("adam", 1e-4, 80_000)
     assert (fast.target_update_interval, fast.exploration_final_eps) == (1_000, 0.01)

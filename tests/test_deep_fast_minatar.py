@@ -152,7 +152,7 @@ def test_the_ring_buffer_keeps_the_last_capacity_steps() -> None:
     ("change", "word"),
     [
         ({"double_q": True}, "double_q"),
-        ({"network": "nature_cnn"}, "network"),
+        ({"torso": "nature_cnn"}, "torso"),
         ({"gradient_steps": 2}, "gradient_steps"),
         ({"target_update_unit": "env_steps"}, "target_update_unit"),
     ],

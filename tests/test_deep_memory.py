@@ -60,3 +60,23 @@ def test_the_cli_refuses_before_training(capsys: pytest.CaptureFixture[str], tmp
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: a replay buffer of 10,000,000,000"), err
+
+
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_a_network_too_wide_for_the_machine_is_refused_before_it_exists(
+    algo: str, capsys: pytest.CaptureFixture[str], tmp_path
+) -> None:
+    # one hidden layer of 10**10 units on CartPole: (4 + 1) x 10**10 weights and biases in,
+    # 2 x 10**10 + 2 out for DQN (a policy and a value head for PPO, on separate torsos):
+    # terabytes, counted from the shapes, where the allocator used to fail ("a bug")
+    pytest.importorskip("jax")
+    from markovrl.cli import main
+
+    argv = ["train", algo, "--env", "CartPole-v1", "--steps", "64", "--quiet"]
+    argv += ["--set", "net_arch=[10000000000]", "--out", str(tmp_path / "run")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lower net_arch" in err[0], err
+    params = 70_000_000_002 if algo == "dqn" else 130_000_000_003
+    assert f"network has {params:,} parameters" in err[0]
+    assert not (tmp_path / "run").exists()

@@ -66,7 +66,7 @@ def test_preset_holds_the_authors_constants() -> None:
     """The constants of MinAtar's examples/dqn.py, each in the preset."""
     cfg = preset_config()
     got = {
-        "network": cfg.network,
+        "torso": cfg.torso,
         "optimizer": cfg.optimizer,
         "learning_rate": cfg.learning_rate,  # STEP_SIZE
         "buffer_size": cfg.buffer_size,  # REPLAY_BUFFER_SIZE
@@ -83,7 +83,7 @@ def test_preset_holds_the_authors_constants() -> None:
         "max_grad_norm": cfg.max_grad_norm,  # no clipping
     }
     assert got == {
-        "network": "minatar_cnn",
+        "torso": "minatar_cnn",
         "optimizer": "rmsprop_torch",
         "learning_rate": 0.00025,
         "buffer_size": 100_000,
@@ -141,7 +141,7 @@ def test_rmsprop_adds_eps_inside_or_outside_the_square_root(kind: str) -> None:
 
 def test_bad_network_names_the_choices() -> None:
     with pytest.raises(ConfigError, match="minatar_cnn"):
-        DQNConfig(network="minatar")  # type: ignore[arg-type]
+        DQNConfig(torso="minatar")  # type: ignore[arg-type]
 
 
 @pytest.mark.slow
@@ -178,5 +178,5 @@ def test_train_command_runs_the_preset(tmp_path: Path, capsys: pytest.CaptureFix
     assert rc == 0
     assert "warning: learning_starts 5000 is beyond the run of 600 steps" in capsys.readouterr().err
     saved = tomllib.loads((out / "config.toml").read_text())
-    assert saved["agent"]["network"] == "minatar_cnn"
+    assert saved["agent"]["torso"] == "minatar_cnn"
     assert (out / "checkpoint").is_dir()

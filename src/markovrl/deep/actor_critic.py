@@ -65,6 +65,7 @@ from markovrl.deep.collector import (
     make_vector_env,
 )
 from markovrl.deep.fast.host import HostActorCritic
+from markovrl.deep.memory import check_network_fits
 from markovrl.deep.networks import ActorCritic, forward, mlp_param_shapes
 from markovrl.errors import ConfigError, EnvironmentMismatch, ValidationError
 
@@ -273,6 +274,7 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
         self._host: HostActorCritic | None = None
         self._host_theta: Any = None  # the theta self._host was built from
         dummy = np.zeros((1, *obs_shape), np.float32)
+        check_network_fits(self.net.init, (init_key, dummy), 5, "the actor-critic network")
         init = _init_params(self.net, init_key, dummy, cfg.seed)
         self._flat = FlatParams(init)
         self._tree: tuple[Any, Any] = (None, None)  # (theta, its parameter tree), cached

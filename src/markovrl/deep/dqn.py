@@ -38,6 +38,7 @@ from markovrl.deep import dqn_update
 from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_bookkeeping import DQNBookkeeping, Due
 from markovrl.deep.dqn_config import DQNConfig, replay_memory
+from markovrl.deep.memory import check_network_fits
 from markovrl.deep.replay import ReplaySample
 from markovrl.errors import ConfigError
 
@@ -173,7 +174,7 @@ class DQN(DQNBookkeeping, Predictor):
             if network is not None
             else QNetwork(
                 n_actions=self.n_actions,
-                torso=cfg.network,
+                torso=cfg.torso,
                 features=tuple(cfg.net_arch),
                 dueling=cfg.dueling,
             )
@@ -199,6 +200,7 @@ class DQN(DQNBookkeeping, Predictor):
         self._key, init_key = jax.random.split(key)
         dummy = np.zeros((1, *self.obs_shape), dtype=self.obs_dtype)
         x = jax.nn.one_hot(dummy, self.one_hot) if self.one_hot else dummy
+        check_network_fits(self.net.init, (init_key, x), 5, "the Q-network")  # before theta
         self.params = self.net.init(init_key, x)
         self.target_params = jax.tree.map(lambda a: a, self.params)
         self.opt_state = self._fns["opt"].init(self.params)

@@ -162,10 +162,10 @@ class DQNBookkeeping:
         self._atari = atari_setup(env, cfg.atari, cfg.n_envs)
         if self._atari is not None:
             env = self._atari.envs[0]
-            if cfg.network == "mlp" and network is None:
+            if cfg.torso == "mlp" and network is None:
                 raise ConfigError(
-                    "DQN on Atari frames needs network='nature_cnn' "
-                    "(--preset nature, or --set network=nature_cnn)"
+                    "DQN on Atari frames needs torso='nature_cnn' "
+                    "(--preset nature, or --set torso=nature_cnn)"
                 )
         self.env = env
         self.obs_shape, self.obs_dtype, self.one_hot, self.n_actions = q_spaces(env)

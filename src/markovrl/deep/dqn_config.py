@@ -27,7 +27,7 @@ from markovrl.errors import ConfigError, EnvironmentMismatch
 __all__ = ["DQNConfig", "make_optimizer", "q_spaces", "replay_memory"]
 
 _CHOICES: dict[str, tuple[str, ...]] = {
-    "network": ("mlp", "nature_cnn", "minatar_cnn"),
+    "torso": ("mlp", "nature_cnn", "minatar_cnn"),
     "loss": ("huber", "squared"),
     "optimizer": ("adam", "rmsprop", "rmsprop_torch"),
     "target_update_unit": ("updates", "env_steps"),
@@ -80,7 +80,7 @@ class DQNConfig:
         default=False, metadata=described("Double DQN: online net selects, target values")
     )
     dueling: bool = field(default=False, metadata=described("dueling head V(s) + A(s,a) - mean A"))
-    network: Literal["mlp", "nature_cnn", "minatar_cnn"] = field(
+    torso: Literal["mlp", "nature_cnn", "minatar_cnn"] = field(
         default="mlp",
         metadata=described("network torso: mlp, nature_cnn (Atari), minatar_cnn (MinAtar)"),
     )

@@ -1,16 +1,23 @@
-"""The memory a replay buffer D (text section 5) needs, checked before it is allocated.
+"""The memory a replay buffer D (text section 5) and a network need, checked before either
+is allocated.
 
 DQN's replay buffer is preallocated arrays, and numpy maps their pages lazily: a capacity
 that cannot fit would be accepted, then fail (or push the machine into swap) hours later as
 the ring fills. Every buffer therefore computes its bytes up front and :func:`check_fits`
 refuses a capacity larger than the memory available now, naming the largest that would fit.
+A network's parameters are counted from their shapes before they exist
+(:func:`check_network_fits`): a layer too wide for the machine is a setting to lower, not an
+allocator's crash.
 """
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 from markovrl.errors import ConfigError
 
-__all__ = ["available_memory", "check_fits", "gigabytes"]
+__all__ = ["available_memory", "check_fits", "check_network_fits", "gigabytes"]
 
 
 def available_memory() -> int:
@@ -49,4 +56,23 @@ def check_fits(n_items: int, bytes_per_item: int, what: str, setting: str = "buf
             f"{what} of {n_items:,} transitions needs {gigabytes(need)} "
             f"({bytes_per_item:,} bytes each) but only {gigabytes(avail)} of memory is "
             f"available; lower {setting} (about {fits:,} would fit)"
+        )
+
+
+def check_network_fits(init: Any, args: tuple[Any, ...], copies: int, what: str) -> None:
+    """Raise :class:`ConfigError` when the parameters ``init(*args)`` would build (a flax
+    module's ``init``; counted from their shapes by ``jax.eval_shape``, nothing allocated),
+    held ``copies`` times (theta, a target network, the optimiser's moments, a gradient),
+    exceed the memory available now; the message names the network and its size."""
+    import jax
+
+    leaves = jax.tree.leaves(jax.eval_shape(init, *args))
+    n_params = sum(math.prod(x.shape) for x in leaves)
+    need = sum(math.prod(x.shape) * x.dtype.itemsize for x in leaves) * int(copies)
+    avail = available_memory()
+    if need > avail:
+        raise ConfigError(
+            f"{what} has {n_params:,} parameters, {gigabytes(need)} held {copies} times over "
+            f"(the parameters, the optimiser's state and a gradient), but only "
+            f"{gigabytes(avail)} of memory is available; lower net_arch"
         )

@@ -90,7 +90,7 @@ class TrainResult(NamedTuple):
 
 def _refuse_unsupported(cfg: DQNConfig) -> None:
     wanted = {
-        "network": "minatar_cnn",
+        "torso": "minatar_cnn",
         "gradient_steps": 1,
         "double_q": False,
         "dueling": False,
