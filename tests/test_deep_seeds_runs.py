@@ -17,6 +17,7 @@ import pytest
 
 pytest.importorskip("jax")
 
+import markovrl
 from markovrl.checkpoint import load_checkpoint
 from markovrl.cli import main
 from markovrl.errors import CheckpointError, ConfigError
@@ -98,6 +99,12 @@ def test_eval_plot_and_resume_take_a_seed_folder_as_a_lone_run(runs, capsys, tmp
         assert main(["eval", str(d), "--episodes", "3", "--final", "--json"]) == 0
         outs.append(json.loads(capsys.readouterr().out))
     assert outs[0]["returns"] == outs[1]["returns"]
+    # the batch's folder holds a policy per seed: eval and load name a seed to take
+    assert main(["eval", str(root / "batch")]) == 2
+    err = capsys.readouterr().err
+    assert f"markovrl eval {root / 'batch' / 'seed-3'}" in err and "markovrl report" in err
+    with pytest.raises(CheckpointError, match="batch of seeds"):
+        markovrl.load(root / "batch")
     figs = tmp_path / "figs"
     assert main(["plot", str(root / "batch"), "--out", str(figs)]) == 0  # both seeds, one band
     assert (figs / "learning_curve.png").stat().st_size > 0

@@ -80,6 +80,13 @@ def find_checkpoint(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
             f"{p} is a run directory without a checkpoint ({CHECKPOINT_DIR}/{STATE_FILE} is "
             "missing: the run stopped before it saved)"
         )
+    from markovrl.batch_runs import is_batch, seed_dirs
+
+    if is_batch(p):
+        raise CheckpointError(
+            f"{p} is a batch of seeds, a run folder each: load one of them, such as "
+            f"{seed_dirs(p)[0]}"
+        )
     raise CheckpointError(
         f"{p} is neither a markovrl run directory (config.toml and {CHECKPOINT_DIR}/) nor a "
         f"checkpoint directory ({STATE_FILE})"

@@ -15,6 +15,7 @@ from typing import Any
 
 from markovrl.agent import format_eval
 from markovrl.algorithms import get_algorithm
+from markovrl.batch_runs import is_batch, seed_dirs
 from markovrl.cli._common import bounded_int, print_json, seed_int
 from markovrl.engine import BEST, CHECKPOINT, read_best
 from markovrl.envs.make import make_env
@@ -63,6 +64,12 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1; got {args.episodes}")
+    if is_batch(args.run_dir):  # one policy per seed: name one, or compare them all
+        first = seed_dirs(args.run_dir)[0]
+        raise CheckpointError(
+            f"{args.run_dir} is a batch of seeds, not one run: evaluate a seed's run "
+            f"(markovrl eval {first}), or compare them all (markovrl report {args.run_dir})"
+        )
     run_dir = Run.open(args.run_dir)
     conf = run_dir.read_config()
     if conf.get("command") == "solve":
