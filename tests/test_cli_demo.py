@@ -52,3 +52,32 @@ def test_demo_dqn_delivers_a_solved_cartpole(capsys, tmp_path):
     assert float(re.search(r"mean return ([0-9.]+)", line).group(1)) >= 475.0
     assert "evaluating best/" in out
     assert "best periodic evaluation: mean return" in out
+
+
+def test_ctrl_c_ends_the_tour_where_it_is(tmp_path):
+    # SIGINT in the DQN rung stopped that rung and the tour went on, counting it as a
+    # failure (exit 1); the tour now ends there, with exit status 130 and its record
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    tour = tmp_path / "tour"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "markovrl", "demo", "--out", str(tour)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 120
+    while not (tour / "dqn" / "metrics.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    record = json.loads((tour / "demo.json").read_text())
+    assert record["interrupted"] and record["steps"][-1]["argv"][:2] == ["train", "dqn"]
+    assert "The tour was interrupted at: 5    DQN on CartPole-v1" in out
+    assert "unexpected exit status" not in out and "taxonomy" not in out

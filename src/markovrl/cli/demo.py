@@ -25,6 +25,9 @@ from markovrl.runs import atomic_write_json, make_folder
 #: the file that marks a folder as a tour's (``--force`` may replace such a folder)
 MARKER = "demo.json"
 
+#: the exit status of an interrupted command, and so of an interrupted tour
+INTERRUPTED = 130
+
 TEXT_MATRIX = "1/4,1/2,1/4\n1/3,0,2/3\n1/4,0,1/2\n"
 CORRECTED = "1/4,1/2,1/4\n1/3,0,2/3\n1/2,0,1/2\n"
 
@@ -144,13 +147,24 @@ def run(args: argparse.Namespace) -> int:
     steps.append(("3.4  Where each algorithm sits in the text's taxonomy", ["algorithms"], 0))
     failures = 0
     record = []
+    interrupted = False
     for title, argv, expected in steps:
         rc = _step(title, argv)
         record.append({"title": title, "argv": argv, "status": rc, "expected": expected})
+        if rc == INTERRUPTED:  # Ctrl-C (or SIGTERM) ends the tour, not just its step
+            interrupted = True
+            break
         if rc != expected:
             failures += 1
             print(f"(unexpected exit status {rc}; expected {expected})")
-    atomic_write_json(root / MARKER, {"command": "demo", "steps": record})
+    atomic_write_json(
+        root / MARKER, {"command": "demo", "steps": record, "interrupted": interrupted}
+    )
+    if interrupted:
+        print(f"\nThe tour was interrupted at: {record[-1]['title']}", flush=True)
+        if not keep:
+            shutil.rmtree(root, ignore_errors=True)
+        return INTERRUPTED
     print(f"\nThe tour's files are in {root}" if keep else "")
     if not keep:
         shutil.rmtree(root, ignore_errors=True)
