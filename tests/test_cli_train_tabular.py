@@ -79,3 +79,28 @@ def test_unknown_algorithm_lists_the_known_ones(capsys):
     assert main(["train", "q-learnin", "--env", "FrozenLake-v1", "--episodes", "5"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown algorithm" in err and "q-learning" in err and "monte-carlo" in err
+
+
+def test_a_runs_config_toml_trains_that_run_again_to_the_bit(tmp_path, capsys):
+    # the README: train ALGO --config RUN_DIR/config.toml --out NEW (env, budget and
+    # settings from the file; flags beside it win; another algorithm's run is refused)
+    first = tmp_path / "first"
+    argv = ["train", "sarsa", "--env", "FrozenLake-v1", "--episodes", "300", "--seed", "4",
+            "--set", "alpha=0.3", "--quiet", "--eval-episodes", "0"]  # fmt: skip
+    assert main([*argv, "--out", str(first)]) == 0
+    config = str(first / "config.toml")
+    assert main(["train", "sarsa", "--config", config, "--out", str(tmp_path / "again"),
+                 "--quiet", "--eval-episodes", "0"]) == 0  # fmt: skip
+    for name in ("config.toml", "checkpoint/arrays.safetensors"):
+        assert (first / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
+    assert main(["train", "sarsa", "--config", config, "--episodes", "50", "--quiet",
+                 "--out", str(tmp_path / "shorter"), "--eval-episodes", "0"]) == 0  # fmt: skip
+    assert read_metrics(tmp_path / "shorter")[-1]["train/episodes"] == 50
+    capsys.readouterr()
+    assert main(["train", "q-learning", "--config", config, "--out", str(tmp_path / "x")]) == 2
+    assert "is a sarsa run's; train it with markovrl train sarsa" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[run]\nenv = "FrozenLake-v1"\nepisodes = "many"\n[agent]\n')
+    assert main(["train", "sarsa", "--config", str(bad), "--out", str(tmp_path / "y")]) == 2
+    assert "[run] episodes must be an integer" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

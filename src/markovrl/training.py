@@ -19,7 +19,13 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm
-from markovrl.config import config_from_mapping, config_to_dict, load_preset, load_toml
+from markovrl.config import (
+    as_integer,
+    config_from_mapping,
+    config_to_dict,
+    load_preset,
+    load_toml,
+)
 from markovrl.engine import (
     CHECKPOINT,
     CHECKPOINT_SECONDS,
@@ -95,6 +101,12 @@ def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]
             top-level settings: a file written for another algorithm.
     """
     data = load_toml(path)
+    run = data.get("run")
+    if isinstance(run, dict) and isinstance(run.get("algo"), str) and run["algo"] != algo:
+        raise ConfigError(
+            f"config file {path} is a {run['algo']} run's; train it with markovrl train "
+            f"{run['algo']} --config {path}"
+        )
     for key in (algo, "agent"):
         if isinstance(data.get(key), dict):
             return dict(data[key])
@@ -107,6 +119,32 @@ def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]
             + f"): add a [{algo}] or [agent] table"
         )
     return top
+
+
+def config_file_run(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """What a TOML file's ``[run]`` table (as every run folder's ``config.toml`` holds)
+    says of the run: ``env``, ``env_kwargs``, ``steps`` and ``episodes``, each checked;
+    the command line's flags take precedence over it, and it over a preset's.
+
+    Raises:
+        ConfigError: a value of the wrong type (named).
+    """
+    run = load_toml(path).get("run", {})
+    if not isinstance(run, dict):
+        raise ConfigError(f"config file {path}: run must be a table ([run])")
+    out: dict[str, Any] = {}
+    if run.get("env") is not None:
+        if not isinstance(run["env"], str):
+            raise ConfigError(f"config file {path}: [run] env must be an environment id")
+        out["env"] = run["env"]
+    kwargs = run.get("env_kwargs", {})
+    if not isinstance(kwargs, dict):
+        raise ConfigError(f"config file {path}: [run] env_kwargs must be a table")
+    out["env_kwargs"] = dict(kwargs)
+    for name in ("steps", "episodes"):
+        if run.get(name) is not None:
+            out[name] = as_integer(f"config file {path}: [run] {name}", run[name])
+    return out
 
 
 def resolve(
@@ -124,6 +162,9 @@ def resolve(
 ) -> TrainSpec:
     """Merge preset < config file < overrides (< seed) into a validated :class:`TrainSpec`.
 
+    The environment and the budget come from the arguments, else the config file's
+    ``[run]`` table (a run folder's ``config.toml`` reruns that run), else the preset.
+
     A learner whose schedules span the run (``schedule_steps``: DQN's epsilon, A2C's and
     PPO's linear step size and clip range) gets the step budget as their horizon unless
     one is set.
@@ -131,14 +172,20 @@ def resolve(
     info = get_algorithm(algo)
     if info.model == "model-based":
         raise ConfigError(f"{info.name} plans with a model: use `markovrl solve ENV_ID`")
+    base: dict[str, Any] = {}
+    kwargs = dict(env_kwargs or {})
+    budget: dict[str, Any] = {}
+    if config_file:  # its [run] table: the env and budget under the command line's own
+        ran = config_file_run(config_file)
+        if env_id is None and "env" in ran:
+            env_id, kwargs = ran["env"], {**ran["env_kwargs"], **kwargs}
+        if steps is None and episodes is None:
+            steps, episodes = ran.get("steps"), ran.get("episodes")
     for name, v in (("steps", steps), ("episodes", episodes)):
         if v is not None and v < 1:
             raise ConfigError(f"{name} must be >= 1; got {v}")
     set_device(device)
     cls = info.load()
-    base: dict[str, Any] = {}
-    kwargs = dict(env_kwargs or {})
-    budget: dict[str, Any] = {}
     if preset:
         table = load_preset(info.name, preset)
         penv = table.pop("__env__", {})
