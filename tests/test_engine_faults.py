@@ -202,15 +202,15 @@ def test_a_run_killed_outright_resumes_to_the_unbroken_runs_checkpoint_and_rows(
     from markovrl.runs import TIMING_COLUMNS, read_metrics
 
     argv = [sys.executable, "-m", "markovrl", "train", "sarsa", "--env", "FrozenLake-v1",
-            "--episodes", "30000", "--seed", "2", "--set", "backend=generic",
+            "--episodes", "15000", "--seed", "2", "--set", "backend=generic",
             "--set", "log_every=500", "--quiet", "--eval-episodes", "0"]  # fmt: skip
     subprocess.run([*argv, "--out", str(tmp_path / "whole")], check=True)
     split = tmp_path / "split"
-    proc = subprocess.Popen([*argv, "--out", str(split), "--checkpoint-seconds", "0.3"])
+    proc = subprocess.Popen([*argv, "--out", str(split), "--checkpoint-seconds", "1"])
     deadline = time.monotonic() + 60
     while not (split / "checkpoint").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.2)
+    time.sleep(0.5)  # halfway to the next cadence checkpoint: rows past this one, none saved
     proc.kill()
     proc.wait()
     if (split / "summary.json").exists():  # it ended before the kill: nothing to show

@@ -626,3 +626,23 @@ def test_a_link_in_a_run_folder_is_refused_before_a_resume_writes_through_it(
     assert f"{real}" in err and "symbolic link" in err
     assert snapshot() == before
     assert json.loads((kept / "state.json").read_text())["state"]["episodes_done"] == counters
+
+
+def test_a_run_is_never_put_inside_a_checkpoint_nor_trained_where_it_cannot_save(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # --out inside a checkpoint folder made that checkpoint unsavable; a resume of that run
+    # then trained its whole budget and failed at the save, losing the work
+    run = tmp_path / "run"
+    assert main([*TRAIN, "--episodes", "50", "--seed", "1", "--out", str(run)]) == 0
+    capsys.readouterr()
+    inner = run / "checkpoint" / "inner"
+    assert main([*TRAIN, "--episodes", "5", "--out", str(inner)]) == 2
+    assert "lies inside the checkpoint" in one_error(capsys)
+    assert not inner.exists()
+    (run / "checkpoint" / "notes.txt").write_text("mine\n")
+    rows = (run / "metrics.csv").read_bytes()
+    assert main(["train", "q-learning", "--resume", str(run), "--episodes", "100"]) == 2
+    assert "holds notes.txt, so it is not a checkpoint folder" in one_error(capsys)
+    assert (run / "metrics.csv").read_bytes() == rows  # refused before any training
+    assert (run / "checkpoint" / "notes.txt").read_text() == "mine\n"

@@ -43,8 +43,10 @@ FORMAT = "markovrl-checkpoint-1"
 __all__ = [
     "COUNTER",
     "check_arrays",
+    "check_replaceable",
     "check_state",
     "flatten_tree",
+    "is_checkpoint_folder",
     "load_checkpoint",
     "restore_rng",
     "save_checkpoint",
@@ -123,9 +125,18 @@ def _sequence(path: Path) -> int:
         return -1
 
 
-def _check_replaceable(target: Path) -> None:
+def is_checkpoint_folder(path: Path) -> bool:
+    """Whether ``path`` is a checkpoint folder (it holds a save's two files)."""
+    return (path / STATE).is_file() and (path / ARRAYS).is_file()
+
+
+def check_replaceable(target: Path) -> None:
     """Refuse a save over anything but nothing, an empty folder or a checkpoint: a save
-    replaces the folder whole, and a user's file or folder is never removed."""
+    replaces the folder whole, and a user's file or folder is never removed.
+
+    Raises:
+        CheckpointError: ``target`` is a file, a link, or a folder holding anything else.
+    """
     if not target.exists() and not target.is_symlink():
         return
     if target.is_symlink() or not target.is_dir():
@@ -155,7 +166,7 @@ def save_checkpoint(
     from safetensors.numpy import save_file
 
     target = Path(directory)
-    _check_replaceable(target)
+    check_replaceable(target)
     parent = target.parent
     parent.mkdir(parents=True, exist_ok=True)
     seq = 1 + max([_sequence(p) for p in [target, *_siblings(target)]] + [0])

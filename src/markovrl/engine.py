@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from markovrl.checkpoint import check_replaceable, is_checkpoint_folder
 from markovrl.errors import CheckpointError, ConfigError, RunInUse
 from markovrl.runs import LOCK_FILE, Run, atomic_write_json, folder_in_use
 
@@ -131,6 +132,9 @@ def check_new_out(
     if out is None:
         return
     p = Path(out)
+    inside = next((d for d in p.absolute().parents if is_checkpoint_folder(d)), None)
+    if inside is not None:  # its next save would refuse a folder holding more than itself
+        raise CheckpointError(f"{p} lies inside the checkpoint {inside}; choose another --out")
     if not p.exists() or (p.is_dir() and not any(x.name != LOCK_FILE for x in p.iterdir())):
         return
     if not p.is_dir() or not (p / marker).exists():
@@ -158,8 +162,9 @@ def check_new_out(
 
 def check_own_entries(run: Run) -> None:
     """Refuse, before any work, a run folder in which something the run writes into is a
-    symbolic link: its rows, event files or checkpoints would land outside the folder
-    (a folder passed around, say as a tarball, can hold one).
+    symbolic link (its rows, event files or checkpoints would land outside the folder; a
+    folder passed around, say as a tarball, can hold one), or whose checkpoint or best
+    folder holds files of someone's own, which a save never replaces.
 
     Raises:
         CheckpointError: the message names the link and where it points.
@@ -172,6 +177,8 @@ def check_own_entries(run: Run) -> None:
                 "folder: replace the link by a copy of what it points to, or train into a "
                 "new --out"
             )
+    for name in (CHECKPOINT, BEST):  # what a save would refuse, refused before the training
+        check_replaceable(run.path / name)
 
 
 def _algo_of(run: Run) -> str | None:
