@@ -47,6 +47,17 @@ def test_a_bad_seed_list_is_one_error_line(seeds, needle, capsys, tmp_path):
     assert not out.exists()
 
 
+def test_the_python_seeds_are_integers_numpys_too_and_never_a_string():
+    from markovrl.batch_runs import check_seeds
+    from markovrl.errors import ConfigError
+
+    assert check_seeds(np.arange(3)) == (0, 1, 2) == check_seeds(range(3))
+    with pytest.raises(ConfigError, match="got the string '0-3'"):
+        check_seeds("0-3")  # it was read a character at a time: "got '0'"
+    with pytest.raises(ConfigError, match=r"seeds must be integers; got 1\.0"):
+        check_seeds([0, 1.0])
+
+
 def test_seed_and_seeds_together_and_seeds_on_resume_are_refused(capsys, tmp_path):
     assert main(["train", "dqn", *ARGV, "--seeds", "0-1", "--seed", "3"]) == 2
     assert "not both" in capsys.readouterr().err

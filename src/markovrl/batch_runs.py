@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import numbers
 import os
 import re
 import shutil
@@ -49,15 +50,20 @@ def check_seeds(seeds: Iterable[int]) -> tuple[int, ...]:
     Raises:
         ConfigError: not integers, none, duplicates, out of range or more than MAX_SEEDS.
     """
+    if isinstance(seeds, str):  # iterable, a character at a time
+        raise ConfigError(
+            f"seeds must be integers such as range(10); got the string {seeds!r} "
+            "(parse_seeds reads the command line's --seeds 0-9 form)"
+        )
     try:
         items = list(seeds)
     except TypeError:
         raise ConfigError(f"seeds must be integers such as range(10); got {seeds!r}") from None
     out: list[int] = []
     for s in items:
-        if isinstance(s, bool) or not isinstance(s, int):
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral):  # numpy's too
             raise ConfigError(f"seeds must be integers; got {s!r}")
-        if not 0 <= s <= SEED_MAX:
+        if not 0 <= int(s) <= SEED_MAX:
             raise ConfigError(f"seed {s} is outside [0, {SEED_MAX}]")
         out.append(int(s))
     if not out:
