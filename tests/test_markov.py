@@ -93,6 +93,7 @@ def test_float32_rows_normalised_by_numpy_pass() -> None:
         ([[1.5, -0.5], [0.0, 1.0]], "negative"),
         ([[1.0, 0.0], [0.0, np.inf]], "NaN or infinite"),
         ([["a", "b"], ["c", "d"]], "numbers"),
+        ([[1 + 0j, 0], [0, 1]], "real numbers; got dtype complex128"),
     ],
 )
 def test_malformed_matrices_are_refused(P: object, needle: str) -> None:

@@ -88,6 +88,8 @@ def numeric_matrix(M: Any, name: str) -> np.ndarray:
         raise InvalidTransitionMatrix(f"{name} is not a rectangular matrix: {exc}") from None
     if raw.dtype == object or not (np.issubdtype(raw.dtype, np.number) or raw.dtype == bool):
         raise InvalidTransitionMatrix(f"{name} must hold numbers; got dtype {raw.dtype}")
+    if np.iscomplexobj(raw):  # (a cast to float would drop the imaginary parts, warning)
+        raise InvalidTransitionMatrix(f"{name} must hold real numbers; got dtype {raw.dtype}")
     return raw
 
 
