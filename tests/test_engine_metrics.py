@@ -74,3 +74,23 @@ def test_a_row_cut_short_by_a_kill_is_dropped_before_appending(tmp_path):
     log.log(3, **{"train/loss": 0.1})
     log.close()
     assert (tmp_path / "metrics.csv").read_text() == "step,train/loss\n1,0.5\n3,0.1\n"
+
+
+@pytest.mark.parametrize("upto", [None, 0])
+def test_a_header_cut_before_its_newline_is_kept_whole(tmp_path, upto):
+    # killed between the header and its newline: the header was dropped with the "row"
+    # (the rows then went in under no header), and a resume from step 0 raised IndexError
+    (tmp_path / "metrics.csv").write_text("step,train/loss")
+    log = MetricsLogger(tmp_path, tensorboard=False, columns=["train/loss"], upto=upto)
+    assert log.rows == 0
+    log.log(3, **{"train/loss": 0.1})
+    log.close()
+    assert (tmp_path / "metrics.csv").read_text() == "step,train/loss\n3,0.1\n"
+
+
+def test_a_resume_keeps_the_rows_up_to_its_checkpoint_byte_for_byte(tmp_path):
+    (tmp_path / "metrics.csv").write_text("step,train/loss\n5,0.5\n10,0.25\n10,0.2\n15,0.1\n")
+    log = MetricsLogger(tmp_path, tensorboard=False, columns=["train/loss"], upto=10)
+    assert log.rows == 3
+    log.close()
+    assert (tmp_path / "metrics.csv").read_text() == "step,train/loss\n5,0.5\n10,0.25\n10,0.2\n"

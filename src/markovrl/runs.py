@@ -274,8 +274,8 @@ class MetricsLogger:
 def _rows_upto(text: str, upto: int | None) -> str:
     """``metrics.csv``'s text without a last row cut short by a killed writer and, with
     ``upto``, without the rows whose step is past it (the header and the rows kept are
-    left byte for byte)."""
-    text = text[: text.rfind("\n") + 1]
+    left byte for byte). A file of the header alone, cut before its newline, keeps it."""
+    text = text[: text.rfind("\n") + 1] or text + "\n"
     if upto is None:
         return text
     lines = text.splitlines(keepends=True)
