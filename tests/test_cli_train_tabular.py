@@ -85,7 +85,7 @@ def test_a_runs_config_toml_trains_that_run_again_to_the_bit(tmp_path, capsys):
     # the README: train ALGO --config RUN_DIR/config.toml --out NEW (env, budget and
     # settings from the file; flags beside it win; another algorithm's run is refused)
     first = tmp_path / "first"
-    argv = ["train", "sarsa", "--env", "FrozenLake-v1", "--episodes", "300", "--seed", "4",
+    argv = ["train", "sarsa", "--preset", "gridmaze", "--episodes", "300", "--seed", "4",
             "--set", "alpha=0.3", "--quiet", "--eval-episodes", "0"]  # fmt: skip
     assert main([*argv, "--out", str(first)]) == 0
     config = str(first / "config.toml")
@@ -101,6 +101,7 @@ def test_a_runs_config_toml_trains_that_run_again_to_the_bit(tmp_path, capsys):
     assert "is a sarsa run's; train it with markovrl train sarsa" in capsys.readouterr().err
     bad = tmp_path / "bad.toml"
     bad.write_text('[run]\nenv = "FrozenLake-v1"\nepisodes = "many"\n[agent]\n')
+    assert 'preset = "gridmaze"' in (first / "config.toml").read_text()
     assert main(["train", "sarsa", "--config", str(bad), "--out", str(tmp_path / "y")]) == 2
     assert "[run] episodes must be an integer" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

@@ -123,8 +123,8 @@ def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]
 
 def config_file_run(path: str | os.PathLike[str]) -> dict[str, Any]:
     """What a TOML file's ``[run]`` table (as every run folder's ``config.toml`` holds)
-    says of the run: ``env``, ``env_kwargs``, ``steps`` and ``episodes``, each checked;
-    the command line's flags take precedence over it, and it over a preset's.
+    says of the run: ``env``, ``env_kwargs``, ``steps``, ``episodes`` and ``preset``, each
+    checked; the command line's flags take precedence over it, and it over a preset's.
 
     Raises:
         ConfigError: a value of the wrong type (named).
@@ -144,6 +144,10 @@ def config_file_run(path: str | os.PathLike[str]) -> dict[str, Any]:
     for name in ("steps", "episodes"):
         if run.get(name) is not None:
             out[name] = as_integer(f"config file {path}: [run] {name}", run[name])
+    if run.get("preset") is not None:  # the run's [agent] table holds its settings already
+        if not isinstance(run["preset"], str):
+            raise ConfigError(f"config file {path}: [run] preset must be a preset's name")
+        out["preset"] = run["preset"]
     return out
 
 
@@ -181,6 +185,7 @@ def resolve(
             env_id, kwargs = ran["env"], {**ran["env_kwargs"], **kwargs}
         if steps is None and episodes is None:
             steps, episodes = ran.get("steps"), ran.get("episodes")
+        preset = ran.get("preset") if preset is None else preset
     for name, v in (("steps", steps), ("episodes", episodes)):
         if v is not None and v < 1:
             raise ConfigError(f"{name} must be >= 1; got {v}")
