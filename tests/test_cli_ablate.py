@@ -134,3 +134,28 @@ def test_compiled_loop_refuses_what_it_cannot_run(tmp_path: Path, capsys) -> Non
         assert main([*base, *extra]) == 2
         assert words in capsys.readouterr().err
         assert not (tmp_path / "a").exists()
+
+
+def test_ctrl_c_says_how_far_the_ablation_got_and_writes_nothing(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "abl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "markovrl", "ablate", "dqn", "--env", "CartPole-v1",
+         "--seeds", "2", "--steps", "3000", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    assert proc.stderr is not None
+    for line in proc.stderr:  # the first run is done: seven to go
+        if "seed 0: final greedy return" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 130
+    assert "of 8 runs; an ablation is written whole, so nothing was" in err, err
+    assert "Traceback" not in err and not out.exists()

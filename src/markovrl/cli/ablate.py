@@ -105,7 +105,7 @@ def _compiled_trainer(args: argparse.Namespace, base: Any, env_kwargs: dict[str,
 
 
 def run(args: argparse.Namespace) -> int:
-    from markovrl.deep.ablation import ablate_dqn, ablation_plot, ablation_table
+    from markovrl.deep.ablation import VARIANTS, ablate_dqn, ablation_plot, ablation_table
     from markovrl.training import resolve
 
     if args.seeds < 1:
@@ -137,7 +137,10 @@ def run(args: argparse.Namespace) -> int:
         args.out, force=args.force, marker="ablation.json", what="ablation", resumable=False
     )
 
+    done = [0]
+
     def progress_line(variant: str, seed: int, r: dict[str, Any]) -> None:
+        done[0] += 1
         if not args.quiet:
             print(
                 f"{variant:28s} seed {seed}: final greedy return {r['final_return']:.1f} "
@@ -145,16 +148,25 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
 
-    result = ablate_dqn(
-        lambda: make_env(args.env, **env_kwargs),
-        base,
-        steps=args.steps,
-        seeds=args.seeds,
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
-        on_run=progress_line,
-        trainer=trainer,
-    )
+    try:
+        result = ablate_dqn(
+            lambda: make_env(args.env, **env_kwargs),
+            base,
+            steps=args.steps,
+            seeds=args.seeds,
+            eval_every=args.eval_every,
+            eval_episodes=args.eval_episodes,
+            on_run=progress_line,
+            trainer=trainer,
+        )
+    except KeyboardInterrupt:  # the variants are compared side by side: a part is no table
+        total = len(VARIANTS) * args.seeds
+        print(
+            f"interrupted after {done[0]} of {total} runs; an ablation is written whole, so "
+            "nothing was (an earlier one in --out is kept)",
+            file=sys.stderr,
+        )
+        return 130
     result["env"] = args.env
     result["preset"] = preset
     table = ablation_table(result, args.env)
