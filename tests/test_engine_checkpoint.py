@@ -71,13 +71,14 @@ def test_a_missing_array_is_refused_by_name(tmp_path):
 @pytest.mark.parametrize(
     "state,needle",
     [
-        ({"episodes_done": -3}, "'episodes_done' must be an integer in [0, 2**63 - 1]"),
+        ({"episodes_done": -3}, "'episodes_done' must be an integer in [0, 2**63 - 1]; got -3"),
         ({"steps_done": 2.5}, "'steps_done' must be an integer in [0, 2**63 - 1]"),
         ({"steps_done": True}, "'steps_done' must be an integer in [0, 2**63 - 1]"),
         ({"steps_done": 10**24}, "got an integer of 80 bits"),  # past what a kernel counts
         ({"env_seeded": "yes"}, "'env_seeded' must be bool"),
         ({"rng": {"bit_generator": "MT19937"}}, "'rng' is not a generator state"),
         ({"rng": [1, 2]}, "'rng' must be dict"),
+        ({"config": {"alpha": 5}}, "checkpoint: alpha=5.0 is outside (0, 1]"),
     ],
 )
 def test_a_json_field_of_the_wrong_type_is_refused_by_name(state, needle, tmp_path):

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from markovrl.config import INT_MAX
+from markovrl.config import INT_MAX, show_value
 from markovrl.errors import CheckpointError
 from markovrl.runs import current_umask, jsonable
 
@@ -45,6 +45,7 @@ __all__ = [
     "check_arrays",
     "check_replaceable",
     "check_state",
+    "config_in",
     "flatten_tree",
     "is_checkpoint_folder",
     "load_checkpoint",
@@ -312,10 +313,9 @@ def check_state(
         v = state[key]
         if kind == COUNTER:
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= INT_MAX:
-                shown = f"an integer of {v.bit_length()} bits" if isinstance(v, int) else repr(v)
                 raise CheckpointError(
                     f"checkpoint {where}: field {key!r} must be an integer in [0, 2**63 - 1]; "
-                    f"got {shown}"
+                    f"got {show_value(v)}"
                 )
             continue
         kinds = kind if isinstance(kind, tuple) else (kind,)
@@ -324,6 +324,19 @@ def check_state(
             raise CheckpointError(
                 f"checkpoint {where}: field {key!r} must be {names}; got {type(v).__name__}"
             )
+
+
+def config_in(state: Mapping[str, Any], config_cls: type, where: str | os.PathLike[str]) -> Any:
+    """The learner's config that a checkpoint's ``state`` holds, as ``config_cls``: an
+    unknown key, an ill-typed value or a value out of range is a :class:`CheckpointError`
+    naming the checkpoint ``where`` (the file was altered or is from another version)."""
+    from markovrl.config import config_from_mapping
+    from markovrl.errors import ConfigError
+
+    try:
+        return config_from_mapping(config_cls, state["config"], where=f"checkpoint {where}")
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from None
 
 
 def restore_rng(

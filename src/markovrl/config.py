@@ -219,6 +219,8 @@ def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "con
         return cls(**kwargs)
     except (TypeError, OverflowError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    except ConfigError as exc:  # a range or a combination refused, said where it was read
+        raise type(exc)(f"{where}: {exc}") from None
 
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:

@@ -28,13 +28,14 @@ from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
     check_state,
+    config_in,
     flatten_tree,
     load_checkpoint,
     restore_rng,
     save_checkpoint,
     unflatten_tree,
 )
-from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.config import config_to_dict
 from markovrl.envs.make import copy_env
 from markovrl.errors import CheckpointError, TrainingDiverged
 
@@ -326,7 +327,7 @@ class OnPolicyBookkeeping:
             )
         policy_only = state.get("policy_only") is True
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
-        cfg: Any = config_from_mapping(cls.Config, state["config"], where=f"{directory} config")
+        cfg: Any = config_in(state, cls.Config, directory)
         agent: Any = cls(env_of(state, env, directory), cfg)  # type: ignore[call-arg]
         # every array as this agent's own, exactly: nothing is reshaped or cast
         check_arrays(

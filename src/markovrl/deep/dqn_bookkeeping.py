@@ -33,12 +33,13 @@ from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
     check_state,
+    config_in,
     flatten_tree,
     load_checkpoint,
     restore_rng,
     save_checkpoint,
 )
-from markovrl.config import config_from_mapping, config_to_dict
+from markovrl.config import config_to_dict
 from markovrl.deep.collector import StepCollector
 from markovrl.deep.dqn_config import DQNConfig, q_spaces
 from markovrl.deep.fast.dqn import host_greedy
@@ -573,7 +574,7 @@ class DQNBookkeeping:
         policy_only = state.get("policy_only") is True
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")
-        cfg = config_from_mapping(DQNConfig, state["config"], where=f"checkpoint {directory}")
+        cfg = config_in(state, DQNConfig, directory)
         agent = cls(env_of(state, env, directory), cfg)  # type: ignore[call-arg]
         if policy_only:
             agent._restore_policy(arrays, state, directory)

@@ -48,6 +48,7 @@ from markovrl.checkpoint import (
     COUNTER,
     check_arrays,
     check_state,
+    config_in,
     load_checkpoint,
     restore_rng,
     save_checkpoint,
@@ -809,9 +810,7 @@ class TabularLearner(Predictor):
             )
         env = env_of(state, env, directory)
         check_state(state, cls._STATE_SCHEMA, directory)
-        from markovrl.config import config_from_mapping
-
-        cfg: Any = config_from_mapping(cls.Config, state["config"], where=str(directory))
+        cfg: Any = config_in(state, cls.Config, directory)
         agent = cls(env, cfg)
         if (agent.n_states, agent.n_actions) != (state["n_states"], state["n_actions"]):
             raise CheckpointError(
