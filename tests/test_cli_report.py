@@ -147,6 +147,17 @@ def test_runs_without_a_score_are_counted_in_words(tmp_path, capsys):
     assert "best: 2 of 2 runs have no best evaluation" in capsys.readouterr().out
 
 
+def test_a_summary_whose_return_is_not_a_finite_number_has_no_score(tmp_path, capsys):
+    # JSON's NaN (a summary altered, or from elsewhere) went into the bootstrap as a score
+    paths = [_run(tmp_path / f"r{s}", "CartPole-v1", s, f, 1.0) for s, f in enumerate((100.0, float("nan"), 80.0))]  # fmt: skip
+    (tmp_path / "r2" / "summary.json").write_text(
+        (tmp_path / "r2" / "summary.json").read_text().replace("80.0", '"80"')
+    )
+    assert [r.final for r in read_scores(paths)] == [100.0, None, None]
+    assert main(["report", *map(str, paths)]) == 0
+    assert "final: 2 of 3 runs have no final evaluation" in capsys.readouterr().out
+
+
 def test_a_run_named_twice_counts_once(tmp_path, capsys):
     """``report runs/b runs/b/seed-1`` (overlapping globs) used to count seed 1 twice and
     move the IQM; each run now counts once, with a warning."""

@@ -11,6 +11,7 @@ fraction of runs scoring above each threshold tau (:func:`profiles`).
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -114,7 +115,10 @@ def read_scores(paths: Iterable[str | os.PathLike[str]]) -> list[RunScore]:
 
 
 def _number(x: Any) -> float | None:
-    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
+    """A summary's return, or None: not a number, or not a finite one (JSON's NaN)."""
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        return None
+    return float(x)
 
 
 def score_matrix(runs: Sequence[RunScore], which: Which) -> np.ndarray | None:
