@@ -419,6 +419,18 @@ def test_ale_banner_does_not_precede_the_error(tmp_path: Path) -> None:
         (["ablate", "dqn", "--env", "CartPole-v1", "--steps", "9", "--seeds", "0"], "--seeds"),
         (["ablate", "dqn", "--env", "CartPole-v1", "--steps", "-9"], "--steps: must be >= 1"),
         (["plot", "x", "--smooth", "0"], "--smooth: must be >= 1"),
+        (
+            ["train", "ppo", "--env", "CartPole-v1", "--steps", "64", "--set", "n_envs=10**9"],
+            "n_envs must be an integer",
+        ),
+        (
+            ["train", "ppo", "--env", "CartPole-v1", "--steps", "64", "--set", "n_envs=1000000000"],
+            "n_envs must be in [1, 1024]; got 1000000000",
+        ),  # it made envs until the OOM killer came
+        (
+            ["train", "dqn", "--env", "CartPole-v1", "--steps", "64", "--set", "n_envs=5000"],
+            "n_envs must be in [1, 1024]; got 5000",
+        ),
         ([*TRAIN, "--episodes", "1", "--set", "max_episode_steps=1e300"], "max_episode_steps"),
         ([*TRAIN, "--episodes", "1", "--set", "log_every=" + "9" * 30], "log_every"),
         ([*TRAIN, "--episodes", "1", "--set", "seed=4294967296"], "seed must be an integer in"),

@@ -38,10 +38,12 @@ T = TypeVar("T")
 
 SEED_MAX = 2**32 - 1  # NumPy's and JAX's seeds are unsigned 32-bit integers
 INT_MAX = 2**63 - 1  # every integer setting fits a signed 64-bit integer
+MAX_ENVS = 1024  # environment copies a learner steps: each is a Python object of its own
 MAX_TOML_BYTES = 16 * 2**20  # a config or sweep file is a few hundred bytes
 
 __all__ = [
     "INT_MAX",
+    "MAX_ENVS",
     "MAX_TOML_BYTES",
     "SEED_MAX",
     "add_config_arguments",

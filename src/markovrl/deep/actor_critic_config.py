@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from markovrl.config import check_types, described
+from markovrl.config import MAX_ENVS, check_types, described
 from markovrl.errors import ConfigError
 
 __all__ = ["OnPolicyConfig"]
@@ -109,6 +109,8 @@ class OnPolicyConfig:
         for name in ("n_envs", "n_steps", "log_interval", "periodic_eval_episodes"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1; got {getattr(self, name)}")
+        if self.n_envs > MAX_ENVS:
+            raise ConfigError(f"n_envs must be in [1, {MAX_ENVS}]; got {self.n_envs}")
         if self.eval_every < 0:
             raise ConfigError(f"eval_every must be >= 0 (0: off); got {self.eval_every}")
         if self.atari not in ("auto", "on", "off"):

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from markovrl.config import check_types, described
+from markovrl.config import MAX_ENVS, check_types, described
 from markovrl.deep.replay import ReplayBuffer
 from markovrl.errors import ConfigError, EnvironmentMismatch
 
@@ -206,7 +206,7 @@ class DQNConfig:
         need(self.n_step >= 1, "n_step", "must be >= 1")
         need(self.priority_alpha >= 0, "priority_alpha", "must be >= 0")
         need(0.0 <= self.priority_beta <= 1.0, "priority_beta", "must be in [0, 1]")
-        need(self.n_envs >= 1, "n_envs", "must be >= 1")
+        need(1 <= self.n_envs <= MAX_ENVS, "n_envs", f"must be in [1, {MAX_ENVS}]")
         need(self.eval_every >= 0, "eval_every", "must be >= 0")
         need(self.periodic_eval_episodes >= 1, "periodic_eval_episodes", "must be >= 1")
         need(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
