@@ -207,6 +207,7 @@ def _killed_at(call: int):
 
 
 def _tensorboard_scalars(run_dir):
+    pytest.importorskip("tensorboard")  # (the deep extra's; markovrl writes its own files)
     from tensorboard.backend.event_processing import event_accumulator as ea
     from tensorboard.backend.event_processing import plugin_event_accumulator as pea
 
