@@ -78,5 +78,11 @@ def test_a_network_too_wide_for_the_machine_is_refused_before_it_exists(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "lower net_arch" in err[0], err
     params = 70_000_000_002 if algo == "dqn" else 130_000_000_003
-    assert f"network has {params:,} parameters" in err[0]
+    assert f"has {params:,} parameters" in err[0]
     assert not (tmp_path / "run").exists()
+
+
+def test_available_memory_is_what_psutil_reports():
+    psutil = pytest.importorskip("psutil")
+    ours, theirs = available_memory(), psutil.virtual_memory().available
+    assert abs(ours - theirs) <= 0.05 * theirs  # read moments apart: memory moves a little

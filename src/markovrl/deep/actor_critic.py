@@ -122,6 +122,14 @@ def _orthogonal(rng: np.random.Generator, shape: tuple[int, ...], gain: float) -
     return (gain * q).astype(np.float32)
 
 
+def _param_shapes(net: ActorCritic, key: Any, dummy: Any) -> Any:
+    """The shapes of the network's parameters, before they exist: an MLP's from its
+    widths (:func:`mlp_param_shapes`, no trace), the Nature CNN's from ``jax.eval_shape``."""
+    if net.torso == "mlp":
+        return mlp_param_shapes(net, dummy.shape[1:])
+    return jax.eval_shape(lambda k, x: net.init(k, x)["params"], key, dummy)
+
+
 def _init_params(net: ActorCritic, key: Any, dummy: Any, seed: int) -> Any:
     """The network's initial parameters.
 
@@ -274,7 +282,7 @@ class OnPolicyAgent(OnPolicyBookkeeping, Predictor):
         self._host: HostActorCritic | None = None
         self._host_theta: Any = None  # the theta self._host was built from
         dummy = np.zeros((1, *obs_shape), np.float32)
-        check_network_fits(self.net.init, (init_key, dummy), 5, "the actor-critic network")
+        check_network_fits(_param_shapes(self.net, init_key, dummy), 5, "the actor-critic")
         init = _init_params(self.net, init_key, dummy, cfg.seed)
         self._flat = FlatParams(init)
         self._tree: tuple[Any, Any] = (None, None)  # (theta, its parameter tree), cached

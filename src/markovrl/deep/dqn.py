@@ -200,7 +200,8 @@ class DQN(DQNBookkeeping, Predictor):
         self._key, init_key = jax.random.split(key)
         dummy = np.zeros((1, *self.obs_shape), dtype=self.obs_dtype)
         x = jax.nn.one_hot(dummy, self.one_hot) if self.one_hot else dummy
-        check_network_fits(self.net.init, (init_key, x), 5, "the Q-network")  # before theta
+        shapes = jax.eval_shape(self.net.init, init_key, x)  # theta's sizes, before theta
+        check_network_fits(shapes, 5, "the Q-network")
         self.params = self.net.init(init_key, x)
         self.target_params = jax.tree.map(lambda a: a, self.params)
         self.opt_state = self._fns["opt"].init(self.params)

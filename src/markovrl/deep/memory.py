@@ -21,21 +21,22 @@ __all__ = ["available_memory", "check_fits", "check_network_fits", "gigabytes"]
 
 
 def available_memory() -> int:
-    """Bytes of memory available to a new allocation (psutil, else ``/proc/meminfo``)."""
-    try:
-        import psutil
-
-        return int(psutil.virtual_memory().available)
-    except ImportError:  # pragma: no cover - psutil comes with the deep extra's packages
-        pass
+    """Bytes of memory available to a new allocation: Linux's ``MemAvailable`` (what
+    psutil reports there, read in a tenth of a millisecond instead of psutil's 40 ms
+    import), else psutil's figure."""
     try:
         with open("/proc/meminfo") as f:
             for line in f:
                 if line.startswith("MemAvailable:"):
                     return int(line.split()[1]) * 1024
-    except OSError:  # pragma: no cover
+    except OSError:  # not Linux
         pass
-    return 1 << 62  # unknown: do not refuse
+    try:  # pragma: no cover - not Linux
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except ImportError:  # pragma: no cover
+        return 1 << 62  # unknown: do not refuse
 
 
 def gigabytes(n: float) -> str:
@@ -59,14 +60,14 @@ def check_fits(n_items: int, bytes_per_item: int, what: str, setting: str = "buf
         )
 
 
-def check_network_fits(init: Any, args: tuple[Any, ...], copies: int, what: str) -> None:
-    """Raise :class:`ConfigError` when the parameters ``init(*args)`` would build (a flax
-    module's ``init``; counted from their shapes by ``jax.eval_shape``, nothing allocated),
+def check_network_fits(shapes: Any, copies: int, what: str) -> None:
+    """Raise :class:`ConfigError` when a network's parameters, given as a tree of leaves
+    with a ``shape`` and a ``dtype`` (``jax.ShapeDtypeStruct``: counted before they exist),
     held ``copies`` times (theta, a target network, the optimiser's moments, a gradient),
     exceed the memory available now; the message names the network and its size."""
     import jax
 
-    leaves = jax.tree.leaves(jax.eval_shape(init, *args))
+    leaves = jax.tree.leaves(shapes)
     n_params = sum(math.prod(x.shape) for x in leaves)
     need = sum(math.prod(x.shape) * x.dtype.itemsize for x in leaves) * int(copies)
     avail = available_memory()
