@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import subprocess
 import sys
 
@@ -269,3 +270,23 @@ def test_act_refuses_what_is_not_an_observation_of_the_env(name: str) -> None:
         with pytest.raises(ValidationError, match=r"is not a state of Discrete\(16\)"):
             lake.act(bad)
     assert lake.act(np.int64(3)) == lake.act(3)
+
+
+def test_a_class_loading_another_algorithms_checkpoint_names_the_one_that_reads_it(tmp_path):
+    # three families, three wordings ("a 'q-learning' checkpoint", "a q-learning learner")
+    from markovrl.training import resolve, train
+
+    train(resolve("q-learning", "FrozenLake-v1", episodes=20, seed=0), out=tmp_path / "r")
+    names = ["SARSA", "MonteCarlo"]
+    if importlib.util.find_spec("jax") is not None:
+        names += ["DQN", "PPO"]
+    for name in names:
+        cls = getattr(markovrl, name)
+        algo = markovrl.api.AGENT_NAMES[name]
+        with pytest.raises(CheckpointError) as err:
+            cls.load(tmp_path / "r")
+        assert str(err.value) == (
+            f"{tmp_path / 'r' / 'checkpoint'} holds a q-learning checkpoint, not {algo}; "
+            "QLearning.load or markovrl.load reads it"
+        )
+    assert type(markovrl.load(tmp_path / "r")).__name__ == "QLearning"

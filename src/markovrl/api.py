@@ -33,6 +33,7 @@ __all__ = [
     "find_checkpoint",
     "load",
     "presets",
+    "read_checkpoint_of",
 ]
 
 AGENT_NAMES: dict[str, str] = {
@@ -115,6 +116,29 @@ def checkpoint_of(path: str | os.PathLike[str], env: Any = None) -> tuple[Path, 
             kwargs = r.get("env_kwargs", {})
             env = make_env(r["env"], **(dict(kwargs) if isinstance(kwargs, dict) else {}))
     return p, env
+
+
+def read_checkpoint_of(
+    path: str | os.PathLike[str], env: Any, algo: str
+) -> tuple[Path, Any, dict[str, Any], dict[str, Any]]:
+    """``(checkpoint, env, arrays, state)`` for ``algo``'s class-level ``load``: the
+    checkpoint ``path`` means and the env (:func:`checkpoint_of`), read
+    (:func:`markovrl.checkpoint.load_checkpoint`).
+
+    Raises:
+        CheckpointError: the checkpoint is another algorithm's (the message names the
+            class that reads it).
+    """
+    from markovrl.checkpoint import load_checkpoint
+
+    directory, env = checkpoint_of(path, env)
+    arrays, state = load_checkpoint(directory)
+    saved = state.get("algo")
+    if saved != algo:
+        reader = next((k for k, v in AGENT_NAMES.items() if v == saved), None)
+        hint = f"; {reader}.load or markovrl.load reads it" if reader else ""
+        raise CheckpointError(f"{directory} holds a {saved} checkpoint, not {algo}{hint}")
+    return directory, env, arrays, state
 
 
 def env_of(state: Mapping[str, Any], env: Any, checkpoint: str | os.PathLike[str]) -> Any:

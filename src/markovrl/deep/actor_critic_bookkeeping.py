@@ -30,7 +30,6 @@ from markovrl.checkpoint import (
     check_state,
     config_in,
     flatten_tree,
-    load_checkpoint,
     restore_rng,
     save_checkpoint,
     unflatten_tree,
@@ -317,14 +316,9 @@ class OnPolicyBookkeeping:
         agent next trains; a checkpoint without them (saved before training began) starts
         new episodes, seeded by the step count.
         """
-        from markovrl.api import checkpoint_of, env_of
+        from markovrl.api import env_of, read_checkpoint_of
 
-        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
-        arrays, state = load_checkpoint(directory)
-        if state.get("algo") != cls.algo:
-            raise CheckpointError(
-                f"{directory} holds a {state.get('algo')} checkpoint, not {cls.algo}"
-            )
+        directory, env, arrays, state = read_checkpoint_of(directory, env, cls.algo)
         policy_only = state.get("policy_only") is True
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         cfg: Any = config_in(state, cls.Config, directory)

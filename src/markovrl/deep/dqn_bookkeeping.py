@@ -35,7 +35,6 @@ from markovrl.checkpoint import (
     check_state,
     config_in,
     flatten_tree,
-    load_checkpoint,
     restore_rng,
     save_checkpoint,
 )
@@ -565,12 +564,9 @@ class DQNBookkeeping:
 
         ``env`` defaults to the environment id the checkpoint names.
         """
-        from markovrl.api import checkpoint_of, env_of
+        from markovrl.api import env_of, read_checkpoint_of
 
-        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
-        arrays, state = load_checkpoint(directory)
-        if state.get("algo") != "dqn":
-            raise CheckpointError(f"{directory} holds a {state.get('algo')!r} checkpoint, not dqn")
+        directory, env, arrays, state = read_checkpoint_of(directory, env, "dqn")
         policy_only = state.get("policy_only") is True
         check_state(state, _POLICY_SCHEMA if policy_only else _STATE_SCHEMA, directory)
         check_state(state["counters"], _COUNTERS_SCHEMA, f"{directory} counters")

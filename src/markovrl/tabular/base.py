@@ -49,7 +49,6 @@ from markovrl.checkpoint import (
     check_arrays,
     check_state,
     config_in,
-    load_checkpoint,
     restore_rng,
     save_checkpoint,
 )
@@ -800,14 +799,9 @@ class TabularLearner(Predictor):
             CheckpointError: the checkpoint is of another learner, or a field or array is
                 missing or of the wrong type, shape or dtype (the message names it).
         """
-        from markovrl.api import checkpoint_of, env_of
+        from markovrl.api import env_of, read_checkpoint_of
 
-        directory, env = checkpoint_of(directory, env)  # a run directory's checkpoint/
-        arrays, state = load_checkpoint(directory)
-        if state.get("algo") != cls.name:
-            raise CheckpointError(
-                f"{directory} holds a {state.get('algo')} learner, not {cls.name}"
-            )
+        directory, env, arrays, state = read_checkpoint_of(directory, env, cls.name)
         env = env_of(state, env, directory)
         check_state(state, cls._STATE_SCHEMA, directory)
         cfg: Any = config_in(state, cls.Config, directory)
