@@ -46,6 +46,7 @@ __all__ = [
     "check_replaceable",
     "check_state",
     "config_in",
+    "ever_saved",
     "flatten_tree",
     "is_checkpoint_folder",
     "load_checkpoint",
@@ -116,6 +117,12 @@ def _siblings(target: Path) -> list[Path]:
         return []
     names = (f".{target.name}.new-", f".{target.name}.old")
     return [p for p in parent.iterdir() if p.is_dir() and p.name.startswith(names)]
+
+
+def ever_saved(target: Path) -> bool:
+    """Whether a save to ``target`` ever began: the folder (or a link) is there, or a new
+    or old folder that a save cut short left beside it."""
+    return target.exists() or target.is_symlink() or bool(_siblings(target))
 
 
 def _sequence(path: Path) -> int:

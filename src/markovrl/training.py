@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from markovrl.algorithms import AlgorithmInfo, get_algorithm
+from markovrl.checkpoint import ever_saved
 from markovrl.config import (
     as_integer,
     config_from_mapping,
@@ -93,14 +94,17 @@ class TrainSpec:
     device: str = "auto"
 
 
-def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
-    """The settings for ``algo`` in a TOML file: its ``[algo]`` or ``[agent]`` table, or the top level.
+def config_file_table(
+    path: str | os.PathLike[str], algo: str, data: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The settings for ``algo`` in a TOML file: its ``[algo]`` or ``[agent]`` table, or the
+    top level (``data``: the file's contents, when already read).
 
     Raises:
         ConfigError: the file has tables but none for ``algo`` (nor ``[agent]``) and no
             top-level settings: a file written for another algorithm.
     """
-    data = load_toml(path)
+    data = load_toml(path) if data is None else data
     run = data.get("run")
     if isinstance(run, dict) and isinstance(run.get("algo"), str) and run["algo"] != algo:
         raise ConfigError(
@@ -121,15 +125,16 @@ def config_file_table(path: str | os.PathLike[str], algo: str) -> dict[str, Any]
     return top
 
 
-def config_file_run(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """What a TOML file's ``[run]`` table (as every run folder's ``config.toml`` holds)
-    says of the run: ``env``, ``env_kwargs``, ``steps``, ``episodes`` and ``preset``, each
-    checked; the command line's flags take precedence over it, and it over a preset's.
+def config_file_run(path: str | os.PathLike[str], data: Mapping[str, Any]) -> dict[str, Any]:
+    """What the ``[run]`` table of the TOML file ``path`` (contents ``data``; every run
+    folder's ``config.toml`` has one) says of the run: ``env``, ``env_kwargs``, ``steps``,
+    ``episodes`` and ``preset``, each checked; the command line's flags take precedence
+    over it, and it over a preset's.
 
     Raises:
         ConfigError: a value of the wrong type (named).
     """
-    run = load_toml(path).get("run", {})
+    run = data.get("run", {})
     if not isinstance(run, dict):
         raise ConfigError(f"config file {path}: run must be a table ([run])")
     out: dict[str, Any] = {}
@@ -179,8 +184,9 @@ def resolve(
     base: dict[str, Any] = {}
     kwargs = dict(env_kwargs or {})
     budget: dict[str, Any] = {}
+    data = load_toml(config_file) if config_file else {}
     if config_file:  # its [run] table: the env and budget under the command line's own
-        ran = config_file_run(config_file)
+        ran = config_file_run(config_file, data)
         if env_id is None and "env" in ran:
             env_id, kwargs = ran["env"], {**ran["env_kwargs"], **kwargs}
         if steps is None and episodes is None:
@@ -200,7 +206,7 @@ def resolve(
             env_id = penv.get("id")
             kwargs = {**penv.get("kwargs", {}), **kwargs}
     if config_file:
-        base.update(config_file_table(config_file, info.name))
+        base.update(config_file_table(config_file, info.name, data))
     base.update({k.replace("-", "_"): v for k, v in (overrides or {}).items()})
     if seed is not None:
         base["seed"] = seed
@@ -349,11 +355,9 @@ def _killed_before_its_first_checkpoint(run: Run) -> bool:
     """A training run folder with no checkpoint, no save cut short beside it, and no
     summary: the process training it was killed outright (SIGKILL, a crash, the power)
     before it first saved; its config is all there is to go on, and all it needs."""
-    if (run.path / CHECKPOINT).exists() or (run.path / CHECKPOINT).is_symlink():
-        return False
     if (run.path / "summary.json").exists():
         return False  # it ended once: its checkpoint was removed since
-    return not any(p.name.startswith(f".{CHECKPOINT}.") for p in run.path.iterdir())
+    return not ever_saved(run.path / CHECKPOINT)
 
 
 def reopen(
