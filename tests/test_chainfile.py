@@ -258,6 +258,24 @@ def test_a_labelled_table_must_list_its_states_alike(tmp_path: Path) -> None:
         read_chain_file(f)
 
 
+@pytest.mark.parametrize(
+    ("text", "what"),
+    [
+        ("0.5;0.5\n0.2;0.8\n", "semicolons"),  # read alone, its first line is one label
+        ("0,5;0,5\n0,2;0,8\n", "semicolons"),  # decimal commas: the cells 0, 5;0 and 5
+        ("0.5\t0.5\n0.2\t0.8\n", "tabs"),
+        ("0.5 0.5\n0.2 0.8\n", "spaces"),
+    ],
+)
+def test_a_file_not_separated_by_commas_says_so(tmp_path: Path, text: str, what: str) -> None:
+    f = _write(tmp_path, "P.csv", text)
+    with pytest.raises(ChainFileError, match=rf"P\.csv: the first line separates .* {what}"):
+        read_chain_file(f)
+    # a label may hold a semicolon or a space: only numbers so separated are refused
+    P, labels = read_chain_file(_write(tmp_path, "L.csv", "a;b,c d\n0.5,0.5\n0.2,0.8\n"))
+    assert labels == ["a;b", "c d"] and P.tolist() == [[0.5, 0.5], [0.2, 0.8]]
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.text("0123456789.eE+-", min_size=1, max_size=12))
 def test_a_row_read_at_once_agrees_with_the_cell_grammar(cell: str) -> None:

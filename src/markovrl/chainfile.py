@@ -267,6 +267,24 @@ def _lines(text: str) -> Iterator[str]:
         start = end
 
 
+def _check_separator(cells: list[str], name: str) -> None:
+    """Refuse a first line whose entries are separated by ``;``, a tab or spaces: a chain
+    CSV separates them with commas (and writes decimals with a point), so ``0.5;0.5``
+    would otherwise be read as one label, and ``0,5;0,5`` as the cells ``0``, ``5;0``, ``5``."""
+    for sep, what in ((";", "semicolons"), ("\t", "tabs")):
+        split = [c.split(sep) for c in cells if sep in c]
+        if split and (len(cells) == 1 or all(_is_number(p) for parts in split for p in parts)):
+            raise ChainFileError(
+                f"{name}: the first line separates its entries with {what}; a chain CSV "
+                "separates them with commas and writes decimals with a point (0.5,0.5)"
+            )
+    if len(cells) == 1 and len(cells[0].split()) > 1:
+        raise ChainFileError(
+            f"{name}: the first line separates its entries with spaces; a chain CSV "
+            "separates them with commas (0.5,0.5)"
+        )
+
+
 def _is_header(cells: list[str]) -> bool:
     """A first line of labels: no cell is a number (``sun,rain``), or its first cell is
     empty (the corner of a labelled table, as pandas' ``DataFrame.to_csv`` writes it)."""
@@ -321,6 +339,8 @@ def _parse_csv(text: str, name: str, max_cells: int) -> tuple[np.ndarray, list[A
     try:
         for raw in reader:
             cells = [c.strip() for c in raw]
+            if n_rows == 0 and header is None:
+                _check_separator(cells, name)
             if n_rows == 0 and header is None and _is_header(cells):
                 header = cells
                 continue
