@@ -16,6 +16,7 @@ imports a third-party package so that the environments it registers can be named
 from __future__ import annotations
 
 import importlib
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -108,6 +109,9 @@ def describe(exc: BaseException) -> str | None:
     return None
 
 
+_COLOUR = re.compile(r"\x1b\[[0-9;]*m")
+
+
 def _warning_line(
     message: Warning | str,
     category: type[Warning],
@@ -116,8 +120,11 @@ def _warning_line(
     file: Any = None,
     line: str | None = None,
 ) -> None:
-    """A warning as one ``warning:`` line on stderr (not Python's file, line and source)."""
-    print(f"warning: {' '.join(str(message).split())}", file=file or sys.stderr)
+    """A warning as one ``warning:`` line on stderr (not Python's file, line and source);
+    terminal colour codes (Gymnasium colours its own) and a leading ``WARN:`` go."""
+    text = " ".join(_COLOUR.sub("", str(message)).split())
+    text = text[len("WARN:") :].lstrip() if text.startswith("WARN:") else text
+    print(f"warning: {text}", file=file or sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -137,7 +144,9 @@ def _run(args_list: list[str], debug: bool, packages: list[str]) -> int:
 
         use_env_packages(packages)
         parser = build_parser()
-        args = parser.parse_args(args_list)
+        args, extras = parser.parse_known_args(args_list)
+        if extras:  # they follow a subcommand's flags: that subcommand answers for them
+            parser.subcommand(getattr(args, "command", None)).refuse_extras(extras)
         if getattr(args, "func", None) is None:
             parser.print_help()
             return 0

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NoReturn, cast
 
 from markovrl.config import INT_MAX, SEED_MAX, show_value
 from markovrl.envs.make import make_env, parse_env_kwargs
@@ -31,11 +32,59 @@ class UsageError(ConfigError):
     """The command line itself is wrong (an unknown flag, a missing or ill-typed value)."""
 
 
+# What users of other RL tools type, and markovrl's flag for it (offered when it exists).
+_FLAG_SYNONYMS: dict[str, tuple[str, ...]] = {
+    "--lr": ("--learning-rate",),
+    "--total-timesteps": ("--steps",),
+    "--n-timesteps": ("--steps",),
+    "--timesteps": ("--steps",),
+    "--env-id": ("--env",),
+    "--n-episodes": ("--episodes",),
+    "--discount": ("--gamma",),
+}
+
+
 class Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (with a hint), not a usage block and exit."""
+    """An ArgumentParser whose errors are one line (with a hint), not a usage block and exit.
+
+    A flag is never abbreviated: argparse would otherwise read ``--lr 1e-3`` as
+    ``--lr-schedule 1e-3``. An unknown flag is answered with the flags it is close to."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: {message} (see: {self.prog} --help)")
+        raise UsageError(
+            f"{self.prog}: {message}{self._close_flags(message)} (see: {self.prog} --help)"
+        )
+
+    def subcommand(self, name: str | None) -> Parser:
+        """The parser of this parser's subcommand ``name`` (this one, where it has none)."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+                return cast(Parser, action.choices[name])
+        return self
+
+    def refuse_extras(self, extras: list[str]) -> NoReturn:
+        """What :meth:`parse_args` says of arguments no flag of this parser takes."""
+        self.error(f"unrecognized arguments: {' '.join(extras)}")
+
+    def _close_flags(self, message: str) -> str:
+        if not message.startswith("unrecognized arguments:"):
+            return ""
+        known = [o for o in self._option_string_actions if o.startswith("--")]
+        close: list[str] = []
+        for word in message.split(":", 1)[1].split():
+            flag = word.split("=", 1)[0]
+            if not flag.startswith("--"):
+                continue
+            starts = [o for o in _FLAG_SYNONYMS.get(flag, ()) if o in known]
+            starts += sorted(o for o in known if o.startswith(flag) or flag.startswith(o))
+            for o in starts + difflib.get_close_matches(flag, known, n=3, cutoff=0.7):
+                if o not in close:
+                    close.append(o)
+        return f"; did you mean {', '.join(close[:4])}?" if close else ""
 
 
 def bounded_int(minimum: int, maximum: int | None = None) -> Callable[[str], int]:

@@ -116,8 +116,11 @@ def run(args: argparse.Namespace) -> int:
     if info.model == "model-based":
         raise ConfigError(f"{info.name} plans with a model: use `markovrl solve ENV_ID`")
     rest = list(args.rest)
-    if "--device" in rest and rest.index("--device") + 1 < len(rest):
-        set_device(rest[rest.index("--device") + 1])
+    for i, arg in enumerate(rest):  # before the agent's module starts JAX
+        if arg == "--device" and i + 1 < len(rest):
+            set_device(rest[i + 1])
+        elif arg.startswith("--device="):
+            set_device(arg.split("=", 1)[1])
     cls = info.load()
     ns = algorithm_parser(info, cls).parse_args(rest)
     check_out_dir(ns.out)

@@ -101,6 +101,20 @@ def register_ale() -> None:
     gymnasium.register_envs(ale_py)
 
 
+def _as_json_hint(text: str) -> str:
+    """For ``map_name=8x8,is_slippery=false``: the JSON object it means, to write instead."""
+    pairs = [p.partition("=") for p in text.split(",")]
+    if len(text) > 200 or not all(k.strip().isidentifier() and eq for k, eq, _ in pairs):
+        return ""
+    obj: dict[str, Any] = {}
+    for key, _, value in pairs:
+        try:
+            obj[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            obj[key.strip()] = value.strip()
+    return f"; write it as JSON: --env-kwargs '{json.dumps(obj)}'"
+
+
 def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     """Parse ``--env-kwargs '{"size": 10}'``; refuse anything but a JSON object."""
     if text is None or text == "":
@@ -108,7 +122,9 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"--env-kwargs is not valid JSON ({exc.msg}): {text!r:.80}") from None
+        raise ConfigError(
+            f"--env-kwargs is not valid JSON ({exc.msg}): {text!r:.80}{_as_json_hint(text)}"
+        ) from None
     except RecursionError:
         raise ConfigError("--env-kwargs is nested too deeply") from None
     if not isinstance(value, dict):
