@@ -53,6 +53,11 @@ def test_a_warning_is_one_warning_line_not_a_source_listing(tmp_path, capsys):
     lines = [ln for ln in err.splitlines() if "learning_starts" in ln]
     assert len(lines) == 1 and lines[0].startswith("warning: learning_starts 5000 is beyond")
     assert "UserWarning" not in err and ".py:" not in err
+    # config.toml keeps the 5000 asked for, the checkpoint the 500 // 10 the run used: a
+    # setting the learner fits to its run (RUN_ADJUSTED) is no edit, and the run resumes
+    assert "learning_starts = 5000" in (tmp_path / "run" / "config.toml").read_text()
+    code = main(["train", "dqn", "--resume", str(tmp_path / "run"), "--steps", "700", "--quiet"])
+    assert code == 0, capsys.readouterr().err
 
 
 def test_a_gymnasium_warning_loses_its_colour_codes(capsys):

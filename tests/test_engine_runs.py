@@ -114,6 +114,43 @@ def test_resume_at_the_wrong_folder_or_algorithm_is_one_error_line(tmp_path, cap
     assert code == 2 and "not a markovrl run directory" in err and err.count("\n") == 1
 
 
+def test_an_edited_config_toml_is_not_resumed_as_if_it_were_the_checkpoints(tmp_path, capsys):
+    # a resume goes on with the checkpoint's settings: an edit of config.toml would be
+    # ignored without a word, and an env named there that the checkpoint was not trained
+    # on would be evaluated, or trained, on the wrong problem
+    run = tmp_path / "Q1"
+    assert (
+        _train(["train", "q-learning", *FL, "--episodes", "20", "--out", str(run)], capsys)[0] == 0
+    )
+    toml = run / "config.toml"
+    original = toml.read_text()
+    before = (run / "metrics.csv").read_bytes()
+    toml.write_text(original.replace("epsilon = 0.1\n", "epsilon = 0.3\n"))
+    code, _, err = _train(["train", "q-learning", "--resume", str(run), "--episodes", "40"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "[agent] sets epsilon = 0.3, but its checkpoint was trained with epsilon = 0.1" in err
+    assert f"markovrl train q-learning --config {run}/config.toml --out NEW_DIR" in err
+    toml.write_text(original.replace("alpha = 0.1\n", "alpha = 7\n"))  # and out of range
+    code, _, err = _train(["train", "q-learning", "--resume", str(run), "--episodes", "40"], capsys)
+    assert code == 2 and "config.toml [agent]: alpha=7.0 is outside (0, 1]" in err
+    # the env: FrozenLake8x8 has 64 states, CliffWalking's 48; the same 16 would be trained on
+    for env in ("FrozenLake8x8-v1", "CliffWalking-v1"):
+        toml.write_text(original.replace('env = "FrozenLake-v1"', f'env = "{env}"'))
+        for argv in (
+            ["eval", str(run)],
+            ["train", "q-learning", "--resume", str(run), "--episodes", "40"],
+        ):
+            code, _, err = _train(argv, capsys)
+            assert code == 2 and err.count("\n") == 1
+            assert (
+                f"config.toml names the env '{env}', but {run}/checkpoint was trained on 'FrozenLake-v1'"
+                in err
+            )
+    assert (run / "metrics.csv").read_bytes() == before  # nothing was trained
+    toml.write_text(original)  # the file as written: the resume goes on
+    assert _train(["train", "q-learning", "--resume", str(run), "--episodes", "40"], capsys)[0] == 0
+
+
 def test_a_config_file_without_a_table_for_the_algorithm_is_an_error(tmp_path, capsys):
     cfg = tmp_path / "ppo.toml"
     cfg.write_text("[ppo]\nlearning_rate = 0.001\n")

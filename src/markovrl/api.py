@@ -101,12 +101,19 @@ def checkpoint_of(path: str | os.PathLike[str], env: Any = None) -> tuple[Path, 
     names, id and keyword arguments. Any other path is read as it is, so that a checkpoint
     cut short by a crash still falls back to the complete one a save left beside it
     (:func:`markovrl.checkpoint.load_checkpoint`)."""
+    p, env, _ = _checkpoint_and_run_env(path, env)
+    return p, env
+
+
+def _checkpoint_and_run_env(path: str | os.PathLike[str], env: Any) -> tuple[Path, Any, str | None]:
+    """:func:`checkpoint_of`, and the env id taken from the run's ``config.toml`` (or None)."""
     p = Path(path)
     run_dir: Path | None = None
     if (p / "config.toml").is_file() and not (p / STATE_FILE).is_file():
         run_dir, p = p, p / CHECKPOINT_DIR
     elif (p.parent / "config.toml").is_file():
         run_dir = p.parent
+    run_env: str | None = None
     if env is None and run_dir is not None:
         from markovrl.envs.make import make_env
         from markovrl.runs import Run
@@ -114,8 +121,11 @@ def checkpoint_of(path: str | os.PathLike[str], env: Any = None) -> tuple[Path, 
         r = Run.open(run_dir).read_config().get("run", {})
         if isinstance(r, dict) and isinstance(r.get("env"), str):
             kwargs = r.get("env_kwargs", {})
-            env = make_env(r["env"], **(dict(kwargs) if isinstance(kwargs, dict) else {}))
-    return p, env
+            if not isinstance(kwargs, dict):
+                raise CheckpointError(f"{run_dir}/config.toml: [run] env_kwargs is not a table")
+            run_env = r["env"]
+            env = make_env(run_env, **kwargs)
+    return p, env, run_env
 
 
 def read_checkpoint_of(
@@ -131,13 +141,20 @@ def read_checkpoint_of(
     """
     from markovrl.checkpoint import load_checkpoint
 
-    directory, env = checkpoint_of(path, env)
+    directory, env, run_env = _checkpoint_and_run_env(path, env)
     arrays, state = load_checkpoint(directory)
     saved = state.get("algo")
     if saved != algo:
         reader = next((k for k, v in AGENT_NAMES.items() if v == saved), None)
         hint = f"; {reader}.load or markovrl.load reads it" if reader else ""
         raise CheckpointError(f"{directory} holds a {saved} checkpoint, not {algo}{hint}")
+    trained_on = state.get("env_id")
+    if run_env is not None and isinstance(trained_on, str) and trained_on != run_env:
+        raise CheckpointError(
+            f"{directory.parent}/config.toml names the env {run_env!r}, but {directory} was "
+            f"trained on {trained_on!r}: the run folder's files disagree (markovrl.load(path, "
+            "env=...) loads it on another environment)"
+        )
     return directory, env, arrays, state
 
 

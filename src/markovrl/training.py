@@ -26,6 +26,7 @@ from markovrl.config import (
     config_to_dict,
     load_preset,
     load_toml,
+    show_value,
 )
 from markovrl.engine import (
     CHECKPOINT,
@@ -360,6 +361,34 @@ def _killed_before_its_first_checkpoint(run: Run) -> bool:
     return not ever_saved(run.path / CHECKPOINT)
 
 
+def _agent_table_agrees(
+    run_dir: str | os.PathLike[str], conf: Mapping[str, Any], agent: Any
+) -> None:
+    """Refuse to resume a run whose ``config.toml`` ``[agent]`` table was edited: a resume
+    goes on with the checkpoint's settings, so an edit there would be ignored without a word.
+    Settings the learner adjusts to its run (``RUN_ADJUSTED``, such as DQN's
+    ``learning_starts`` in a run shorter than it) are the checkpoint's to keep.
+
+    Raises:
+        ConfigError: naming the first setting that differs, or the table's bad entry.
+    """
+    cfg_cls = type(agent.config)
+    where = f"{run_dir}/config.toml [agent]"
+    asked = config_from_mapping(cfg_cls, conf.get("agent", {}), where=where)
+    for f in dataclasses.fields(asked):
+        if f.name in getattr(cfg_cls, "RUN_ADJUSTED", ()):
+            continue
+        mine, theirs = getattr(asked, f.name), getattr(agent.config, f.name)
+        if mine != theirs:
+            algo = conf.get("run", {}).get("algo", "ALGO")
+            raise ConfigError(
+                f"{where} sets {f.name} = {show_value(mine)}, but its checkpoint was trained "
+                f"with {f.name} = {show_value(theirs)}: a resume goes on with the checkpoint's "
+                f"settings. To train with the edited ones, start a new run from the file: "
+                f"markovrl train {algo} --config {run_dir}/config.toml --out NEW_DIR"
+            )
+
+
 def reopen(
     run_dir: str | os.PathLike[str],
     algo: str | None = None,
@@ -392,7 +421,6 @@ def reopen(
     info = get_algorithm(str(r.get("algo")))
     set_device(r.get("device", "auto"))
     cls = info.load()
-    env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     if _killed_before_its_first_checkpoint(run):
         warnings.warn(
             f"{run_dir} has no checkpoint: it was stopped outright before its first; "
@@ -401,9 +429,11 @@ def reopen(
             stacklevel=2,
         )
         where = f"{run.path / 'config.toml'} [agent]"
+        env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
         agent = cls(env, config_from_mapping(cls.Config, conf.get("agent", {}), where=where))
-    else:
-        agent = cls.load(Path(run.path) / CHECKPOINT, env=env)
+    else:  # on the env of the run's config.toml, checked against the checkpoint's
+        agent = cls.load(Path(run.path) / CHECKPOINT)
+        _agent_table_agrees(run_dir, conf, agent)
     done = counters(agent)
     for name, v in (("steps", steps), ("episodes", episodes)):
         if v is not None and v <= done[name]:

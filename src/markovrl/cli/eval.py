@@ -80,10 +80,10 @@ def run(args: argparse.Namespace) -> int:
     render_env = _recorder(args, r["env"], r.get("env_kwargs", {}))
     info = get_algorithm(r["algo"])
     cls = info.load()
-    env = make_env(r["env"], **dict(r.get("env_kwargs", {})))
     best = None if args.final else read_best(run_dir)
     which = BEST if best is not None else CHECKPOINT
-    agent = cls.load(Path(run_dir.path) / which, env=env)
+    # on the env of the run's config.toml, which the load checks against the checkpoint's
+    agent = cls.load(Path(run_dir.path) / which)
     result = agent.evaluate(episodes=args.episodes, seed=args.seed)
     recording = _record(args, render_env, agent)
     if best is not None and not args.json:

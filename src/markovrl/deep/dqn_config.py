@@ -16,7 +16,7 @@ import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -38,6 +38,9 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 @dataclass(frozen=True)
 class DQNConfig:
     """Hyperparameters of :class:`DQN` (defaults follow Stable-Baselines3 where the text is silent)."""
+
+    #: settings :meth:`for_run` may change to fit the run: a resumed run keeps its own
+    RUN_ADJUSTED: ClassVar[tuple[str, ...]] = ("learning_starts",)
 
     seed: int = field(
         default=0, metadata=described("random seed (networks, exploration, sampling, envs)")
