@@ -17,11 +17,28 @@ from markovrl.errors import CheckpointError, ConfigError, ValidationError
 def test_import_is_light_and_core_only() -> None:
     code = (
         "import sys, markovrl\n"
-        "from markovrl import QLearning, load\n"
+        "from markovrl import QLearning, load, MarkovChain, TabularMDP, solve\n"
+        "solve(TabularMDP.from_gymnasium('FrozenLake-v1', gamma=0.9))\n"
+        "MarkovChain([[0.5, 0.5], [0.2, 0.8]]).stationary_distribution()\n"
         "print('jax' in sys.modules, 'flax' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_the_text_ladder_is_importable_from_the_package() -> None:
+    # the chain, the MDP and its planner are the same objects as in their own modules
+    from markovrl.markov import MarkovChain
+    from markovrl.mdp import TabularMDP
+    from markovrl.planning import solve
+
+    assert (markovrl.MarkovChain, markovrl.TabularMDP, markovrl.solve) == (
+        MarkovChain, TabularMDP, solve,
+    )  # fmt: skip
+    assert {"MarkovChain", "TabularMDP", "solve"} <= set(markovrl.__all__) & set(dir(markovrl))
+    # an env id is taken where an env is: FrozenLake's model, V* of its start at gamma 0.9
+    v = solve(TabularMDP.from_gymnasium("FrozenLake-v1", gamma=0.9), "policy-iteration").V[0]
+    assert round(float(v), 4) == 0.0689
 
 
 def test_unknown_attribute_is_an_attribute_error() -> None:

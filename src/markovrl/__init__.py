@@ -8,8 +8,9 @@ tabular control (:mod:`markovrl.tabular`) and function approximation
 markovrl's Gymnasium environments (``markovrl/GridMaze-v0``, ``markovrl/Grid-v0``).
 
 The agents are importable from here (``from markovrl import DQN, QLearning, load``, see
-:mod:`markovrl.api`); each is imported on first use, so ``import markovrl`` stays light
-and needs no JAX.
+:mod:`markovrl.api`), and so are the chain, the MDP and its planner (``MarkovChain``,
+``TabularMDP``, ``solve``); each is imported on first use, so ``import markovrl`` stays
+light and needs no JAX.
 """
 
 from __future__ import annotations
@@ -37,7 +38,15 @@ from markovrl import envs as _envs
 
 _envs.register_envs()
 
+# the chain, the MDP and its planner (text 1-2): light, no JAX
+_CORE = {
+    "MarkovChain": "markovrl.markov",
+    "TabularMDP": "markovrl.mdp",
+    "solve": "markovrl.planning",
+}
+
 _LAZY = (
+    *_CORE,
     "QLearning",
     "SARSA",
     "ExpectedSARSA",
@@ -54,6 +63,10 @@ __all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:
+    if name in _CORE:
+        import importlib
+
+        return getattr(importlib.import_module(_CORE[name]), name)
     if name in ("load", "presets"):
         from markovrl import api
 

@@ -374,8 +374,12 @@ class TabularMDP:
         CliffWalking, Taxi). Duplicate next states in one list are merged, their
         probabilities summed and their rewards probability-weighted. A state is terminal
         when some transition into it reports ``terminated``. markovrl's own environments
-        return their model directly as ``env.unwrapped.mdp``.
+        return their model directly as ``env.unwrapped.mdp``. ``env`` may be an env id.
         """
+        if isinstance(env, str):
+            from markovrl.envs.make import make_env
+
+            env = make_env(env)
         u = getattr(env, "unwrapped", env)
         own = getattr(u, "mdp", None)
         if isinstance(own, TabularMDP):
