@@ -698,3 +698,35 @@ def test_pydtmc_absorbing_chain_values() -> None:
         ]
     )
     np.testing.assert_allclose(chain.expected_visits(), visits + np.eye(6), rtol=1e-6)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_p_to_the_n_stays_a_transition_matrix_for_any_n(sparse: bool) -> None:
+    # Chapman-Kolmogorov by repeated squaring: without scaling each product's rows back to
+    # 1, their sums drift by (1 + e) per squaring, and P^(10^18) of this chain came out
+    # with rows summing to about 10^14
+    P = np.array([[0.5, 0.5], [0.2, 0.8]])
+    chain = MarkovChain(sp.csr_matrix(P) if sparse else P)
+
+    def power(n: int) -> np.ndarray:
+        Pn = chain.n_step(n)
+        return Pn.toarray() if sparse else Pn
+
+    pi = np.array([2 / 7, 5 / 7])
+    for n in (0, 1, 2, 3, 17, 64):
+        np.testing.assert_allclose(power(n), np.linalg.matrix_power(P, n), rtol=1e-13)
+    for n in (10**6, 10**18, 10**30):
+        np.testing.assert_allclose(power(n), np.vstack([pi, pi]), rtol=1e-13)
+        np.testing.assert_allclose(chain.distribution_after(0, n), pi, rtol=1e-13)
+    np.testing.assert_allclose(
+        chain.distribution_after(1, 3), [0, 1] @ np.linalg.matrix_power(P, 3)
+    )
+    power(1)[0, 0] = 7.0  # P^1 is the caller's copy, not the chain's own matrix
+    assert chain.transition_probability(0, 0) == 0.5
+
+
+def test_a_periodic_chain_keeps_its_period_at_any_n() -> None:
+    flip = MarkovChain([[0, 1], [1, 0]])  # period 2: P^n alternates, it never converges
+    assert flip.n_step(10**18).tolist() == [[1.0, 0.0], [0.0, 1.0]]
+    assert flip.n_step(10**18 + 1).tolist() == [[0.0, 1.0], [1.0, 0.0]]
+    assert flip.distribution_after(0, 10**18 + 1).tolist() == [0.0, 1.0]

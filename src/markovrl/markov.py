@@ -449,6 +449,38 @@ def _reachable(adj: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- the chain
+
+
+def _stochastic_power(P: Any, n: int) -> Any:
+    """``P^n`` of a transition matrix (dense or scipy sparse) by repeated squaring, each
+    product's rows scaled back to sum 1.
+
+    Every power of a transition matrix is one, so the scaling changes a product only by
+    its rounding; without it the row sums drift by a factor ``(1 + e)`` per squaring,
+    compounded over the ``log2 n`` of them, so that ``P^(10^18)`` came out with rows
+    summing to about 10^14 (or to 0).
+    """
+
+    def rows_to_one(M: Any) -> Any:
+        sums = np.asarray(M.sum(axis=1), dtype=np.float64).ravel()
+        if sp.issparse(M):
+            return sp.csr_matrix(sp.diags(1.0 / sums) @ M)
+        return M / sums[:, None]
+
+    result = None
+    base = P
+    while n:
+        if n & 1:
+            result = base if result is None else rows_to_one(result @ base)
+        n >>= 1
+        if n:
+            base = rows_to_one(base @ base)
+    if result is None:  # P^0 = I
+        size = P.shape[0]
+        return sp.identity(size, format="csr") if sp.issparse(P) else np.eye(size)
+    return result.copy() if result is P else result
+
+
 class MarkovChain:
     """A finite, time-homogeneous Markov chain ``P[i, j] = P(S_{t+1} = j | S_t = i)``.
 
@@ -712,16 +744,8 @@ class MarkovChain:
         if int(n) != n or n < 0:
             raise ValidationError(f"n must be a non-negative integer; got {n}")
         if self.is_sparse:
-            result = sp.identity(self.n_states, format="csr")
-            base = self._csr()
-            k = int(n)
-            while k:
-                if k & 1:
-                    result = result @ base
-                base = base @ base
-                k >>= 1
-            return sp.csr_matrix(result)
-        return np.linalg.matrix_power(self.P, int(n))
+            return sp.csr_matrix(_stochastic_power(self._csr(), int(n)))
+        return _stochastic_power(np.asarray(self.P, dtype=np.float64), int(n))
 
     def _distribution(self, p0: Any) -> np.ndarray:
         if np.ndim(p0) == 0 or (not isinstance(p0, list | tuple | np.ndarray)):
@@ -748,9 +772,15 @@ class MarkovChain:
         d = self._distribution(p0)
         if int(n) != n or n < 0:
             raise ValidationError(f"n must be a non-negative integer; got {n}")
+        if n > self.n_states and self.n_states <= DENSE_RESULT_LIMIT:
+            # log2(n) products of P^k instead of n vector steps (n may be 10^18)
+            return np.asarray(self.n_step(int(n)).T @ d, dtype=np.float64).ravel()
         PT = self._csr().T.tocsr()
         for _ in range(int(n)):
-            d = PT @ d
+            nxt = PT @ d
+            if np.array_equal(nxt, d):  # a fixed point: every later step gives it again
+                break
+            d = nxt
         return np.asarray(d, dtype=np.float64)
 
     # ----------------------------------------------------------------- structure
