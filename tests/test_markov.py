@@ -730,3 +730,15 @@ def test_a_periodic_chain_keeps_its_period_at_any_n() -> None:
     assert flip.n_step(10**18).tolist() == [[1.0, 0.0], [0.0, 1.0]]
     assert flip.n_step(10**18 + 1).tolist() == [[0.0, 1.0], [1.0, 0.0]]
     assert flip.distribution_after(0, 10**18 + 1).tolist() == [0.0, 1.0]
+
+
+def test_a_walk_takes_a_seed_or_a_generator_and_refuses_a_fractional_length() -> None:
+    chain = MarkovChain([[0.5, 0.5], [0.2, 0.8]])
+    assert chain.sample(0, 20, rng=3) == chain.sample(0, 20, np.random.default_rng(3))
+    assert (
+        chain.sample_many(1, 5, 4, 9) == chain.sample_many(1, 5, 4, np.random.default_rng(9))
+    ).all()
+    assert len(chain.sample(0, 4)) == 5  # no rng: fresh entropy, still a walk of 4 steps
+    for steps in (2.5, "3", True):
+        with pytest.raises(ValidationError, match="steps must be a whole number"):
+            chain.sample(0, steps, 0)  # type: ignore[arg-type]

@@ -38,6 +38,7 @@ import io
 import itertools
 import json
 import math
+import numbers
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -653,15 +654,20 @@ class MarkovChain:
         return out
 
     def sample_indices(
-        self, start: int | np.ndarray, steps: int, n: int, rng: np.random.Generator
+        self, start: int | np.ndarray, steps: int, n: int, rng: Any = None
     ) -> np.ndarray:
         """``n`` walks of ``steps`` steps from state index ``start``: an ``(n, steps + 1)`` int array.
 
         Vectorised over the walks: at each step one ``searchsorted`` inverts every walk's
         cumulative row at its uniform, so there is no Python loop per walk. Walk ``i``
         consumes the ``i``-th run of ``steps`` uniforms, so the first walk of a seed is the
-        same for every ``n`` (and equals :meth:`sample`).
+        same for every ``n`` (and equals :meth:`sample`). ``rng`` is a
+        ``numpy.random.Generator``, or a seed for one (None: fresh entropy).
         """
+        for name, v in (("steps", steps), ("n", n)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+                raise ValidationError(f"{name} must be a whole number; got {v!r}")
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         if steps < 0 or n < 0:
             raise ValidationError(f"steps and n must be >= 0; got steps={steps}, n={n}")
         if n * (steps + 1) > MAX_WALK_STATES:
@@ -686,21 +692,25 @@ class MarkovChain:
                 out[lo:hi, t] = cur
         return out
 
-    def sample(self, start: Any, steps: int, rng: np.random.Generator) -> list[Any]:
+    def sample(self, start: Any, steps: int, rng: Any = None) -> list[Any]:
         """A random walk (text 1.2): ``steps`` transitions from the state labelled ``start``.
 
-        Returns the ``steps + 1`` visited labels. The same seed gives the same walk, and
-        the same walk as the first of :meth:`sample_many`.
+        Returns the ``steps + 1`` visited labels. ``rng`` is a ``numpy.random.Generator``
+        or a seed (None: fresh entropy). The same seed gives the same walk, and the same
+        walk as the first of :meth:`sample_many`.
 
         >>> chain = MarkovChain([[0, 1], [1, 0]], states=["a", "b"])
         >>> chain.sample("a", 3, np.random.default_rng(0))
         ['a', 'b', 'a', 'b']
+        >>> chain.sample("a", 2, rng=7)
+        ['a', 'b', 'a']
         """
         idx = self.sample_indices(self.index(start), steps, 1, rng)[0]
         return [self.states[i] for i in idx]
 
-    def sample_many(self, start: Any, steps: int, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` independent walks from ``start``: an ``(n, steps + 1)`` array of labels."""
+    def sample_many(self, start: Any, steps: int, n: int, rng: Any = None) -> np.ndarray:
+        """``n`` independent walks from ``start``: an ``(n, steps + 1)`` array of labels
+        (``rng`` as for :meth:`sample`)."""
         idx = self.sample_indices(self.index(start), steps, n, rng)
         labels = np.asarray(self.states, dtype=object)
         if all(isinstance(s, int | np.integer) for s in self.states):
