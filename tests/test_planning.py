@@ -621,3 +621,19 @@ def test_result_is_frozen_and_summarises() -> None:
     assert s["method"] == "value-iteration" and s["converged"] is True
     assert s["residual"] == res.residuals[-1] and res.seconds >= 0
     assert res.policy.shape == (2, 2) and np.all(res.policy.sum(axis=1) == 1)
+
+
+def test_a_deterministic_policy_may_be_given_as_its_actions() -> None:
+    # pi[s] = a, as a planner's own result holds it, is the (S, A) policy with a 1 at (s, a)
+    from markovrl.errors import InvalidPolicy
+    from markovrl.mdp import TabularMDP
+
+    mdp = TabularMDP.from_gymnasium("FrozenLake-v1", gamma=0.9)
+    best = planning.policy_iteration(mdp)
+    by_actions = planning.policy_evaluation(mdp, best.actions)
+    np.testing.assert_allclose(
+        by_actions.V, planning.policy_evaluation(mdp, best.policy).V, rtol=1e-12
+    )
+    np.testing.assert_allclose(by_actions.V, best.V, rtol=1e-8)  # V^pi* = V*
+    with pytest.raises(InvalidPolicy, match=r"action in state 3 is 4, not one of 0\.\.3"):
+        planning.policy_evaluation(mdp, np.array([0, 0, 0, 4] + [0] * 12))

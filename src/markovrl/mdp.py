@@ -264,8 +264,23 @@ class TabularMDP:
         return np.asarray(self.P.toarray()).reshape(S, A, S)
 
     def check_policy(self, pi: Any) -> np.ndarray:
-        """Validate a policy array ``pi[s, a] = pi(a | s)`` against this MDP and return it."""
-        arr = np.asarray(pi, dtype=np.float64)
+        """Validate a policy array ``pi[s, a] = pi(a | s)`` against this MDP and return it.
+
+        A deterministic policy may be given as its actions, one integer per state
+        (``pi[s] = a``, as a :class:`~markovrl.planning.PlanningResult`'s ``actions``): it
+        is returned as the ``(S, A)`` array with a 1 at each ``(s, pi[s])``."""
+        raw = np.asarray(pi)
+        if raw.shape == (self.n_states,) and raw.dtype.kind in "iu":
+            bad = np.flatnonzero((raw < 0) | (raw >= self.n_actions))
+            if bad.size:
+                s = int(bad[0])
+                raise InvalidPolicy(
+                    f"the policy's action in state {s} is {raw[s]}, not one of 0..{self.n_actions - 1}"
+                )
+            onehot = np.zeros((self.n_states, self.n_actions))
+            onehot[np.arange(self.n_states), raw] = 1.0
+            raw = onehot
+        arr = np.asarray(raw, dtype=np.float64)
         if arr.shape != (self.n_states, self.n_actions):
             raise InvalidPolicy(
                 f"policy must have shape (S, A) = {(self.n_states, self.n_actions)}; got {arr.shape}"
