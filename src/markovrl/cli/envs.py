@@ -1,9 +1,11 @@
 """``markovrl envs``: the registered markovrl environments (the text's maze and its grids).
 
 Lists each ``markovrl/...`` id with its observation and action spaces, its time limit and
-whether it exports an exact model (all of markovrl's do), plus the Gymnasium toy-text
-environments whose model markovrl can read (FrozenLake, CliffWalking, Taxi). With
-``--show ID`` it draws that environment's grid as text.
+whether it exports an exact model (the grids do; MinAtar Breakout does not), plus the
+Gymnasium toy-text environments whose model markovrl can read (FrozenLake, CliffWalking,
+Taxi). With ``--env ID`` it describes that environment (any id markovrl can make: its
+spaces, time limit and whether ``markovrl solve`` can plan on it), and draws a markovrl
+grid as text.
 """
 
 from __future__ import annotations
@@ -29,27 +31,38 @@ def register(sub: Any) -> None:
         help="list markovrl's environments and their spaces",
         description="List the registered markovrl environments (with their observation and "
         "action spaces) and the Gymnasium toy-text environments whose exact model markovrl "
-        "reads. --env ID draws that environment's grid.",
+        "reads. --env ID describes that environment (its spaces, time limit and whether it "
+        "has an exact model) and draws a markovrl grid.",
     )
     add_env_arguments(p, required=False)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
 
 
-def _describe(env_id: str, spec: Any) -> dict[str, Any]:
+def _has_model(env: Any) -> bool:
+    """Whether ``markovrl solve`` can plan on ``env``: markovrl's own model, or toy-text's ``P``."""
+    u = env.unwrapped
+    return hasattr(u, "mdp") or isinstance(getattr(u, "P", None), dict)
+
+
+def _facts(env_id: str, env: Any) -> dict[str, Any]:
+    spec = getattr(env, "spec", None)
+    limit = getattr(spec, "max_episode_steps", None) or getattr(env.unwrapped, "max_steps", None)
+    return {
+        "id": env_id,
+        "observation_space": str(env.observation_space),
+        "action_space": str(env.action_space),
+        "max_episode_steps": limit,
+        "exact_model": _has_model(env),
+    }
+
+
+def _describe(env_id: str) -> dict[str, Any]:
     from markovrl.envs.make import make_env
 
     env = make_env(env_id)
     try:
-        u = env.unwrapped
-        return {
-            "id": env_id,
-            "observation_space": str(env.observation_space),
-            "action_space": str(env.action_space),
-            "max_episode_steps": spec.max_episode_steps or getattr(u, "max_steps", None),
-            "exact_model": hasattr(u, "mdp"),
-            "options": _OPTIONS.get(env_id, ""),
-        }
+        return {**_facts(env_id, env), "options": _OPTIONS.get(env_id, "")}
     finally:
         env.close()
 
@@ -62,29 +75,26 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "env", None):
         env = env_from_args(args.env, args.env_kwargs)
         u = env.unwrapped
-        if not hasattr(u, "layout"):
-            from markovrl.errors import ConfigError
-
-            raise ConfigError(f"{args.env} is not a markovrl grid; nothing to draw")
-        text = u.render_policy()
+        facts = _facts(args.env, env)
+        grid = hasattr(u, "layout")
         if args.json:
-            print_json(
-                {
-                    "id": args.env,
-                    "layout": u.layout.to_ascii(),
-                    "observation_space": str(env.observation_space),
-                    "action_space": str(env.action_space),
-                }
-            )
-        else:
-            print(f"{args.env}: {env.observation_space}, {env.action_space}")
-            print(text, end="")
+            print_json({**facts, **({"layout": u.layout.to_ascii()} if grid else {})})
+            return 0
+        print(f"{args.env}: {env.observation_space}, {env.action_space}")
+        if grid:
+            print(u.render_policy(), end="")
+            return 0
+        model = (
+            f"yes: markovrl solve {args.env} plans on it"
+            if facts["exact_model"]
+            else "no (learn it with markovrl train)"
+        )
+        limit = facts["max_episode_steps"]
+        print(f"time limit: {f'{limit} steps' if limit else 'none'}; exact model: {model}")
         return 0
 
     rows = [
-        _describe(env_id, spec)
-        for env_id, spec in sorted(gymnasium.registry.items())
-        if env_id.startswith("markovrl/")
+        _describe(env_id) for env_id in sorted(gymnasium.registry) if env_id.startswith("markovrl/")
     ]
     toy = [t for t in TOY_TEXT if t in gymnasium.registry]
     if args.json:
@@ -93,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title="markovrl environments (each exports its exact model)")
-    for col in ("id", "observation space", "action space", "time limit", "options"):
+    table = Table(title="markovrl environments")
+    for col in ("id", "observation space", "action space", "time limit", "exact model", "options"):
         table.add_column(col)
     for r in rows:
         table.add_row(
@@ -102,12 +112,13 @@ def run(args: argparse.Namespace) -> int:
             r["observation_space"],
             r["action_space"],
             str(r["max_episode_steps"]),
+            "yes" if r["exact_model"] else "no",
             r["options"],
         )
     Console(width=160).print(table)
     print(
         "Also with an exact model (Gymnasium toy-text): "
         + ", ".join(toy)
-        + ". Use any id with --env; draw a grid with: markovrl envs --env markovrl/GridMaze-v0"
+        + ". Describe any id with --env (a grid is drawn): markovrl envs --env markovrl/GridMaze-v0"
     )
     return 0
