@@ -282,6 +282,12 @@ def test_act_refuses_what_is_not_an_observation_of_the_env(name: str) -> None:
     assert cart.act(np.zeros(4)) in (0, 1) and cart.act([0.0, 0.0, 0.0, 0.0]) in (0, 1)
     actions, _ = cart.predict(np.zeros((2, 4)), deterministic=True)
     assert actions.shape == (2,)
+    # a NaN gave DQN its first action and PPO a NaN action; an infinity, text: refused
+    for bad in ([0.0, np.nan, 0.0, 0.0], np.array([[0, 0, np.inf, 0], [0, 0, 0, 0]])):
+        with pytest.raises(ValidationError, match="holds NaN or an infinity"):
+            cart.predict(bad)
+    with pytest.raises(ValidationError, match="is not numbers"):
+        cart.predict(np.array(["a", "b", "c", "d"]))
     lake = cls("FrozenLake-v1", seed=0, net_arch=[8])
     for bad in (-1, 16, 3.0):
         with pytest.raises(ValidationError, match=r"is not a state of Discrete\(16\)"):

@@ -166,8 +166,11 @@ def observation_batch(observation: Any, space: Any) -> tuple[np.ndarray, bool]:
     (:func:`observation_is_batch`), and a ``Discrete`` space's observations its states (a
     negative one would index a one-hot table from its end).
 
+    A float observation must be finite (a NaN would give a NaN action, or the first one).
+
     Raises:
-        ValidationError: the shape, or a state, is not the space's (named).
+        ValidationError: the shape, or a state, is not the space's, or a value is not a
+            finite number (named).
     """
     from gymnasium import spaces
 
@@ -181,6 +184,13 @@ def observation_batch(observation: Any, space: Any) -> tuple[np.ndarray, bool]:
                 f"observation {_short(observation)} is not a state of {space}: states are "
                 f"the integers {lo}..{hi}"
             )
+    elif arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise ValidationError(
+            f"observation {_short(observation)} holds NaN or an infinity: a network's output "
+            "on it would mean nothing"
+        )
+    elif arr.dtype.kind not in "biuf":
+        raise ValidationError(f"observation {_short(observation)} is not numbers ({arr.dtype})")
     return (arr if batch else arr[None]), not batch
 
 
