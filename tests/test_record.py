@@ -132,3 +132,24 @@ def test_a_missing_renderer_is_one_line_naming_the_extra(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "pygame", None)  # as if pygame were not installed
     with pytest.raises(ConfigError, match=r"CartPole-v1 cannot render here .*markovrl\[record\]"):
         prepare_recording("x.gif", "CartPole-v1")
+
+
+def test_nothing_is_written_into_a_checkpoint_folder(tmp_path, capsys) -> None:
+    # a recording or a figure in checkpoint/ (or best/) made the run's next save refuse
+    # the folder ("holds x.gif, so it is not a checkpoint folder"): the run could no
+    # longer be resumed
+    run = tmp_path / "run"
+    argv = ["train", "q-learning", "--env", "FrozenLake-v1", "--episodes", "20", "--out", str(run)]
+    assert main([*argv, "--quiet"]) == 0
+    ckpt = run / "checkpoint"
+    before = sorted(p.name for p in ckpt.iterdir())
+    for cmd in (
+        ["eval", str(run), "--record", str(ckpt / "x.gif")],
+        ["plot", str(run), "--out", str(ckpt)],
+        ["plot", str(run), "--out", str(ckpt / "figures")],
+    ):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"inside the checkpoint {ckpt}" in err, err
+    assert sorted(p.name for p in ckpt.iterdir()) == before
+    assert main(["train", "q-learning", "--resume", str(run), "--episodes", "30", "--quiet"]) == 0

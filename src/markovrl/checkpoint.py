@@ -138,6 +138,16 @@ def is_checkpoint_folder(path: Path) -> bool:
     return (path / STATE).is_file() and (path / ARRAYS).is_file()
 
 
+def checkpoint_holding(path: str | os.PathLike[str]) -> Path | None:
+    """The checkpoint folder that ``path`` is, or lies inside (None when neither).
+
+    Nothing but a save may be written there: the folder's next save refuses to replace a
+    folder holding anything else (:func:`check_replaceable`), so a figure or a recording
+    written into ``checkpoint/`` would leave its run unable to save or resume."""
+    p = Path(path).absolute()
+    return next((d for d in (p, *p.parents) if is_checkpoint_folder(d)), None)
+
+
 def check_replaceable(target: Path) -> None:
     """Refuse a save over anything but nothing, an empty folder or a checkpoint: a save
     replaces the folder whole, and a user's file or folder is never removed.

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from markovrl.checkpoint import check_replaceable, is_checkpoint_folder
+from markovrl.checkpoint import check_replaceable, checkpoint_holding
 from markovrl.errors import CheckpointError, ConfigError, RunInUse
 from markovrl.runs import LOCK_FILE, Run, atomic_write_json, folder_in_use
 
@@ -132,7 +132,7 @@ def check_new_out(
     if out is None:
         return
     p = Path(out)
-    inside = next((d for d in p.absolute().parents if is_checkpoint_folder(d)), None)
+    inside = checkpoint_holding(p.absolute().parent)
     if inside is not None:  # its next save would refuse a folder holding more than itself
         raise CheckpointError(f"{p} lies inside the checkpoint {inside}; choose another --out")
     if not p.exists() or (p.is_dir() and not any(x.name != LOCK_FILE for x in p.iterdir())):

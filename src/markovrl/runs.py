@@ -328,7 +328,17 @@ def _slug(text: str) -> str:
 
 def make_folder(path: Path, what: str = "run folder") -> None:
     """Create the folder ``path`` (and its parents) that a command writes to; where it
-    cannot be made, one error naming ``what`` it is, the path and the reason."""
+    cannot be made, one error naming ``what`` it is, the path and the reason. A folder
+    that is, or lies inside, a checkpoint is refused: the checkpoint's next save would
+    refuse to replace it (:func:`markovrl.checkpoint.checkpoint_holding`)."""
+    from markovrl.checkpoint import checkpoint_holding
+
+    inside = checkpoint_holding(path)
+    if inside is not None:
+        raise CheckpointError(
+            f"the {what} {path} would lie inside the checkpoint {inside}, which nothing but "
+            "a save may hold (its run could no longer be saved or resumed); choose another"
+        )
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
