@@ -105,3 +105,24 @@ def test_a_runs_config_toml_trains_that_run_again_to_the_bit(tmp_path, capsys):
     assert main(["train", "sarsa", "--config", str(bad), "--out", str(tmp_path / "y")]) == 2
     assert "[run] episodes must be an integer" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_presets_file_as_config_trains_as_the_preset_does(tmp_path, capsys):
+    # the README: `markovrl presets show gridmaze > mine.toml` and --config mine.toml; its
+    # [env] table was ignored ("name an environment") and its [q-learning.run] budget
+    # read as a setting ("unknown config key 'run'")
+    assert main(["presets", "show", "gridmaze"]) == 0
+    mine = tmp_path / "mine.toml"
+    mine.write_text(capsys.readouterr().out)
+    runs = {}
+    for name, how in (("preset", ["--preset", "gridmaze"]), ("file", ["--config", str(mine)])):
+        runs[name] = tmp_path / name
+        argv = ["train", "q-learning", *how, "--quiet", "--eval-episodes", "0"]
+        assert main([*argv, "--out", str(runs[name])]) == 0
+    ckpt = "checkpoint/arrays.safetensors"
+    assert (runs["file"] / ckpt).read_bytes() == (runs["preset"] / ckpt).read_bytes()
+    assert read_metrics(runs["file"])[-1]["train/episodes"] == 10_000  # [q-learning.run]
+    mine.write_text(mine.read_text().replace("alpha = 0.5", "alpha = 0.2"))  # an edit counts
+    assert main(["train", "q-learning", "--config", str(mine), "--episodes", "50", "--quiet",
+                 "--eval-episodes", "0", "--out", str(tmp_path / "edited")]) == 0  # fmt: skip
+    assert "alpha = 0.2\n" in (tmp_path / "edited" / "config.toml").read_text()

@@ -113,8 +113,8 @@ def config_file_table(
             f"{run['algo']} --config {path}"
         )
     for key in (algo, "agent"):
-        if isinstance(data.get(key), dict):
-            return dict(data[key])
+        if isinstance(data.get(key), dict):  # (a preset's [algo.run] is its budget, not a setting)
+            return {k: v for k, v in data[key].items() if not (k == "run" and isinstance(v, dict))}
     top = {k: v for k, v in data.items() if not isinstance(v, dict)}
     tables = [k for k, v in data.items() if isinstance(v, dict)]
     if tables and not top:
@@ -126,11 +126,17 @@ def config_file_table(
     return top
 
 
-def config_file_run(path: str | os.PathLike[str], data: Mapping[str, Any]) -> dict[str, Any]:
-    """What the ``[run]`` table of the TOML file ``path`` (contents ``data``; every run
-    folder's ``config.toml`` has one) says of the run: ``env``, ``env_kwargs``, ``steps``,
-    ``episodes`` and ``preset``, each checked; the command line's flags take precedence
-    over it, and it over a preset's.
+def config_file_run(
+    path: str | os.PathLike[str], data: Mapping[str, Any], algo: str | None = None
+) -> dict[str, Any]:
+    """What the TOML file ``path`` (contents ``data``) says of the run: ``env``,
+    ``env_kwargs``, ``steps``, ``episodes`` and ``preset``, each checked; the command
+    line's flags take precedence over it, and it over a preset's.
+
+    A run folder's ``config.toml`` says it in its ``[run]`` table. A file written as a
+    preset is (``markovrl presets show NAME > mine.toml``) reads as the preset does: the
+    environment from its ``[env]`` table (``id``, ``kwargs``), the budget from ``[run]``
+    and ``algo``'s own ``[algo.run]`` over it.
 
     Raises:
         ConfigError: a value of the wrong type (named).
@@ -138,18 +144,23 @@ def config_file_run(path: str | os.PathLike[str], data: Mapping[str, Any]) -> di
     run = data.get("run", {})
     if not isinstance(run, dict):
         raise ConfigError(f"config file {path}: run must be a table ([run])")
+    own = data.get(algo, {}).get("run") if isinstance(data.get(algo), dict) else None
+    budget = {**run, **own} if isinstance(own, dict) else run
     out: dict[str, Any] = {}
-    if run.get("env") is not None:
-        if not isinstance(run["env"], str):
-            raise ConfigError(f"config file {path}: [run] env must be an environment id")
-        out["env"] = run["env"]
-    kwargs = run.get("env_kwargs", {})
+    env, kwargs, where = run.get("env"), run.get("env_kwargs", {}), "[run] env"
+    table = data.get("env")
+    if env is None and isinstance(table, dict) and table.get("id") is not None:
+        env, kwargs, where = table["id"], table.get("kwargs", {}), "[env] id"
+    if env is not None:
+        if not isinstance(env, str):
+            raise ConfigError(f"config file {path}: {where} must be an environment id")
+        out["env"] = env
     if not isinstance(kwargs, dict):
-        raise ConfigError(f"config file {path}: [run] env_kwargs must be a table")
+        raise ConfigError(f"config file {path}: {where}'s keyword arguments must be a table")
     out["env_kwargs"] = dict(kwargs)
     for name in ("steps", "episodes"):
-        if run.get(name) is not None:
-            out[name] = as_integer(f"config file {path}: [run] {name}", run[name])
+        if budget.get(name) is not None:
+            out[name] = as_integer(f"config file {path}: [run] {name}", budget[name])
     if run.get("preset") is not None:  # the run's [agent] table holds its settings already
         if not isinstance(run["preset"], str):
             raise ConfigError(f"config file {path}: [run] preset must be a preset's name")
@@ -187,7 +198,7 @@ def resolve(
     budget: dict[str, Any] = {}
     data = load_toml(config_file) if config_file else {}
     if config_file:  # its [run] table: the env and budget under the command line's own
-        ran = config_file_run(config_file, data)
+        ran = config_file_run(config_file, data, info.name)
         if env_id is None and "env" in ran:
             env_id, kwargs = ran["env"], {**ran["env_kwargs"], **kwargs}
         if steps is None and episodes is None:
