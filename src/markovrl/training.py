@@ -144,7 +144,8 @@ def config_file_run(
     run = data.get("run", {})
     if not isinstance(run, dict):
         raise ConfigError(f"config file {path}: run must be a table ([run])")
-    own = data.get(algo, {}).get("run") if isinstance(data.get(algo), dict) else None
+    table_of_algo = data.get(algo) if algo is not None else None
+    own = table_of_algo.get("run") if isinstance(table_of_algo, dict) else None
     budget = {**run, **own} if isinstance(own, dict) else run
     out: dict[str, Any] = {}
     env, kwargs, where = run.get("env"), run.get("env_kwargs", {}), "[run] env"
