@@ -328,3 +328,29 @@ def test_eval_of_a_solve_run_refuses_what_it_cannot_play(
     )
     assert main(["eval", str(uniform_run)]) == 2
     assert "holds no greedy policy to play" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("name", "says"),
+    [
+        ("v.txt", "a figure file ends in .png, .svg or .pdf"),
+        ("v", "a figure file ends in .png, .svg or .pdf"),
+        (".", "is a directory"),
+    ],
+)
+def test_a_plot_file_that_cannot_be_written_as_asked_is_refused_first(
+    name: str, says: str, tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a directory was written "into" its parent after the solve ran; .txt got PNG bytes
+    target = str(tmp_path / name) if name != "." else str(tmp_path)
+    assert main(["solve", "FrozenLake-v1", "--plot", target]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and says in err
+
+
+def test_a_plot_is_written_in_the_format_its_suffix_names(tmp_path) -> None:
+    magic = {"png": b"\x89PNG", "svg": b"<?xml", "pdf": b"%PDF"}
+    for fmt, head in magic.items():
+        path = tmp_path / f"v.{fmt}"
+        assert main(["solve", "FrozenLake-v1", "--gamma", "0.9", "--plot", str(path)]) == 0
+        assert path.read_bytes().startswith(head), fmt

@@ -12,21 +12,25 @@ from __future__ import annotations
 
 import io
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from markovrl.errors import ValidationError
 from markovrl.runs import atomic_write_bytes
 
 __all__ = [
     "ARROWS_4",
     "ARROWS_8",
+    "FIGURE_FORMATS",
     "RANGES",
     "YLABELS",
     "chain_diagram",
     "clipped_band",
+    "figure_format",
     "learning_curves",
     "mean_and_band",
     "metric_panels",
@@ -54,10 +58,29 @@ def _pyplot() -> Any:
     return plt
 
 
+#: the figure files markovrl writes, by suffix
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def figure_format(out: str | os.PathLike[str]) -> str:
+    """The format a figure file is written in: its suffix's (``.png``, ``.svg``, ``.pdf``).
+
+    Raises:
+        ValidationError: another suffix, or none (its file would hold what it does not say).
+    """
+    fmt = Path(out).suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise ValidationError(
+            f"cannot draw to {str(out)!r}: a figure file ends in .png, .svg or .pdf"
+        )
+    return fmt
+
+
 def save_figure(fig: Any, out: str | Path, dpi: int = 110) -> Path:
-    """Write ``fig`` as a PNG atomically and close it."""
+    """Write ``fig`` atomically, in the format its suffix names (:func:`figure_format`), and close it."""
+    fmt = figure_format(out)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight")
     _pyplot().close(fig)
     return atomic_write_bytes(out, buf.getvalue())
 

@@ -21,6 +21,7 @@ __all__ = [
     "add_env_arguments",
     "add_output_arguments",
     "bounded_int",
+    "check_figure_file",
     "check_out_dir",
     "env_from_args",
     "print_json",
@@ -126,6 +127,30 @@ def check_out_dir(path: str | None, flag: str = "--out") -> Path | None:
                 raise ConfigError(f"{flag} {path} {what} a file, not a directory")
             break
     return p
+
+
+def check_figure_file(flag: str, value: str | None) -> None:
+    """Refuse, before any work, a figure file that cannot be written as asked: a directory,
+    a suffix other than ``.png``, ``.svg`` or ``.pdf``, or a place inside a checkpoint
+    folder (whose next save would refuse it)."""
+    if value is None:
+        return
+    from markovrl.checkpoint import checkpoint_holding
+    from markovrl.plots import figure_format
+
+    target = Path(value)
+    if target.is_dir():
+        raise ConfigError(f"{flag} {value} is a directory; name a .png, .svg or .pdf file")
+    try:
+        figure_format(target)
+    except ValueError as exc:
+        raise ConfigError(f"{flag} {value}: {exc}") from None
+    inside = checkpoint_holding(target.parent)
+    if inside is not None:
+        raise ConfigError(
+            f"{flag} {value} would lie inside the checkpoint {inside}, which nothing but a "
+            "save may hold"
+        )
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from markovrl.chainfile import parse_labels
-from markovrl.cli._common import print_json
+from markovrl.cli._common import check_figure_file, print_json
 from markovrl.ctmc import ContinuousTimeMarkovChain
 from markovrl.errors import ValidationError
 from markovrl.markov import DENSE_RESULT_LIMIT, MarkovChain
@@ -104,7 +104,9 @@ def register(subparsers: Any) -> None:
         help="print the result as one JSON object (an infinite time or count is null)",
     )
     p.add_argument(
-        "--plot", metavar="PNG", help="draw the state diagram to this file (default: no plot)"
+        "--plot",
+        metavar="FILE",
+        help="draw the state diagram to this .png, .svg or .pdf file (default: no plot)",
     )
     p.set_defaults(func=run)
 
@@ -142,9 +144,8 @@ def _check_args(args: argparse.Namespace) -> None:
                 f"{used[0]} applies to a discrete-time chain, not to a generator (--generator)"
             )
     if args.plot is not None:
+        check_figure_file("--plot", args.plot)
         target = Path(args.plot)
-        if target.is_dir():
-            raise ValidationError(f"--plot {args.plot} is a directory; name a .png file")
         if not target.parent.is_dir():
             raise ValidationError(f"--plot {args.plot}: no such directory {target.parent}")
 

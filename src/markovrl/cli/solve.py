@@ -23,6 +23,7 @@ import numpy as np
 from markovrl import planning
 from markovrl.cli._common import (
     add_output_arguments,
+    check_figure_file,
     check_out_dir,
     env_from_args,
     print_json,
@@ -108,8 +109,9 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--plot",
         default=None,
-        metavar="PNG",
-        help="write the change per sweep (log scale) beside V and the greedy arrows to PNG",
+        metavar="FILE",
+        help="write the change per sweep (log scale) beside V and the greedy arrows to FILE "
+        "(.png, .svg or .pdf)",
     )
     add_output_arguments(p)
     p.set_defaults(func=run)
@@ -238,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
     check_new_out(args.out, force=args.force, resumable=False)
     if not np.isfinite(args.gamma) or not 0.0 <= args.gamma <= 1.0:
         raise ValidationError(f"--gamma {args.gamma} is outside [0, 1]")
+    check_figure_file("--plot", args.plot)
     if args.plot is not None and args.method == "evaluate-uniform":
         raise ValidationError(
             "--plot draws the change per sweep, but --method evaluate-uniform solves exactly "
