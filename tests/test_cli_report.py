@@ -170,9 +170,23 @@ def test_a_run_named_twice_counts_once(tmp_path, capsys):
     assert "1 of the runs named were named already; each run is counted once" in err
 
 
-def test_the_figure_must_be_named_as_the_png_it_is(tmp_path, capsys):
+def test_the_figure_must_be_named_as_the_file_it_is(tmp_path, capsys):
     run = _run(tmp_path / "a", "CartPole-v1", 0, 1.0, 1.0)
     assert main(["report", str(run), "--figure", str(tmp_path / "profile.txt")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "the figure is a PNG; name a .png file" in err
+    assert err.count("\n") == 1 and "a figure file ends in .png, .svg or .pdf" in err
     assert not (tmp_path / "profile.txt").exists()  # it used to hold PNG bytes
+    for name in ("profile.svg", "profile.png", "profile.png"):  # a second report replaces it
+        assert main(["report", str(run), "--figure", str(tmp_path / name)]) == 0
+        assert (tmp_path / name).stat().st_size > 0
+    capsys.readouterr()
+    assert main(["report", str(run), "--figure", str(tmp_path / "profile.png" / "x.png")]) == 2
+    assert "which is a file" in capsys.readouterr().err
+
+
+def test_one_run_per_environment_says_its_intervals_are_points(tmp_path, capsys):
+    run = _run(tmp_path / "a", "CartPole-v1", 0, 1.0, None)
+    assert main(["report", str(run)]) == 0
+    assert "one run per environment, so each interval is a point: add seeds" in (
+        capsys.readouterr().out
+    )

@@ -141,6 +141,9 @@ def check_figure_file(flag: str, value: str | None) -> None:
     target = Path(value)
     if target.is_dir():
         raise ConfigError(f"{flag} {value} is a directory; name a .png, .svg or .pdf file")
+    above = next((d for d in target.parents if d.exists() or d.is_symlink()), None)
+    if above is not None and not above.is_dir():
+        raise ConfigError(f"{flag} {value} lies under {above}, which is a file")
     try:
         figure_format(target)
     except ValueError as exc:

@@ -13,8 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from markovrl.cli._common import bounded_int, check_out_dir, print_json, seed_int
-from markovrl.errors import ConfigError
+from markovrl.cli._common import bounded_int, check_figure_file, print_json, seed_int
 
 
 def register(sub: Any) -> None:
@@ -27,7 +26,10 @@ def register(sub: Any) -> None:
     )
     p.add_argument("run_dirs", nargs="+", metavar="RUN", help="run folders or batches of seeds")
     p.add_argument(
-        "--figure", default=None, metavar="PATH", help="write the performance profile (PNG)"
+        "--figure",
+        default=None,
+        metavar="FILE",
+        help="write the performance profile (.png, .svg or .pdf)",
     )
     p.add_argument(
         "--reps",
@@ -55,10 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     from markovrl.report import by_algorithm, read_scores, summarize
 
-    if args.figure is not None:
-        check_out_dir(args.figure, "--figure")
-        if not args.figure.lower().endswith(".png"):
-            raise ConfigError(f"--figure {args.figure}: the figure is a PNG; name a .png file")
+    check_figure_file("--figure", args.figure)
     scores = read_scores(args.run_dirs)
     groups = by_algorithm(scores)
     stats = {a: summarize(g, reps=args.reps, seed=args.bootstrap_seed) for a, g in groups.items()}
@@ -94,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         pooled = (
             f"; raw returns of {len(envs)} environments, not normalised" if len(envs) > 1 else ""
         )
+        if all(sum(r.env == e for r in runs) == 1 for e in envs):  # nothing to resample
+            pooled += "; one run per environment, so each interval is a point: add seeds"
         for which, v in st.items():
             if v is None:
                 missing = sum(s.score(which) is None for s in runs)  # type: ignore[arg-type]
