@@ -150,6 +150,18 @@ def test_run_with_no_metrics_yet(tabular_run, tmp_path, capsys):
 def test_unknown_metric_names_the_columns(tabular_run, tmp_path, capsys):
     argv = ["plot", str(tabular_run), "--out", str(tmp_path), "--metric", "nope"]
     _one_line_error(capsys, argv, "has no column 'nope'; it has train/episodes, train/epsilon")
+    argv[-1] = "q_error"  # close to a tag's own name
+    _one_line_error(capsys, argv, "no column 'q_error' (did you mean q_error_inf?); it has")
+
+
+def test_a_metric_may_be_named_without_its_group(tabular_run, tmp_path, capsys):
+    # epsilon is train/epsilon: the only column of that name, as TensorBoard's tags read
+    from markovrl.cli.plot import pick_metric
+
+    rows = read_metrics(tabular_run)
+    assert pick_metric(rows, "epsilon", str(tabular_run)) == "train/epsilon"
+    assert pick_metric(rows, "truth/greedy_gap", str(tabular_run)) == "truth/greedy_gap"
+    assert main(["plot", str(tabular_run), "--out", str(tmp_path), "--metric", "epsilon"]) == 0
 
 
 def test_sweep_directory_plots_its_trials(tmp_path):

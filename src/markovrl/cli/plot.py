@@ -23,6 +23,7 @@ it has.
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -121,7 +122,12 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--out", default=None, metavar="DIR", help="folder for the PNGs (default RUN_DIR/figures)"
     )
-    p.add_argument("--metric", default=None, help="column of metrics.csv for the learning curve")
+    p.add_argument(
+        "--metric",
+        default=None,
+        help="column of metrics.csv for the learning curve (train/epsilon, or epsilon alone "
+        "where one column has that name)",
+    )
     p.add_argument(
         "--smooth",
         type=bounded_int(1),
@@ -139,11 +145,19 @@ def pick_metric(rows: list[dict[str, Any]], wanted: str | None, where: str) -> s
     """The column the learning curve draws: ``wanted``, else the best return column there is."""
     cols = [k for k in rows[0] if k != "step"]
     if wanted is not None:
-        if wanted not in cols:
-            raise CheckpointError(
-                f"{where}/metrics.csv has no column {wanted!r}; it has {', '.join(cols)}"
-            )
-        return wanted
+        if wanted in cols:
+            return wanted
+        # a tag named without its group (epsilon for train/epsilon), when only one has it
+        short = [c for c in cols if c.rpartition("/")[2] == wanted]
+        if len(short) == 1:
+            return short[0]
+        close = short or difflib.get_close_matches(
+            wanted, cols + [c.rpartition("/")[2] for c in cols], n=3, cutoff=0.6
+        )
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        raise CheckpointError(
+            f"{where}/metrics.csv has no column {wanted!r}{hint}; it has {', '.join(cols)}"
+        )
     for name in RETURNS:
         if name in cols and _numeric(rows, name):
             return name
