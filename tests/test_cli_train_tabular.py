@@ -126,3 +126,14 @@ def test_a_presets_file_as_config_trains_as_the_preset_does(tmp_path, capsys):
     assert main(["train", "q-learning", "--config", str(mine), "--episodes", "50", "--quiet",
                  "--eval-episodes", "0", "--out", str(tmp_path / "edited")]) == 0  # fmt: skip
     assert "alpha = 0.2\n" in (tmp_path / "edited" / "config.toml").read_text()
+
+
+def test_device_gpu_for_a_table_says_it_runs_on_the_cpu(tmp_path, capsys):
+    # it was told to install JAX's CUDA backend, which a tabular learner never uses
+    for flag in (["--device", "gpu"], ["--device=gpu"]):
+        argv = ["train", "q-learning", "--env", "FrozenLake-v1", "--episodes", "5", *flag]
+        assert main([*argv, "--out", str(tmp_path / "r")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "q-learning runs on the CPU" in err
+        assert "dqn, a2c and ppo" in err and "CUDA" not in err
+    assert not (tmp_path / "r").exists()

@@ -44,6 +44,7 @@ __all__ = [
     "CHECKPOINT",
     "TrainSpec",
     "build_agent",
+    "check_device_for",
     "reopen",
     "resolve",
     "resume",
@@ -65,6 +66,16 @@ def set_device(device: str | None) -> None:
             "with an NVIDIA GPU (or use --device cpu)"
         )
     os.environ["JAX_PLATFORMS"] = "cuda" if device == "gpu" else "cpu"
+
+
+def check_device_for(info: AlgorithmInfo, device: str | None) -> None:
+    """Refuse ``--device gpu`` for an algorithm that never runs on one (the tabular ones
+    run compiled on the CPU): asking for CUDA there would only be told to install it."""
+    if device == "gpu" and info.extra != "deep":
+        raise ConfigError(
+            f"{info.name} runs on the CPU (a table, compiled with numba): --device gpu "
+            "applies to the deep agents, dqn, a2c and ppo"
+        )
 
 
 def _has_cuda_plugin() -> bool:
@@ -208,6 +219,7 @@ def resolve(
     for name, v in (("steps", steps), ("episodes", episodes)):
         if v is not None and v < 1:
             raise ConfigError(f"{name} must be >= 1; got {v}")
+    check_device_for(info, device)
     set_device(device)
     cls = info.load()
     if preset:

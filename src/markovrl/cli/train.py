@@ -30,7 +30,7 @@ from markovrl.config import add_config_arguments, parse_set
 from markovrl.engine import CHECKPOINT_SECONDS
 from markovrl.envs.make import parse_env_kwargs
 from markovrl.errors import ConfigError
-from markovrl.training import resolve, resume, set_device, train
+from markovrl.training import check_device_for, resolve, resume, set_device, train
 
 
 def register(sub: Any) -> None:
@@ -117,10 +117,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{info.name} plans with a model: use `markovrl solve ENV_ID`")
     rest = list(args.rest)
     for i, arg in enumerate(rest):  # before the agent's module starts JAX
-        if arg == "--device" and i + 1 < len(rest):
-            set_device(rest[i + 1])
-        elif arg.startswith("--device="):
-            set_device(arg.split("=", 1)[1])
+        device = rest[i + 1] if arg == "--device" and i + 1 < len(rest) else None
+        device = arg.split("=", 1)[1] if arg.startswith("--device=") else device
+        if device is not None:
+            check_device_for(info, device)
+            set_device(device)
     cls = info.load()
     ns = algorithm_parser(info, cls).parse_args(rest)
     check_out_dir(ns.out)
