@@ -114,3 +114,29 @@ def test_large_sparse_queue_stays_sparse() -> None:
     np.testing.assert_allclose(
         small.distribution_at(0, 0.7), small.transition_matrix(0.7)[0], atol=1e-12
     )
+
+
+def test_rates_beyond_the_float_range_apart_keep_the_chain_irreducible() -> None:
+    # I + Q / lambda divides 1e-200 by 2e200: it underflowed to 0, and state 0, which the
+    # chain leaves and returns to, was called transient. The jump chain divides each rate by
+    # its own row's exit rate, so its pattern is Q's; pi_i ~ nu_i / q_i (true pi_0 = 1e-400)
+    c = ContinuousTimeMarkovChain([[-1e200, 1e200], [1e-200, -1e-200]])
+    (cls,) = c.communicating_classes()
+    assert cls.recurrent and cls.indices == (0, 1) and cls.period == 1
+    assert c.stationary_distribution().tolist() == [0.0, 1.0]
+    # within the range the weighting is the exact ratio: pi_0 / pi_1 = 1e-150 / 1e150
+    pi = ContinuousTimeMarkovChain([[-1e150, 1e150], [1e-150, -1e-150]]).stationary_distribution()
+    assert pi[0] == pytest.approx(1e-300, rel=1e-12) and pi[1] == 1.0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pi_from_the_jump_chain_is_the_uniformised_chains(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    R = rng.random((6, 6)) * (rng.random((6, 6)) < 0.6) * 10.0 ** rng.integers(-3, 4, (6, 1))
+    np.fill_diagonal(R, 0.0)
+    R[np.arange(6), (np.arange(6) + 1) % 6] += 0.5  # a cycle: irreducible
+    Q = R - np.diag(R.sum(axis=1))
+    c = ContinuousTimeMarkovChain(Q)
+    pi = c.stationary_distribution()
+    np.testing.assert_allclose(pi, c.uniformized().stationary_distribution(), rtol=1e-9)
+    np.testing.assert_allclose(pi @ Q, 0.0, atol=1e-12 * np.abs(Q).max())

@@ -6,10 +6,15 @@ A continuous-time chain on finitely many states is given by its generator ``Q``:
 matrix over a time ``t`` is ``P(t) = expm(Q t)``; it holds in ``i`` for an exponential
 time of rate ``-Q[i, i]`` and then jumps as its *embedded jump chain* says,
 ``J[i, j] = Q[i, j] / -Q[i, i]`` (an absorbing state, ``Q[i, i] = 0``, keeps ``J[i, i] = 1``).
-A stationary distribution solves ``pi Q = 0``: it is that of the *uniformised* chain
-``I + Q / lambda`` for any ``lambda >= max_i -Q[i, i]``, which is how it is computed here
-(by :meth:`MarkovChain.stationary_distributions`, so by GTH where the class allows, which
-reads only the off-diagonal rates). Communicating classes are those of the same chain.
+A stationary distribution solves ``pi Q = 0``. It is that of the *uniformised* chain
+``I + Q / lambda`` for any ``lambda >= max_i -Q[i, i]``, and equally the jump chain's
+``nu`` (``nu J = nu``) weighted by each state's mean holding time, ``pi_i`` proportional to
+``nu_i / -Q[i, i]``: that is how it is computed here (``nu`` by
+:meth:`MarkovChain.stationary_distributions`, so by GTH), because ``J`` divides each
+rate by its own row's, where ``I + Q / lambda`` divides every rate by the largest: rates
+spanning more than the float range (1e200 beside 1e-200) would underflow there, and a
+state the chain does return to would read as transient. Communicating classes are the
+jump chain's (as a continuous-time chain has no period, each is reported aperiodic).
 A sparse ``Q`` stays sparse throughout; for it, :meth:`ContinuousTimeMarkovChain.distribution_at`
 moves one distribution (``p0 expm(Q t)`` by ``scipy.sparse.linalg.expm_multiply``) where
 the dense ``P(t)`` would not fit.
@@ -17,6 +22,7 @@ the dense ``P(t)`` would not fit.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -197,13 +203,36 @@ class ContinuousTimeMarkovChain:
         return MarkovChain(U if self.is_sparse else U.toarray(), states=self.states)
 
     def communicating_classes(self) -> tuple[CommunicatingClass, ...]:
-        """The communicating classes (periods are those of the uniformised chain: 1)."""
-        return self.uniformized().communicating_classes()
+        """The communicating classes: the jump chain's, each aperiodic (a continuous-time
+        chain can be observed at any time, so no class has a period)."""
+        return tuple(
+            dataclasses.replace(c, period=1) for c in self.embedded_chain().communicating_classes()
+        )
 
     def stationary_distributions(self) -> list[np.ndarray]:
-        """One ``pi`` per recurrent class with ``pi Q = 0``, ``sum pi = 1``."""
-        return self.uniformized().stationary_distributions()
+        """One ``pi`` per recurrent class with ``pi Q = 0``, ``sum pi = 1``: the jump
+        chain's ``nu`` weighted by the holding times, ``pi_i`` proportional to
+        ``nu_i / -Q[i, i]`` (an absorbing state's class is its point mass)."""
+        rate = self._out_rate
+        out = []
+        for nu in self.embedded_chain().stationary_distributions():
+            held = (nu > 0) & (rate > 0)
+            if not held.any():  # an absorbing state: nu is its point mass
+                out.append(nu)
+                continue
+            # in logs: nu_i / rate_i may overflow (rate 1e-320) or underflow before scaling
+            logw = np.full(nu.shape, -np.inf)
+            logw[held] = np.log(nu[held]) - np.log(rate[held])
+            w = np.exp(logw - logw[held].max())
+            out.append(w / w.sum())
+        return out
 
     def stationary_distribution(self) -> np.ndarray:
         """The unique stationary distribution (refused when there are several)."""
-        return self.uniformized().stationary_distribution()
+        dists = self.stationary_distributions()
+        if len(dists) != 1:
+            raise ValidationError(
+                f"the chain has {len(dists)} recurrent classes, so {len(dists)} stationary "
+                "distributions (see stationary_distributions())"
+            )
+        return dists[0]

@@ -427,15 +427,15 @@ def _run_generator(args: argparse.Namespace, states: list[Any] | None) -> int:
             _matrix_or_size(result, "P_t", ctmc.states, Pt, f"P({args.time:g}) = expm(Q t):")
         )
         result["time"] = args.time
-    uni = ctmc.uniformized()
-    _stationary(uni, ctmc.stationary_distributions(), result, out, law="pi Q = 0")
+    # the classes are the jump chain's (ctmc.communicating_classes), whose pi Q = 0 it weights
+    _stationary(jump, ctmc.stationary_distributions(), result, out, law="pi Q = 0")
     if args.classify:
-        info = uni.classification()
+        info = jump.classification()
         for entry in info["classes"]:
             entry.pop("period", None)
         result["classification"] = info
         out.append("\ncommunicating classes:")
-        for c in uni.communicating_classes()[:_SHOW_LIMIT]:
+        for c in jump.communicating_classes()[:_SHOW_LIMIT]:
             kind = "absorbing" if c.absorbing else ("recurrent" if c.recurrent else "transient")
             members = ", ".join(str(s) for s in c.states[:_SHOW_LIMIT])
             out.append(f"  {{{members}}}: {kind}")
