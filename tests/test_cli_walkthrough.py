@@ -32,3 +32,11 @@ def test_walkthrough_prints_the_tables(capsys):
     assert "Q(0, 3) <- 0.5 + 0.5 x 0.5 = 0.75" in out
     assert "the text's numbers: 0.5, -50, 0.75" in out
     assert "| 0 | 0 | 0 | 0 | 0.75 |" in out
+
+
+def test_other_settings_are_not_called_the_texts_numbers(capsys):
+    # alpha 1 gives 1, -100, 1: the same three updates, not the numbers the text prints
+    assert main(["walkthrough", "--alpha", "1"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("the text's three updates at alpha 1, gamma 0.9: 1, -100, 1 (")
+    assert "the text's numbers, at alpha 0.5 and gamma 0.9, are 0.5, -50, 0.75" in last

@@ -158,5 +158,13 @@ def run(args: argparse.Namespace) -> int:
     print("Q-table after both episodes (other rows 0):")
     print(_row_table(data["q_table_rows"]))
     print()
-    print("the text's numbers: " + ", ".join(_fmt(x) for x in data["text_numbers"]))
+    numbers = ", ".join(_fmt(x) for x in data["text_numbers"])
+    if (data["alpha"], data["gamma"]) == (0.5, 0.9):
+        print(f"the text's numbers: {numbers}")
+    else:  # the same three updates at other settings: not the numbers the text prints
+        at = f"alpha {_fmt(data['alpha'])}, gamma {_fmt(data['gamma'])}"
+        print(
+            f"the text's three updates at {at}: {numbers} (the text's numbers, at alpha 0.5 "
+            "and gamma 0.9, are 0.5, -50, 0.75)"
+        )
     return 0
