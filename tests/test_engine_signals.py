@@ -144,3 +144,31 @@ def test_a_ctrl_c_after_the_command_has_ended_prints_no_traceback():
         and "KeyboardInterrupt" not in proc.stderr
     )
     assert proc.stdout.rstrip().endswith("shut down")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_the_closing_evaluation_ends_it_at_once(sig, tmp_path):
+    # the closing evaluation ran on to its end whatever came (an Atari one of ten capped
+    # episodes takes minutes): the checkpoint is saved by then, so it is dropped at once
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "markovrl", "train", "q-learning", "--env", "FrozenLake-v1",
+           "--episodes", "20", "--eval-episodes", "100000000", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=os.environ)
+    try:
+        deadline = time.time() + 120
+        while not (out / "checkpoint" / "state.json").exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline, "training never saved"
+            time.sleep(0.02)
+        time.sleep(0.5)  # into the evaluation's episodes
+        sent = time.time()
+        proc.send_signal(sig)
+        out_text, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert time.time() - sent < 5 and proc.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and summary["eval"] is None and summary["finished"]
+    assert summary["episodes_done"] == 20 and b"Traceback" not in err
+    assert b"the closing evaluation interrupted: markovrl eval" in out_text

@@ -80,6 +80,11 @@ def counters(agent: Any) -> dict[str, int]:
     return {"steps": int(agent.steps_done), "episodes": int(agent.episodes_done)}
 
 
+class _Abandoned(Exception):
+    """Raised by :class:`StopOnSignal`'s handler where the work under way may simply be
+    dropped: the final evaluation, which runs after the checkpoint is saved."""
+
+
 class StopOnSignal:
     """While training: SIGINT/SIGTERM set ``agent._stop``; the learner stops at its next
     consistent point (between chunks of episodes, after an env step, between rollouts).
@@ -94,10 +99,13 @@ class StopOnSignal:
         self.agent = agent
         self.old: dict[int, Any] = {}
         self.received: list[int] = [] if received is None else received
+        self.abandon = False  # set while nothing needs to end consistently (see _Abandoned)
 
     def _handler(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
         self.agent._stop = True
+        if self.abandon:
+            raise _Abandoned
 
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
@@ -333,7 +341,7 @@ def run_learner(
         ckpt = agent.save(run.path / CHECKPOINT)
         result = None
         if not interrupted and eval_episodes > 0:
-            result = agent.evaluate(episodes=eval_episodes, seed=eval_seed).as_dict()
+            result = _final_evaluation(agent, guard, eval_episodes, eval_seed)
         interrupted = interrupted or bool(guard.received)
         agent._stop = False
         agent.on_eval = None
@@ -356,6 +364,23 @@ def run_learner(
         run.write_summary(summary)  # a signal now changes nothing: the run is complete
         run.close()
     return summary
+
+
+def _final_evaluation(
+    agent: Any, guard: StopOnSignal, episodes: int, seed: int
+) -> dict[str, Any] | None:
+    """The run's closing greedy evaluation, or None when a signal came during it: the
+    checkpoint is saved by then, so the evaluation is dropped at once (an Atari one of ten
+    capped episodes takes minutes) and the summary says the run was interrupted."""
+    guard.abandon = True
+    try:
+        try:
+            result: dict[str, Any] = agent.evaluate(episodes=episodes, seed=seed).as_dict()
+        finally:
+            guard.abandon = False
+    except _Abandoned:
+        return None
+    return result
 
 
 def _learn(

@@ -240,6 +240,11 @@ def report(summary: dict[str, Any], as_json: bool) -> None:
         return
     print(f"run directory: {summary['run_dir']}")
     note = " (interrupted; checkpoint saved)" if summary.get("interrupted") else ""
+    if summary.get("interrupted") and summary.get("finished"):  # the budget was done
+        note = (
+            f" (its budget done; the closing evaluation interrupted: markovrl eval "
+            f"{summary['run_dir']} plays it)"
+        )
     print(f"trained for {summary['train_seconds']:.1f} s{note}")
     ev = summary.get("eval")
     if ev is not None:
