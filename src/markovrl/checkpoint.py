@@ -148,6 +148,21 @@ def checkpoint_holding(path: str | os.PathLike[str]) -> Path | None:
     return next((d for d in (p, *p.parents) if is_checkpoint_folder(d)), None)
 
 
+def check_outside_checkpoints(folder: str | os.PathLike[str], what: str) -> None:
+    """Refuse to write ``what`` (a folder, or a file, named as the message should name it)
+    into ``folder`` when that is, or lies inside, a checkpoint folder (:func:`checkpoint_holding`).
+
+    Raises:
+        CheckpointError: naming ``what`` and the checkpoint.
+    """
+    inside = checkpoint_holding(folder)
+    if inside is not None:
+        raise CheckpointError(
+            f"{what} would lie inside the checkpoint {inside}, which nothing but a save may "
+            "hold (its run could no longer be saved or resumed)"
+        )
+
+
 def check_replaceable(target: Path) -> None:
     """Refuse a save over anything but nothing, an empty folder or a checkpoint: a save
     replaces the folder whole, and a user's file or folder is never removed.

@@ -782,9 +782,10 @@ class MarkovChain:
         d = self._distribution(p0)
         if int(n) != n or n < 0:
             raise ValidationError(f"n must be a non-negative integer; got {n}")
-        if n > self.n_states and self.n_states <= DENSE_RESULT_LIMIT:
-            # log2(n) products of P^k instead of n vector steps (n may be 10^18)
-            return np.asarray(self.n_step(int(n)).T @ d, dtype=np.float64).ravel()
+        S, k = self.n_states, int(n)
+        if S <= DENSE_RESULT_LIMIT and k * self._csr().nnz > 4 * k.bit_length() * S**3:
+            # log2(n) products of P^j (S^3 each) cost less than n vector steps (n may be 10^18)
+            return np.asarray(self.n_step(k).T @ d, dtype=np.float64).ravel()
         PT = self._csr().T.tocsr()
         for _ in range(int(n)):
             nxt = PT @ d

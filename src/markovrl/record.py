@@ -123,14 +123,9 @@ def prepare_recording(
     dependency (pygame for Gymnasium's classic control, imageio-ffmpeg for MP4) is missing.
     """
     _check_suffix(path)
-    from markovrl.checkpoint import checkpoint_holding
+    from markovrl.checkpoint import check_outside_checkpoints
 
-    inside = checkpoint_holding(Path(path).parent)
-    if inside is not None:
-        raise ConfigError(
-            f"cannot record to {str(path)!r}: it would lie inside the checkpoint {inside}, "
-            "which nothing but a save may hold (its run could no longer be saved or resumed)"
-        )
+    check_outside_checkpoints(Path(path).parent, f"the recording {path}")
     return _render_env(env_id, env_kwargs or {})
 
 

@@ -331,14 +331,9 @@ def make_folder(path: Path, what: str = "run folder") -> None:
     cannot be made, one error naming ``what`` it is, the path and the reason. A folder
     that is, or lies inside, a checkpoint is refused: the checkpoint's next save would
     refuse to replace it (:func:`markovrl.checkpoint.checkpoint_holding`)."""
-    from markovrl.checkpoint import checkpoint_holding
+    from markovrl.checkpoint import check_outside_checkpoints
 
-    inside = checkpoint_holding(path)
-    if inside is not None:
-        raise CheckpointError(
-            f"the {what} {path} would lie inside the checkpoint {inside}, which nothing but "
-            "a save may hold (its run could no longer be saved or resumed); choose another"
-        )
+    check_outside_checkpoints(path, f"the {what} {path}")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:

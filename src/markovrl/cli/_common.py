@@ -135,7 +135,7 @@ def check_figure_file(flag: str, value: str | None) -> None:
     folder (whose next save would refuse it)."""
     if value is None:
         return
-    from markovrl.checkpoint import checkpoint_holding
+    from markovrl.checkpoint import check_outside_checkpoints
     from markovrl.plots import figure_format
 
     target = Path(value)
@@ -148,12 +148,7 @@ def check_figure_file(flag: str, value: str | None) -> None:
         figure_format(target)
     except ValueError as exc:
         raise ConfigError(f"{flag} {value}: {exc}") from None
-    inside = checkpoint_holding(target.parent)
-    if inside is not None:
-        raise ConfigError(
-            f"{flag} {value} would lie inside the checkpoint {inside}, which nothing but a "
-            "save may hold"
-        )
+    check_outside_checkpoints(target.parent, f"{flag} {value}")
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
