@@ -40,6 +40,7 @@ from markovrl.markov import (
     numeric_matrix,
     row_sum_tolerance,
     state_labels,
+    the_stationary_distribution,
 )
 
 __all__ = ["ContinuousTimeMarkovChain"]
@@ -229,10 +230,4 @@ class ContinuousTimeMarkovChain:
 
     def stationary_distribution(self) -> np.ndarray:
         """The unique stationary distribution (refused when there are several)."""
-        dists = self.stationary_distributions()
-        if len(dists) != 1:
-            raise ValidationError(
-                f"the chain has {len(dists)} recurrent classes, so {len(dists)} stationary "
-                "distributions (see stationary_distributions())"
-            )
-        return dists[0]
+        return the_stationary_distribution(self.stationary_distributions())

@@ -66,6 +66,7 @@ __all__ = [
     "numeric_matrix",
     "row_sum_tolerance",
     "state_labels",
+    "the_stationary_distribution",
 ]
 
 # Below this many states a class is analysed with dense linear algebra.
@@ -450,6 +451,17 @@ def _reachable(adj: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- the chain
+
+
+def the_stationary_distribution(dists: list[np.ndarray]) -> np.ndarray:
+    """The one distribution of ``dists`` (one per recurrent class), or a refusal naming how
+    many there are: a chain with several recurrent classes has no unique one."""
+    if len(dists) != 1:
+        raise ValidationError(
+            f"the chain has {len(dists)} recurrent classes, so {len(dists)} stationary "
+            "distributions (see stationary_distributions())"
+        )
+    return dists[0]
 
 
 def _stochastic_power(P: Any, n: int) -> Any:
@@ -978,13 +990,7 @@ class MarkovChain:
 
     def stationary_distribution(self) -> np.ndarray:
         """The unique stationary distribution (refused when there are several)."""
-        dists = self.stationary_distributions()
-        if len(dists) != 1:
-            raise ValidationError(
-                f"the chain has {len(dists)} recurrent classes, so {len(dists)} stationary "
-                "distributions (see stationary_distributions())"
-            )
-        return dists[0]
+        return the_stationary_distribution(self.stationary_distributions())
 
     # ----------------------------------------------------------------- absorption
     def absorption_probabilities(self) -> Absorption:
