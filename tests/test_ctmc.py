@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +141,19 @@ def test_pi_from_the_jump_chain_is_the_uniformised_chains(seed: int) -> None:
     pi = c.stationary_distribution()
     np.testing.assert_allclose(pi, c.uniformized().stationary_distribution(), rtol=1e-9)
     np.testing.assert_allclose(pi @ Q, 0.0, atol=1e-12 * np.abs(Q).max())
+
+
+def test_a_long_time_gives_the_long_run_rows_and_comes_at_once() -> None:
+    # expm(Q t) turned into NaN at t = 1e100 (and overflowed beyond 1.8e308 / ||Q||), and
+    # distribution_at took 43 s at t = 1e5: its Taylor steps grow with ||Q|| t
+    c = ContinuousTimeMarkovChain([[-2, 2, 0], [3, -5, 2], [0, 3, -3]])
+    pi = c.stationary_distribution()
+    for t in (1e5, 1e100, 1.7e308):
+        start = time.perf_counter()
+        np.testing.assert_allclose(c.transition_matrix(t), np.vstack([pi] * 3), rtol=1e-12)
+        np.testing.assert_allclose(c.distribution_at(1, t), pi, rtol=1e-12)
+        assert time.perf_counter() - start < 2.0
+    two = ContinuousTimeMarkovChain([[-1, 1], [2, -2]])  # closed form, e^(-3t) mixing
+    for t in (3.0, 40.0):
+        p01 = (1 - np.exp(-3 * t)) / 3
+        np.testing.assert_allclose(two.transition_matrix(t)[0], [1 - p01, p01], rtol=1e-13)

@@ -23,6 +23,7 @@ the dense ``P(t)`` would not fit.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -44,6 +45,15 @@ from markovrl.markov import (
 )
 
 __all__ = ["ContinuousTimeMarkovChain"]
+
+# ||Q|| t beyond which distribution_at squares the dense P(t / 2^k) rather than stepping
+# expm_multiply's Taylor series (whose steps grow with ||Q|| t)
+_LONG = 64.0
+
+
+def _rows_to_one(P: np.ndarray) -> np.ndarray:
+    """A stochastic matrix's rows scaled back to sum 1 (what rounding moved)."""
+    return P / P.sum(axis=1, keepdims=True)
 
 
 class ContinuousTimeMarkovChain:
@@ -152,12 +162,29 @@ class ContinuousTimeMarkovChain:
                 f"most {DENSE_RESULT_LIMIT} states (use distribution_at)"
             )
         Qd = self.Q.toarray() if self.is_sparse else self.Q
-        P = np.clip(scipy.linalg.expm(Qd * t), 0.0, None)
-        return np.asarray(P / P.sum(axis=1, keepdims=True))
+        # P(t) = P(t / 2^k)^(2^k), with ||Q|| t / 2^k <= 1: expm stays accurate, and each
+        # squaring's rows are scaled back to 1, so a time such as 1e100 (whose Q t expm
+        # turned into NaN) gives the long-run rows; squaring stops once P(t) no longer changes
+        norm = self._norm()
+        k = max(0, math.ceil(math.log2(norm) + math.log2(t))) if norm > 0 and t > 0 else 0
+        P = _rows_to_one(np.clip(scipy.linalg.expm(Qd * math.ldexp(t, -k)), 0.0, None))
+        for _ in range(k):
+            nxt = _rows_to_one(P @ P)
+            if np.array_equal(nxt, P):
+                break
+            P = nxt
+        return np.asarray(P)
+
+    def _norm(self) -> float:
+        """``||Q||_inf``: twice the largest exit rate."""
+        return 2.0 * float(self._out_rate.max()) if self.n_states else 0.0
 
     def distribution_at(self, p0: Any, t: float) -> np.ndarray:
         """The distribution of ``S_t`` given that of ``S_0`` (a distribution or a label):
-        ``p0 expm(Q t)``, computed without forming ``expm(Q t)`` (sparse-friendly).
+        ``p0 expm(Q t)``, computed without forming ``expm(Q t)`` (sparse-friendly), except
+        for a long time (``||Q|| t`` over 64) on a chain of at most
+        :data:`~markovrl.markov.DENSE_RESULT_LIMIT` states, where squaring ``P(t / 2^k)``
+        takes ``log2(||Q|| t)`` products instead of about ``||Q|| t`` steps.
 
         >>> c = ContinuousTimeMarkovChain([[-1, 1], [2, -2]])
         >>> bool(np.allclose(c.distribution_at(0, 0.5), c.transition_matrix(0.5)[0]))
@@ -166,6 +193,9 @@ class ContinuousTimeMarkovChain:
         t = self._time(t)
         uni = self.uniformized()
         d = uni.distribution_after(p0, 0)  # validated, as a vector
+        if self._norm() * t > _LONG and self.n_states <= DENSE_RESULT_LIMIT:
+            # expm_multiply takes about ||Q|| t steps (t = 1e5 took 43 s): square P instead
+            return np.asarray(d @ self.transition_matrix(t))
         QT = sp.csr_matrix(self.Q).T.tocsr()
         out = np.clip(spla.expm_multiply(QT * t, d), 0.0, None)
         return np.asarray(out / out.sum())
