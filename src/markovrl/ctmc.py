@@ -40,6 +40,7 @@ from markovrl.markov import (
     MarkovChain,
     numeric_matrix,
     row_sum_tolerance,
+    rows_to_one,
     state_labels,
     the_stationary_distribution,
 )
@@ -49,11 +50,6 @@ __all__ = ["ContinuousTimeMarkovChain"]
 # ||Q|| t beyond which distribution_at squares the dense P(t / 2^k) rather than stepping
 # expm_multiply's Taylor series (whose steps grow with ||Q|| t)
 _LONG = 64.0
-
-
-def _rows_to_one(P: np.ndarray) -> np.ndarray:
-    """A stochastic matrix's rows scaled back to sum 1 (what rounding moved)."""
-    return P / P.sum(axis=1, keepdims=True)
 
 
 class ContinuousTimeMarkovChain:
@@ -167,9 +163,9 @@ class ContinuousTimeMarkovChain:
         # turned into NaN) gives the long-run rows; squaring stops once P(t) no longer changes
         norm = self._norm()
         k = max(0, math.ceil(math.log2(norm) + math.log2(t))) if norm > 0 and t > 0 else 0
-        P = _rows_to_one(np.clip(scipy.linalg.expm(Qd * math.ldexp(t, -k)), 0.0, None))
+        P = rows_to_one(np.clip(scipy.linalg.expm(Qd * math.ldexp(t, -k)), 0.0, None))
         for _ in range(k):
-            nxt = _rows_to_one(P @ P)
+            nxt = rows_to_one(P @ P)
             if np.array_equal(nxt, P):
                 break
             P = nxt

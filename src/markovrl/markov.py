@@ -65,6 +65,7 @@ __all__ = [
     "describe_bad_rows",
     "numeric_matrix",
     "row_sum_tolerance",
+    "rows_to_one",
     "state_labels",
     "the_stationary_distribution",
 ]
@@ -464,22 +465,23 @@ def the_stationary_distribution(dists: list[np.ndarray]) -> np.ndarray:
     return dists[0]
 
 
+def rows_to_one(M: Any) -> Any:
+    """A product of transition matrices (dense or scipy sparse) with its rows scaled back to
+    sum 1: the product is one, so the scaling undoes only what rounding moved."""
+    sums = np.asarray(M.sum(axis=1), dtype=np.float64).ravel()
+    if sp.issparse(M):
+        return sp.csr_matrix(sp.diags(1.0 / sums) @ M)
+    return M / sums[:, None]
+
+
 def _stochastic_power(P: Any, n: int) -> Any:
     """``P^n`` of a transition matrix (dense or scipy sparse) by repeated squaring, each
-    product's rows scaled back to sum 1.
+    product's rows scaled back to sum 1 (:func:`rows_to_one`).
 
-    Every power of a transition matrix is one, so the scaling changes a product only by
-    its rounding; without it the row sums drift by a factor ``(1 + e)`` per squaring,
+    Without the scaling the row sums drift by a factor ``(1 + e)`` per squaring,
     compounded over the ``log2 n`` of them, so that ``P^(10^18)`` came out with rows
     summing to about 10^14 (or to 0).
     """
-
-    def rows_to_one(M: Any) -> Any:
-        sums = np.asarray(M.sum(axis=1), dtype=np.float64).ravel()
-        if sp.issparse(M):
-            return sp.csr_matrix(sp.diags(1.0 / sums) @ M)
-        return M / sums[:, None]
-
     result = None
     base = P
     while n:
